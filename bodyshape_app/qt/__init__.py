@@ -1,0 +1,1 @@
+"""The PySide6 + pyvistaqt window: the only place Qt is imported."""
