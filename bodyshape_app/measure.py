@@ -1,0 +1,318 @@
+"""Anthropometric measurements of a body in template topology, with Jacobians.
+
+Every measurement is a function of the vertex coordinates alone, so it is
+the same on the corpus, on a synthesized body and on a fitted scan:
+
+- heights from the floor (the lowest vertex) to a landmark;
+- breadths and lengths as straight distances between landmarks;
+- girths as a tape would take them: the perimeter of the convex hull of the
+  body's cross-section by a plane through a landmark (the hull bridges the
+  hollows a tape does not follow, e.g. between the breasts);
+- weight as the closed surface's volume times :data:`~bodyshape_app.vocabulary.BODY_DENSITY`.
+
+Each comes with its exact gradient with respect to the vertices (the cross
+section's edges held; the plane moves with its landmark), for the corpus
+generator and the exact-measurement solver.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import ConvexHull, QhullError
+
+from .errors import BodyShapeError
+from .template import Template, load_template
+from .vocabulary import BODY_DENSITY, MEASUREMENT_NAMES
+
+# The neck girth plane is perpendicular to the neck, which leans forward:
+# its normal is +Y tilted this far towards +Z.
+NECK_TILT_DEG = 20.0
+# The thigh girth is taken this far below the crotch (the gluteal furrow).
+THIGH_BELOW_CROTCH = 0.03
+
+
+@dataclass(frozen=True)
+class Girth:
+    """A tape girth: a plane through landmarks and which section loop to take.
+
+    Attributes
+    ----------
+    landmarks : tuple of str
+        The plane passes through the mean of these landmarks (plus ``offset``).
+    normal : (3,) float
+        Unit normal of the plane (fixed in the body's frame).
+    offset : float
+        Shift of the plane along ``normal`` from the landmarks' mean, metres.
+    loop : str
+        ``"midline"``: the largest loop that crosses x = 0 (the torso, the
+        neck); ``"left"``: the largest loop wholly on the body's left (x > 0).
+    """
+
+    landmarks: tuple[str, ...]
+    normal: tuple[float, float, float]
+    offset: float
+    loop: str
+
+
+_UP = (0.0, 1.0, 0.0)
+_t = np.radians(NECK_TILT_DEG)
+GIRTHS: dict[str, Girth] = {
+    "chest_circumference": Girth(("bust_point_left", "bust_point_right"), _UP, 0.0, "midline"),
+    "waist_circumference": Girth(("omphalion",), _UP, 0.0, "midline"),
+    "hip_circumference": Girth(("buttock_point_left", "buttock_point_right"), _UP, 0.0, "midline"),
+    "neck_circumference": Girth(("neck_front",), (0.0, float(np.cos(_t)), float(np.sin(_t))),
+                                0.0, "midline"),
+    "thigh_circumference": Girth(("crotch",), _UP, -THIGH_BELOW_CROTCH, "left"),
+}
+
+# Point-to-point measurements: sums of distances between landmark pairs,
+# averaged over the listed alternatives (left and right arm).
+DISTANCES: dict[str, tuple[tuple[tuple[str, str], ...], ...]] = {
+    "head_breadth": ((("euryon_left", "euryon_right"),),),
+    "shoulder_breadth": ((("acromion_left", "acromion_right"),),),
+    "hip_breadth": ((("iliocristale_left", "iliocristale_right"),),),
+    "arm_length": (
+        (("acromion_left", "radiale_left"), ("radiale_left", "stylion_left")),
+        (("acromion_right", "radiale_right"), ("radiale_right", "stylion_right")),
+    ),
+}
+
+# Heights above the floor (the lowest vertex).
+HEIGHTS: dict[str, str] = {"stature": "top_of_head", "leg_length": "crotch"}
+
+REQUIRED_LANDMARKS = sorted(
+    {lm for g in GIRTHS.values() for lm in g.landmarks}
+    | {a for alts in DISTANCES.values() for pairs in alts for pr in pairs for a in pr}
+    | set(HEIGHTS.values()))
+
+
+class Measurer:
+    """Measure bodies in one template topology.
+
+    Parameters
+    ----------
+    template : Template, optional
+        The bundled template by default.
+    """
+
+    def __init__(self, template: Template | None = None):
+        self.template = template or load_template()
+        missing = [n for n in REQUIRED_LANDMARKS if n not in self.template.landmarks]
+        if missing:
+            raise BodyShapeError(f"landmark set lacks {', '.join(missing)}")
+        faces = self.template.faces
+        self.faces = faces
+        nv = self.template.n_vertices
+        # Unique edges and, per face, the indices of its three edges: a
+        # plane section is then a set of crossed edges linked by faces.
+        e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+        e.sort(axis=1)
+        key = e[:, 0] * nv + e[:, 1]
+        uniq, inv = np.unique(key, return_inverse=True)
+        self.edges = np.stack([uniq // nv, uniq % nv], axis=1)
+        self.face_edges = inv.reshape(3, -1).T
+        self.lm = self.template.landmarks
+        self.names = MEASUREMENT_NAMES
+
+    # ------------------------------------------------------------------
+    def __call__(self, vertices: np.ndarray) -> dict[str, float]:
+        """All measurements of a body: name -> value (m, kg)."""
+        values, _ = self.evaluate(vertices, jacobian=False)
+        return dict(zip(self.names, values.tolist()))
+
+    def evaluate(self, vertices: np.ndarray, jacobian: bool = True
+                 ) -> tuple[np.ndarray, np.ndarray | None]:
+        """Measurements and their Jacobian.
+
+        Parameters
+        ----------
+        vertices : (V, 3) float
+        jacobian : bool
+            Whether to compute the gradient.
+
+        Returns
+        -------
+        values : (M,) float64
+            In the order of :data:`~bodyshape_app.vocabulary.MEASUREMENT_NAMES`.
+        jac : (M, V, 3) float64 or None
+            d value / d vertex coordinates.
+        """
+        v = self.template.check_vertices(vertices)
+        n = len(self.names)
+        values = np.zeros(n)
+        jac = np.zeros((n, len(v), 3)) if jacobian else None
+        for i, name in enumerate(self.names):
+            g = jac[i] if jacobian else None
+            if name in HEIGHTS:
+                values[i] = self._height(v, HEIGHTS[name], g)
+            elif name in DISTANCES:
+                values[i] = self._distance(v, DISTANCES[name], g)
+            elif name in GIRTHS:
+                values[i] = self._girth(v, GIRTHS[name], g, name)
+            elif name == "weight":
+                values[i] = self._weight(v, g)
+            else:  # pragma: no cover - vocabulary and code out of step
+                raise AssertionError(name)
+        return values, jac
+
+    def landmark_positions(self, vertices: np.ndarray) -> dict[str, np.ndarray]:
+        """Landmark name -> (3,) position on the given body."""
+        v = self.template.check_vertices(vertices)
+        return {k: v[i].copy() for k, i in self.lm.items()}
+
+    # ------------------------------------------------------------------
+    def _height(self, v, landmark, g):
+        top = self.lm[landmark]
+        low = int(np.argmin(v[:, 1]))
+        if g is not None:
+            g[top, 1] += 1.0
+            g[low, 1] -= 1.0
+        return float(v[top, 1] - v[low, 1])
+
+    def _distance(self, v, alternatives, g):
+        total = 0.0
+        w = 1.0 / len(alternatives)
+        for pairs in alternatives:
+            for a, b in pairs:
+                ia, ib = self.lm[a], self.lm[b]
+                d = v[ia] - v[ib]
+                L = float(np.linalg.norm(d))
+                total += w * L
+                if g is not None and L > 0:
+                    u = d / L
+                    g[ia] += w * u
+                    g[ib] -= w * u
+        return total
+
+    def _weight(self, v, g):
+        f = self.faces
+        a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+        cross_bc = np.cross(b, c)
+        vol = float(np.einsum("ij,ij->", a, cross_bc)) / 6.0
+        if g is not None:
+            k = BODY_DENSITY / 6.0
+            np.add.at(g, f[:, 0], k * cross_bc)
+            np.add.at(g, f[:, 1], k * np.cross(c, a))
+            np.add.at(g, f[:, 2], k * np.cross(a, b))
+        return BODY_DENSITY * vol
+
+    def section(self, v: np.ndarray, girth: Girth, name: str = "girth"):
+        """The cross-section loop a girth measures.
+
+        Returns
+        -------
+        points : (k, 3) float64
+            Loop points (one per crossed edge), in no particular order.
+        edge_ids : (k,) int
+            The crossed edges.
+        t : (k,) float
+            Position of each point along its edge.
+        s : (V,) float
+            Signed distances of the vertices to the plane.
+        centre : (3,) float
+            The plane's anchor point.
+        """
+        n = np.asarray(girth.normal, float)
+        ids = [self.lm[k] for k in girth.landmarks]
+        centre = v[ids].mean(axis=0) + girth.offset * n
+        s = (v - centre) @ n
+        # A vertex exactly on the plane counts as above it, so every crossed
+        # edge has endpoints strictly on both sides.
+        s = np.where(s == 0.0, 1e-12, s)
+        sa, sb = s[self.edges[:, 0]], s[self.edges[:, 1]]
+        crossed = np.where((sa > 0) != (sb > 0))[0]
+        if len(crossed) < 3:
+            raise BodyShapeError(f"{name}: the measuring plane misses the body")
+        local = -np.ones(len(self.edges), dtype=np.int64)
+        local[crossed] = np.arange(len(crossed))
+        fe = local[self.face_edges]
+        hit = fe[(fe >= 0).sum(axis=1) == 2]
+        pairs = np.sort(hit, axis=1)[:, 1:]  # the two crossed edges (the -1 sorts first)
+        adj = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])),
+                         shape=(len(crossed), len(crossed)))
+        ncomp, label = connected_components(adj, directed=False)
+        t = sa[crossed] / (sa[crossed] - sb[crossed])
+        ea, eb = self.edges[crossed, 0], self.edges[crossed, 1]
+        pts = v[ea] + t[:, None] * (v[eb] - v[ea])
+        best, best_area = None, -1.0
+        for c in range(ncomp):
+            m = label == c
+            if m.sum() < 3:
+                continue
+            xs = pts[m, 0]
+            if girth.loop == "midline":
+                ok = xs.min() < 0.0 < xs.max()
+            else:
+                ok = xs.min() > 0.0
+            if not ok:
+                continue
+            q = self._plane_coords(pts[m], n)
+            try:
+                area = ConvexHull(q).volume
+            except QhullError:
+                continue
+            if area > best_area:
+                best, best_area = m, area
+        if best is None:
+            raise BodyShapeError(f"{name}: no cross-section loop of the expected kind")
+        return pts[best], crossed[best], t[best], s, centre
+
+    @staticmethod
+    def _plane_basis(n):
+        e1 = np.array([1.0, 0.0, 0.0])
+        e1 -= n * (e1 @ n)
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(n, e1)
+        return e1, e2
+
+    def _plane_coords(self, p, n):
+        e1, e2 = self._plane_basis(n)
+        return np.stack([p @ e1, p @ e2], axis=1)
+
+    def _girth(self, v, girth: Girth, g, name):
+        n = np.asarray(girth.normal, float)
+        pts, eids, t, s, _ = self.section(v, girth, name)
+        e1, e2 = self._plane_basis(n)
+        q = np.stack([pts @ e1, pts @ e2], axis=1)
+        hull = ConvexHull(q).vertices  # counter-clockwise order
+        h = q[hull]
+        d = np.roll(h, -1, axis=0) - h
+        seg = np.linalg.norm(d, axis=1)
+        perimeter = float(seg.sum())
+        if g is None:
+            return perimeter
+        u = d / np.maximum(seg, 1e-15)[:, None]
+        # d perimeter / d hull point (2D), lifted to 3D in the plane.
+        g2 = np.roll(u, 1, axis=0) - u
+        G = g2[:, :1] * e1 + g2[:, 1:] * e2  # (h, 3)
+        ia, ib = self.edges[eids[hull], 0], self.edges[eids[hull], 1]
+        th = t[hull]
+        sa, sb = s[ia], s[ib]
+        dv = v[ib] - v[ia]
+        # P = va + t (vb - va),  t = sa / (sa - sb),  s = n . (v - centre)
+        dt_dsa = -sb / (sa - sb) ** 2
+        dt_dsb = sa / (sa - sb) ** 2
+        Gd = np.einsum("ij,ij->i", G, dv)  # G . (vb - va)
+        np.add.at(g, ia, (1 - th)[:, None] * G + (Gd * dt_dsa)[:, None] * n)
+        np.add.at(g, ib, th[:, None] * G + (Gd * dt_dsb)[:, None] * n)
+        # The anchor moves with its landmarks: ds/dcentre = -n for both ends.
+        dc = -(Gd * (dt_dsa + dt_dsb)).sum() * n
+        for k in girth.landmarks:
+            g[self.lm[k]] += dc / len(girth.landmarks)
+        return perimeter
+
+
+@lru_cache(maxsize=1)
+def default_measurer() -> Measurer:
+    """A :class:`Measurer` on the bundled template (cached)."""
+    return Measurer()
+
+
+def measure(vertices: np.ndarray, measurer: Measurer | None = None) -> dict[str, float]:
+    """Every measurement of a body in template topology, name -> value (SI units)."""
+    return (measurer or default_measurer())(vertices)

@@ -1,0 +1,112 @@
+"""The template mesh every body shares: vertices, triangles, landmarks."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from .assets_path import asset_path
+from .errors import BodyShapeError
+
+
+def quads_to_triangles(quads: np.ndarray) -> np.ndarray:
+    """Split quads along their 0-2 diagonal, keeping each quad's two halves adjacent.
+
+    Parameters
+    ----------
+    quads : (F, 4) int
+
+    Returns
+    -------
+    (2F, 3) int64
+    """
+    q = np.asarray(quads, dtype=np.int64)
+    tri = np.empty((len(q), 2, 3), dtype=np.int64)
+    tri[:, 0] = q[:, [0, 1, 2]]
+    tri[:, 1] = q[:, [0, 2, 3]]
+    return tri.reshape(-1, 3)
+
+
+@dataclass(frozen=True)
+class Template:
+    """The shared topology of all bodies.
+
+    Attributes
+    ----------
+    vertices : (V, 3) float64
+        The template's rest shape (the average MakeHuman body), metres.
+    faces : (F, 3) int64
+        Triangles, outward-oriented.
+    landmarks : dict of str to int
+        Landmark name to vertex index.
+    descriptions : dict of str to str
+        Landmark name to its description.
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    landmarks: dict[str, int]
+    descriptions: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def n_vertices(self) -> int:
+        return int(self.vertices.shape[0])
+
+    def check_vertices(self, vertices: np.ndarray, what: str = "mesh") -> np.ndarray:
+        """Return ``vertices`` as (V, 3) float64, or raise if not in this topology."""
+        v = np.asarray(vertices, dtype=np.float64)
+        if v.ndim != 2 or v.shape[1] != 3:
+            raise BodyShapeError(f"{what}: expected (V, 3) vertex coordinates, got shape {v.shape}")
+        if v.shape[0] != self.n_vertices:
+            raise BodyShapeError(
+                f"{what} has {v.shape[0]} vertices; bodies in template topology have "
+                f"{self.n_vertices} (a fitted scan or a body exported by BodyShape)")
+        if not np.isfinite(v).all():
+            raise BodyShapeError(f"{what}: vertex coordinates contain NaN or infinity")
+        return v
+
+
+def read_landmarks(path: str | Path) -> tuple[dict[str, int], dict[str, str]]:
+    """Read a landmark JSON file: ``{"landmarks": [{"name", "vertex", "description"}]}``."""
+    try:
+        doc = json.loads(Path(path).read_text(encoding="utf-8"))
+        items = doc["landmarks"]
+        lm = {str(d["name"]): int(d["vertex"]) for d in items}
+        desc = {str(d["name"]): str(d.get("description", "")) for d in items}
+    except FileNotFoundError:
+        raise BodyShapeError(f"{path}: landmark file not found") from None
+    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
+        raise BodyShapeError(f"{path}: not a landmark file ({exc})") from None
+    return lm, desc
+
+
+@lru_cache(maxsize=4)
+def load_template(mesh_path: str | None = None, landmarks_path: str | None = None) -> Template:
+    """The bundled hm08 template (or the given files).
+
+    Parameters
+    ----------
+    mesh_path : str, optional
+        An ``.npz`` with ``vertices`` (V, 3) and ``quads`` (F, 4);
+        ``assets/makehuman/hm08_body.npz`` by default.
+    landmarks_path : str, optional
+        ``assets/landmarks.json`` by default.
+    """
+    mesh_path = mesh_path or str(asset_path("makehuman", "hm08_body.npz"))
+    landmarks_path = landmarks_path or str(asset_path("landmarks.json"))
+    try:
+        with np.load(mesh_path, allow_pickle=False) as z:
+            vertices = np.array(z["vertices"], dtype=np.float64)
+            quads = np.array(z["quads"])
+    except (OSError, KeyError, ValueError) as exc:
+        raise BodyShapeError(f"{mesh_path}: cannot read the template ({exc})") from None
+    faces = quads_to_triangles(quads)
+    lm, desc = read_landmarks(landmarks_path)
+    bad = [n for n, i in lm.items() if not 0 <= i < len(vertices)]
+    if bad:
+        raise BodyShapeError(f"{landmarks_path}: landmark vertex out of range: {bad}")
+    return Template(vertices, faces, lm, desc)
