@@ -50,7 +50,9 @@ class Girth:
         Shift of the plane along ``normal`` from the landmarks' mean, metres.
     loop : str
         ``"midline"``: the largest loop that crosses x = 0 (the torso, the
-        neck); ``"left"``: the largest loop wholly on the body's left (x > 0).
+        neck); ``"left_leg"``: the largest loop of the left leg's surface
+        (template vertices left of the midline and below the hips), so a
+        heavy body's touching thighs still give one thigh.
     """
 
     landmarks: tuple[str, ...]
@@ -67,7 +69,7 @@ GIRTHS: dict[str, Girth] = {
     "hip_circumference": Girth(("buttock_point_left", "buttock_point_right"), _UP, 0.0, "midline"),
     "neck_circumference": Girth(("neck_front",), (0.0, float(np.cos(_t)), float(np.sin(_t))),
                                 0.0, "midline"),
-    "thigh_circumference": Girth(("crotch",), _UP, -THIGH_BELOW_CROTCH, "left"),
+    "thigh_circumference": Girth(("crotch",), _UP, -THIGH_BELOW_CROTCH, "left_leg"),
 }
 
 # Point-to-point measurements: sums of distances between landmark pairs,
@@ -118,6 +120,12 @@ class Measurer:
         self.face_edges = inv.reshape(3, -1).T
         self.lm = self.template.landmarks
         self.names = MEASUREMENT_NAMES
+        # The left leg's surface on the template: the thigh girth only looks
+        # at edges of this region.
+        tv = self.template.vertices
+        crotch_y = tv[self.lm["crotch"], 1]
+        left_leg = (tv[:, 0] > 0.01) & (tv[:, 1] < crotch_y + 0.05)
+        self.edge_regions = {"left_leg": left_leg[self.edges].all(axis=1)}
 
     # ------------------------------------------------------------------
     def __call__(self, vertices: np.ndarray) -> dict[str, float]:
@@ -225,7 +233,10 @@ class Measurer:
         # edge has endpoints strictly on both sides.
         s = np.where(s == 0.0, 1e-12, s)
         sa, sb = s[self.edges[:, 0]], s[self.edges[:, 1]]
-        crossed = np.where((sa > 0) != (sb > 0))[0]
+        crossing = (sa > 0) != (sb > 0)
+        if girth.loop in self.edge_regions:
+            crossing &= self.edge_regions[girth.loop]
+        crossed = np.where(crossing)[0]
         if len(crossed) < 3:
             raise BodyShapeError(f"{name}: the measuring plane misses the body")
         local = -np.ones(len(self.edges), dtype=np.int64)
@@ -244,11 +255,12 @@ class Measurer:
             m = label == c
             if m.sum() < 3:
                 continue
-            xs = pts[m, 0]
+            # Every anchor lies on the midline: its x is the body's midline.
+            xs = pts[m, 0] - centre[0]
             if girth.loop == "midline":
                 ok = xs.min() < 0.0 < xs.max()
             else:
-                ok = xs.min() > 0.0
+                ok = xs.mean() > 0.0
             if not ok:
                 continue
             q = self._plane_coords(pts[m], n)

@@ -598,7 +598,9 @@ class MakeHumanBody:
             sides = self._local.get(mod)
             if sides is None:
                 raise BodyShapeError(f"unknown local modifier {mod!r}")
-            v = float(np.clip(v, -1.0, 1.0))
+            # No clipping to MakeHuman's [-1, 1]: a caller may extrapolate
+            # a target on purpose (the corpus does, for the arm lengths).
+            v = float(v)
             side = 1 if v > 0 else -1
             if side in sides:
                 w[sides[side]] += abs(v)

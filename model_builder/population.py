@@ -76,11 +76,6 @@ SEXES: tuple[str, ...] = ("male", "female")
 #: Significant digits kept for every float in the JSON.
 SIGNIFICANT_DIGITS = 6
 
-#: Where the shipped statistics live in a source checkout (``assets/`` at the
-#: top of the repository installs as the package ``bodyshape_app.assets``).
-DEFAULT_POPULATION_PATH = (
-    Path(__file__).resolve().parents[1] / "assets" / "population" / "ansur2.json")
-
 _SEX_KEYS = ("n", "mean", "std", "covariance", "correlation", "percentiles",
              "min", "max")
 _TOP_KEYS = ("format_version", "source", "variables", "units", "definitions",
@@ -718,21 +713,10 @@ def _cov_factor(cov: np.ndarray) -> np.ndarray:
 
 
 def default_population_path() -> Path:
-    """Path of the shipped ``ansur2.json``.
+    """Path of the shipped ``ansur2.json`` (see :mod:`bodyshape_app.assets_path`)."""
+    from bodyshape_app.assets_path import asset_path
 
-    The source checkout's ``assets/population/ansur2.json`` when present,
-    else the copy installed as package data of ``bodyshape_app.assets``.
-    """
-    if DEFAULT_POPULATION_PATH.exists():
-        return DEFAULT_POPULATION_PATH
-    try:
-        from importlib.resources import files
-        candidate = Path(str(files("bodyshape_app.assets") / "population" / "ansur2.json"))
-        if candidate.exists():
-            return candidate
-    except (ImportError, ModuleNotFoundError, TypeError):
-        pass
-    return DEFAULT_POPULATION_PATH
+    return asset_path("population", "ansur2.json")
 
 
 def load_population(path: str | Path | None = None) -> Population:

@@ -444,10 +444,8 @@ def test_write_failure_keeps_existing_file(stats, tmp_path, monkeypatch):
 
 
 def test_shipped_asset_is_plausible():
-    path = pop.DEFAULT_POPULATION_PATH
-    if not path.exists():
-        pytest.skip("assets/population/ansur2.json not built yet")
-    p = pop.load_population()
+    # The shipped, derived statistics (not the survey files).
+    p = pop.load_population(pop.default_population_path())
     assert p.variables == pop.VARIABLES
     i_st, i_w = p.index("stature"), p.index("weight")
     assert 1.70 < p.mean("male")[i_st] < 1.80

@@ -1,0 +1,78 @@
+"""Read and write body meshes (OBJ, PLY, STL, GLB) through trimesh."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .atomic import atomic_path
+from .errors import BodyShapeError
+
+FORMATS = ("ply", "obj", "stl", "glb")
+
+
+def mesh_format(path: str | Path, fmt: str | None = None) -> str:
+    """The format of ``path`` from ``fmt`` or its suffix; raises if unsupported."""
+    f = (fmt or Path(path).suffix.lstrip(".")).lower()
+    if f not in FORMATS:
+        raise BodyShapeError(
+            f"{path}: unsupported mesh format {f!r}; use one of {', '.join(FORMATS)}")
+    return f
+
+
+def write_mesh(path: str | Path, vertices: np.ndarray, faces: np.ndarray,
+               fmt: str | None = None, dtype=np.float32) -> Path:
+    """Write a triangle mesh atomically (an existing file survives a failure).
+
+    Parameters
+    ----------
+    path : path-like
+    vertices : (V, 3) float
+    faces : (F, 3) int
+    fmt : str, optional
+        ``ply``, ``obj``, ``stl`` or ``glb``; from the suffix by default.
+    dtype : numpy dtype
+        Coordinate precision written (float32: 0.1 um at body scale).
+    """
+    import trimesh
+
+    fmt = mesh_format(path, fmt)
+    v = np.asarray(vertices, dtype=dtype)
+    mesh = trimesh.Trimesh(v, np.asarray(faces), process=False, validate=False)
+    try:
+        data = mesh.export(file_type=fmt)
+    except Exception as exc:  # trimesh raises assorted types
+        raise BodyShapeError(f"{path}: cannot encode {fmt} ({exc})") from None
+    try:
+        with atomic_path(path) as tmp:
+            tmp.write_bytes(data if isinstance(data, bytes) else data.encode())
+    except OSError as exc:
+        raise BodyShapeError(f"{path}: cannot write ({exc.strerror or exc})") from None
+    return Path(path)
+
+
+def read_mesh(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """Read a mesh's vertices in file order and its triangles.
+
+    Returns
+    -------
+    vertices : (V, 3) float64
+    faces : (F, 3) int64
+    """
+    import trimesh
+
+    path = Path(path)
+    if not path.is_file():
+        raise BodyShapeError(f"{path}: no such file")
+    fmt = mesh_format(path)
+    try:
+        # process=False keeps vertex order: the topology is what matters.
+        loaded = trimesh.load(str(path), file_type=fmt, process=False, force="mesh")
+    except Exception as exc:
+        raise BodyShapeError(f"{path}: not a readable {fmt} mesh ({exc})") from None
+    v = np.asarray(loaded.vertices, dtype=np.float64)
+    f = np.asarray(loaded.faces, dtype=np.int64)
+    if v.size == 0:
+        raise BodyShapeError(f"{path}: the mesh has no vertices")
+    return v, f

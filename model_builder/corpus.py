@@ -1,0 +1,462 @@
+"""A synthetic population of bodies in correspondence, driven by real statistics.
+
+For each subject: draw a measurement vector (and age) from the population's
+joint normal distribution for that sex; draw the body-shape details that no
+measurement pins (limb fat and muscle, buttock and breast shape, the ethnic
+blend...) at random; then solve for the MakeHuman modifiers that reproduce
+the drawn measurements (bounded Gauss-Newton on the measurements' analytic
+Jacobians, with a weak pull towards a random start so the bodies differ in
+the directions the measurements do not fix).  Every body is written in the
+template topology, feet on the floor.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import json
+import logging
+import os
+import shutil
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from bodyshape_app import __version__
+from bodyshape_app.errors import BodyShapeError
+from bodyshape_app.measure import Measurer
+from bodyshape_app.meshes import write_mesh
+from bodyshape_app.vocabulary import BY_NAME, MEASUREMENT_NAMES
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Control:
+    """One solved parameter: a macro variable or a (symmetric) local modifier.
+
+    Attributes
+    ----------
+    name : str
+    macro : str or None
+        The macro variable it sets.
+    local : tuple of str
+        The local modifiers it sets to the same value (left and right twins).
+    bounds : (float, float)
+    spread : float
+        Standard deviation of the random start around ``centre``.
+    centre : float
+    """
+
+    name: str
+    macro: str | None = None
+    local: tuple[str, ...] = ()
+    bounds: tuple[float, float] = (-1.0, 1.0)
+    spread: float = 0.25
+    centre: float = 0.0
+
+
+def _sym(name: str) -> tuple[str, ...]:
+    return (f"l-{name}", f"r-{name}")
+
+
+def _pair(stem: str) -> str:
+    return f"{stem}-decr|incr"
+
+
+# MakeHuman's arms are about a sixth shorter than ANSUR's acromion-radiale-
+# stylion lengths for the same stature; its two arm-length targets are
+# therefore extrapolated (linearly, up to 2.5 times their nominal size).
+ARM_LIMIT = 2.5
+
+SOLVED: tuple[Control, ...] = (
+    Control("height", macro="height", bounds=(0.0, 1.0), spread=0.0, centre=0.5),
+    Control("weight", macro="weight", bounds=(0.0, 1.0), spread=0.15, centre=0.6),
+    Control("muscle", macro="muscle", bounds=(0.0, 1.0), spread=0.15, centre=0.55),
+    Control("proportions", macro="proportions", bounds=(0.0, 1.0), spread=0.15, centre=0.5),
+    Control("upperarm-length", local=(_pair("measure-upperarm-length"),), bounds=(-1.0, ARM_LIMIT)),
+    Control("lowerarm-length", local=(_pair("measure-lowerarm-length"),), bounds=(-1.0, ARM_LIMIT)),
+    Control("shoulder-dist", local=(_pair("measure-shoulder-dist"),)),
+    Control("hip-scale-horiz", local=(_pair("hip-scale-horiz"),)),
+    Control("head-scale-horiz", local=(_pair("head-scale-horiz"),)),
+    Control("upperleg-height", local=(_pair("measure-upperleg-height"),)),
+    Control("lowerleg-height", local=(_pair("measure-lowerleg-height"),)),
+    Control("bust-circ", local=(_pair("measure-bust-circ"),)),
+    Control("waist-circ", local=(_pair("measure-waist-circ"),)),
+    Control("hips-circ", local=(_pair("measure-hips-circ"),)),
+    Control("neck-circ", local=(_pair("measure-neck-circ"),)),
+    Control("thigh-circ", local=(_pair("measure-thigh-circ"),)),
+    Control("stomach-pregnant", local=(_pair("stomach-pregnant"),), spread=0.15),
+    Control("torso-scale-depth", local=(_pair("torso-scale-depth"),), spread=0.15),
+    Control("torso-scale-horiz", local=(_pair("torso-scale-horiz"),), spread=0.15),
+    Control("hip-scale-depth", local=(_pair("hip-scale-depth"),), spread=0.15),
+    Control("upperleg-fat", local=tuple(_pair(s) for s in _sym("upperleg-fat")), spread=0.25),
+)
+FEMALE_ONLY = (Control("cupsize", macro="cupsize", bounds=(0.0, 1.0), spread=0.15, centre=0.5),)
+
+# Details no measurement pins: drawn at random, then held while solving.
+FREE: tuple[Control, ...] = tuple(
+    [Control(n, local=tuple(_pair(s) for s in _sym(n)), spread=0.3) for n in (
+        "upperarm-fat", "upperarm-muscle", "lowerarm-fat", "lowerarm-muscle",
+        "upperleg-muscle", "lowerleg-fat", "lowerleg-muscle",
+        "upperarm-shoulder-muscle", "leg-valgus")]
+    + [Control(n, local=(_pair(n),), spread=0.3) for n in (
+        "buttocks-volume", "torso-muscle-dorsi", "torso-muscle-pectoral", "torso-vshape",
+        "neck-double", "stomach-tone", "pelvis-tone", "head-fat", "head-age",
+        "head-scale-depth", "head-scale-vert", "measure-napetowaist-dist",
+        "measure-frontchest-dist", "measure-underbust-circ", "measure-calf-circ",
+        "measure-knee-circ", "measure-upperarm-circ", "measure-neck-height")]
+)
+FEMALE_FREE = (Control("firmness", macro="firmness", bounds=(0.0, 1.0), spread=0.2, centre=0.5),
+               Control("breast-point", local=(_pair("breast-point"),), spread=0.3),
+               Control("breast-dist", local=(_pair("breast-dist"),), spread=0.3))
+
+# Residual scale per measurement kind: 1 mm for lengths and breadths, 2 mm
+# for girths, 0.2 kg for weight.
+TOLERANCE = {"length": 1e-3, "breadth": 1e-3, "girth": 2e-3, "mass": 0.2}
+# Weight of the pull towards the random start, relative to the measurements.
+PRIOR_WEIGHT = 0.05
+
+AGE_YOUNG, AGE_OLD = 25.0, 90.0  # MakeHuman's age 0.5 and 1.0
+
+
+def age_modifier(age: float) -> float:
+    """MakeHuman's age value for an age in years (adults: 25 y -> 0.5, 90 y -> 1)."""
+    return float(np.clip(0.5 + 0.5 * (age - AGE_YOUNG) / (AGE_OLD - AGE_YOUNG), 0.5, 1.0))
+
+
+@dataclass
+class Subject:
+    """One corpus body: what was asked, what was used, what was measured."""
+
+    id: str
+    sex: str
+    age: float
+    requested: dict[str, float]
+    macro: dict[str, float]
+    local: dict[str, float]
+    achieved: dict[str, float] = field(default_factory=dict)
+    vertices: np.ndarray | None = None
+    solver_cost: float = 0.0
+    n_evaluations: int = 0
+
+
+class BodySolver:
+    """Solve MakeHuman modifiers for requested measurements.
+
+    Parameters
+    ----------
+    body : MakeHumanBody
+    measurer : Measurer
+    """
+
+    def __init__(self, body, measurer: Measurer):
+        self.body = body
+        self.measurer = measurer
+        self.tol = np.array([TOLERANCE[BY_NAME[n].kind] for n in MEASUREMENT_NAMES])
+
+    def _apply(self, controls, x, macro, local):
+        macro, local = dict(macro), dict(local)
+        for c, val in zip(controls, x):
+            if c.macro:
+                macro[c.macro] = float(val)
+            for m in c.local:
+                local[m] = float(val)
+        return macro, local
+
+    def solve(self, requested: np.ndarray, controls: list[Control], x0: np.ndarray,
+              macro: dict, local: dict, max_nfev: int = 40):
+        """Least-squares fit of ``controls`` to ``requested`` measurements.
+
+        Parameters
+        ----------
+        requested : (M,) float
+            Target values in :data:`MEASUREMENT_NAMES` order (NaN = free).
+        controls : list of Control
+        x0 : (k,) float
+            Start, also the prior's centre.
+        macro, local : dict
+            The other modifier values, held fixed.
+
+        Returns
+        -------
+        x : (k,) float
+        macro, local : dict
+            The full modifier values.
+        result : scipy OptimizeResult
+        """
+        names = [c.name for c in controls]
+        macro_vars = [c.macro for c in controls if c.macro]
+        local_mods = [m for c in controls for m in c.local]
+        req = np.asarray(requested, float)
+        use = np.isfinite(req)
+        lo = np.array([c.bounds[0] for c in controls])
+        hi = np.array([c.bounds[1] for c in controls])
+        prior = np.sqrt(PRIOR_WEIGHT) / np.array([max(c.spread, 0.25) for c in controls])
+        cache: dict = {}
+
+        def evaluate(x):
+            key = x.tobytes()
+            if cache.get("key") != key:
+                mac, loc = self._apply(controls, x, macro, local)
+                v = self.body.vertices(mac, loc)
+                vals, jac = self.measurer.evaluate(v)
+                jv = self.body.jacobian(mac, loc, macro_vars, local_mods)
+                jm = jac.reshape(len(vals), -1) @ jv
+                # Columns back to controls: a control drives one macro or
+                # several local modifiers at once.
+                jc = np.zeros((len(vals), len(controls)))
+                col = 0
+                for i, c in enumerate(controls):
+                    if c.macro:
+                        jc[:, i] = jm[:, macro_vars.index(c.macro)]
+                for i, c in enumerate(controls):
+                    for m in c.local:
+                        jc[:, i] += jm[:, len(macro_vars) + local_mods.index(m)]
+                cache.update(key=key, vals=vals, jc=jc)
+            return cache["vals"], cache["jc"]
+
+        def fun(x):
+            vals, _ = evaluate(x)
+            r = (vals - np.nan_to_num(req)) / self.tol
+            return np.concatenate([r[use], prior * (x - x0)])
+
+        def jac(x):
+            _, jc = evaluate(x)
+            return np.vstack([jc[use] / self.tol[use, None], np.diag(prior)])
+
+        x0c = np.clip(x0, lo, hi)
+        res = least_squares(fun, x0c, jac=jac, bounds=(lo, hi), method="trf",
+                            x_scale=1.0, max_nfev=max_nfev, xtol=1e-6, ftol=1e-6)
+        mac, loc = self._apply(controls, res.x, macro, local)
+        del names
+        return res.x, mac, loc, res
+
+
+# ----------------------------------------------------------------------------
+# Drawing subjects
+# ----------------------------------------------------------------------------
+
+def draw_request(population, sex: str, rng: np.random.Generator) -> tuple[np.ndarray, float]:
+    """One measurement vector and age drawn from the population, within its observed range.
+
+    Returns
+    -------
+    measurements : (M,) float
+        In :data:`MEASUREMENT_NAMES` order.
+    age : float
+        Years.
+    """
+    names = list(population.variables)
+    lo = population.percentile(sex, 0)
+    hi = population.percentile(sex, 100)
+    for _ in range(1000):
+        x = population.sample(sex, 1, rng)[0]
+        if np.all(x >= lo) and np.all(x <= hi):
+            break
+    idx = [names.index(n) for n in MEASUREMENT_NAMES]
+    return x[idx], float(x[names.index("age")])
+
+
+def _controls_for(sex: str) -> tuple[list[Control], list[Control]]:
+    solved = list(SOLVED) + (list(FEMALE_ONLY) if sex == "female" else [])
+    free = list(FREE) + (list(FEMALE_FREE) if sex == "female" else [])
+    return solved, free
+
+
+def make_subject(index: int, sex: str, seed_seq: np.random.SeedSequence, population,
+                 solver: BodySolver) -> Subject:
+    """Draw, solve and measure one subject (deterministic for its seed)."""
+    rng = np.random.default_rng(seed_seq)
+    requested, age = draw_request(population, sex, rng)
+    solved, free = _controls_for(sex)
+    race = rng.dirichlet([2.0, 2.0, 2.0])
+    macro = {"gender": 1.0 if sex == "male" else 0.0, "age": age_modifier(age),
+             "african": float(race[0]), "asian": float(race[1]), "caucasian": float(race[2])}
+    local: dict[str, float] = {}
+    for c in free:
+        lo, hi = c.bounds
+        val = float(np.clip(c.centre + c.spread * rng.standard_normal(), lo * 0.8, hi * 0.8))
+        if c.macro:
+            macro[c.macro] = val
+        for m in c.local:
+            local[m] = val
+    x0 = np.array([np.clip(c.centre + c.spread * rng.standard_normal(), *c.bounds)
+                   for c in solved])
+    _, mac, loc, res = solver.solve(requested, solved, x0, macro, local)
+    vertices = solver.body.vertices(mac, loc).astype(np.float32)
+    achieved = solver.measurer(vertices.astype(np.float64))
+    sid = f"{'M' if sex == 'male' else 'F'}{index:04d}"
+    return Subject(sid, sex, age, dict(zip(MEASUREMENT_NAMES, requested.tolist())),
+                   mac, loc, achieved, vertices, float(res.cost), int(res.nfev))
+
+
+# Worker-process state: each process loads the body and template once.
+_WORKER: dict = {}
+
+
+def _worker_init(body_path, population_path):
+    from bodyshape_app.template import load_template
+    from model_builder.makehuman import MakeHumanBody
+    from model_builder.population import load_population
+
+    body = MakeHumanBody(body_path)
+    _WORKER["solver"] = BodySolver(body, Measurer(load_template()))
+    _WORKER["population"] = load_population(population_path)
+
+
+def _worker_run(job):
+    index, sex, seed_seq = job
+    return make_subject(index, sex, seed_seq, _WORKER["population"], _WORKER["solver"])
+
+
+# ----------------------------------------------------------------------------
+# The corpus on disk
+# ----------------------------------------------------------------------------
+
+def modifier_columns(body) -> list[str]:
+    """Every modifier column of ``attributes.csv`` (prefixed ``mh_``)."""
+    from model_builder.makehuman import MACRO_DEFAULTS
+
+    return [f"mh_{k}" for k in MACRO_DEFAULTS] + [f"mh_{m}" for m in body.local_modifiers]
+
+
+def _csv_text(subjects: list[Subject], mod_cols: list[str]) -> str:
+    from model_builder.makehuman import MACRO_DEFAULTS
+
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    header = (["id", "sex", "age"] + list(MEASUREMENT_NAMES)
+              + [f"requested_{n}" for n in MEASUREMENT_NAMES] + mod_cols)
+    w.writerow(header)
+    for s in subjects:
+        mods = {f"mh_{k}": s.macro.get(k, v) for k, v in MACRO_DEFAULTS.items()}
+        mods.update({f"mh_{k}": v for k, v in s.local.items()})
+        w.writerow([s.id, s.sex, f"{s.age:.1f}"]
+                   + [f"{s.achieved[n]:.6g}" for n in MEASUREMENT_NAMES]
+                   + [f"{s.requested[n]:.6g}" for n in MEASUREMENT_NAMES]
+                   + [f"{mods.get(c, 0.0):.6g}" for c in mod_cols])
+    return buf.getvalue()
+
+
+def _sha256_file(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def generate_corpus(out_dir: str | Path, n_male: int = 125, n_female: int = 125, seed: int = 0,
+                    jobs: int | None = None, force: bool = False,
+                    body_path: str | Path | None = None,
+                    population_path: str | Path | None = None,
+                    progress: Callable[[int, int], None] | None = None) -> list[Subject]:
+    """Generate a corpus into ``out_dir``.
+
+    Writes ``<id>.ply`` per subject, ``attributes.csv`` and ``corpus.json``
+    (settings and provenance).  The corpus is built in a temporary folder
+    beside ``out_dir`` and renamed into place at the end, so an interrupted
+    or failed run leaves ``out_dir`` as it was.
+
+    Parameters
+    ----------
+    out_dir : path-like
+        Must not exist or be empty, unless ``force``.
+    n_male, n_female : int
+        Subjects per sex (>= 0, not both 0).
+    seed : int
+        Same seed, same corpus, byte for byte.
+    jobs : int, optional
+        Worker processes (default: the machine's cores).
+    progress : callable(done, total), optional
+    """
+    from bodyshape_app.assets_path import asset_path
+    from bodyshape_app.template import load_template
+    from model_builder.makehuman import MakeHumanBody, default_asset_path
+    from model_builder.population import default_population_path
+
+    for label, n in (("--n-male", n_male), ("--n-female", n_female)):
+        if not isinstance(n, (int, np.integer)) or n < 0:
+            raise BodyShapeError(f"{label} must be a whole number >= 0, got {n}")
+    if n_male + n_female == 0:
+        raise BodyShapeError("the corpus needs at least one subject (--n-male/--n-female)")
+    out_dir = Path(out_dir)
+    if out_dir.exists() and (not out_dir.is_dir() or any(out_dir.iterdir())) and not force:
+        raise BodyShapeError(f"{out_dir} exists and is not empty; choose another -o or pass --force")
+    body_path = Path(body_path) if body_path else default_asset_path()
+    population_path = Path(population_path) if population_path else default_population_path()
+    for p in (body_path, population_path):
+        if not Path(p).is_file():
+            raise BodyShapeError(f"{p}: missing (run bodyshape-build import-makehuman / population)")
+
+    root = np.random.SeedSequence(seed)
+    seeds = root.spawn(n_male + n_female)
+    jobs_list = [(i, "male", seeds[i]) for i in range(n_male)] + \
+                [(i, "female", seeds[n_male + i]) for i in range(n_female)]
+    n_jobs = max(1, min(jobs or os.cpu_count() or 1, len(jobs_list)))
+
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.partial-", dir=out_dir.parent))
+    try:
+        template = load_template()
+        body = MakeHumanBody(body_path)
+        import multiprocessing as mp
+
+        # One BLAS thread per worker: the processes already fill the cores,
+        # and single-threaded sums keep results identical for any job count.
+        saved = {k: os.environ.get(k) for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS",
+                                                 "MKL_NUM_THREADS")}
+        os.environ.update({k: "1" for k in saved})
+        try:
+            ctx = mp.get_context("spawn")
+            pool = ctx.Pool(n_jobs, initializer=_worker_init,
+                            initargs=(str(body_path), str(population_path)))
+        finally:
+            for k, v in saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
+        subjects: list[Subject] = []
+        with pool:
+            for s in pool.imap(_worker_run, jobs_list):
+                write_mesh(tmp / f"{s.id}.ply", s.vertices, template.faces)
+                s.vertices = None
+                subjects.append(s)
+                if progress:
+                    progress(len(subjects), len(jobs_list))
+        mod_cols = modifier_columns(body)
+        (tmp / "attributes.csv").write_text(_csv_text(subjects, mod_cols), encoding="utf-8")
+        manifest = {
+            "format_version": 1,
+            "generator": f"bodyshape-build corpus {__version__}",
+            "seed": seed, "n_male": n_male, "n_female": n_female,
+            "template_sha256": _sha256_file(body_path),
+            "landmarks_sha256": _sha256_file(asset_path("landmarks.json")),
+            "population_sha256": _sha256_file(population_path),
+            "measurements": list(MEASUREMENT_NAMES),
+            "units": {n: BY_NAME[n].unit for n in MEASUREMENT_NAMES},
+            "solved_controls": [c.name for c in SOLVED] + [c.name for c in FEMALE_ONLY],
+            "arm_length_target_limit": ARM_LIMIT,
+        }
+        (tmp / "corpus.json").write_text(json.dumps(manifest, indent=1) + "\n", encoding="utf-8")
+        _replace_dir(tmp, out_dir)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return subjects
+
+
+def _replace_dir(new: Path, dest: Path) -> None:
+    """Move the finished folder ``new`` onto ``dest`` (swapping out an old one)."""
+    if dest.exists():
+        old = dest.with_name(f".{dest.name}.old-{os.getpid()}")
+        os.replace(dest, old)
+        os.replace(new, dest)
+        shutil.rmtree(old, ignore_errors=True) if old.is_dir() else old.unlink()
+    else:
+        os.replace(new, dest)
+    # mkdtemp makes 0700; the corpus is an ordinary folder.
+    os.chmod(dest, 0o755)

@@ -1,0 +1,201 @@
+"""Landmarks and measurements on the shipped template and on extreme bodies."""
+
+import numpy as np
+import pytest
+
+from bodyshape_app.errors import BodyShapeError
+from bodyshape_app.measure import GIRTHS, Measurer, measure
+from bodyshape_app.template import load_template
+from bodyshape_app.vocabulary import MEASUREMENT_NAMES, MEASUREMENTS
+from model_builder.makehuman import MakeHumanBody
+
+
+@pytest.fixture(scope="module")
+def body():
+    return MakeHumanBody()
+
+
+@pytest.fixture(scope="module")
+def measurer():
+    return Measurer()
+
+
+EXTREMES = {
+    "tall male": ({"gender": 1.0, "height": 0.8}, {}),
+    "short female": ({"gender": 0.0, "height": 0.15}, {}),
+    "thin male": ({"gender": 1.0, "weight": 0.0, "muscle": 0.2}, {}),
+    "heavy female": ({"gender": 0.0, "weight": 1.0, "muscle": 0.3},
+                     {"stomach-pregnant-decr|incr": 0.8}),
+    "heavy muscular male": ({"gender": 1.0, "weight": 1.0, "muscle": 1.0}, {}),
+    "old female": ({"gender": 0.0, "age": 1.0}, {}),
+}
+
+
+@pytest.fixture(scope="module", params=sorted(EXTREMES))
+def extreme(request, body):
+    macro, local = EXTREMES[request.param]
+    return request.param, body.vertices(macro, local)
+
+
+def test_every_measurement_is_named_with_unit_and_ansur_column():
+    assert [m.name for m in MEASUREMENTS] == list(MEASUREMENT_NAMES)
+    assert MEASUREMENT_NAMES == (
+        "stature", "head_breadth", "shoulder_breadth", "arm_length", "hip_breadth",
+        "leg_length", "weight", "chest_circumference", "waist_circumference",
+        "hip_circumference", "neck_circumference", "thigh_circumference")
+    for m in MEASUREMENTS:
+        assert m.unit in ("m", "kg") and m.definition and m.ansur
+
+
+def test_landmark_file_has_the_required_set():
+    lm = load_template().landmarks
+    for name in ["top_of_head", "tragion_left", "tragion_right", "acromion_left",
+                 "acromion_right", "radiale_left", "stylion_left", "iliocristale_left",
+                 "iliocristale_right", "trochanterion_left", "crotch", "knee_left",
+                 "lateral_malleolus_left", "cervicale", "suprasternale", "omphalion",
+                 "bust_point_left", "bust_point_right"]:
+        assert name in lm, name
+    desc = load_template().descriptions
+    assert all(desc[n] for n in lm)
+
+
+def test_landmarks_are_mirror_twins(body):
+    v = body.vertices({"gender": 1.0})
+    lm = load_template().landmarks
+    for name, i in lm.items():
+        if name.endswith("_left"):
+            j = lm[name[:-5] + "_right"]
+            assert v[i, 0] > 0.01, name  # +X is the body's left
+            np.testing.assert_allclose(v[j] * [-1, 1, 1], v[i], atol=1e-6)
+        elif not name.endswith("_right"):
+            assert abs(v[i, 0]) < 2e-3, name  # midline landmarks
+
+
+def test_landmarks_stay_anatomical_on_extreme_bodies(extreme):
+    label, v = extreme
+    lm = load_template().landmarks
+    y = {k: v[i, 1] for k, i in lm.items()}
+    order = ["top_of_head", "tragion_left", "suprasternale", "bust_point_left", "omphalion",
+             "trochanterion_left", "crotch", "knee_left", "lateral_malleolus_left"]
+    heights = [y[k] for k in order]
+    assert heights == sorted(heights, reverse=True), (label, dict(zip(order, heights)))
+    # The iliac crest lies between the bust and the hip joint (a heavy belly
+    # can pull the navel below it, so that pair is not ordered).
+    assert y["bust_point_left"] > y["iliocristale_left"] > y["trochanterion_left"], label
+    # The top of the head is the body's highest point, within 5 mm.
+    assert v[:, 1].max() - y["top_of_head"] < 5e-3, label
+    # The crotch is the lowest point of the template's midline above the
+    # knees (a heavy body's inner thighs may cross x = 0; they do not count).
+    mid = (np.abs(load_template().vertices[:, 0]) < 1e-9) & (v[:, 1] > y["knee_left"])
+    assert y["crotch"] - v[mid, 1].min() < 5e-3, label
+    # The acromion is the shoulder's outer corner: the deltoid may bulge past
+    # it (more on a muscular body), but by no more than 3 cm at its height.
+    a = v[lm["acromion_left"]]
+    band = (np.abs(v[:, 1] - a[1]) < 0.01) & (v[:, 0] > 0) & (np.abs(v[:, 2] - a[2]) < 0.08)
+    assert v[band, 0].max() - a[0] < 0.03, label
+    # The bust point is the breast's most anterior point, within 1.5 cm.
+    b = v[lm["bust_point_left"]]
+    near = np.linalg.norm(v - b, axis=1) < 0.06
+    assert v[near, 2].max() - b[2] < 0.015, label
+    # The navel is on the front of the belly; the cervicale behind the neck.
+    assert v[lm["omphalion"], 2] > v[lm["cervicale"], 2] + 0.05, label
+    # Feet on the floor.
+    assert abs(v[:, 1].min()) < 1e-9
+
+
+def test_measurements_of_extreme_bodies_are_plausible(extreme, measurer):
+    label, v = extreme
+    m = measurer(v)
+    assert 1.2 < m["stature"] < 2.3, label
+    assert 0.3 * m["stature"] < m["leg_length"] < 0.55 * m["stature"], label
+    assert 0.12 < m["head_breadth"] < 0.2, label
+    assert 25 < m["weight"] < 160, label
+    assert m["neck_circumference"] < m["waist_circumference"] + 0.2, label
+    assert m["thigh_circumference"] < m["hip_circumference"], label
+
+
+def test_ordering_between_bodies(body, measurer):
+    thin = measurer(body.vertices({"gender": 1.0, "weight": 0.0}))
+    heavy = measurer(body.vertices({"gender": 1.0, "weight": 1.0}))
+    for name in ("weight", "waist_circumference", "thigh_circumference", "hip_circumference"):
+        assert heavy[name] > thin[name] * 1.05, name
+    short = measurer(body.vertices({"gender": 1.0, "height": 0.2}))
+    tall = measurer(body.vertices({"gender": 1.0, "height": 0.8}))
+    assert tall["stature"] - short["stature"] > 0.3
+    assert tall["leg_length"] > short["leg_length"]
+    assert tall["arm_length"] > short["arm_length"]
+
+
+def test_translation_and_scale(body, measurer):
+    v = body.vertices({"gender": 0.0})
+    base = measurer(v)
+    moved = measurer(v + [0.3, 0.5, -2.0])
+    for name in MEASUREMENT_NAMES:
+        assert moved[name] == pytest.approx(base[name], rel=1e-9), name
+    scaled = measurer(v * 1.1)
+    for name in MEASUREMENT_NAMES:
+        if name == "thigh_circumference":
+            continue  # taken a fixed 3 cm below the crotch, which does not scale
+        expect = base[name] * (1.1 ** 3 if name == "weight" else 1.1)
+        assert scaled[name] == pytest.approx(expect, rel=1e-6), name
+
+
+def test_weight_is_volume_times_density(body, measurer):
+    import trimesh
+
+    v = body.vertices({"gender": 1.0})
+    mesh = trimesh.Trimesh(v, load_template().faces, process=False)
+    assert mesh.is_watertight and mesh.volume > 0
+    assert measurer(v)["weight"] == pytest.approx(mesh.volume * 1010.0, rel=1e-9)
+
+
+def test_girth_is_the_tape_not_the_outline(body, measurer):
+    # A tape bridges the hollow between the breasts: the girth is the convex
+    # hull's perimeter, never longer than the section's own outline.
+    v = body.vertices({"gender": 0.0, "cupsize": 1.0})
+    pts, eids, t, s, _ = measurer.section(v, GIRTHS["chest_circumference"])
+    e1, e2 = np.array([1.0, 0, 0]), np.array([0, 0, 1.0])
+    q = np.stack([pts @ e1, pts @ e2], axis=1)
+    # Walk the loop in order around its centroid to get the outline length.
+    ang = np.arctan2(q[:, 1] - q[:, 1].mean(), q[:, 0] - q[:, 0].mean())
+    ring = q[np.argsort(ang)]
+    outline = np.linalg.norm(np.roll(ring, -1, axis=0) - ring, axis=1).sum()
+    girth = measurer(v)["chest_circumference"]
+    assert girth <= outline + 1e-9
+    # The tape is a plausible chest for this body, and the section is horizontal.
+    assert 0.7 < girth < 1.4
+    assert np.ptp(pts[:, 1]) < 1e-9
+
+
+def test_thigh_girth_takes_one_thigh_even_when_thighs_touch(body, measurer):
+    v = body.vertices({"gender": 0.0, "weight": 1.0},
+                      {"l-upperleg-fat-decr|incr": 1.0, "r-upperleg-fat-decr|incr": 1.0})
+    pts, *_ = measurer.section(v, GIRTHS["thigh_circumference"])
+    assert pts[:, 0].min() > -0.01  # nothing from the right thigh
+    m = measurer(v)
+    assert m["thigh_circumference"] < 0.6 * m["hip_circumference"] + 0.2
+
+
+def test_jacobian_matches_finite_differences(body, measurer):
+    v = body.vertices({"gender": 1.0, "weight": 0.7})
+    values, jac = measurer.evaluate(v)
+    assert jac.shape == (len(MEASUREMENT_NAMES),) + v.shape
+    rng = np.random.default_rng(1)
+    # Perturb everything but the lowest vertex (stature's floor reference is
+    # a minimum, which is not differentiable where the minimiser switches).
+    d = rng.normal(size=v.shape) * 1e-6
+    d[np.argsort(v[:, 1])[:50]] = 0.0
+    plus, _ = measurer.evaluate(v + d, jacobian=False)
+    minus, _ = measurer.evaluate(v - d, jacobian=False)
+    fd = (plus - minus) / 2
+    an = np.einsum("mij,ij->m", jac, d)
+    np.testing.assert_allclose(an, fd, rtol=1e-3, atol=1e-10)
+
+
+def test_wrong_topology_is_one_clear_error(measurer):
+    with pytest.raises(BodyShapeError, match="13380"):
+        measurer(np.zeros((100, 3)))
+    bad = load_template().vertices.copy()
+    bad[5, 1] = np.nan
+    with pytest.raises(BodyShapeError, match="NaN"):
+        measure(bad)
