@@ -32,8 +32,9 @@ from .vocabulary import BODY_DENSITY, MEASUREMENT_NAMES
 # The neck girth plane is perpendicular to the neck, which leans forward:
 # its normal is +Y tilted this far towards +Z.
 NECK_TILT_DEG = 20.0
-# The thigh girth is taken this far below the crotch (the gluteal furrow).
-THIGH_BELOW_CROTCH = 0.03
+# The thigh girth is taken this far below the crotch: at the gluteal furrow,
+# where ANSUR II takes it, just below the buttocks.
+THIGH_BELOW_CROTCH = 0.01
 
 
 @dataclass(frozen=True)

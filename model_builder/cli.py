@@ -81,6 +81,13 @@ def cmd_corpus(args) -> int:
     return 0
 
 
+def cmd_corpus_report(args) -> int:
+    from model_builder.corpus_report import report
+
+    print(report(args.corpus), end="")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from model_builder.population import add_population_arguments
 
@@ -114,6 +121,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--force", action="store_true", help="replace a non-empty output folder")
     s.add_argument("-o", "--output", required=True, help="output folder")
     s.set_defaults(func=cmd_corpus)
+
+    s = sub.add_parser("corpus-report",
+                       help="requested vs achieved, and the corpus's statistics vs the population")
+    s.add_argument("corpus", metavar="CORPUS_DIR")
+    s.set_defaults(func=cmd_corpus_report)
     return p
 
 

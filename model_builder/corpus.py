@@ -73,10 +73,13 @@ def _pair(stem: str) -> str:
 # stylion lengths for the same stature; its two arm-length targets are
 # therefore extrapolated (linearly, up to 2.5 times their nominal size).
 ARM_LIMIT = 2.5
+# MakeHuman's heaviest bodies are lighter than many soldiers; its weight
+# macro is extrapolated up to this value (1 is MakeHuman's maximum).
+WEIGHT_LIMIT = 1.4
 
 SOLVED: tuple[Control, ...] = (
     Control("height", macro="height", bounds=(0.0, 1.0), spread=0.0, centre=0.5),
-    Control("weight", macro="weight", bounds=(0.0, 1.0), spread=0.15, centre=0.6),
+    Control("weight", macro="weight", bounds=(0.0, WEIGHT_LIMIT), spread=0.15, centre=0.7),
     Control("muscle", macro="muscle", bounds=(0.0, 1.0), spread=0.15, centre=0.55),
     Control("proportions", macro="proportions", bounds=(0.0, 1.0), spread=0.15, centre=0.5),
     Control("upperarm-length", local=(_pair("measure-upperarm-length"),), bounds=(-1.0, ARM_LIMIT)),
@@ -91,21 +94,22 @@ SOLVED: tuple[Control, ...] = (
     Control("hips-circ", local=(_pair("measure-hips-circ"),)),
     Control("neck-circ", local=(_pair("measure-neck-circ"),)),
     Control("thigh-circ", local=(_pair("measure-thigh-circ"),)),
-    Control("stomach-pregnant", local=(_pair("stomach-pregnant"),), spread=0.15),
+    # A little belly, not a pregnancy: the heavy get it from the weight macro.
+    Control("stomach-pregnant", local=(_pair("stomach-pregnant"),), bounds=(-1.0, 0.5),
+            spread=0.15),
     Control("torso-scale-depth", local=(_pair("torso-scale-depth"),), spread=0.15),
     Control("torso-scale-horiz", local=(_pair("torso-scale-horiz"),), spread=0.15),
-    Control("hip-scale-depth", local=(_pair("hip-scale-depth"),), spread=0.15),
     Control("upperleg-fat", local=tuple(_pair(s) for s in _sym("upperleg-fat")), spread=0.25),
 )
 FEMALE_ONLY = (Control("cupsize", macro="cupsize", bounds=(0.0, 1.0), spread=0.15, centre=0.5),)
 
 # Details no measurement pins: drawn at random, then held while solving.
 FREE: tuple[Control, ...] = tuple(
-    [Control(n, local=tuple(_pair(s) for s in _sym(n)), spread=0.3) for n in (
+    [Control(n, local=tuple(_pair(s) for s in _sym(n)), spread=0.2) for n in (
         "upperarm-fat", "upperarm-muscle", "lowerarm-fat", "lowerarm-muscle",
         "upperleg-muscle", "lowerleg-fat", "lowerleg-muscle",
         "upperarm-shoulder-muscle", "leg-valgus")]
-    + [Control(n, local=(_pair(n),), spread=0.3) for n in (
+    + [Control(n, local=(_pair(n),), spread=0.2) for n in (
         "buttocks-volume", "torso-muscle-dorsi", "torso-muscle-pectoral", "torso-vshape",
         "neck-double", "stomach-tone", "pelvis-tone", "head-fat", "head-age",
         "head-scale-depth", "head-scale-vert", "measure-napetowaist-dist",
@@ -120,7 +124,7 @@ FEMALE_FREE = (Control("firmness", macro="firmness", bounds=(0.0, 1.0), spread=0
 # for girths, 0.2 kg for weight.
 TOLERANCE = {"length": 1e-3, "breadth": 1e-3, "girth": 2e-3, "mass": 0.2}
 # Weight of the pull towards the random start, relative to the measurements.
-PRIOR_WEIGHT = 0.05
+PRIOR_WEIGHT = 4.0
 
 AGE_YOUNG, AGE_OLD = 25.0, 90.0  # MakeHuman's age 0.5 and 1.0
 
@@ -170,7 +174,8 @@ class BodySolver:
         return macro, local
 
     def solve(self, requested: np.ndarray, controls: list[Control], x0: np.ndarray,
-              macro: dict, local: dict, max_nfev: int = 40):
+              macro: dict, local: dict, prior_centre: np.ndarray | None = None,
+              max_nfev: int = 40):
         """Least-squares fit of ``controls`` to ``requested`` measurements.
 
         Parameters
@@ -179,7 +184,9 @@ class BodySolver:
             Target values in :data:`MEASUREMENT_NAMES` order (NaN = free).
         controls : list of Control
         x0 : (k,) float
-            Start, also the prior's centre.
+            Start.
+        prior_centre : (k,) float, optional
+            Where the weak prior pulls each control (``x0`` by default).
         macro, local : dict
             The other modifier values, held fixed.
 
@@ -198,6 +205,7 @@ class BodySolver:
         lo = np.array([c.bounds[0] for c in controls])
         hi = np.array([c.bounds[1] for c in controls])
         prior = np.sqrt(PRIOR_WEIGHT) / np.array([max(c.spread, 0.25) for c in controls])
+        centre = x0 if prior_centre is None else np.asarray(prior_centre, float)
         cache: dict = {}
 
         def evaluate(x):
@@ -224,7 +232,7 @@ class BodySolver:
         def fun(x):
             vals, _ = evaluate(x)
             r = (vals - np.nan_to_num(req)) / self.tol
-            return np.concatenate([r[use], prior * (x - x0)])
+            return np.concatenate([r[use], prior * (x - centre)])
 
         def jac(x):
             _, jc = evaluate(x)
@@ -242,8 +250,17 @@ class BodySolver:
 # Drawing subjects
 # ----------------------------------------------------------------------------
 
+# Draws farther than this from the mean (Mahalanobis distance squared, the
+# chi-square 99th percentile for 13 variables) are redrawn: the 1 % of
+# combinations MakeHuman's targets can only meet with a distorted body.
+MAX_MAHALANOBIS2 = 27.69
+
+
 def draw_request(population, sex: str, rng: np.random.Generator) -> tuple[np.ndarray, float]:
-    """One measurement vector and age drawn from the population, within its observed range.
+    """One measurement vector and age drawn from the population.
+
+    Draws outside the survey's observed range of any variable, or farther
+    from the mean than :data:`MAX_MAHALANOBIS2`, are redrawn.
 
     Returns
     -------
@@ -255,9 +272,11 @@ def draw_request(population, sex: str, rng: np.random.Generator) -> tuple[np.nda
     names = list(population.variables)
     lo = population.percentile(sex, 0)
     hi = population.percentile(sex, 100)
+    mean, prec = population.mean(sex), np.linalg.inv(population.cov(sex))
     for _ in range(1000):
         x = population.sample(sex, 1, rng)[0]
-        if np.all(x >= lo) and np.all(x <= hi):
+        d2 = (x - mean) @ prec @ (x - mean)
+        if np.all(x >= lo) and np.all(x <= hi) and d2 <= MAX_MAHALANOBIS2:
             break
     idx = [names.index(n) for n in MEASUREMENT_NAMES]
     return x[idx], float(x[names.index("age")])
@@ -288,7 +307,11 @@ def make_subject(index: int, sex: str, seed_seq: np.random.SeedSequence, populat
             local[m] = val
     x0 = np.array([np.clip(c.centre + c.spread * rng.standard_normal(), *c.bounds)
                    for c in solved])
-    _, mac, loc, res = solver.solve(requested, solved, x0, macro, local)
+    # Macro variables are pulled towards their random start (bodies differ
+    # in build where the measurements allow); local targets towards zero, so
+    # a target is used only as far as a measurement needs it.
+    centre = np.array([x if c.macro else c.centre for c, x in zip(solved, x0)])
+    _, mac, loc, res = solver.solve(requested, solved, x0, macro, local, prior_centre=centre)
     vertices = solver.body.vertices(mac, loc).astype(np.float32)
     achieved = solver.measurer(vertices.astype(np.float64))
     sid = f"{'M' if sex == 'male' else 'F'}{index:04d}"

@@ -215,8 +215,11 @@ def token_weight(token: str, values: dict[str, float]) -> tuple[float, str, floa
         total = sum(values[r] for r in RACES)
         return values[token] / total, token, 1.0 / total
     pts = MACRO_VARIABLES[var]
-    # Clamp to the variable's imported span (age starts at "young").
-    x = float(np.clip(values[var], pts[0][1], pts[-1][1]))
+    # Clamp below the variable's imported span (age starts at "young"); above
+    # it the last segment extrapolates linearly, which the corpus uses to
+    # reach heavier bodies than MakeHuman's "maxweight" (a BMI of about 22
+    # for its young woman, where ANSUR II women average 25.5).
+    x = max(float(values[var]), pts[0][1])
     # The segment holding x (a breakpoint belongs to the segment above it,
     # the top one to the last), so the slope is one-sided at a kink.
     k = max(i for i in range(len(pts) - 1) if pts[i][1] <= x or i == 0)
