@@ -39,7 +39,12 @@ def write_mesh(path: str | Path, vertices: np.ndarray, faces: np.ndarray,
 
     fmt = mesh_format(path, fmt)
     v = np.asarray(vertices, dtype=dtype)
-    mesh = trimesh.Trimesh(v, np.asarray(faces), process=False, validate=False)
+    f = np.asarray(faces)
+    if v.ndim != 2 or v.shape[1] != 3 or not np.isfinite(v).all():
+        raise BodyShapeError(f"{path}: refusing to write vertices that are not finite (V, 3)")
+    if f.ndim != 2 or f.shape[1] != 3 or f.min(initial=0) < 0 or f.max(initial=0) >= len(v):
+        raise BodyShapeError(f"{path}: faces must be (F, 3) indices into the vertices")
+    mesh = trimesh.Trimesh(v, f, process=False, validate=False)
     try:
         data = mesh.export(file_type=fmt)
     except Exception as exc:  # trimesh raises assorted types

@@ -1,0 +1,111 @@
+"""Command-line entry points: output a user reads, one clear error on bad input."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import trimesh
+
+from bodyshape_app.cli import main as app_main
+from bodyshape_app.measure import measure
+from bodyshape_app.meshes import read_mesh, write_mesh
+from bodyshape_app.template import load_template
+from bodyshape_app.vocabulary import MEASUREMENT_NAMES
+from model_builder.cli import main as build_main
+from model_builder.makehuman import MakeHumanBody
+
+
+@pytest.fixture(scope="module")
+def male_ply(tmp_path_factory):
+    path = tmp_path_factory.mktemp("m") / "male.ply"
+    write_mesh(path, MakeHumanBody().vertices({"gender": 1.0}), load_template().faces)
+    return path
+
+
+def test_measure_json_is_one_object_in_si_units(male_ply, capsys):
+    assert app_main(["measure", str(male_ply), "--json"]) == 0
+    values = json.loads(capsys.readouterr().out)
+    assert list(values) == list(MEASUREMENT_NAMES)
+    v, _ = read_mesh(male_ply)
+    expect = measure(v)
+    for k in values:
+        assert values[k] == pytest.approx(expect[k], abs=1e-6)
+    assert 1.6 < values["stature"] < 1.9 and 40 < values["weight"] < 120
+
+
+def test_measure_table_for_people(male_ply, capsys):
+    assert app_main(["measure", str(male_ply)]) == 0
+    out = capsys.readouterr().out
+    assert "stature" in out and " cm" in out and " kg" in out
+
+
+@pytest.mark.parametrize("fmt", ["obj", "ply", "stl", "glb"])
+def test_every_export_format_keeps_the_topology(tmp_path, fmt):
+    v = MakeHumanBody().vertices({"gender": 0.0})
+    path = write_mesh(tmp_path / f"body.{fmt}", v, load_template().faces)
+    if fmt == "stl":
+        # STL stores triangle soup: no shared vertices, so no topology.
+        mesh = trimesh.load(path)
+        assert len(mesh.faces) == len(load_template().faces)
+        return
+    back, faces = read_mesh(path)
+    np.testing.assert_allclose(back, v, atol=1e-6)
+    np.testing.assert_array_equal(faces, load_template().faces)
+
+
+def test_wrong_topology_is_one_clear_error(tmp_path, capsys):
+    path = tmp_path / "box.ply"
+    box = trimesh.creation.box()
+    box.export(path)
+    assert app_main(["measure", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "8 vertices" in err and "13380" in err
+    assert "Traceback" not in err
+
+
+def test_missing_and_garbage_files(tmp_path, capsys):
+    assert app_main(["measure", str(tmp_path / "nope.ply")]) == 2
+    assert "no such file" in capsys.readouterr().err
+    junk = tmp_path / "junk.ply"
+    junk.write_bytes(b"this is not a mesh")
+    assert app_main(["measure", str(junk)]) == 2
+    assert "junk.ply" in capsys.readouterr().err
+    other = tmp_path / "body.xyz"
+    other.write_text("1 2 3")
+    assert app_main(["measure", str(other)]) == 2
+    assert "unsupported mesh format" in capsys.readouterr().err
+
+
+def test_bad_mesh_is_refused_and_the_old_file_kept(tmp_path, monkeypatch):
+    from bodyshape_app.errors import BodyShapeError
+
+    path = tmp_path / "body.ply"
+    path.write_bytes(b"old")
+    with pytest.raises(BodyShapeError, match="not finite"):
+        write_mesh(path, np.full((3, 3), np.nan), np.array([[0, 1, 2]]))
+    with pytest.raises(BodyShapeError, match="indices"):
+        write_mesh(path, np.zeros((3, 3)), np.array([[0, 1, 5]]))
+    # A failure while writing the bytes leaves the old file too.
+    monkeypatch.setattr("pathlib.Path.write_bytes",
+                        lambda self, data: (_ for _ in ()).throw(OSError(28, "No space left")))
+    with pytest.raises(BodyShapeError, match="No space left"):
+        write_mesh(path, load_template().vertices, load_template().faces)
+    monkeypatch.undo()
+    assert path.read_bytes() == b"old"
+    assert [p.name for p in tmp_path.iterdir()] == ["body.ply"]
+
+
+def test_import_makehuman_bad_source_exit_code(tmp_path, capsys):
+    out = tmp_path / "assets"
+    assert build_main(["import-makehuman", str(tmp_path / "missing.whl"), "-o", str(out)]) == 2
+    assert "no such file" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_console_scripts_run():
+    for mod in ("bodyshape_app.cli", "model_builder.cli"):
+        res = subprocess.run([sys.executable, "-m", mod, "--help"], capture_output=True,
+                             text=True, timeout=60)
+        assert res.returncode == 0 and "usage" in res.stdout

@@ -1,0 +1,170 @@
+"""The corpus generator: measurements reproduced, deterministic, safe on bad input."""
+
+import csv
+import hashlib
+
+import numpy as np
+import pytest
+import trimesh
+
+from bodyshape_app.errors import BodyShapeError
+from bodyshape_app.measure import Measurer
+from bodyshape_app.meshes import read_mesh
+from bodyshape_app.template import load_template
+from bodyshape_app.vocabulary import MEASUREMENT_NAMES
+from model_builder.cli import main as build_main
+from model_builder.corpus import age_modifier, draw_request, generate_corpus
+from model_builder.corpus_report import read_attributes, report
+from model_builder.population import load_population
+
+
+@pytest.fixture(scope="module")
+def corpus(tmp_path_factory):
+    out = tmp_path_factory.mktemp("c") / "corpus"
+    seen = []
+    generate_corpus(out, n_male=3, n_female=3, seed=7, jobs=2,
+                    progress=lambda done, total: seen.append((done, total)))
+    return out, seen
+
+
+def _digest(folder):
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(folder.iterdir())}
+
+
+def test_layout_and_progress(corpus):
+    out, seen = corpus
+    names = sorted(p.name for p in out.iterdir())
+    assert names == sorted(["attributes.csv", "corpus.json"]
+                           + [f"M{i:04d}.ply" for i in range(3)]
+                           + [f"F{i:04d}.ply" for i in range(3)])
+    assert seen[-1] == (6, 6) and [d for d, _ in seen] == list(range(1, 7))
+    assert not [p for p in out.parent.iterdir() if p.name.startswith(".")]  # no leftovers
+
+
+def test_attributes_are_measured_on_the_written_meshes(corpus):
+    out, _ = corpus
+    rows = list(csv.DictReader(open(out / "attributes.csv")))
+    assert [r["sex"] for r in rows] == ["male"] * 3 + ["female"] * 3
+    for col in ("id", "age", *MEASUREMENT_NAMES, "mh_gender", "mh_weight"):
+        assert col in rows[0]
+    measurer = Measurer()
+    for r in rows:
+        v, f = read_mesh(out / f"{r['id']}.ply")
+        np.testing.assert_array_equal(f, load_template().faces)
+        m = measurer(v)
+        for n in MEASUREMENT_NAMES:
+            assert float(r[n]) == pytest.approx(m[n], rel=1e-5), (r["id"], n)
+        assert float(r["mh_gender"]) == (1.0 if r["sex"] == "male" else 0.0)
+
+
+def test_requested_measurements_are_achieved(corpus):
+    out, _ = corpus
+    a = read_attributes(out)
+    for n in MEASUREMENT_NAMES:
+        err = np.abs(a[n] - a[f"requested_{n}"])
+        limit = 1.5 if n == "weight" else 0.01 if n.endswith("circumference") else 0.005
+        assert np.median(err) < limit, n
+
+
+def test_bodies_are_closed_standing_and_symmetric(corpus):
+    out, _ = corpus
+    from bodyshape_app.assets_path import asset_path
+
+    with np.load(asset_path("makehuman", "hm08_body.npz")) as z:
+        body_mirror = z["mirror"]
+    for p in sorted(out.glob("*.ply")):
+        v, f = read_mesh(p)
+        mesh = trimesh.Trimesh(v, f, process=False)
+        assert mesh.is_watertight and mesh.volume > 0, p.name
+        assert abs(v[:, 1].min()) < 1e-6, p.name  # feet on the floor
+        # Symmetric to MakeHuman's own precision: its left and right targets
+        # differ by up to 0.1 mm (one storage step).
+        np.testing.assert_allclose(v[body_mirror] * [-1, 1, 1], v, atol=2.5e-4)
+
+
+def test_same_seed_same_bytes_other_seed_other_bodies(corpus, tmp_path):
+    out, _ = corpus
+    again = tmp_path / "again"
+    generate_corpus(again, n_male=3, n_female=3, seed=7, jobs=1)
+    a, b = _digest(out), _digest(again)
+    a.pop("corpus.json"), b.pop("corpus.json")
+    assert a == b
+    other = tmp_path / "other"
+    generate_corpus(other, n_male=1, n_female=0, seed=8, jobs=1)
+    assert _digest(other)["M0000.ply"] != a["M0000.ply"]
+
+
+def test_report_names_every_measurement(corpus):
+    out, _ = corpus
+    text = report(out)
+    for n in MEASUREMENT_NAMES:
+        assert f"| {n} |" in text
+    assert "corpus (n=3) vs population" in text
+
+
+def test_draws_follow_the_population():
+    pop = load_population()
+    rng = np.random.default_rng(0)
+    draws = np.array([draw_request(pop, "female", rng)[0] for _ in range(400)])
+    idx = [list(pop.variables).index(n) for n in MEASUREMENT_NAMES]
+    mean, std = pop.mean("female")[idx], pop.std("female")[idx]
+    z = (draws.mean(axis=0) - mean) / (std / np.sqrt(len(draws)))
+    assert np.all(np.abs(z) < 4)
+    ratio = draws.std(axis=0) / std
+    assert np.all((ratio > 0.8) & (ratio < 1.15))
+    st = MEASUREMENT_NAMES.index("stature")
+    ll = MEASUREMENT_NAMES.index("leg_length")
+    assert np.corrcoef(draws[:, st], draws[:, ll])[0, 1] > 0.7
+
+
+def test_age_modifier():
+    assert age_modifier(20) == 0.5 and age_modifier(25) == 0.5
+    assert age_modifier(90) == 1.0 and 0.5 < age_modifier(45) < 1.0
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--n-male", "-3"], "must be >= 0"),
+    (["--n-male", "two"], "not a whole number"),
+    (["--n-male", "0", "--n-female", "0"], "at least one subject"),
+])
+def test_bad_counts_fail_cleanly(tmp_path, capsys, argv, message):
+    out = tmp_path / "out"
+    try:
+        code = build_main(["corpus", *argv, "-o", str(out)])
+    except SystemExit as exc:  # argparse rejects the value itself
+        code = exc.code
+    assert code == 2
+    assert message in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []  # nothing written, not even -o
+
+
+def test_existing_output_is_kept(tmp_path, capsys):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "precious.txt").write_text("keep me")
+    assert build_main(["corpus", "--n-male", "1", "--n-female", "0", "-o", str(out)]) == 2
+    assert "not empty" in capsys.readouterr().err
+    assert [p.name for p in out.iterdir()] == ["precious.txt"]
+    with pytest.raises(BodyShapeError):
+        generate_corpus(out, n_male=1, n_female=0)
+    assert (out / "precious.txt").read_text() == "keep me"
+
+
+def test_failure_midway_leaves_nothing(tmp_path, monkeypatch):
+    import model_builder.corpus as corpus_mod
+
+    calls = {"n": 0}
+    real = corpus_mod.write_mesh
+
+    def failing(*args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise OSError("disk full")
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(corpus_mod, "write_mesh", failing)
+    out = tmp_path / "out"
+    with pytest.raises(OSError):
+        generate_corpus(out, n_male=2, n_female=0, jobs=1)
+    assert list(tmp_path.iterdir()) == []
