@@ -197,7 +197,6 @@ class BodySolver:
             The full modifier values.
         result : scipy OptimizeResult
         """
-        names = [c.name for c in controls]
         macro_vars = [c.macro for c in controls if c.macro]
         local_mods = [m for c in controls for m in c.local]
         req = np.asarray(requested, float)
@@ -219,7 +218,6 @@ class BodySolver:
                 # Columns back to controls: a control drives one macro or
                 # several local modifiers at once.
                 jc = np.zeros((len(vals), len(controls)))
-                col = 0
                 for i, c in enumerate(controls):
                     if c.macro:
                         jc[:, i] = jm[:, macro_vars.index(c.macro)]
@@ -242,7 +240,6 @@ class BodySolver:
         res = least_squares(fun, x0c, jac=jac, bounds=(lo, hi), method="trf",
                             x_scale=1.0, max_nfev=max_nfev, xtol=1e-6, ftol=1e-6)
         mac, loc = self._apply(controls, res.x, macro, local)
-        del names
         return res.x, mac, loc, res
 
 

@@ -242,16 +242,6 @@ def macro_weight(tokens: tuple[str, ...], values: dict[str, float]) -> float:
     return w
 
 
-def macro_weight_gradient(tokens: tuple[str, ...], values: dict[str, float]) -> dict[str, float]:
-    """d weight / d variable for each variable the target depends on."""
-    parts = [token_weight(t, values) for t in tokens]
-    grad: dict[str, float] = {}
-    for i, (_, var, slope) in enumerate(parts):
-        others = np.prod([p[0] for j, p in enumerate(parts) if j != i]) if len(parts) > 1 else 1.0
-        grad[var] = grad.get(var, 0.0) + slope * others
-    return grad
-
-
 def _macro_tokens(stem: str) -> tuple[str, ...] | None:
     """Tokens of a macro target name, or None for a target we do not import."""
     toks = tuple(t for t in stem.split("-") if t != "universal")
