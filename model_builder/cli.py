@@ -88,6 +88,58 @@ def cmd_corpus_report(args) -> int:
     return 0
 
 
+def _attribute_list(text: str) -> list[str]:
+    return [t.strip() for t in text.split(",") if t.strip()]
+
+
+def cmd_model(args) -> int:
+    from model_builder.build import build_model, load_corpus, write_model
+    from model_builder.population import load_population
+
+    t0 = time.monotonic()
+    corpus = load_corpus(args.corpus, progress=_Progress("reading corpus"))
+    population = load_population() if args.sex != "all" else None
+    built = build_model(corpus, sex=args.sex, n_components=args.components,
+                        variance=args.variance, attributes=args.attributes,
+                        population=population)
+    write_model(args.output, built)
+    pca = built["pca"]
+    log.info("wrote %s: %s model of %d subjects, %d components (%.4f of the variance), "
+             "%d attributes, in %.1f s", args.output, args.sex, built["metadata"]["n_subjects"],
+             pca.components_.shape[0], pca.explained_variance_ratio_.sum(),
+             len(built["metadata"]["attributes"]), time.monotonic() - t0)
+    return 0
+
+
+def cmd_default_models(args) -> int:
+    import tempfile
+
+    from model_builder.build import build_model, load_corpus, write_model
+    from model_builder.corpus import generate_corpus
+    from model_builder.population import load_population
+
+    t0 = time.monotonic()
+    with tempfile.TemporaryDirectory(prefix="bodyshape-corpus-") as tmp:
+        folder = args.corpus
+        if folder is None:
+            folder = Path(tmp) / "corpus"
+            generate_corpus(folder, n_male=125, n_female=125, seed=args.seed,
+                            progress=_Progress("corpus"))
+        corpus = load_corpus(folder, progress=_Progress("reading corpus"))
+        t1 = time.monotonic()
+        population = load_population()
+        out = Path(args.output)
+        for sex in ("male", "female", "all"):
+            built = build_model(corpus, sex=sex, n_components=args.components,
+                                population=population if sex != "all" else None)
+            write_model(out / f"{sex}.npz", built)
+            log.info("wrote %s (%d subjects, %d components)", out / f"{sex}.npz",
+                     built["metadata"]["n_subjects"], built["pca"].components_.shape[0])
+    log.info("models built in %.1f s (%.1f s in all, corpus included)",
+             time.monotonic() - t1, time.monotonic() - t0)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from model_builder.population import add_population_arguments
 
@@ -121,6 +173,27 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--force", action="store_true", help="replace a non-empty output folder")
     s.add_argument("-o", "--output", required=True, help="output folder")
     s.set_defaults(func=cmd_corpus)
+
+    s = sub.add_parser("model", help="build a PCA + regression shape model from a corpus")
+    s.add_argument("corpus", metavar="CORPUS_DIR")
+    s.add_argument("-o", "--output", required=True, help="model file to write (.npz)")
+    g = s.add_mutually_exclusive_group()
+    g.add_argument("--components", type=int, help="keep K components (default 40)")
+    g.add_argument("--variance", type=float, help="keep components explaining this fraction")
+    s.add_argument("--sex", choices=("male", "female", "all"), default="all",
+                   help="subjects to use; 'all' makes sex an attribute (default)")
+    s.add_argument("--attributes", type=_attribute_list,
+                   help="comma-separated regression attributes (default: the measurements;"
+                        " numeric corpus columns such as age are allowed)")
+    s.set_defaults(func=cmd_model)
+
+    s = sub.add_parser("default-models",
+                       help="rebuild the bundled models (corpus seed 0, 125 + 125 subjects)")
+    s.add_argument("--corpus", help="use this corpus instead of generating the default one")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--components", type=int, default=40)
+    s.add_argument("-o", "--output", default="assets/models")
+    s.set_defaults(func=cmd_default_models)
 
     s = sub.add_parser("corpus-report",
                        help="requested vs achieved, and the corpus's statistics vs the population")
