@@ -33,6 +33,123 @@ def cmd_measure(args) -> int:
     return 0
 
 
+def _fmt_value(unit: str, value: float, units: str = "cm") -> str:
+    if unit == "kg":
+        return f"{value:7.2f} kg"
+    if unit == "m":
+        return f"{value * 100:7.1f} cm" if units != "in" else f"{value / 0.0254:7.2f} in"
+    if unit == "year":
+        return f"{value:7.1f} y"
+    return f"{value:7.2f}"  # dimensionless (sex: 0 female, 1 male)
+
+
+def _print_table(model, requested: dict, achieved: dict, hold=()) -> None:
+    width = max(map(len, model.attribute_names))
+    print(f"{'attribute':<{width}}  {'requested':>10}  {'achieved':>10}")
+    for a in model.attributes:
+        req = (_fmt_value(a.unit, requested[a.name]) if a.name in requested
+               else "held" if a.name in hold else "-")
+        print(f"{a.name:<{width}}  {req:>10}  {_fmt_value(a.unit, achieved[a.name]):>10}")
+
+
+def _warn_outside(model, values: dict) -> None:
+    for name, x in values.items():
+        a = model.attribute(name)
+        if not a.percentile(1) <= x <= a.percentile(99):
+            print(f"bodyshape: warning: {name} = {x:g} {a.unit} is outside the population's "
+                  f"1st-99th percentiles ({a.percentile(1):g}-{a.percentile(99):g}); the body "
+                  "is an extrapolation", file=sys.stderr)
+
+
+def cmd_info(args) -> int:
+    from .model import ShapeModel
+
+    m = ShapeModel.load(args.model)
+    meta = m.metadata
+    ev = meta.get("explained_variance_ratio", [])
+    print(f"model      {m.name} ({meta['sex']}), {m.path}")
+    print(f"subjects   {meta['n_subjects']}")
+    print(f"shape      {m.n_vertices} vertices, {len(m.faces)} triangles, "
+          f"{m.n_components} components ({100 * sum(ev[:m.n_components]):.2f} % of the variance)")
+    prov = meta["provenance"]
+    print(f"built      {prov.get('date')} by {prov.get('builder')} from {prov.get('corpus')}"
+          f" (sha256 {str(prov.get('corpus_sha256'))[:12]}...)")
+    print("attributes (population 5th-95th percentile):")
+    width = max(map(len, m.attribute_names))
+    for a in m.attributes:
+        print(f"  {a.name:<{width}}  {_fmt_value(a.unit, a.percentile(5))} - "
+              f"{_fmt_value(a.unit, a.percentile(95))}   {a.definition}")
+    return 0
+
+
+def _write_body(args, model, vertices) -> None:
+    from .meshes import write_mesh
+
+    write_mesh(args.output, vertices, model.faces, fmt=args.format, resolution=args.resolution)
+    print(f"wrote {args.output}", file=sys.stderr)
+
+
+def cmd_synth(args) -> int:
+    from .model import ShapeModel
+    from .synth import parse_assignments, read_requests, synthesize, synthesize_batch, to_si
+
+    model = ShapeModel.load(args.model)
+    if args.batch:
+        if args.set:
+            raise BodyShapeError("--batch and --set do not mix: put the values in the CSV")
+        requests = read_requests(args.batch, model, units=args.units)
+        for _, values in requests:
+            _warn_outside(model, values)
+        synthesize_batch(model, requests, args.output, fmt=args.format or "ply",
+                         resolution=args.resolution, others=args.others, force=args.force)
+        print(f"wrote {len(requests)} bodies and achieved.csv to {args.output}", file=sys.stderr)
+        return 0
+    values = model.check_values(to_si(model, parse_assignments(args.set), args.units))
+    _warn_outside(model, values)
+    body = synthesize(model, values, others=args.others)
+    _print_table(model, values, body.achieved)
+    _write_body(args, model, body.vertices)
+    return 0
+
+
+def cmd_edit(args) -> int:
+    from .meshes import read_mesh
+    from .model import ShapeModel
+    from .synth import edit_body, parse_assignments, to_si
+
+    model = ShapeModel.load(args.model)
+    vertices, _ = read_mesh(args.individual)
+    model.template.check_vertices(vertices, str(args.individual))
+    changes = model.check_values(to_si(model, parse_assignments(args.set), args.units))
+    if not changes:
+        raise BodyShapeError("nothing to change: give --set NAME=VALUE")
+    hold = [h.strip() for h in (args.hold or "").split(",") if h.strip()]
+    for h in hold:
+        model.attribute(h)
+    body = edit_body(model, vertices, changes, hold=hold)
+    _print_table(model, changes, body.achieved, hold=hold)
+    _write_body(args, model, body.vertices)
+    return 0
+
+
+def _add_output_options(s, batch: bool = False) -> None:
+    s.add_argument("-o", "--output", required=True,
+                   help="output folder" if batch else "mesh file to write (.ply, .obj, .stl, .glb)")
+    s.add_argument("--format", choices=("ply", "obj", "stl", "glb"),
+                   help="mesh format (default: from the file name; ply for --batch)")
+    s.add_argument("--resolution", choices=("base", "fine"), default="base",
+                   help="template resolution (13k vertices) or one Loop subdivision (53k)")
+
+
+def _add_model_options(s) -> None:
+    s.add_argument("--model", default=None,
+                   help="model file, or a bundled model: male, female, all (default: all)")
+    s.add_argument("--set", action="append", metavar="NAME=VALUE",
+                   help="attribute value (metres, kilograms; see --units); repeatable")
+    s.add_argument("--units", choices=("m", "cm", "mm", "in"), default="m",
+                   help="unit of the lengths given with --set or in the CSV (default m)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="bodyshape",
@@ -46,6 +163,30 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true",
                    help="one JSON object, name to value in SI units (m, kg)")
     s.set_defaults(func=cmd_measure)
+
+    s = sub.add_parser("info", help="describe a model file")
+    s.add_argument("model", nargs="?", default=None,
+                   help="model file or bundled name (male, female, all; default all)")
+    s.set_defaults(func=cmd_info)
+
+    s = sub.add_parser("synth", help="synthesize a body (or one per CSV row) from measurements")
+    _add_model_options(s)
+    s.add_argument("--others", choices=("trend", "mean"), default="trend",
+                   help="attributes not given follow the population trend (default) or sit "
+                        "at the mean")
+    s.add_argument("--batch", metavar="REQUESTS.csv",
+                   help="one body per row: optional id column, a column per attribute")
+    s.add_argument("--force", action="store_true", help="with --batch: replace a non-empty -o")
+    _add_output_options(s)
+    s.set_defaults(func=cmd_synth)
+
+    s = sub.add_parser("edit", help="change an individual's measurements")
+    s.add_argument("individual", help="mesh in template topology (a fitted scan, an export)")
+    _add_model_options(s)
+    s.add_argument("--hold", metavar="A,B,...",
+                   help="attributes to keep at their current values (others follow the trend)")
+    _add_output_options(s)
+    s.set_defaults(func=cmd_edit)
     return p
 
 

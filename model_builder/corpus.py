@@ -18,8 +18,6 @@ import io
 import json
 import logging
 import os
-import shutil
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -28,6 +26,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from bodyshape_app import __version__
+from bodyshape_app.atomic import atomic_dir
 from bodyshape_app.errors import BodyShapeError
 from bodyshape_app.measure import Measurer
 from bodyshape_app.meshes import write_mesh
@@ -402,9 +401,6 @@ def generate_corpus(out_dir: str | Path, n_male: int = 125, n_female: int = 125,
             raise BodyShapeError(f"{label} must be a whole number >= 0, got {n}")
     if n_male + n_female == 0:
         raise BodyShapeError("the corpus needs at least one subject (--n-male/--n-female)")
-    out_dir = Path(out_dir)
-    if out_dir.exists() and (not out_dir.is_dir() or any(out_dir.iterdir())) and not force:
-        raise BodyShapeError(f"{out_dir} exists and is not empty; choose another -o or pass --force")
     body_path = Path(body_path) if body_path else default_asset_path()
     population_path = Path(population_path) if population_path else default_population_path()
     for p in (body_path, population_path):
@@ -417,9 +413,7 @@ def generate_corpus(out_dir: str | Path, n_male: int = 125, n_female: int = 125,
                 [(i, "female", seeds[n_male + i]) for i in range(n_female)]
     n_jobs = max(1, min(jobs or os.cpu_count() or 1, len(jobs_list)))
 
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.partial-", dir=out_dir.parent))
-    try:
+    with atomic_dir(out_dir, force=force) as tmp:
         template = load_template()
         body = MakeHumanBody(body_path)
         import multiprocessing as mp
@@ -462,21 +456,4 @@ def generate_corpus(out_dir: str | Path, n_male: int = 125, n_female: int = 125,
             "arm_length_target_limit": ARM_LIMIT,
         }
         (tmp / "corpus.json").write_text(json.dumps(manifest, indent=1) + "\n", encoding="utf-8")
-        _replace_dir(tmp, out_dir)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return subjects
-
-
-def _replace_dir(new: Path, dest: Path) -> None:
-    """Move the finished folder ``new`` onto ``dest`` (swapping out an old one)."""
-    if dest.exists():
-        old = dest.with_name(f".{dest.name}.old-{os.getpid()}")
-        os.replace(dest, old)
-        os.replace(new, dest)
-        shutil.rmtree(old, ignore_errors=True) if old.is_dir() else old.unlink()
-    else:
-        os.replace(new, dest)
-    # mkdtemp makes 0700; the corpus is an ordinary folder.
-    os.chmod(dest, 0o755)

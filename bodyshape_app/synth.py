@@ -1,0 +1,160 @@
+"""Headless synthesis and editing: what ``bodyshape synth`` and ``edit`` do.
+
+Qt-free; the app's window calls the same functions.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .atomic import atomic_dir
+from .errors import BodyShapeError
+from .model import ShapeModel
+
+#: Length units accepted on the command line and in CSVs -> factor to metres.
+LENGTH_UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254}
+
+
+def to_si(model: ShapeModel, values: dict[str, float], units: str = "m") -> dict[str, float]:
+    """Convert lengths given in ``units`` to metres (masses stay kilograms)."""
+    if units not in LENGTH_UNITS:
+        raise BodyShapeError(f"unknown unit {units!r}; use one of {', '.join(LENGTH_UNITS)}")
+    f = LENGTH_UNITS[units]
+    return {k: v * f if model.attribute(k).unit == "m" else v for k, v in values.items()}
+
+
+def parse_assignments(items: list[str] | None) -> dict[str, float]:
+    """``["stature=1.80", "weight=75"]`` -> ``{"stature": 1.8, "weight": 75.0}``."""
+    out: dict[str, float] = {}
+    for item in items or []:
+        if "=" not in item:
+            raise BodyShapeError(f"--set expects NAME=VALUE, got {item!r}")
+        name, value = (s.strip() for s in item.split("=", 1))
+        try:
+            out[name] = float(value)
+        except ValueError:
+            raise BodyShapeError(f"--set {name}: not a number: {value!r}") from None
+    return out
+
+
+@dataclass
+class Body:
+    """A synthesized or edited body.
+
+    Attributes
+    ----------
+    weights : (k,) float64
+    vertices : (V, 3) float64
+    requested : dict
+        What was asked (SI units).
+    achieved : dict
+        Every attribute of the result, measured on its mesh where measurable.
+    """
+
+    weights: np.ndarray
+    vertices: np.ndarray
+    requested: dict
+    achieved: dict
+
+
+def synthesize(model: ShapeModel, values: dict[str, float], others: str = "trend") -> Body:
+    """The body with the given attribute values (SI units)."""
+    w = model.predict_weights(values, others=others)
+    v = model.vertices(w)
+    return Body(w, v, dict(values), model.attributes_of(w, v))
+
+
+def edit_body(model: ShapeModel, vertices: np.ndarray, changes: dict[str, float],
+              hold: list[str] | tuple[str, ...] = ()) -> Body:
+    """Edit an individual's attributes, keeping what the model cannot represent.
+
+    The body is projected into the model (its weights ``w``), edited there
+    (``w' = w + M (a' - a)``), and the *change* of the model body is added to
+    the original mesh, so a fitted scan keeps its own details.
+    """
+    v0 = model.template.check_vertices(vertices, "individual")
+    w = model.project(v0)
+    current = model.attributes_of(w, model.vertices(w))
+    w2 = model.edit(w, changes, current, hold=hold)
+    v = v0 + (model.vertices(w2) - model.vertices(w))
+    return Body(w2, v, dict(changes), model.attributes_of(w2, v))
+
+
+def read_requests(path: str | Path, model: ShapeModel, units: str = "m"
+                  ) -> list[tuple[str, dict[str, float]]]:
+    """Rows of a batch CSV: an optional ``id`` column, a column per attribute.
+
+    Blank cells are "not requested".  Returns ``[(id, values), ...]``.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except FileNotFoundError:
+        raise BodyShapeError(f"{path}: no such file") from None
+    reader = csv.DictReader(io.StringIO(text))
+    if not reader.fieldnames:
+        raise BodyShapeError(f"{path}: empty CSV (no header row)")
+    cols = [c.strip() for c in reader.fieldnames]
+    unknown = [c for c in cols if c != "id" and c not in model.attribute_names]
+    if unknown:
+        raise BodyShapeError(f"{path}: unknown column(s) {', '.join(unknown)}; the model's "
+                             f"attributes are {', '.join(model.attribute_names)}")
+    rows = []
+    seen = set()
+    for line, row in enumerate(reader, start=2):
+        row = {(k or "").strip(): (v or "").strip() for k, v in row.items()}
+        rid = row.get("id") or f"body{line - 1:04d}"
+        if not rid.replace("-", "").replace("_", "").replace(".", "").isalnum():
+            raise BodyShapeError(f"{path}: line {line}: id {rid!r} is not a safe file name")
+        if rid in seen:
+            raise BodyShapeError(f"{path}: line {line}: duplicate id {rid!r}")
+        seen.add(rid)
+        values = {}
+        for c in cols:
+            if c == "id" or not row.get(c):
+                continue
+            try:
+                values[c] = float(row[c])
+            except ValueError:
+                raise BodyShapeError(f"{path}: line {line}, column {c}: not a number: "
+                                     f"{row[c]!r}") from None
+        try:
+            values = model.check_values(to_si(model, values, units))
+        except BodyShapeError as exc:
+            raise BodyShapeError(f"{path}: line {line}: {exc}") from None
+        rows.append((rid, values))
+    if not rows:
+        raise BodyShapeError(f"{path}: no rows")
+    return rows
+
+
+def synthesize_batch(model: ShapeModel, requests, out_dir: str | Path, fmt: str = "ply",
+                     resolution: str = "base", others: str = "trend", force: bool = False,
+                     progress=None) -> list[Body]:
+    """One body per request into ``out_dir``, plus ``achieved.csv``.
+
+    Built in a temporary folder and renamed into place: a failure leaves
+    ``out_dir`` as it was.
+    """
+    from .meshes import mesh_format, write_mesh
+
+    fmt = mesh_format(f"x.{fmt}")
+    bodies = []
+    with atomic_dir(out_dir, force=force) as tmp:
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(["id", *model.attribute_names])
+        for i, (rid, values) in enumerate(requests):
+            body = synthesize(model, values, others=others)
+            write_mesh(tmp / f"{rid}.{fmt}", body.vertices, model.faces, resolution=resolution)
+            w.writerow([rid, *(f"{body.achieved[n]:.6g}" for n in model.attribute_names)])
+            bodies.append(body)
+            if progress:
+                progress(i + 1, len(requests))
+        (tmp / "achieved.csv").write_text(buf.getvalue(), encoding="utf-8")
+    return bodies
