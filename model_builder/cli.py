@@ -140,6 +140,14 @@ def cmd_default_models(args) -> int:
     return 0
 
 
+def cmd_evaluate(args) -> int:
+    from model_builder.evaluate import evaluate
+
+    rep = evaluate(args.model, args.corpus, args.output, holdout=args.holdout, seed=args.seed)
+    log.info("report in %s (%.0f s)", Path(args.output) / "report.md", rep["run_time_s"])
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from model_builder.population import add_population_arguments
 
@@ -199,6 +207,19 @@ def build_parser() -> argparse.ArgumentParser:
                        help="requested vs achieved, and the corpus's statistics vs the population")
     s.add_argument("corpus", metavar="CORPUS_DIR")
     s.set_defaults(func=cmd_corpus_report)
+
+    s = sub.add_parser("evaluate",
+                       help="compactness, generalization, specificity and measurement control "
+                            "of a model on its corpus (Markdown + JSON report, plots)")
+    s.add_argument("model", metavar="MODEL", help="model file (.npz) to evaluate")
+    s.add_argument("corpus", metavar="CORPUS_DIR", help="the corpus it was built from")
+    s.add_argument("-o", "--output", required=True, metavar="REPORT_DIR",
+                   help="report folder (an earlier report there is replaced)")
+    s.add_argument("--holdout", type=float, default=0.2,
+                   help="share of subjects held out for measurement control (default 0.2)")
+    s.add_argument("--seed", type=int, default=0,
+                   help="seed of the held-out split and the random samples (default 0)")
+    s.set_defaults(func=cmd_evaluate)
     return p
 
 

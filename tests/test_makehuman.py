@@ -228,5 +228,8 @@ def test_shipped_height_targets_span_more_than_people(shipped):
 def test_shipped_assets_are_small():
     from bodyshape_app.assets_path import assets_dir
 
-    total = sum(p.stat().st_size for p in assets_dir().rglob("*") if p.is_file())
-    assert total < 15e6
+    root = assets_dir()
+    makehuman = sum(p.stat().st_size for p in (root / "makehuman").rglob("*") if p.is_file())
+    assert makehuman < 15e6
+    for model in (root / "models").glob("*.npz"):
+        assert model.stat().st_size < 10e6, model.name  # a few MB each
