@@ -220,10 +220,28 @@ class ShapeModel:
 
     # ------------------------------------------------------------------
     # Shape space
-    def vertices(self, weights: np.ndarray) -> np.ndarray:
-        """Body of the weights (k,) -> (V, 3) float64."""
+    def vertices(self, weights: np.ndarray, resolution: str = "base") -> np.ndarray:
+        """Body of the weights (k,) -> (V, 3) float64.
+
+        ``resolution="fine"`` returns the Loop-subdivided body (V + E
+        vertices, faces :attr:`fine_faces`): the base body times the
+        precomputed subdivision matrix, as fast as a fine basis would be at a
+        quarter of its memory.
+        """
         w = np.asarray(weights, dtype=np.float32)
-        return (self._mean32 + w @ self._comp32).astype(np.float64).reshape(-1, 3)
+        v = (self._mean32 + w @ self._comp32).reshape(-1, 3)
+        if resolution == "fine":
+            return self.fine.apply(v.astype(np.float64))
+        if resolution != "base":
+            raise BodyShapeError(f"unknown resolution {resolution!r}; use base or fine")
+        return v.astype(np.float64)
+
+    @cached_property
+    def fine(self):
+        """The Loop subdivision operator of this model's topology."""
+        from .resolution import fine_operator
+
+        return fine_operator(self.template)
 
     def project(self, vertices: np.ndarray) -> np.ndarray:
         """Weights (k,) of a body in template topology (least squares).

@@ -174,7 +174,7 @@ def specificity(X: np.ndarray, ks, n_samples: int = N_SAMPLES, seed: int = 0) ->
     bodies = flat.reshape(n, -1, 3).astype(np.float32)
     out = np.empty((len(ks), n_samples))
     for j, k in enumerate(ks):
-        S = pca.inverse_transform(z[:, :k] * stdev[:k]).astype(np.float32)
+        S = (pca.mean_ + (z[:, :k] * stdev[:k]) @ pca.components_[:k]).astype(np.float32)
         for s in range(n_samples):
             diff = bodies - S[s].reshape(-1, 3)
             out[j, s] = np.sqrt(np.einsum("nvc,nvc->nv", diff, diff)).mean(axis=1).min()

@@ -1,0 +1,115 @@
+"""``bodyshape info / synth / edit``: the commands a user types."""
+
+import csv
+
+import numpy as np
+import pytest
+
+from bodyshape_app.cli import main
+from bodyshape_app.meshes import read_mesh
+from bodyshape_app.measure import measure
+
+
+def test_info(capsys):
+    assert main(["info", "female"]) == 0
+    out = capsys.readouterr().out
+    assert "female" in out and "40 components" in out and "stature" in out
+
+
+def test_synth_writes_the_body_it_reports(tmp_path, capsys):
+    out = tmp_path / "body.obj"
+    assert main(["synth", "--model", "male", "--set", "stature=1.80", "--set", "weight=75",
+                 "-o", str(out)]) == 0
+    table = capsys.readouterr().out
+    assert "180.0 cm" in table
+    v, f = read_mesh(out)
+    m = measure(v)
+    assert m["stature"] == pytest.approx(1.80, abs=0.005)
+    assert m["weight"] == pytest.approx(75, abs=2)
+
+
+def test_synth_units_and_fine_resolution(tmp_path):
+    out = tmp_path / "body.ply"
+    assert main(["synth", "--model", "female", "--set", "stature=165", "--units", "cm",
+                 "--resolution", "fine", "-o", str(out)]) == 0
+    v, f = read_mesh(out)
+    assert len(v) == 53514 and len(f) == 4 * 26756
+    assert 1.63 < v[:, 1].max() - v[:, 1].min() < 1.67  # Loop subdivision shrinks ~2 mm
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--set", "height=1.8"], "unknown attribute 'height'"),
+    (["--set", "stature=nan"], "finite"),
+    (["--set", "stature=-1.7"], "positive"),
+    (["--set", "stature"], "NAME=VALUE"),
+    (["--model", "nope.npz", "--set", "stature=1.7"], "no such model"),
+])
+def test_synth_bad_input(tmp_path, capsys, args, message):
+    out = tmp_path / "body.ply"
+    assert main(["synth", *args, "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_synth_warns_outside_the_population(tmp_path, capsys):
+    assert main(["synth", "--model", "male", "--set", "stature=2.2",
+                 "-o", str(tmp_path / "b.ply")]) == 0
+    assert "outside the population" in capsys.readouterr().err
+
+
+def test_batch(tmp_path):
+    req = tmp_path / "req.csv"
+    req.write_text("id,stature,weight,hip_breadth\n"
+                   "small,1.60,55,\n"
+                   "tall,1.95,,\n"
+                   ",1.75,80,0.29\n")
+    out = tmp_path / "crowd"
+    assert main(["synth", "--model", "male", "--batch", str(req), "-o", str(out),
+                 "--format", "obj"]) == 0
+    names = sorted(p.name for p in out.iterdir())
+    assert names == sorted(["small.obj", "tall.obj", "body0003.obj", "achieved.csv"])
+    rows = {r["id"]: r for r in csv.DictReader(open(out / "achieved.csv"))}
+    assert float(rows["tall"]["stature"]) == pytest.approx(1.95, abs=0.01)
+    assert float(rows["small"]["weight"]) == pytest.approx(55, abs=3)
+    v, _ = read_mesh(out / "tall.obj")
+    assert measure(v)["stature"] == pytest.approx(float(rows["tall"]["stature"]), abs=1e-5)
+
+
+def test_batch_bad_csv_writes_nothing(tmp_path, capsys):
+    req = tmp_path / "req.csv"
+    req.write_text("id,stature,shoe_size\na,1.7,42\n")
+    out = tmp_path / "crowd"
+    assert main(["synth", "--model", "male", "--batch", str(req), "-o", str(out)]) == 2
+    assert "shoe_size" in capsys.readouterr().err
+    req.write_text("id,stature\na,1.7\nb,abc\n")
+    assert main(["synth", "--model", "male", "--batch", str(req), "-o", str(out)]) == 2
+    assert "line 3" in capsys.readouterr().err
+    assert not out.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["req.csv"]
+
+
+def test_edit_holds_and_keeps_the_file_on_error(tmp_path, capsys):
+    start = tmp_path / "start.ply"
+    assert main(["synth", "--model", "male", "--set", "stature=1.75", "-o", str(start)]) == 0
+    out = tmp_path / "out.ply"
+    assert main(["edit", str(start), "--model", "male", "--set", "hip_breadth=0.29",
+                 "--hold", "stature,weight,shoulder_breadth", "-o", str(out)]) == 0
+    assert "held" in capsys.readouterr().out
+    before, after = measure(read_mesh(start)[0]), measure(read_mesh(out)[0])
+    assert after["hip_breadth"] == pytest.approx(0.29, abs=0.002)
+    assert abs(after["stature"] - before["stature"]) < 0.002
+    assert abs(after["shoulder_breadth"] - before["shoulder_breadth"]) < 0.003
+    # Bad edits: nothing written over an existing output.
+    out.write_bytes(b"keep")
+    assert main(["edit", str(start), "--model", "male", "--set", "hip_breadth=nan",
+                 "-o", str(out)]) == 2
+    assert main(["edit", str(start), "--model", "male", "--set", "hip_breadth=0.3",
+                 "--hold", "elbow", "-o", str(out)]) == 2
+    assert "unknown attribute 'elbow'" in capsys.readouterr().err
+    box = tmp_path / "box.ply"
+    import trimesh
+    trimesh.creation.box().export(box)
+    assert main(["edit", str(box), "--model", "male", "--set", "hip_breadth=0.3",
+                 "-o", str(out)]) == 2
+    assert out.read_bytes() == b"keep"
