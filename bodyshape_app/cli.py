@@ -100,14 +100,20 @@ def cmd_synth(args) -> int:
         requests = read_requests(args.batch, model, units=args.units)
         for _, values in requests:
             _warn_outside(model, values)
-        synthesize_batch(model, requests, args.output, fmt=args.format or "ply",
-                         resolution=args.resolution, others=args.others, force=args.force)
+        bodies = synthesize_batch(model, requests, args.output, fmt=args.format or "ply",
+                                  resolution=args.resolution, others=args.others,
+                                  force=args.force, exact=args.exact)
+        for (rid, _), body in zip(requests, bodies):
+            if body.message:
+                print(f"bodyshape: warning: {rid}: {body.message}", file=sys.stderr)
         print(f"wrote {len(requests)} bodies and achieved.csv to {args.output}", file=sys.stderr)
         return 0
     values = model.check_values(to_si(model, parse_assignments(args.set), args.units))
     _warn_outside(model, values)
-    body = synthesize(model, values, others=args.others)
+    body = synthesize(model, values, others=args.others, exact=args.exact)
     _print_table(model, values, body.achieved)
+    if body.message:
+        print(f"bodyshape: warning: {body.message}", file=sys.stderr)
     _write_body(args, model, body.vertices)
     return 0
 
@@ -126,8 +132,10 @@ def cmd_edit(args) -> int:
     hold = [h.strip() for h in (args.hold or "").split(",") if h.strip()]
     for h in hold:
         model.attribute(h)
-    body = edit_body(model, vertices, changes, hold=hold)
+    body = edit_body(model, vertices, changes, hold=hold, exact=args.exact)
     _print_table(model, changes, body.achieved, hold=hold)
+    if body.message:
+        print(f"bodyshape: warning: {body.message}", file=sys.stderr)
     _write_body(args, model, body.vertices)
     return 0
 
@@ -148,6 +156,9 @@ def _add_model_options(s) -> None:
                    help="attribute value (metres, kilograms; see --units); repeatable")
     s.add_argument("--units", choices=("m", "cm", "mm", "in"), default="m",
                    help="unit of the lengths given with --set or in the CSV (default m)")
+    s.add_argument("--exact", action="store_true",
+                   help="refine the regression's body until its measured values are the "
+                        "requested (and held) ones, to 1 mm and 0.1 kg")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -134,7 +134,8 @@ class Measurer:
         values, _ = self.evaluate(vertices, jacobian=False)
         return dict(zip(self.names, values.tolist()))
 
-    def evaluate(self, vertices: np.ndarray, jacobian: bool = True
+    def evaluate(self, vertices: np.ndarray, jacobian: bool = True,
+                 names: list[str] | tuple[str, ...] | None = None
                  ) -> tuple[np.ndarray, np.ndarray | None]:
         """Measurements and their Jacobian.
 
@@ -143,19 +144,25 @@ class Measurer:
         vertices : (V, 3) float
         jacobian : bool
             Whether to compute the gradient.
+        names : sequence of str, optional
+            Only these measurements, in this order (default: all, in the
+            order of :data:`~bodyshape_app.vocabulary.MEASUREMENT_NAMES`).
 
         Returns
         -------
         values : (M,) float64
-            In the order of :data:`~bodyshape_app.vocabulary.MEASUREMENT_NAMES`.
         jac : (M, V, 3) float64 or None
             d value / d vertex coordinates.
         """
         v = self.template.check_vertices(vertices)
-        n = len(self.names)
+        names = self.names if names is None else tuple(names)
+        unknown = [n for n in names if n not in self.names]
+        if unknown:
+            raise BodyShapeError(f"unknown measurement(s): {', '.join(unknown)}")
+        n = len(names)
         values = np.zeros(n)
         jac = np.zeros((n, len(v), 3)) if jacobian else None
-        for i, name in enumerate(self.names):
+        for i, name in enumerate(names):
             g = jac[i] if jacobian else None
             if name in HEIGHTS:
                 values[i] = self._height(v, HEIGHTS[name], g)
@@ -205,9 +212,9 @@ class Measurer:
         vol = float(np.einsum("ij,ij->", a, cross_bc)) / 6.0
         if g is not None:
             k = BODY_DENSITY / 6.0
-            np.add.at(g, f[:, 0], k * cross_bc)
-            np.add.at(g, f[:, 1], k * np.cross(c, a))
-            np.add.at(g, f[:, 2], k * np.cross(a, b))
+            _scatter_add(g, f[:, 0], k * cross_bc)
+            _scatter_add(g, f[:, 1], k * np.cross(c, a))
+            _scatter_add(g, f[:, 2], k * np.cross(a, b))
         return BODY_DENSITY * vol
 
     def section(self, v: np.ndarray, girth: Girth, name: str = "girth"):
@@ -311,13 +318,19 @@ class Measurer:
         dt_dsa = -sb / (sa - sb) ** 2
         dt_dsb = sa / (sa - sb) ** 2
         Gd = np.einsum("ij,ij->i", G, dv)  # G . (vb - va)
-        np.add.at(g, ia, (1 - th)[:, None] * G + (Gd * dt_dsa)[:, None] * n)
-        np.add.at(g, ib, th[:, None] * G + (Gd * dt_dsb)[:, None] * n)
+        _scatter_add(g, ia, (1 - th)[:, None] * G + (Gd * dt_dsa)[:, None] * n)
+        _scatter_add(g, ib, th[:, None] * G + (Gd * dt_dsb)[:, None] * n)
         # The anchor moves with its landmarks: ds/dcentre = -n for both ends.
         dc = -(Gd * (dt_dsa + dt_dsb)).sum() * n
         for k in girth.landmarks:
             g[self.lm[k]] += dc / len(girth.landmarks)
         return perimeter
+
+
+def _scatter_add(g: np.ndarray, index: np.ndarray, values: np.ndarray) -> None:
+    """``g[index] += values`` with repeated indices summed (faster than np.add.at)."""
+    for c in range(3):
+        g[:, c] += np.bincount(index, weights=values[:, c], minlength=len(g))
 
 
 @lru_cache(maxsize=1)

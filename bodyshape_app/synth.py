@@ -60,29 +60,57 @@ class Body:
     vertices: np.ndarray
     requested: dict
     achieved: dict
+    message: str = ""
 
 
-def synthesize(model: ShapeModel, values: dict[str, float], others: str = "trend") -> Body:
-    """The body with the given attribute values (SI units)."""
+def _measurable(model: ShapeModel, values: dict) -> dict:
+    return {k: v for k, v in values.items() if model.attribute(k).measured}
+
+
+def synthesize(model: ShapeModel, values: dict[str, float], others: str = "trend",
+               exact: bool = False) -> Body:
+    """The body with the given attribute values (SI units).
+
+    With ``exact``, the regression's body is refined until its measured
+    values are the requested ones (:func:`bodyshape_app.solve.solve_exact`).
+    """
     w = model.predict_weights(values, others=others)
+    message = ""
+    if exact:
+        from .solve import solve_exact
+
+        res = solve_exact(model, _measurable(model, values), w)
+        w, message = res.weights, res.message
     v = model.vertices(w)
-    return Body(w, v, dict(values), model.attributes_of(w, v))
+    return Body(w, v, dict(values), model.attributes_of(w, v), message)
 
 
 def edit_body(model: ShapeModel, vertices: np.ndarray, changes: dict[str, float],
-              hold: list[str] | tuple[str, ...] = ()) -> Body:
+              hold: list[str] | tuple[str, ...] = (), exact: bool = False) -> Body:
     """Edit an individual's attributes, keeping what the model cannot represent.
 
     The body is projected into the model (its weights ``w``), edited there
     (``w' = w + M (a' - a)``), and the *change* of the model body is added to
-    the original mesh, so a fitted scan keeps its own details.
+    the original mesh, so a fitted scan keeps its own details.  With
+    ``exact``, the changed and held measurements of the resulting mesh are
+    then made exactly the requested and current ones.
     """
     v0 = model.template.check_vertices(vertices, "individual")
     w = model.project(v0)
-    current = model.attributes_of(w, model.vertices(w))
+    model_body = model.vertices(w)
+    offset = v0 - model_body
+    current = model.attributes_of(w, v0)
     w2 = model.edit(w, changes, current, hold=hold)
-    v = v0 + (model.vertices(w2) - model.vertices(w))
-    return Body(w2, v, dict(changes), model.attributes_of(w2, v))
+    message = ""
+    if exact:
+        from .solve import solve_exact
+
+        targets = {n: current[n] for n in hold if n not in changes}
+        targets.update(changes)
+        res = solve_exact(model, _measurable(model, targets), w2, offset=offset)
+        w2, message = res.weights, res.message
+    v = model.vertices(w2) + offset
+    return Body(w2, v, dict(changes), model.attributes_of(w2, v), message)
 
 
 def read_requests(path: str | Path, model: ShapeModel, units: str = "m"
@@ -135,7 +163,7 @@ def read_requests(path: str | Path, model: ShapeModel, units: str = "m"
 
 def synthesize_batch(model: ShapeModel, requests, out_dir: str | Path, fmt: str = "ply",
                      resolution: str = "base", others: str = "trend", force: bool = False,
-                     progress=None) -> list[Body]:
+                     exact: bool = False, progress=None) -> list[Body]:
     """One body per request into ``out_dir``, plus ``achieved.csv``.
 
     Built in a temporary folder and renamed into place: a failure leaves
@@ -150,7 +178,7 @@ def synthesize_batch(model: ShapeModel, requests, out_dir: str | Path, fmt: str 
         w = csv.writer(buf, lineterminator="\n")
         w.writerow(["id", *model.attribute_names])
         for i, (rid, values) in enumerate(requests):
-            body = synthesize(model, values, others=others)
+            body = synthesize(model, values, others=others, exact=exact)
             write_mesh(tmp / f"{rid}.{fmt}", body.vertices, model.faces, resolution=resolution)
             w.writerow([rid, *(f"{body.achieved[n]:.6g}" for n in model.attribute_names)])
             bodies.append(body)

@@ -244,22 +244,30 @@ def _figure(width=6.0, height=4.0):
     return fig
 
 
-def _plot_compactness(path, cumulative, k_model):
+def _plot_compactness(path, cumulative, k_model, table_ks):
     fig = _figure()
     ax = fig.add_subplot()
     ks = np.arange(1, len(cumulative) + 1)
-    ax.plot(ks, cumulative, "-", color="C0", lw=1.5)
-    ax.plot(ks, cumulative, ".", color="C0", ms=3)
+    ax.plot(ks, cumulative, "-", color="C0", lw=1.5, label="cumulative variance")
+    tk = [k for k in table_ks if k <= len(cumulative)]
+    ax.plot(tk, [cumulative[k - 1] for k in tk], "o", color="C0")
+    for k in tk:
+        ax.annotate(f"{cumulative[k - 1]:.4f}", (k, cumulative[k - 1]), xytext=(0, -14),
+                    textcoords="offset points", ha="center", fontsize=8)
     if 1 <= k_model <= len(cumulative):
-        ax.axvline(k_model, color="0.5", ls="--", lw=1)
-        ax.annotate(f"k = {k_model}: {cumulative[k_model - 1]:.3f}",
-                    (k_model, cumulative[k_model - 1]), xytext=(8, -18),
-                    textcoords="offset points")
+        ax.axvline(k_model, color="0.5", ls="--", lw=1, label=f"model: k = {k_model}")
+    ax.set_xscale("log")
+    ax.set_xticks(tk)
+    ax.set_xticklabels([str(k) for k in tk])
+    ax.minorticks_off()
     ax.set_xlabel("number of components k")
     ax.set_ylabel("cumulative variance explained")
-    ax.set_ylim(0, 1.02)
-    ax.set_xlim(0, len(cumulative) + 1)
+    # The curve starts high (stature dominates): zoom on its range.
+    low = max(0.0, math.floor((cumulative[0] - 0.02) * 20) / 20)
+    ax.set_ylim(low, 1.005)
+    ax.set_xlim(0.8, len(cumulative) * 1.1)
     ax.grid(alpha=0.3)
+    ax.legend(loc="lower right")
     ax.set_title("Compactness")
     fig.savefig(path)
 
@@ -354,16 +362,12 @@ def _unit(attr) -> tuple[str, float]:
     return ("mm", 1000.0) if attr.unit == "m" else (attr.unit or "-", 1.0)
 
 
-def _fmt(x, nd=2):
-    return "n/a" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{nd}f}"
-
-
 def _markdown(rep: dict) -> str:
     m, c = rep["model"], rep["corpus"]
     out = [f"# Shape model evaluation: {m['name']}", ""]
+    who = "" if m["sex"] == "all" else f" {m['sex']}"
     out += [f"- Model: `{m['path']}` ({m['sex']}, k = {m['k']}, {m['n_subjects']} subjects)",
-            f"- Corpus: `{c['path']}`, {c['n_subjects']} {m['sex'] if m['sex'] != 'all' else ''}"
-            f" subjects used".replace("  ", " "),
+            f"- Corpus: `{c['path']}`, {c['n_subjects']}{who} subjects used",
             f"- Run time: {rep['run_time_s']:.1f} s", ""]
     if not c["matches_model"]:
         out += ["> **Note:** the model's provenance names another corpus "
@@ -410,6 +414,11 @@ def _markdown(rep: dict) -> str:
     for r in mc["measurements"]:
         out.append(f"| {r['name']} | {r['unit']} | {r['all_mean']:.2f} | {r['all_p95']:.2f} "
                    f"| {r['alone_mean']:.2f} | {r['alone_p95']:.2f} |")
+    if mc["underdetermined"]:
+        out += ["", f"> **Note:** {mc['n_train']} training subjects for "
+                f"{len(mc['measurements']) + len(mc['skipped'])} attributes plus an intercept: "
+                "the regression on all of them is underdetermined, so (a) is not meaningful "
+                "here."]
     if mc["skipped"]:
         out += ["", f"Not measurable on a mesh, skipped: {', '.join(mc['skipped'])}."]
     out += ["", f"![measurement control]({_PLOTS['measurement_control']})", ""]
@@ -500,8 +509,9 @@ def evaluate(model_path, corpus_dir, out_dir, holdout: float = 0.2, seed: int = 
     rows = np.flatnonzero(corpus.sex == sex) if sex != "all" else np.arange(len(corpus.ids))
     n = len(rows)
     if n < MIN_SUBJECTS:
-        raise BodyShapeError(f"{corpus_dir}: {n} {sex if sex != 'all' else ''} subject(s); "
-                             f"the evaluation needs at least {MIN_SUBJECTS}".replace("  ", " "))
+        who = "" if sex == "all" else f" {sex}"
+        raise BodyShapeError(f"{corpus_dir}: {n}{who} subject(s); the evaluation of the "
+                             f"{sex} model needs at least {MIN_SUBJECTS}")
     X = corpus.vertices[rows]
     matches = model.metadata["provenance"].get("corpus_sha256") == corpus.sha256
     if not matches:
@@ -557,6 +567,10 @@ def evaluate(model_path, corpus_dir, out_dir, holdout: float = 0.2, seed: int = 
              k_mc, len(train), len(test))
     mc = measurement_control(corpus, sex, k_mc, list(model.attribute_names), train, test)
     skipped = [a.name for a in model.attributes if a.name not in mc["names"]]
+    underdetermined = len(train) <= len(model.attribute_names) + 1
+    if underdetermined:
+        log.warning("only %d training subjects for %d attributes + intercept: the regression "
+                    "on all of them is underdetermined", len(train), len(model.attribute_names))
     rows_mc = []
     for j, name in enumerate(mc["names"]):
         unit, factor = _unit(model.attribute(name))
@@ -571,7 +585,7 @@ def evaluate(model_path, corpus_dir, out_dir, holdout: float = 0.2, seed: int = 
     measurement = {"k": int(mc["k"]), "holdout": float(holdout), "seed": int(seed),
                    "n_train": int(len(train)), "n_test": int(len(test)),
                    "test_ids": corpus.ids[test].tolist(), "measurements": rows_mc,
-                   "skipped": skipped}
+                   "skipped": skipped, "underdetermined": bool(underdetermined)}
 
     # 5. Fig. 2 -----------------------------------------------------------
     pc1 = None
@@ -604,7 +618,7 @@ def evaluate(model_path, corpus_dir, out_dir, holdout: float = 0.2, seed: int = 
         os.umask(umask)
         os.chmod(tmp, 0o777 & ~umask)
         log.info("plotting")
-        _plot_compactness(tmp / _PLOTS["compactness"], cumulative, k_model)
+        _plot_compactness(tmp / _PLOTS["compactness"], cumulative, k_model, comp_ks)
         _plot_curve(tmp / _PLOTS["generalization"], eval_ks,
                     [("mean", generalization["mean_mm"], "o-"),
                      ("95th percentile", generalization["p95_mm"], "s--")],

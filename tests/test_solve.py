@@ -1,0 +1,108 @@
+"""The exact-measurement solver: requests met on the mesh, plausibly."""
+
+import numpy as np
+import pytest
+
+from bodyshape_app.cli import main
+from bodyshape_app.measure import measure
+from bodyshape_app.meshes import read_mesh
+from bodyshape_app.model import ShapeModel
+from bodyshape_app.solve import solve_exact
+from bodyshape_app.synth import edit_body, synthesize
+
+
+@pytest.fixture(scope="module")
+def female():
+    return ShapeModel.load("female")
+
+
+def _requests(model, n, size, seed):
+    """Requests inside the population's 5th-95th percentiles."""
+    from model_builder.population import load_population
+
+    pop = load_population()
+    rng = np.random.default_rng(seed)
+    names = [a.name for a in model.attributes if a.measured]
+    out = []
+    while len(out) < n:
+        x = pop.sample(model.metadata["sex"], 1, rng)[0]
+        sub = rng.choice(names, size=size, replace=False)
+        req = {k: float(x[pop.index(k)]) for k in sub}
+        if all(model.attribute(k).percentile(5) <= v <= model.attribute(k).percentile(95)
+               for k, v in req.items()):
+            out.append(req)
+    return out
+
+
+def test_requests_are_met_exactly(female):
+    for req in _requests(female, 8, 5, seed=11):
+        linear = synthesize(female, req)
+        exact = synthesize(female, req, exact=True)
+        assert not exact.message
+        for k, v in req.items():
+            tol = 0.1 if k == "weight" else 1e-3
+            assert abs(exact.achieved[k] - v) < tol, (k, v, exact.achieved[k])
+        # The unrequested measurements stay near the trend's answer.
+        for k in female.attribute_names:
+            if k not in req and k != "weight":
+                assert abs(exact.achieved[k] - linear.achieved[k]) < 0.02, k
+
+
+def test_jacobian_chain_matches_finite_differences(female):
+    # float64 bodies here: the model's float32 synthesis would drown the
+    # finite differences in rounding.
+    def body(w):
+        return (female.mean + w @ female.components).reshape(-1, 3)
+
+    w = female.stdev * 0.3
+    names = ["waist_circumference", "weight", "arm_length", "thigh_circumference"]
+    vals, jac = female.measurer.evaluate(body(w), names=names)
+    Jw = jac.reshape(len(names), -1) @ female.components.T
+    for j in (0, 3, 17):
+        h = 1e-3 * female.stdev[j]
+        e = np.zeros_like(w)
+        e[j] = h
+        up, _ = female.measurer.evaluate(body(w + e), jacobian=False, names=names)
+        dn, _ = female.measurer.evaluate(body(w - e), jacobian=False, names=names)
+        np.testing.assert_allclose(Jw[:, j], (up - dn) / (2 * h), rtol=1e-3, atol=1e-7)
+
+
+def test_hold_is_exact(female):
+    start = synthesize(female, {"stature": 1.64, "weight": 66.0})
+    others = [n for n in female.attribute_names if n != "hip_breadth"]
+    target = start.achieved["hip_breadth"] + 0.02
+    edited = edit_body(female, start.vertices, {"hip_breadth": target}, hold=others,
+                       exact=True)
+    assert edited.achieved["hip_breadth"] == pytest.approx(target, abs=1e-3)
+    for n in others:
+        tol = 0.1 if n == "weight" else 1e-3
+        assert abs(edited.achieved[n] - start.achieved[n]) < tol, n
+
+
+def test_unreachable_request_ends_plausible_with_a_message(female):
+    req = {"stature": 1.95, "shoulder_breadth": 0.30, "hip_breadth": 0.36}
+    res = solve_exact(female, req, female.predict_weights(req))
+    assert res.unmet and set(res.unmet) <= set(req)
+    assert "could not meet" in res.message
+    assert female.typicality(res.weights) < 0.9999
+    assert np.all(np.abs(res.weights / female.stdev) < 4.5)
+
+
+def test_demographic_attributes_are_refused():
+    from bodyshape_app.errors import BodyShapeError
+
+    model = ShapeModel.load("all")
+    with pytest.raises(BodyShapeError, match="not measurable"):
+        solve_exact(model, {"sex": 1.0}, np.zeros(model.n_components))
+    body = synthesize(model, {"sex": 1.0, "stature": 1.80}, exact=True)
+    assert body.achieved["stature"] == pytest.approx(1.80, abs=1e-3)
+
+
+def test_cli_exact(tmp_path):
+    out = tmp_path / "b.ply"
+    assert main(["synth", "--model", "male", "--set", "stature=1.82", "--set",
+                 "waist_circumference=0.85", "--set", "weight=78", "--exact", "-o", str(out)]) == 0
+    m = measure(read_mesh(out)[0])
+    assert m["stature"] == pytest.approx(1.82, abs=1e-3)
+    assert m["waist_circumference"] == pytest.approx(0.85, abs=1e-3)
+    assert m["weight"] == pytest.approx(78, abs=0.1)
