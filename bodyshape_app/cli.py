@@ -140,6 +140,35 @@ def cmd_edit(args) -> int:
     return 0
 
 
+def cmd_render(args) -> int:
+    from pathlib import Path
+
+    from .meshes import read_mesh
+    from .model import ShapeModel
+    from .render import render_png
+    from .synth import parse_assignments, synthesize, to_si
+
+    if Path(args.output).suffix.lower() != ".png":
+        raise BodyShapeError(f"{args.output}: the render is a PNG; name it .png")
+    model = ShapeModel.load(args.model)
+    if args.mesh:
+        vertices, _ = read_mesh(args.mesh)
+        model.template.check_vertices(vertices, str(args.mesh))
+    else:
+        values = model.check_values(to_si(model, parse_assignments(args.set), args.units))
+        _warn_outside(model, values)
+        body = synthesize(model, values, exact=args.exact)
+        vertices = body.vertices
+    try:
+        width, height = (int(x) for x in args.size.lower().split("x"))
+    except ValueError:
+        raise BodyShapeError(f"--size expects WIDTHxHEIGHT, got {args.size!r}") from None
+    render_png(vertices, model.faces, args.output, view=args.view, size=(width, height),
+               ruler=not args.no_ruler)
+    print(f"wrote {args.output}", file=sys.stderr)
+    return 0
+
+
 def _add_output_options(s, batch: bool = False) -> None:
     s.add_argument("-o", "--output", required=True,
                    help="output folder" if batch else "mesh file to write (.ply, .obj, .stl, .glb)")
@@ -198,10 +227,26 @@ def build_parser() -> argparse.ArgumentParser:
                    help="attributes to keep at their current values (others follow the trend)")
     _add_output_options(s)
     s.set_defaults(func=cmd_edit)
+
+    s = sub.add_parser("render", help="draw a body off screen into a PNG")
+    _add_model_options(s)
+    s.add_argument("--mesh", help="render this mesh (template topology) instead of --set values")
+    s.add_argument("--view", choices=("front", "side", "back", "three-quarter"),
+                   default="front")
+    s.add_argument("--size", default="600x900", help="image size WIDTHxHEIGHT (default 600x900)")
+    s.add_argument("--no-ruler", action="store_true", help="leave out the height ruler")
+    s.add_argument("-o", "--output", required=True, help="PNG to write")
+    s.set_defaults(func=cmd_render)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
+    import os
+
+    # Without a display, VTK renders through EGL; saying so up front skips a
+    # harmless "bad X server connection" warning.
+    if not os.environ.get("DISPLAY"):
+        os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
     parser = build_parser()
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,

@@ -1,0 +1,169 @@
+"""The 3D scene (pyvista, no Qt): a body on a floor, a height ruler, camera presets.
+
+The window (:mod:`bodyshape_app.qt`) and ``bodyshape render`` draw the same
+scene; only the plotter differs (a QtInteractor, or an off-screen plotter).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: Camera presets: direction from the body towards the camera (+Z is the
+#: body's front, +X its left).
+VIEWS = {
+    "front": (0.0, 0.0, 1.0),
+    "back": (0.0, 0.0, -1.0),
+    "side": (1.0, 0.0, 0.0),
+    "three-quarter": (0.7, 0.0, 0.7),
+}
+BODY_COLOUR = (0.83, 0.68, 0.56)
+FLOOR_COLOUR = (0.85, 0.85, 0.87)
+BACKGROUND = (0.97, 0.97, 0.98)
+RULER_COLOUR = (0.25, 0.25, 0.3)
+
+
+def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Area-weighted unit vertex normals, (V, 3) float32.
+
+    A few milliseconds on 53k vertices; pyvista's ``compute_normals`` costs
+    15-35 ms and, on VTK 9.7, returns stale normals when some are present.
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    fn = np.cross(v[faces[:, 1]] - v[faces[:, 0]], v[faces[:, 2]] - v[faces[:, 0]])
+    n = np.zeros_like(v)
+    for c in range(3):
+        w = fn[:, c]
+        n[:, c] = (np.bincount(faces[:, 0], w, len(v)) + np.bincount(faces[:, 1], w, len(v))
+                   + np.bincount(faces[:, 2], w, len(v)))
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-20)
+    return n.astype(np.float32)
+
+
+class BodyScene:
+    """A body mesh updated in place, a floor and an optional height ruler.
+
+    Parameters
+    ----------
+    plotter : pyvista.Plotter or pyvistaqt.QtInteractor
+    vertices : (V, 3) float
+    faces : (F, 3) int
+    """
+
+    def __init__(self, plotter, vertices: np.ndarray, faces: np.ndarray, ruler: bool = True):
+        import pyvista as pv
+
+        self.plotter = plotter
+        self.faces = np.asarray(faces, dtype=np.int64)
+        self.mesh = pv.PolyData(np.asarray(vertices, np.float32), self._vtk_faces(self.faces))
+        self.mesh.point_data["Normals"] = vertex_normals(vertices, self.faces)
+        self.mesh.point_data.active_normals_name = "Normals"
+        plotter.set_background(BACKGROUND)
+        # Our own normals (updated in place each frame) with Gouraud shading;
+        # smooth_shading=True would make pyvista recompute them itself.
+        self.actor = plotter.add_mesh(self.mesh, color=BODY_COLOUR, smooth_shading=False,
+                                      specular=0.15, diffuse=0.85, ambient=0.12,
+                                      name="body", reset_camera=False)
+        self.actor.prop.interpolation = "gouraud"
+        floor = pv.Plane(center=(0, 0, 0), direction=(0, 1, 0), i_size=2.4, j_size=2.4)
+        plotter.add_mesh(floor, color=FLOOR_COLOUR, ambient=0.3, name="floor",
+                         reset_camera=False)
+        self.ruler_actor = None
+        self._ruler_key = None
+        self._view = "front"
+        self.show_ruler(ruler)
+
+    @staticmethod
+    def _vtk_faces(faces: np.ndarray) -> np.ndarray:
+        return np.hstack([np.full((len(faces), 1), 3, np.int64), faces]).ravel()
+
+    def update(self, vertices: np.ndarray, faces: np.ndarray | None = None) -> None:
+        """New vertex positions (in place: no new VTK arrays, no camera reset)."""
+        v = np.asarray(vertices, np.float32)
+        if faces is not None and (len(faces) != len(self.faces) or v.shape[0] != self.mesh.n_points):
+            # A change of resolution: new topology.
+            self.faces = np.asarray(faces, np.int64)
+            self.mesh.points = v
+            self.mesh.faces = self._vtk_faces(self.faces)
+        else:
+            self.mesh.points[:] = v
+        self.mesh.point_data["Normals"] = vertex_normals(v, self.faces)
+        self.mesh.point_data.active_normals_name = "Normals"
+        self.mesh.Modified()
+        if self.ruler_actor is not None:
+            self._place_ruler()
+
+    def show_ruler(self, visible: bool) -> None:
+        """A vertical ruler beside the body, from the floor to its top, in cm."""
+        if self.ruler_actor is not None:
+            self.plotter.remove_actor(self.ruler_actor)
+            self.ruler_actor = None
+        if visible:
+            self._place_ruler(force=True)
+
+    def _place_ruler(self, force: bool = False) -> None:
+        pts = np.asarray(self.mesh.points)
+        top = float(pts[:, 1].max())
+        # Whole decimetres, labelled every 10 cm, beside the body as seen
+        # from the current view (to its right on screen).
+        length = np.ceil(top * 10) / 10
+        d = np.asarray(VIEWS[self._view])
+        right = np.cross([0.0, 1.0, 0.0], d)
+        right /= np.linalg.norm(right)
+        # Just outside the body's silhouette, so it never crosses an arm.
+        half = float(np.max(np.abs((pts - pts.mean(axis=0)) @ right)))
+        base = pts.mean(axis=0) * [1, 0, 1] + right * (half + 0.08)
+        key = (round(length, 2), self._view, round(half, 2))
+        if not force and key == self._ruler_key:
+            return
+        if self.ruler_actor is not None:
+            self.plotter.remove_actor(self.ruler_actor)
+        self.ruler_actor = self.plotter.add_ruler(
+            tuple(base), tuple(base + [0.0, length, 0.0]), title="", scale=100.0,
+            number_labels=int(round(length * 10)) + 1, label_format="%.0f",
+            font_size_factor=0.8, label_size_factor=1.0, label_color=RULER_COLOUR,
+            tick_color=RULER_COLOUR)
+        self._ruler_key = key
+
+    def set_view(self, view: str) -> None:
+        """Point the camera at the body from a preset direction."""
+        if view not in VIEWS:
+            raise ValueError(f"unknown view {view!r}; use one of {', '.join(VIEWS)}")
+        self._view = view
+        if self.ruler_actor is not None:
+            self._place_ruler()
+        d = np.asarray(VIEWS[view])
+        pts = np.asarray(self.mesh.points)
+        centre = (pts.max(axis=0) + pts.min(axis=0)) / 2
+        centre[1] = pts[:, 1].max() / 2
+        cam = self.plotter.camera
+        cam.focal_point = tuple(centre)
+        cam.position = tuple(centre + d * 5.0)
+        cam.up = (0.0, 1.0, 0.0)
+        cam.view_angle = 25.0
+        # Fit the body (and the ruler beside it) in the view with a margin:
+        # its height, or its width seen from here scaled by the window's shape.
+        right = np.cross([0.0, 1.0, 0.0], d)
+        right /= np.linalg.norm(right)
+        width = 2 * (np.max(np.abs((pts - centre) @ right)) + 0.3)
+        w_px, h_px = self.plotter.window_size
+        extent = max(pts[:, 1].max(), width * h_px / max(w_px, 1), 1.0)
+        distance = 1.15 * extent / (2 * np.tan(np.radians(12.5)))
+        cam.position = tuple(centre + d * distance)
+        self.plotter.reset_camera_clipping_range()
+
+
+def render_png(vertices: np.ndarray, faces: np.ndarray, path, view: str = "front",
+               size: tuple[int, int] = (600, 900), ruler: bool = True) -> None:
+    """Draw the scene off screen into a PNG (written atomically)."""
+    import pyvista as pv
+
+    from .atomic import atomic_path
+
+    plotter = pv.Plotter(off_screen=True, window_size=list(size))
+    try:
+        scene = BodyScene(plotter, vertices, faces, ruler=ruler)
+        scene.set_view(view)
+        with atomic_path(path, suffix=".png") as tmp:
+            plotter.screenshot(str(tmp))
+    finally:
+        plotter.close()

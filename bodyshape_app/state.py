@@ -1,0 +1,290 @@
+"""The application's state: one body being edited, without Qt.
+
+Widgets bind to an :class:`AppState`: they call its methods and listen for
+its ``changed`` callbacks; everything here is testable without a display.
+
+Editing follows the paper (Fig. 3): the attribute being moved takes its new
+value, *held* attributes keep theirs, the others follow the population
+trend.  With ``exact`` on (the default) the body's measured values are made
+the requested and held ones (:mod:`bodyshape_app.solve`); off, the update is
+the paper's linear ``w + M (a' - a)``.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from .errors import BodyShapeError
+from .model import ShapeModel
+
+SESSION_FORMAT = 1
+
+
+@dataclass
+class Snapshot:
+    """What undo restores: the body and what the user asked for."""
+
+    weights: np.ndarray
+    requested: dict
+    holds: frozenset
+    offset: np.ndarray | None
+
+
+@dataclass
+class AppState:
+    """The body being edited and how.
+
+    Attributes
+    ----------
+    model : ShapeModel
+    weights : (k,) float64
+        The body's PCA weights.
+    offset : (V, 3) float64 or None
+        A loaded individual's detail outside the model (kept through edits).
+    requested : dict
+        Attribute -> value the user set (SI units).
+    holds : set of str
+        Attributes kept while others are edited.
+    exact : bool
+    measured : dict
+        Every attribute of the current body (measured on the mesh where
+        measurable, predicted from the shape otherwise).
+    message : str
+        The last solver warning ('' when every request was met).
+    """
+
+    model: ShapeModel
+    exact: bool = True
+    weights: np.ndarray = field(init=False)
+    offset: np.ndarray | None = field(init=False, default=None)
+    requested: dict = field(init=False, default_factory=dict)
+    holds: set = field(init=False, default_factory=set)
+    measured: dict = field(init=False, default_factory=dict)
+    message: str = field(init=False, default="")
+    source: str = field(init=False, default="average")
+
+    def __post_init__(self):
+        self._listeners: list[Callable[[str], None]] = []
+        self._undo: list[Snapshot] = []
+        self._redo: list[Snapshot] = []
+        self.weights = self.model.predict_weights({})
+        self._remeasure()
+
+    # ------------------------------------------------------------------
+    def subscribe(self, callback: Callable[[str], None]) -> None:
+        """Call ``callback(what)`` after every change; ``what`` is ``"body"``,
+        ``"holds"`` or ``"model"``."""
+        self._listeners.append(callback)
+
+    def _emit(self, what: str) -> None:
+        for cb in list(self._listeners):
+            cb(what)
+
+    def vertices(self, resolution: str = "base") -> np.ndarray:
+        """The current body's vertices (V, 3) (or the fine mesh's)."""
+        v = self.model.vertices(self.weights)
+        if self.offset is not None:
+            v = v + self.offset
+        if resolution == "fine":
+            return self.model.fine.apply(v)
+        return v
+
+    def faces(self, resolution: str = "base") -> np.ndarray:
+        return self.model.fine.faces if resolution == "fine" else self.model.faces
+
+    @property
+    def typicality(self) -> float:
+        """Share of the population closer to the average than this body (0-1)."""
+        return self.model.typicality(self.weights)
+
+    def _remeasure(self) -> None:
+        self.measured = self.model.attributes_of(self.weights, self.vertices())
+
+    # ------------------------------------------------------------------
+    def _snapshot(self) -> Snapshot:
+        return Snapshot(self.weights.copy(), dict(self.requested), frozenset(self.holds),
+                        None if self.offset is None else self.offset.copy())
+
+    def _restore(self, s: Snapshot) -> None:
+        self.weights, self.requested = s.weights.copy(), dict(s.requested)
+        self.holds, self.offset = set(s.holds), s.offset
+        self._remeasure()
+        self._emit("body")
+
+    def begin_edit(self) -> None:
+        """Mark an undo point (a slider press, a typed value)."""
+        self._undo.append(self._snapshot())
+        self._redo.clear()
+        del self._undo[:-200]
+
+    def undo(self) -> bool:
+        if not self._undo:
+            return False
+        self._redo.append(self._snapshot())
+        self._restore(self._undo.pop())
+        return True
+
+    def redo(self) -> bool:
+        if not self._redo:
+            return False
+        self._undo.append(self._snapshot())
+        self._restore(self._redo.pop())
+        return True
+
+    @property
+    def can_undo(self) -> bool:
+        return bool(self._undo)
+
+    @property
+    def can_redo(self) -> bool:
+        return bool(self._redo)
+
+    # ------------------------------------------------------------------
+    def set_value(self, name: str, value: float, undoable: bool = False) -> None:
+        """Give attribute ``name`` a new value; held ones stay, the others follow."""
+        if undoable:
+            self.begin_edit()
+        changes = self.model.check_values({name: value})
+        hold = [h for h in self.holds if h != name]
+        current = self.measured
+        w = self.model.edit(self.weights, changes, current, hold=hold)
+        self.message = ""
+        if self.exact:
+            from .solve import solve_exact
+
+            targets = {h: self.requested.get(h, current[h]) for h in hold}
+            targets.update(changes)
+            targets = {k: v for k, v in targets.items() if self.model.attribute(k).measured}
+            res = solve_exact(self.model, targets, w, offset=self.offset)
+            w, self.message = res.weights, res.message
+        self.weights = w
+        self.requested[name] = changes[name]
+        # Attributes that are neither held nor just set follow the trend:
+        # their old requests no longer apply.
+        for k in list(self.requested):
+            if k != name and k not in self.holds:
+                del self.requested[k]
+        self._remeasure()
+        self._emit("body")
+
+    def set_hold(self, name: str, held: bool) -> None:
+        self.model.attribute(name)
+        if held:
+            self.holds.add(name)
+            self.requested.setdefault(name, self.measured[name])
+        else:
+            self.holds.discard(name)
+        self._emit("holds")
+
+    def set_exact(self, exact: bool) -> None:
+        self.exact = bool(exact)
+
+    def reset(self) -> None:
+        """Back to the population's average body (undoable)."""
+        self.begin_edit()
+        self.weights = self.model.predict_weights({})
+        self.offset = None
+        self.requested.clear()
+        self.holds.clear()
+        self.source = "average"
+        self.message = ""
+        self._remeasure()
+        self._emit("body")
+
+    def set_model(self, model: ShapeModel) -> None:
+        """Switch population: the body keeps its measured values where the new
+        model has them (a new start, so undo history is cleared)."""
+        keep = {k: v for k, v in self.measured.items()
+                if k in model.attribute_names and model.attribute(k).measured}
+        old_holds = {h for h in self.holds if h in model.attribute_names}
+        self.model = model
+        self.offset = None
+        self.weights = model.predict_weights(keep)
+        self.requested = {h: keep[h] for h in old_holds if h in keep}
+        self.holds = old_holds
+        self._undo.clear()
+        self._redo.clear()
+        self._remeasure()
+        self._emit("model")
+
+    def load_individual(self, path: str | Path) -> None:
+        """Start from a mesh in template topology: project it, keep its detail."""
+        from .meshes import read_mesh
+
+        vertices, _ = read_mesh(path)
+        v = self.model.template.check_vertices(vertices, str(path))
+        self.begin_edit()
+        w = self.model.project(v)
+        self.weights = w
+        self.offset = v - self.model.vertices(w)
+        self.requested.clear()
+        self.source = Path(path).name
+        self._remeasure()
+        self._emit("body")
+
+    def export(self, path: str | Path, resolution: str = "base") -> Path:
+        from .meshes import write_mesh
+
+        return write_mesh(path, self.vertices(), self.model.faces, resolution=resolution)
+
+    # ------------------------------------------------------------------
+    def session(self) -> dict:
+        """What :meth:`load_session` restores: model, body, requests, holds."""
+        return {
+            "format": "bodyshape-session", "format_version": SESSION_FORMAT,
+            "model": str(self.model.path) if self.model.path else self.model.name,
+            "exact": self.exact,
+            "weights": self.weights.tolist(),
+            "offset": None if self.offset is None else np.round(self.offset, 7).tolist(),
+            "requested": self.requested, "holds": sorted(self.holds), "source": self.source,
+        }
+
+    def save_session(self, path: str | Path) -> None:
+        from .atomic import write_text
+
+        write_text(path, json.dumps(self.session()) + "\n")
+
+    @staticmethod
+    def read_session(path: str | Path) -> dict:
+        try:
+            doc = json.loads(Path(path).read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise BodyShapeError(f"{path}: no such session file") from None
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise BodyShapeError(f"{path}: not a session file ({exc})") from None
+        if not isinstance(doc, dict) or doc.get("format") != "bodyshape-session":
+            raise BodyShapeError(f"{path}: not a BodyShape session file")
+        if int(doc.get("format_version", 0)) > SESSION_FORMAT:
+            raise BodyShapeError(f"{path}: session from a newer BodyShape; upgrade to open it")
+        return doc
+
+    def load_session(self, doc: dict, model: ShapeModel | None = None) -> None:
+        """Restore a session (its model already loaded, or this state's)."""
+        model = model or self.model
+        try:
+            w = np.asarray(doc["weights"], dtype=float)
+            offset = None if doc.get("offset") is None else np.asarray(doc["offset"], float)
+            requested = {str(k): float(v) for k, v in doc.get("requested", {}).items()}
+            holds = set(map(str, doc.get("holds", [])))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise BodyShapeError(f"session file is damaged ({exc})") from None
+        if w.shape != (model.n_components,):
+            raise BodyShapeError(f"session has {w.size} weights; model {model.name} has "
+                                 f"{model.n_components}")
+        if offset is not None and offset.shape != (model.n_vertices, 3):
+            raise BodyShapeError("session's individual does not match the model's topology")
+        for name in list(requested) + list(holds):
+            model.attribute(name)
+        self.model, self.weights, self.offset = model, w, offset
+        self.requested, self.holds = requested, holds
+        self.exact = bool(doc.get("exact", True))
+        self.source = str(doc.get("source", "session"))
+        self._undo.clear()
+        self._redo.clear()
+        self._remeasure()
+        self._emit("model")
