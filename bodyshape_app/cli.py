@@ -204,6 +204,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="one JSON object, name to value in SI units (m, kg)")
     s.set_defaults(func=cmd_measure)
 
+    s = sub.add_parser("gui", help="open the slider window (the default without a command)")
+    s.add_argument("--model", default=None,
+                   help="model file or bundled name (male, female, all; default all)")
+    s.add_argument("individual", nargs="?", help="start from this mesh (template topology)")
+    s.set_defaults(func=lambda a: __import__("bodyshape_app.qt.app", fromlist=["run"])
+                   .run(a.model, a.individual))
+
     s = sub.add_parser("info", help="describe a model file")
     s.add_argument("model", nargs="?", default=None,
                    help="model file or bundled name (male, female, all; default all)")
@@ -252,10 +259,9 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
                         format="%(levelname)s: %(message)s")
     if args.command is None:
-        parser.print_help()
-        print("\nThe desktop window arrives with the shape model; today the measurement"
-              " commands are available.", file=sys.stderr)
-        return 0
+        from .qt.app import run
+
+        return run()
     try:
         return int(args.func(args) or 0)
     except BodyShapeError as exc:

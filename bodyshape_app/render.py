@@ -124,6 +124,11 @@ class BodyScene:
             tick_color=RULER_COLOUR)
         self._ruler_key = key
 
+    @property
+    def view(self) -> str:
+        """The last camera preset."""
+        return self._view
+
     def set_view(self, view: str) -> None:
         """Point the camera at the body from a preset direction."""
         if view not in VIEWS:

@@ -69,6 +69,7 @@ class AppState:
     source: str = field(init=False, default="average")
 
     def __post_init__(self):
+        self.timings = {"solve": 0.0, "measure": 0.0}
         self._listeners: list[Callable[[str], None]] = []
         self._undo: list[Snapshot] = []
         self._redo: list[Snapshot] = []
@@ -147,8 +148,11 @@ class AppState:
     # ------------------------------------------------------------------
     def set_value(self, name: str, value: float, undoable: bool = False) -> None:
         """Give attribute ``name`` a new value; held ones stay, the others follow."""
+        import time
+
         if undoable:
             self.begin_edit()
+        t0 = time.perf_counter()
         changes = self.model.check_values({name: value})
         hold = [h for h in self.holds if h != name]
         current = self.measured
@@ -169,7 +173,11 @@ class AppState:
         for k in list(self.requested):
             if k != name and k not in self.holds:
                 del self.requested[k]
+        t1 = time.perf_counter()
         self._remeasure()
+        #: Seconds spent finding the body (regression and solver, synthesis
+        #: included) and measuring it, for the frame benchmark.
+        self.timings = {"solve": t1 - t0, "measure": time.perf_counter() - t1}
         self._emit("body")
 
     def set_hold(self, name: str, held: bool) -> None:

@@ -1,0 +1,182 @@
+"""One row per model attribute: slider, typed value, unit, measured readout, hold."""
+
+from __future__ import annotations
+
+from PySide6 import QtCore, QtWidgets
+
+from ..model import Attribute
+
+STEPS = 1000
+
+#: Display units: (label, factor from SI, decimals) per SI unit and system.
+DISPLAY = {
+    "metric": {"m": ("cm", 100.0, 1), "kg": ("kg", 1.0, 1)},
+    "imperial": {"m": ("in", 1 / 0.0254, 2), "kg": ("lb", 2.2046226218, 1)},
+}
+
+
+def display_unit(unit: str, system: str) -> tuple[str, float, int]:
+    """(label, factor, decimals) showing an SI ``unit`` in a unit ``system``."""
+    if unit in DISPLAY[system]:
+        return DISPLAY[system][unit]
+    if unit == "year":
+        return ("y", 1.0, 0)
+    return ("", 1.0, 2)
+
+
+class AttributeRow(QtWidgets.QWidget):
+    """Slider, spin box, unit, range, measured value and hold toggle of one attribute.
+
+    Signals
+    -------
+    edit_started(name)
+        The user pressed the slider or began typing: an undo point.
+    value_requested(name, value)
+        A new value in SI units (emitted continuously while dragging).
+    hold_toggled(name, held)
+    """
+
+    edit_started = QtCore.Signal(str)
+    value_requested = QtCore.Signal(str, float)
+    hold_toggled = QtCore.Signal(str, bool)
+
+    def __init__(self, attribute: Attribute, system: str = "metric", parent=None):
+        super().__init__(parent)
+        self.attribute = attribute
+        self.name = attribute.name
+        a = attribute
+        span = a.percentile(99) - a.percentile(1)
+        self.lo = a.percentile(1) - 0.1 * span
+        self.hi = a.percentile(99) + 0.1 * span
+        if a.name == "sex":
+            self.lo, self.hi = 0.0, 1.0
+
+        self.label = QtWidgets.QLabel(a.name.replace("_", " "))
+        self.label.setObjectName(f"label_{a.name}")
+        self.slider = QtWidgets.QSlider(QtCore.Qt.Orientation.Horizontal)
+        self.slider.setObjectName(f"slider_{a.name}")
+        self.slider.setRange(0, STEPS)
+        self.spin = QtWidgets.QDoubleSpinBox()
+        self.spin.setObjectName(f"spin_{a.name}")
+        self.spin.setKeyboardTracking(False)  # apply typed values on Enter, not per key
+        self.spin.setMinimumWidth(84)
+        self.unit_label = QtWidgets.QLabel()
+        self.range_label = QtWidgets.QLabel()
+        self.range_label.setObjectName(f"range_{a.name}")
+        self.range_label.setStyleSheet("color: #777; font-size: 9pt;")
+        self.measured_label = QtWidgets.QLabel()
+        self.measured_label.setObjectName(f"measured_{a.name}")
+        self.measured_label.setStyleSheet("color: #335; font-size: 9pt;")
+        self.hold = QtWidgets.QCheckBox("hold")
+        self.hold.setObjectName(f"hold_{a.name}")
+        self.hold.setToolTip("Keep this value while other attributes change")
+        kind = "demographic, predicted from the shape" if not a.measured else a.kind
+        self.setToolTip(f"<b>{a.name}</b> ({kind})<br>{a.definition}")
+
+        grid = QtWidgets.QGridLayout(self)
+        grid.setContentsMargins(4, 2, 4, 2)
+        grid.setVerticalSpacing(0)
+        grid.addWidget(self.label, 0, 0)
+        grid.addWidget(self.measured_label, 0, 1, 1, 3, QtCore.Qt.AlignmentFlag.AlignRight)
+        grid.addWidget(self.slider, 1, 0)
+        grid.addWidget(self.spin, 1, 1)
+        grid.addWidget(self.unit_label, 1, 2)
+        grid.addWidget(self.hold, 1, 3)
+        grid.addWidget(self.range_label, 2, 0, 1, 4)
+        grid.setColumnStretch(0, 1)
+
+        self._dragging = False
+        self.slider.sliderPressed.connect(self._on_pressed)
+        self.slider.sliderReleased.connect(self._on_released)
+        self.slider.valueChanged.connect(self._on_slider)
+        self.spin.editingFinished.connect(self._on_spin)
+        self.hold.toggled.connect(lambda on: self.hold_toggled.emit(self.name, on))
+        self.set_units(system)
+
+    # --- value <-> widgets -------------------------------------------------
+    def _to_slider(self, value: float) -> int:
+        t = (value - self.lo) / (self.hi - self.lo)
+        return int(round(min(max(t, 0.0), 1.0) * STEPS))
+
+    def _from_slider(self, pos: int) -> float:
+        return self.lo + (self.hi - self.lo) * pos / STEPS
+
+    def set_units(self, system: str) -> None:
+        self.system = system
+        label, factor, decimals = display_unit(self.attribute.unit, system)
+        self.factor = factor
+        self.unit_label.setText(label)
+        with QtCore.QSignalBlocker(self.spin):
+            self.spin.setDecimals(decimals)
+            self.spin.setRange(self.lo * factor * 0.5, self.hi * factor * 1.5)
+            self.spin.setSingleStep(10 ** -decimals * (5 if decimals else 1))
+        a = self.attribute
+        if a.name == "sex":
+            self.range_label.setText("0 female - 1 male")
+        else:
+            lo, hi = a.percentile(5) * factor, a.percentile(95) * factor
+            self.range_label.setText(f"population 5th-95th: {lo:.{decimals}f} - "
+                                     f"{hi:.{decimals}f} {label}")
+
+    def show_value(self, requested: float | None, measured: float, held: bool) -> None:
+        """Reflect the state without emitting anything (no feedback loop)."""
+        shown = measured if requested is None else requested
+        label, factor, decimals = display_unit(self.attribute.unit, self.system)
+        with QtCore.QSignalBlocker(self.slider), QtCore.QSignalBlocker(self.spin), \
+                QtCore.QSignalBlocker(self.hold):
+            if not self._dragging:
+                self.slider.setValue(self._to_slider(shown))
+            if not self.spin.hasFocus():
+                self.spin.setValue(shown * factor)
+            self.hold.setChecked(held)
+        what = "measured" if self.attribute.measured else "predicted"
+        self.measured_label.setText(f"{what} {measured * factor:.{decimals}f} {label}")
+
+    # --- user input --------------------------------------------------------
+    def _on_pressed(self) -> None:
+        self._dragging = True
+        self.edit_started.emit(self.name)
+
+    def _on_released(self) -> None:
+        self._dragging = False
+        self.value_requested.emit(self.name, self._from_slider(self.slider.value()))
+
+    def _on_slider(self, pos: int) -> None:
+        if not self._dragging:
+            # Keyboard or click on the groove: one discrete, undoable edit.
+            self.edit_started.emit(self.name)
+        self.value_requested.emit(self.name, self._from_slider(pos))
+
+    def _on_spin(self) -> None:
+        value = self.spin.value() / self.factor
+        self.edit_started.emit(self.name)
+        self.value_requested.emit(self.name, value)
+
+
+class SliderPanel(QtWidgets.QScrollArea):
+    """The column of :class:`AttributeRow` widgets for a model."""
+
+    def __init__(self, parent=None):
+        super().__init__(parent)
+        self.setWidgetResizable(True)
+        self.setMinimumWidth(380)
+        self.rows: dict[str, AttributeRow] = {}
+
+    def build(self, attributes, system: str) -> None:
+        inner = QtWidgets.QWidget()
+        lay = QtWidgets.QVBoxLayout(inner)
+        lay.setSpacing(2)
+        self.rows = {}
+        measured = [a for a in attributes if a.measured]
+        demographic = [a for a in attributes if not a.measured]
+        for title, group in (("Measurements", measured), ("Demographics", demographic)):
+            if not group:
+                continue
+            head = QtWidgets.QLabel(f"<b>{title}</b>")
+            lay.addWidget(head)
+            for a in group:
+                row = AttributeRow(a, system)
+                self.rows[a.name] = row
+                lay.addWidget(row)
+        lay.addStretch(1)
+        self.setWidget(inner)

@@ -1,0 +1,165 @@
+"""The real window, driven with pytest-qt under a virtual display (xvfb-run)."""
+
+import os
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.skipif(
+    not os.environ.get("DISPLAY"),
+    reason="GUI tests need a display: run the suite under xvfb-run (the README's command)")
+
+
+@pytest.fixture()
+def window(qtbot):
+    from bodyshape_app.model import ShapeModel
+    from bodyshape_app.qt.main_window import MainWindow
+
+    win = MainWindow(ShapeModel.load("male"))
+    qtbot.addWidget(win)
+    win.show()
+    qtbot.waitExposed(win)
+    errors = []
+    win.show_error = lambda title, message: errors.append((title, message))
+    win.errors = errors
+    yield win
+    win.close()
+
+
+def drag(qtbot, win, name, value):
+    """Move a slider as a user would: press, move, release; wait for the frame."""
+    row = win.panel.rows[name]
+    before = len(win.frame_times)
+    row.slider.sliderPressed.emit()
+    row._dragging = True
+    row.slider.setValue(row._to_slider(value))
+    row._dragging = False
+    row.slider.sliderReleased.emit()
+    qtbot.waitUntil(lambda: len(win.frame_times) > before and not win._pending, timeout=5000)
+
+
+def test_slider_reshapes_the_body_and_the_readout(qtbot, window):
+    st = window.state
+    top_before = float(window.scene.mesh.points[:, 1].max())
+    drag(qtbot, window, "stature", 1.90)
+    assert st.measured["stature"] == pytest.approx(1.90, abs=0.003)  # slider steps ~0.5 mm
+    assert float(window.scene.mesh.points[:, 1].max()) > top_before + 0.1
+    label = window.panel.rows["stature"].measured_label.text()
+    assert label.startswith("measured 19") and label.endswith("cm")
+    # The others followed the population trend: a taller man is heavier.
+    assert st.measured["weight"] > 86
+    assert window.frame_times[-1]["render"] > 0
+
+
+def test_held_attribute_stays(qtbot, window):
+    st = window.state
+    stature = st.measured["stature"]
+    window.panel.rows["stature"].hold.setChecked(True)
+    assert "stature" in st.holds
+    drag(qtbot, window, "weight", 100.0)
+    assert st.measured["weight"] == pytest.approx(100.0, abs=0.3)
+    assert abs(st.measured["stature"] - stature) < 1e-3
+    # With exact control off (the paper's linear update), within 3 mm.
+    window.exact_box.setChecked(False)
+    drag(qtbot, window, "weight", 70.0)
+    assert abs(st.measured["stature"] - stature) < 3e-3
+
+
+def test_undo_redo(qtbot, window):
+    w0 = window.state.weights.copy()
+    drag(qtbot, window, "hip_breadth", 0.30)
+    w1 = window.state.weights.copy()
+    assert not np.allclose(w0, w1)
+    window.act_undo.trigger()
+    np.testing.assert_allclose(window.state.weights, w0)
+    window.act_redo.trigger()
+    np.testing.assert_allclose(window.state.weights, w1)
+
+
+def test_open_individual_export_and_reload(qtbot, window, tmp_path):
+    from bodyshape_app.measure import measure
+    from bodyshape_app.meshes import read_mesh, write_mesh
+    from bodyshape_app.model import ShapeModel
+    from bodyshape_app.synth import synthesize
+
+    model = ShapeModel.load("male")
+    person = synthesize(model, {"stature": 1.70, "weight": 90.0}).vertices
+    person = person + np.random.default_rng(0).normal(scale=1e-3, size=person.shape)
+    src = tmp_path / "person.ply"
+    write_mesh(src, person, model.faces)
+    assert window.open_individual(src)
+    truth = measure(read_mesh(src)[0])
+    for name in ("stature", "weight", "waist_circumference"):
+        assert window.state.measured[name] == pytest.approx(truth[name], rel=1e-4)
+    # The individual's own detail is kept.
+    np.testing.assert_allclose(window.state.vertices(), read_mesh(src)[0], atol=1e-5)
+    drag(qtbot, window, "waist_circumference", truth["waist_circumference"] - 0.05)
+    out = tmp_path / "edited.obj"
+    assert window.export(out)
+    back, faces = read_mesh(out)
+    np.testing.assert_allclose(back, window.state.vertices(), atol=1e-5)
+    assert measure(back)["waist_circumference"] == pytest.approx(
+        truth["waist_circumference"] - 0.05, abs=3e-3)
+    window.resolution_box.setCurrentText("fine")
+    fine = tmp_path / "fine.ply"
+    assert window.export(fine)
+    assert len(read_mesh(fine)[0]) == 53514
+    assert not window.errors
+
+
+def test_render_contains_a_body(qtbot, window, tmp_path):
+    path = tmp_path / "shot.png"
+    assert window.screenshot(path)
+    from PIL import Image
+
+    img = np.asarray(Image.open(path).convert("RGB")).astype(int)
+    view = img[60:-40, : img.shape[1] * 2 // 3]  # the 3D view, left of the sliders
+    skin = (np.abs(view - [212, 173, 143]).sum(axis=2) < 90)
+    assert view.std() > 10  # not a blank or black image
+    assert 0.03 < skin.mean() < 0.6  # a body, not nothing and not everything
+
+
+def test_bad_files_give_a_dialog_and_change_nothing(qtbot, window, tmp_path):
+    import trimesh
+
+    w = window.state.weights.copy()
+    box = tmp_path / "box.ply"
+    trimesh.creation.box().export(box)
+    assert not window.open_individual(box)
+    assert "8 vertices" in window.errors[-1][1]
+    junk = tmp_path / "model.npz"
+    junk.write_bytes(b"PK\x03\x04 truncated")
+    assert not window.open_model(junk)
+    assert "truncated or damaged" in window.errors[-1][1]
+    assert not window.export("/proc/no/such/dir/body.ply")
+    assert window.errors[-1][0] == "Cannot export"
+    assert not window.open_session(tmp_path / "nothing.json")
+    np.testing.assert_allclose(window.state.weights, w)
+    assert window.state.model.name == "male"
+    # ... and the window keeps working.
+    drag(qtbot, window, "stature", 1.80)
+    assert window.state.measured["stature"] == pytest.approx(1.80, abs=0.003)
+
+
+def test_session_roundtrip_and_units(qtbot, window, tmp_path):
+    window.panel.rows["weight"].hold.setChecked(True)
+    drag(qtbot, window, "stature", 1.85)
+    path = tmp_path / "s.json"
+    assert window.save_session(path)
+    measured = dict(window.state.measured)
+    window.reset()
+    assert window.state.measured["stature"] != pytest.approx(measured["stature"], abs=0.01)
+    assert window.open_session(path)
+    assert window.state.holds == {"weight"}
+    assert window.state.measured["stature"] == pytest.approx(measured["stature"], abs=1e-6)
+    window.set_units("imperial")
+    row = window.panel.rows["stature"]
+    assert row.unit_label.text() == "in"
+    assert row.spin.value() == pytest.approx(1.85 / 0.0254, abs=0.1)
+
+
+def test_population_switch(qtbot, window):
+    window.set_population("female")
+    assert window.state.model.name == "female"
+    assert "cupsize" not in window.panel.rows  # rows rebuilt from the new model
+    assert set(window.panel.rows) == set(window.state.model.attribute_names)
