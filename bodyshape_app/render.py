@@ -22,19 +22,28 @@ BACKGROUND = (0.97, 0.97, 0.98)
 RULER_COLOUR = (0.25, 0.25, 0.3)
 
 
-def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+def _incidence(faces: np.ndarray, n_vertices: int):
+    """(V, F) sparse vertex-face incidence: sums face values onto their corners."""
+    import scipy.sparse as sp
+
+    rows = faces.ravel()
+    cols = np.repeat(np.arange(len(faces)), 3)
+    return sp.csr_matrix((np.ones(len(rows), np.float32), (rows, cols)),
+                         shape=(n_vertices, len(faces)))
+
+
+def vertex_normals(vertices: np.ndarray, faces: np.ndarray, incidence=None) -> np.ndarray:
     """Area-weighted unit vertex normals, (V, 3) float32.
 
-    A few milliseconds on 53k vertices; pyvista's ``compute_normals`` costs
+    With a precomputed ``incidence`` (:func:`_incidence`) a couple of
+    milliseconds on 53k vertices; pyvista's ``compute_normals`` costs
     15-35 ms and, on VTK 9.7, returns stale normals when some are present.
     """
-    v = np.asarray(vertices, dtype=np.float64)
+    v = np.asarray(vertices, dtype=np.float32)
     fn = np.cross(v[faces[:, 1]] - v[faces[:, 0]], v[faces[:, 2]] - v[faces[:, 0]])
-    n = np.zeros_like(v)
-    for c in range(3):
-        w = fn[:, c]
-        n[:, c] = (np.bincount(faces[:, 0], w, len(v)) + np.bincount(faces[:, 1], w, len(v))
-                   + np.bincount(faces[:, 2], w, len(v)))
+    if incidence is None:
+        incidence = _incidence(faces, len(v))
+    n = incidence @ fn
     n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-20)
     return n.astype(np.float32)
 
@@ -55,7 +64,8 @@ class BodyScene:
         self.plotter = plotter
         self.faces = np.asarray(faces, dtype=np.int64)
         self.mesh = pv.PolyData(np.asarray(vertices, np.float32), self._vtk_faces(self.faces))
-        self.mesh.point_data["Normals"] = vertex_normals(vertices, self.faces)
+        self._inc = _incidence(self.faces, self.mesh.n_points)
+        self.mesh.point_data["Normals"] = vertex_normals(vertices, self.faces, self._inc)
         self.mesh.point_data.active_normals_name = "Normals"
         plotter.set_background(BACKGROUND)
         # Our own normals (updated in place each frame) with Gouraud shading;
@@ -84,10 +94,15 @@ class BodyScene:
             self.faces = np.asarray(faces, np.int64)
             self.mesh.points = v
             self.mesh.faces = self._vtk_faces(self.faces)
+            self._inc = _incidence(self.faces, len(v))
+            self.mesh.point_data["Normals"] = vertex_normals(v, self.faces, self._inc)
+            self.mesh.point_data.active_normals_name = "Normals"
         else:
             self.mesh.points[:] = v
-        self.mesh.point_data["Normals"] = vertex_normals(v, self.faces)
-        self.mesh.point_data.active_normals_name = "Normals"
+            # In place, like the points: no new VTK arrays each frame.
+            self.mesh.point_data["Normals"][:] = vertex_normals(v, self.faces, self._inc)
+        self.mesh.GetPoints().Modified()
+        self.mesh.GetPointData().GetNormals().Modified()
         self.mesh.Modified()
         if self.ruler_actor is not None:
             self._place_ruler()
@@ -105,7 +120,7 @@ class BodyScene:
         top = float(pts[:, 1].max())
         # Whole decimetres, labelled every 10 cm, beside the body as seen
         # from the current view (to its right on screen).
-        length = np.ceil(top * 10) / 10
+        length = float(np.ceil(top * 10) / 10)
         d = np.asarray(VIEWS[self._view])
         right = np.cross([0.0, 1.0, 0.0], d)
         right /= np.linalg.norm(right)
@@ -115,13 +130,21 @@ class BodyScene:
         key = (round(length, 2), self._view, round(half, 2))
         if not force and key == self._ruler_key:
             return
-        if self.ruler_actor is not None:
-            self.plotter.remove_actor(self.ruler_actor)
-        self.ruler_actor = self.plotter.add_ruler(
-            tuple(base), tuple(base + [0.0, length, 0.0]), title="", scale=100.0,
-            number_labels=int(round(length * 10)) + 1, label_format="%.0f",
-            font_size_factor=0.8, label_size_factor=1.0, label_color=RULER_COLOUR,
-            tick_color=RULER_COLOUR)
+        if self.ruler_actor is None:
+            # add_ruler resets the camera; the user's view must not move.
+            cam = self.plotter.camera_position
+            self.ruler_actor = self.plotter.add_ruler(
+                tuple(base), tuple(base + [0.0, length, 0.0]), title="", scale=100.0,
+                number_labels=int(round(length * 10)) + 1, label_format="%.0f",
+                font_size_factor=0.8, label_size_factor=1.0, label_color=RULER_COLOUR,
+                tick_color=RULER_COLOUR)
+            self.plotter.camera_position = cam
+        else:
+            # Move the existing actor: re-creating it costs ~7 ms a frame.
+            self.ruler_actor.GetPositionCoordinate().SetValue(*base)
+            self.ruler_actor.GetPosition2Coordinate().SetValue(*(base + [0.0, length, 0.0]))
+            self.ruler_actor.SetRange(0.0, 100.0 * length)
+            self.ruler_actor.SetNumberOfLabels(int(round(length * 10)) + 1)
         self._ruler_key = key
 
     @property

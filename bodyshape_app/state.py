@@ -66,6 +66,7 @@ class AppState:
     holds: set = field(init=False, default_factory=set)
     measured: dict = field(init=False, default_factory=dict)
     message: str = field(init=False, default="")
+    measured_stale: bool = field(init=False, default=False)
     source: str = field(init=False, default="average")
 
     def __post_init__(self):
@@ -79,7 +80,7 @@ class AppState:
     # ------------------------------------------------------------------
     def subscribe(self, callback: Callable[[str], None]) -> None:
         """Call ``callback(what)`` after every change; ``what`` is ``"body"``,
-        ``"holds"`` or ``"model"``."""
+        ``"holds"``, ``"model"`` or ``"measured"`` (readouts only)."""
         self._listeners.append(callback)
 
     def _emit(self, what: str) -> None:
@@ -105,6 +106,7 @@ class AppState:
 
     def _remeasure(self) -> None:
         self.measured = self.model.attributes_of(self.weights, self.vertices())
+        self.measured_stale = False
 
     # ------------------------------------------------------------------
     def _snapshot(self) -> Snapshot:
@@ -146,8 +148,14 @@ class AppState:
         return bool(self._redo)
 
     # ------------------------------------------------------------------
-    def set_value(self, name: str, value: float, undoable: bool = False) -> None:
-        """Give attribute ``name`` a new value; held ones stay, the others follow."""
+    def set_value(self, name: str, value: float, undoable: bool = False,
+                  remeasure: bool = True) -> None:
+        """Give attribute ``name`` a new value; held ones stay, the others follow.
+
+        ``remeasure=False`` (while a slider is being dragged) leaves the
+        readouts of :attr:`measured` to a later :meth:`remeasure`, except the
+        values the solver measured anyway; :attr:`measured_stale` says so.
+        """
         import time
 
         if undoable:
@@ -155,7 +163,10 @@ class AppState:
         t0 = time.perf_counter()
         changes = self.model.check_values({name: value})
         hold = [h for h in self.holds if h != name]
-        current = self.measured
+        # The edit's baseline a is what was asked for, where something was:
+        # w' = w + M (a' - a) then chains exactly along a drag.
+        current = dict(self.measured)
+        current.update({k: v for k, v in self.requested.items() if k in current})
         w = self.model.edit(self.weights, changes, current, hold=hold)
         self.message = ""
         if self.exact:
@@ -166,6 +177,9 @@ class AppState:
             targets = {k: v for k, v in targets.items() if self.model.attribute(k).measured}
             res = solve_exact(self.model, targets, w, offset=self.offset)
             w, self.message = res.weights, res.message
+            solved = res.achieved
+        else:
+            solved = {}
         self.weights = w
         self.requested[name] = changes[name]
         # Attributes that are neither held nor just set follow the trend:
@@ -174,11 +188,21 @@ class AppState:
             if k != name and k not in self.holds:
                 del self.requested[k]
         t1 = time.perf_counter()
-        self._remeasure()
+        if remeasure:
+            self._remeasure()
+        else:
+            self.measured.update(solved)
+            self.measured_stale = True
         #: Seconds spent finding the body (regression and solver, synthesis
         #: included) and measuring it, for the frame benchmark.
         self.timings = {"solve": t1 - t0, "measure": time.perf_counter() - t1}
         self._emit("body")
+
+    def remeasure(self) -> None:
+        """Bring :attr:`measured` up to date (after edits with ``remeasure=False``)."""
+        if self.measured_stale:
+            self._remeasure()
+            self._emit("measured")
 
     def set_hold(self, name: str, held: bool) -> None:
         self.model.attribute(name)

@@ -44,6 +44,12 @@ class MainWindow(QtWidgets.QMainWindow):
         self._apply_timer.setSingleShot(True)
         self._apply_timer.setInterval(0)
         self._apply_timer.timeout.connect(self._apply_pending)
+        # While a slider is dragged the readouts are re-measured at most this
+        # often (a full measurement is ~10 ms; the body itself is live).
+        self._measure_timer = QtCore.QTimer(self)
+        self._measure_timer.setSingleShot(True)
+        self._measure_timer.setInterval(120)
+        self._measure_timer.timeout.connect(self.state_remeasure)
 
         central = QtWidgets.QWidget()
         lay = QtWidgets.QHBoxLayout(central)
@@ -180,9 +186,10 @@ class MainWindow(QtWidgets.QMainWindow):
     def _apply_pending(self) -> None:
         pending, self._pending = self._pending, {}
         self._applying, self._dirty = True, False
+        dragging = any(r._dragging for r in self.panel.rows.values())
         try:
             for name, value in pending.items():
-                self.state.set_value(name, value)
+                self.state.set_value(name, value, remeasure=not dragging)
         except BodyShapeError as exc:
             self.show_error("Cannot make that body", str(exc))
         finally:
@@ -190,6 +197,12 @@ class MainWindow(QtWidgets.QMainWindow):
         # One redraw for the whole batch of coalesced events.
         self._redraw(timed=True)
         self._refresh_widgets()
+        if self.state.measured_stale and not self._measure_timer.isActive():
+            self._measure_timer.start()
+
+    def state_remeasure(self) -> None:
+        """Update the readouts after a drag's deferred measurements."""
+        self.state.remeasure()
 
     def _on_state(self, what: str) -> None:
         if what == "model":
@@ -199,7 +212,8 @@ class MainWindow(QtWidgets.QMainWindow):
         if getattr(self, "_applying", False):
             self._dirty = True
             return
-        self._redraw()
+        if what != "measured":
+            self._redraw()
         self._refresh_widgets()
 
     def _redraw(self, timed: bool = False) -> None:
@@ -226,7 +240,10 @@ class MainWindow(QtWidgets.QMainWindow):
         else:
             text, colour = f"typical: nearer the average than {100 * (1 - p):.0f} % of people", "#070"
         self.plausibility.setText(f" Plausibility: {text} ")
-        self.plausibility.setStyleSheet(f"color: {colour};")
+        if colour != getattr(self, "_plausibility_colour", None):
+            # Style sheets re-polish the widget: only when the colour changes.
+            self.plausibility.setStyleSheet(f"color: {colour};")
+            self._plausibility_colour = colour
         self.source_label.setText(f"{st.model.name} model · start: {st.source}")
         self.act_undo.setEnabled(st.can_undo)
         self.act_redo.setEnabled(st.can_redo)

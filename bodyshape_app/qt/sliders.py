@@ -67,6 +67,7 @@ class AttributeRow(QtWidgets.QWidget):
         self.measured_label = QtWidgets.QLabel()
         self.measured_label.setObjectName(f"measured_{a.name}")
         self.measured_label.setStyleSheet("color: #335; font-size: 9pt;")
+        self.measured_label.setMinimumWidth(170)  # no relayout as the digits change
         self.hold = QtWidgets.QCheckBox("hold")
         self.hold.setObjectName(f"hold_{a.name}")
         self.hold.setToolTip("Keep this value while other attributes change")
