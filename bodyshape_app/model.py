@@ -275,6 +275,30 @@ class ShapeModel:
 
         return float(chi2.cdf(self.mahalanobis(weights) ** 2, df=self.n_components))
 
+    def attribute_typicality(self, values: dict[str, float]) -> float:
+        """Share of the training population (0-1) whose attributes are nearer
+        the average than these (Mahalanobis distance, chi-square, on the
+        attributes given).
+
+        Unlike :meth:`typicality`, which weighs every shape component, this
+        judges the *combination of measurements*: a body made by regression
+        is smooth in shape space but can still ask for a combination no one
+        has (a tall narrow-hipped body with a wide waist).
+        """
+        from scipy.stats import chi2
+
+        names = [n for n in self.attribute_names if n in values]
+        if not names:
+            return 0.0
+        key = ("__attr_cov__",) + tuple(names)
+        if key not in self._regressions:
+            A = self.train_attributes[:, [self._index(n) for n in names]]
+            cov = np.atleast_2d(np.cov(A, rowvar=False))
+            self._regressions[key] = (A.mean(axis=0), np.linalg.pinv(cov))
+        mean, prec = self._regressions[key]
+        d = np.array([values[n] for n in names]) - mean
+        return float(chi2.cdf(float(d @ prec @ d), df=len(names)))
+
     # ------------------------------------------------------------------
     # Regression
     def regression(self, names: tuple[str, ...] | list[str]) -> np.ndarray:

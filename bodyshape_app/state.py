@@ -101,8 +101,9 @@ class AppState:
 
     @property
     def typicality(self) -> float:
-        """Share of the population closer to the average than this body (0-1)."""
-        return self.model.typicality(self.weights)
+        """Share of the population whose measurements are nearer the average
+        than this body's (0-1): how unusual the combination is."""
+        return self.model.attribute_typicality(self.measured)
 
     def _remeasure(self) -> None:
         self.measured = self.model.attributes_of(self.weights, self.vertices())

@@ -163,3 +163,12 @@ def test_population_switch(qtbot, window):
     assert window.state.model.name == "female"
     assert "cupsize" not in window.panel.rows  # rows rebuilt from the new model
     assert set(window.panel.rows) == set(window.state.model.attribute_names)
+
+
+def test_plausibility_warns_far_outside_the_data(qtbot, window):
+    assert window.plausibility.text().startswith(" Plausibility: typical")
+    window.exact_box.setChecked(False)
+    for name, value in (("stature", 1.95), ("hip_breadth", 0.24), ("waist_circumference", 1.25)):
+        window.panel.rows[name].hold.setChecked(True)
+        drag(qtbot, window, name, value)
+    assert "far outside the data" in window.plausibility.text()

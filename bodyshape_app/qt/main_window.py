@@ -161,9 +161,9 @@ class MainWindow(QtWidgets.QMainWindow):
         self.plausibility = QtWidgets.QLabel()
         self.plausibility.setObjectName("plausibility")
         self.plausibility.setToolTip(
-            "How typical the body is for the model's population: the share of the "
-            "training population closer to the average (Mahalanobis distance of the "
-            "body's PCA weights, chi-square)")
+            "How typical the body's combination of measurements is for the model's "
+            "population: the share of the training population whose measurements are "
+            "nearer the average (Mahalanobis distance, chi-square)")
         tb.addWidget(self.plausibility)
         self.source_label = QtWidgets.QLabel()
         self.statusBar().addPermanentWidget(self.source_label)
@@ -233,12 +233,12 @@ class MainWindow(QtWidgets.QMainWindow):
             row.show_value(st.requested.get(name), st.measured[name], name in st.holds)
         p = st.typicality
         if p > 0.999:
-            text, colour = ("far outside the data: farther from the average than "
-                            f"{100 * p:.2f} % of people"), "#b00"
-        elif p > 0.99:
-            text, colour = f"unusual: farther from the average than {100 * p:.1f} % of people", "#b60"
+            text, colour = ("far outside the data: "
+                            f"{100 * p:.2f} % of people are more typical"), "#b00"
+        elif p > 0.95:
+            text, colour = f"unusual: {100 * p:.1f} % of people are more typical", "#b60"
         else:
-            text, colour = f"typical: nearer the average than {100 * (1 - p):.0f} % of people", "#070"
+            text, colour = f"typical: {100 * p:.0f} % of people are more typical", "#070"
         self.plausibility.setText(f" Plausibility: {text} ")
         if colour != getattr(self, "_plausibility_colour", None):
             # Style sheets re-polish the widget: only when the colour changes.
