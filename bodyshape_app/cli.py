@@ -7,6 +7,8 @@ import json
 import logging
 import sys
 
+import numpy as np
+
 from . import __version__
 from .errors import BodyShapeError
 
@@ -169,6 +171,88 @@ def cmd_render(args) -> int:
     return 0
 
 
+def _hold_values(model, hold_text: str | None, values: dict) -> dict:
+    """``--hold a,b``: held at the value given with --set, else at the model's mean."""
+    hold = {}
+    for h in [t.strip() for t in (hold_text or "").split(",") if t.strip()]:
+        hold[h] = values.get(h, model.attribute(h).mean)
+    return hold
+
+
+def cmd_trend(args) -> int:
+    from pathlib import Path
+
+    from .explore import trend_bodies
+    from .model import ShapeModel
+    from .render import render_strip
+    from .synth import parse_assignments, to_si
+
+    if Path(args.output).suffix.lower() != ".png":
+        raise BodyShapeError(f"{args.output}: the strip is a PNG; name it .png")
+    if args.n < 2:
+        raise BodyShapeError(f"-n must be at least 2, got {args.n}")
+    model = ShapeModel.load(args.model)
+    model.attribute(args.attribute)
+    values = model.check_values(to_si(model, parse_assignments(args.set), args.units))
+    hold = _hold_values(model, args.hold, values)
+    bodies = trend_bodies(model, args.attribute, n=args.n, hold=hold, exact=args.exact)
+    unit = model.attribute(args.attribute).unit
+    labels = [f"{args.attribute}\n{_fmt_value(unit, v).strip()}" for v, _ in bodies]
+    render_strip([(lab, v) for lab, (_, v) in zip(labels, bodies)], model.faces, args.output,
+                 view=args.view)
+    held = ", ".join(f"{k} {_fmt_value(model.attribute(k).unit, v).strip()}" for k, v in hold.items())
+    print(f"wrote {args.output}: {args.attribute} from its 5th to 95th percentile; "
+          f"{'held: ' + held if held else 'the others follow the population trend'}",
+          file=sys.stderr)
+    return 0
+
+
+def cmd_predict(args) -> int:
+    from .explore import conditional
+    from .model import ShapeModel
+    from .synth import parse_assignments, to_si
+
+    model = ShapeModel.load(args.model)
+    given = model.check_values(to_si(model, parse_assignments(args.set), args.units))
+    if not given:
+        raise BodyShapeError("give what you know with --set NAME=VALUE")
+    mean, sd = conditional(model, given)
+    pop = None
+    if args.population:
+        from model_builder.population import load_population  # noqa: PLC0415
+
+        sex = model.metadata["sex"]
+        if sex not in ("male", "female"):
+            raise BodyShapeError("--population needs a per-sex model (male or female)")
+        population = load_population()
+        usable = {k: v for k, v in given.items() if k in population.variables}
+        pm, pc = population.conditional(sex, usable)
+        pop = {n: (pm[i], float(np.sqrt(max(pc[i, i], 0.0))))
+               for i, n in enumerate(population.variables)}
+    if args.json:
+        out = {n: {"mean": mean[n], "sd": sd[n]} for n in model.attribute_names}
+        if pop:
+            for n, (m, s) in pop.items():
+                if n in out:
+                    out[n].update(population_mean=m, population_sd=s)
+        print(json.dumps(out, indent=1))
+        return 0
+    width = max(map(len, model.attribute_names))
+    head = f"{'attribute':<{width}}  {'expected':>10}  {'sd':>9}"
+    if pop:
+        head += f"  {'ANSUR II':>10}  {'sd':>9}"
+    print(head)
+    for a in model.attributes:
+        line = f"{a.name:<{width}}  {_fmt_value(a.unit, mean[a.name]):>10}  " + (
+            "     given" if a.name in given else f"{_fmt_value(a.unit, sd[a.name]):>9}")
+        if pop and a.name in pop:
+            m, s = pop[a.name]
+            line += f"  {_fmt_value(a.unit, m):>10}  " + (
+                "     given" if a.name in given else f"{_fmt_value(a.unit, s):>9}")
+        print(line)
+    return 0
+
+
 def _add_output_options(s, batch: bool = False) -> None:
     s.add_argument("-o", "--output", required=True,
                    help="output folder" if batch else "mesh file to write (.ply, .obj, .stl, .glb)")
@@ -244,6 +328,25 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-ruler", action="store_true", help="leave out the height ruler")
     s.add_argument("-o", "--output", required=True, help="PNG to write")
     s.set_defaults(func=cmd_render)
+
+    s = sub.add_parser("trend", help="a strip of bodies along one attribute (Fig. 3 of the paper)")
+    s.add_argument("attribute", help="the attribute varied from its 5th to 95th percentile")
+    _add_model_options(s)
+    s.add_argument("--hold", metavar="A,B,...",
+                   help="attributes held (at their --set value, else the mean); the others "
+                        "follow the population trend")
+    s.add_argument("-n", type=int, default=5, help="bodies in the strip (default 5)")
+    s.add_argument("--view", choices=("front", "side", "back", "three-quarter"),
+                   default="front")
+    s.add_argument("-o", "--output", required=True, help="PNG to write")
+    s.set_defaults(func=cmd_trend)
+
+    s = sub.add_parser("predict", help="the typical values of every attribute given some")
+    _add_model_options(s)
+    s.add_argument("--population", action="store_true",
+                   help="also print the survey's own conditional statistics (per-sex models)")
+    s.add_argument("--json", action="store_true", help="one JSON object")
+    s.set_defaults(func=cmd_predict)
     return p
 
 

@@ -195,3 +195,63 @@ def render_png(vertices: np.ndarray, faces: np.ndarray, path, view: str = "front
             plotter.screenshot(str(tmp))
     finally:
         plotter.close()
+
+
+def render_strip(bodies: list[tuple[str, np.ndarray]], faces: np.ndarray, path,
+                 view: str = "front", height: int = 700, plotter=None) -> None:
+    """Bodies side by side, each labelled, into one PNG (the paper's Fig. 3 rows).
+
+    Parameters
+    ----------
+    bodies : list of (label, (V, 3) vertices)
+    plotter : pyvista.Plotter, optional
+        Draw into this plotter (the app's strip window) instead of a new
+        off-screen one; ``path`` None then skips the file.
+    """
+    import pyvista as pv
+
+    from .atomic import atomic_path
+
+    d = np.asarray(VIEWS[view])
+    right = np.cross([0.0, 1.0, 0.0], d)
+    right /= np.linalg.norm(right)
+    spans = [float(np.ptp(v @ right)) for _, v in bodies]
+    gap = max(spans) * 1.05
+    own = plotter is None
+    if own:
+        plotter = pv.Plotter(off_screen=True,
+                             window_size=[int(height * 0.45 * len(bodies)) + 100, height])
+    try:
+        plotter.set_background(BACKGROUND)
+        tops = []
+        for i, (label, v) in enumerate(bodies):
+            shifted = np.asarray(v) - v.mean(axis=0) * [1, 0, 1] + right * (i * gap)
+            mesh = pv.PolyData(shifted.astype(np.float32), BodyScene._vtk_faces(faces))
+            mesh.point_data["Normals"] = vertex_normals(shifted, faces)
+            mesh.point_data.active_normals_name = "Normals"
+            actor = plotter.add_mesh(mesh, color=BODY_COLOUR, specular=0.15, diffuse=0.85,
+                                     ambient=0.12, name=f"body{i}")
+            actor.prop.interpolation = "gouraud"
+            tops.append(float(shifted[:, 1].max()))
+            above = shifted.mean(axis=0) * [1, 0, 1] + [0.0, tops[-1] + 0.08, 0.0]
+            plotter.add_point_labels([above], [label], font_size=14, text_color="black",
+                                     shape_opacity=0.0, show_points=False, name=f"label{i}")
+        width = gap * (len(bodies) - 1)
+        floor = pv.Plane(center=tuple(right * width / 2), direction=(0, 1, 0),
+                         i_size=width + 2 * gap, j_size=width + 2 * gap)
+        plotter.add_mesh(floor, color=FLOOR_COLOUR, ambient=0.3, name="floor")
+        centre = right * width / 2 + [0, max(tops) / 2, 0]
+        cam = plotter.camera
+        cam.focal_point = tuple(centre)
+        w_px, h_px = plotter.window_size
+        extent = max(max(tops) + 0.2, (width + gap) * h_px / max(w_px, 1))
+        cam.position = tuple(centre + d * 1.1 * extent / (2 * np.tan(np.radians(12.5))))
+        cam.up = (0.0, 1.0, 0.0)
+        cam.view_angle = 25.0
+        plotter.reset_camera_clipping_range()
+        if path is not None:
+            with atomic_path(path, suffix=".png") as tmp:
+                plotter.screenshot(str(tmp))
+    finally:
+        if own:
+            plotter.close()

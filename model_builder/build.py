@@ -84,8 +84,8 @@ def load_corpus(folder: str | Path, template: Template | None = None,
 
 
 def default_attributes(sex: str) -> list[str]:
-    """The measurements, plus ``sex`` for the combined model."""
-    return list(MEASUREMENT_NAMES) + (["sex"] if sex == "all" else [])
+    """The measurements and age, plus ``sex`` for the combined model."""
+    return list(MEASUREMENT_NAMES) + ["age"] + (["sex"] if sex == "all" else [])
 
 
 def attribute_matrix(corpus: Corpus, names: list[str], rows: np.ndarray) -> np.ndarray:
@@ -146,7 +146,7 @@ def build_model(corpus: Corpus, sex: str = "all", n_components: int | None = Non
         How many components to keep (default 40, as in the paper).
     attributes : list of str, optional
         Regression attributes: measurement names or numeric corpus columns
-        (``age``); default: the measurements (plus ``sex`` for ``all``).
+        (``age``); default: the measurements and age (plus ``sex`` for ``all``).
     rows : (m,) int, optional
         Restrict to these subjects (cross-validation).
     population : Population, optional

@@ -191,7 +191,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--sex", choices=("male", "female", "all"), default="all",
                    help="subjects to use; 'all' makes sex an attribute (default)")
     s.add_argument("--attributes", type=_attribute_list,
-                   help="comma-separated regression attributes (default: the measurements;"
+                   help="comma-separated regression attributes (default: the measurements and age;"
                         " numeric corpus columns such as age are allowed)")
     s.set_defaults(func=cmd_model)
 

@@ -162,7 +162,8 @@ def test_trend_versus_mean(male):
 
 def test_hold_keeps_measurements(male):
     start = synthesize(male, {"stature": 1.76, "weight": 80.0})
-    others = [n for n in male.attribute_names if n != "hip_breadth"]
+    # Held: every measurement (age is predicted from the shape, not measured).
+    others = [a.name for a in male.attributes if a.measured and a.name != "hip_breadth"]
     target = start.achieved["hip_breadth"] + 0.01
     edited = edit_body(male, start.vertices, {"hip_breadth": target}, hold=others)
     assert edited.achieved["hip_breadth"] == pytest.approx(target, abs=0.002)

@@ -44,7 +44,7 @@ def test_requests_are_met_exactly(female):
             assert abs(exact.achieved[k] - v) < tol, (k, v, exact.achieved[k])
         # The unrequested measurements stay near the trend's answer.
         for k in female.attribute_names:
-            if k not in req and k != "weight":
+            if k not in req and k != "weight" and female.attribute(k).measured:
                 assert abs(exact.achieved[k] - linear.achieved[k]) < 0.02, k
 
 
@@ -69,7 +69,7 @@ def test_jacobian_chain_matches_finite_differences(female):
 
 def test_hold_is_exact(female):
     start = synthesize(female, {"stature": 1.64, "weight": 66.0})
-    others = [n for n in female.attribute_names if n != "hip_breadth"]
+    others = [a.name for a in female.attributes if a.measured and a.name != "hip_breadth"]
     target = start.achieved["hip_breadth"] + 0.02
     edited = edit_body(female, start.vertices, {"hip_breadth": target}, hold=others,
                        exact=True)
