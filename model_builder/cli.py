@@ -148,6 +148,20 @@ def cmd_evaluate(args) -> int:
     return 0
 
 
+def cmd_simulate_scan(args) -> int:
+    from model_builder.scans import random_pose, simulate_scan_files
+
+    import numpy as np
+
+    pose = random_pose(np.random.default_rng(args.seed + 7919)) if args.random_pose else None
+    simulate_scan_files(args.body, args.output, markers=args.markers, truth=args.truth,
+                        n_points=args.points, noise=args.noise / 1000.0,
+                        marker_error=args.marker_error / 1000.0,
+                        missing_markers=args.missing_markers, seed=args.seed, pose=pose,
+                        unit=args.units)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from model_builder.population import add_population_arguments
 
@@ -220,6 +234,30 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0,
                    help="seed of the held-out split and the random samples (default 0)")
     s.set_defaults(func=cmd_evaluate)
+
+    s = sub.add_parser("simulate-scan",
+                       help="simulate a whole-body range scan (holes, noise, markers) of a body")
+    s.add_argument("body", metavar="BODY.ply", help="a body in template topology")
+    s.add_argument("-o", "--output", required=True, metavar="SCAN.ply",
+                   help="scan to write (PLY point cloud with normals)")
+    s.add_argument("--markers", metavar="MARKERS.csv",
+                   help="marker CSV to write (default: <SCAN>_markers.csv)")
+    s.add_argument("--truth", metavar="TRUTH.ply",
+                   help="true body in the scan's frame (default: <SCAN>_truth.ply)")
+    s.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    s.add_argument("--points", type=_positive_int, default=250_000,
+                   help="scan points (default 250000)")
+    s.add_argument("--noise", type=float, default=2.0,
+                   help="range noise standard deviation, mm (default 2)")
+    s.add_argument("--marker-error", type=float, default=3.0,
+                   help="marker placement error per coordinate, mm (default 3)")
+    s.add_argument("--missing-markers", type=_positive_int, default=3,
+                   help="markers dropped at random (default 3)")
+    s.add_argument("--random-pose", action="store_true",
+                   help="turn, tilt and shift the scan at random (from --seed)")
+    s.add_argument("--units", choices=("m", "cm", "mm"), default="m",
+                   help="units of the written scan (default m)")
+    s.set_defaults(func=cmd_simulate_scan)
     return p
 
 
