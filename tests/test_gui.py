@@ -172,3 +172,39 @@ def test_plausibility_warns_far_outside_the_data(qtbot, window):
         window.panel.rows[name].hold.setChecked(True)
         drag(qtbot, window, name, value)
     assert "far outside the data" in window.plausibility.text()
+
+
+def test_explore_plots_follow_the_sliders(qtbot, window):
+    window.act_explore.trigger()
+    qtbot.waitUntil(window.explore.isVisible)
+    scatter = window.explore.scatter
+    scatter.x_box.setCurrentText("stature")
+    scatter.y_box.setCurrentText("weight")
+    x0, y0 = scatter.marker.get_data()
+    drag(qtbot, window, "stature", 1.88)
+    x1, y1 = scatter.marker.get_data()
+    assert x1[0] == pytest.approx(188.0, abs=0.5) and x1[0] > x0[0] + 5
+    assert y1[0] > y0[0]  # a taller man, following the trend, is heavier
+    comp = window.explore.component
+    assert comp.marker.get_data()[1][0] == pytest.approx(window.state.weights[0])
+    # The typical values follow the holds.
+    window.panel.rows["stature"].hold.setChecked(True)
+    table = window.explore.typical.table
+    row = window.state.model.attribute_names.index("stature")
+    assert table.item(row, 2).text() == "given"
+
+
+def test_trend_strip_window(qtbot, window, tmp_path):
+    window.panel.rows["weight"].hold.setChecked(True)
+    dialog = window.open_trend()
+    qtbot.addWidget(dialog)
+    qtbot.waitUntil(lambda: len(dialog.bodies) == 5, timeout=10000)
+    weights = [window.state.model.measurer(v)["weight"] for _, v in dialog.bodies]
+    assert max(weights) - min(weights) < 1.0  # weight held along the strip
+    out = tmp_path / "strip.png"
+    dialog.save(out)
+    from PIL import Image
+
+    img = Image.open(out)
+    assert img.width > img.height  # a strip
+    dialog.close()

@@ -64,6 +64,12 @@ class MainWindow(QtWidgets.QMainWindow):
 
         self.scene = BodyScene(self.plotter, self.state.vertices(), self.state.faces())
         self.scene.set_view("front")
+        from .explore_panel import ExplorePanel
+
+        # Hidden until asked for: its plots redraw with every slider move.
+        self.explore = ExplorePanel(self.state, self)
+        self.addDockWidget(QtCore.Qt.DockWidgetArea.BottomDockWidgetArea, self.explore)
+        self.explore.hide()
         self._build_actions()
         self._build_toolbar()
         self._build_panel()
@@ -115,6 +121,13 @@ class MainWindow(QtWidgets.QMainWindow):
         for i, name in enumerate(VIEWS, start=1):
             v.addAction(self._action(name.capitalize(), lambda _=False, n=name: self.set_view(n),
                                      str(i)))
+        v.addSeparator()
+        self.act_explore = self.explore.toggleViewAction()
+        self.act_explore.setText("&Explore panel")
+        self.act_explore.setShortcut(QtGui.QKeySequence("F2"))
+        v.addAction(self.act_explore)
+        v.addAction(self._action("&Trend strip…", self.open_trend, "Ctrl+T",
+                                 tip="Bodies along one attribute, the held ones fixed"))
         v.addSeparator()
         self.act_ruler = self._action("Height &ruler", self.scene_show_ruler, "Ctrl+L",
                                       checkable=True, checked=True)
@@ -266,6 +279,13 @@ class MainWindow(QtWidgets.QMainWindow):
 
     # ------------------------------------------------------------------
     # View
+    def open_trend(self):
+        from .trend_dialog import TrendDialog
+
+        self.trend_dialog = TrendDialog(self.state, self)
+        self.trend_dialog.show()
+        return self.trend_dialog
+
     def set_view(self, view: str) -> None:
         self.scene.set_view(view)
         self.plotter.render()

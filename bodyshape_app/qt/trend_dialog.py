@@ -1,0 +1,88 @@
+"""A strip of bodies along one attribute (the paper's Fig. 3), in a 3D view."""
+
+from __future__ import annotations
+
+from PySide6 import QtWidgets
+
+from .. import explore
+from ..errors import BodyShapeError
+from ..render import render_strip
+from ..state import AppState
+
+
+class TrendDialog(QtWidgets.QDialog):
+    """Bodies from an attribute's 5th to 95th percentile, the held ones fixed.
+
+    The held attributes are the main window's holds, at their current values;
+    the others follow the population trend.
+    """
+
+    def __init__(self, state: AppState, parent=None):
+        from pyvistaqt import QtInteractor
+
+        super().__init__(parent)
+        self.setWindowTitle("Trend strip")
+        self.resize(1200, 620)
+        self.state = state
+        self.attr = QtWidgets.QComboBox()
+        self.attr.setObjectName("trend_attribute")
+        self.attr.addItems([n for n in state.model.attribute_names if n not in state.holds])
+        self.count = QtWidgets.QSpinBox()
+        self.count.setRange(2, 9)
+        self.count.setValue(5)
+        self.held = QtWidgets.QLabel()
+        draw = QtWidgets.QPushButton("Draw")
+        save = QtWidgets.QPushButton("Save PNG…")
+        top = QtWidgets.QHBoxLayout()
+        for w in (QtWidgets.QLabel("vary"), self.attr, QtWidgets.QLabel("bodies"), self.count,
+                  self.held, draw, save):
+            top.addWidget(w)
+        top.insertStretch(5, 1)
+        self.plotter = QtInteractor(self, multi_samples=0, auto_update=False)
+        lay = QtWidgets.QVBoxLayout(self)
+        lay.addLayout(top)
+        lay.addWidget(self.plotter.interactor, 1)
+        draw.clicked.connect(self.draw)
+        save.clicked.connect(self.save_dialog)
+        self.bodies = []
+        # Draw once the dialog has its size: the camera framing depends on it.
+        from PySide6 import QtCore
+
+        QtCore.QTimer.singleShot(0, self.draw)
+
+    def hold_values(self) -> dict:
+        st = self.state
+        return {h: st.requested.get(h, st.measured[h]) for h in st.holds}
+
+    def draw(self) -> None:
+        name = self.attr.currentText()
+        hold = self.hold_values()
+        self.held.setText("held: " + (", ".join(hold) or "none (the others follow the trend)"))
+        try:
+            bodies = explore.trend_bodies(self.state.model, name, n=self.count.value(),
+                                          hold=hold, exact=self.state.exact)
+        except BodyShapeError as exc:
+            QtWidgets.QMessageBox.critical(self, "Cannot draw the strip", str(exc))
+            return
+        unit = self.state.model.attribute(name).unit
+        f, u = (100.0, "cm") if unit == "m" else (1.0, unit)
+        self.bodies = [(f"{name}\n{v * f:.1f} {u}", verts) for v, verts in bodies]
+        self.plotter.clear_actors()  # clear() would also drop the lights
+        render_strip(self.bodies, self.state.model.faces, None, plotter=self.plotter)
+        self.plotter.render()
+
+    def save(self, path) -> None:
+        render_strip(self.bodies, self.state.model.faces, path)
+
+    def save_dialog(self) -> None:
+        path, _ = QtWidgets.QFileDialog.getSaveFileName(self, "Save strip", "strip.png",
+                                                        "PNG images (*.png)")
+        if path:
+            try:
+                self.save(path)
+            except (OSError, BodyShapeError) as exc:
+                QtWidgets.QMessageBox.critical(self, "Cannot save the strip", str(exc))
+
+    def closeEvent(self, event) -> None:  # noqa: N802
+        self.plotter.close()
+        super().closeEvent(event)
