@@ -209,17 +209,25 @@ def measurement_control(corpus, sex: str, k: int, names: list[str], train: np.nd
                     ", ".join(unknown))
         measured = [n for n in measured if n not in unknown]
     col = [names.index(n) for n in measured]
+    from bodyshape_app.solve import solve_exact
+
     got_all = np.empty((len(test), len(measured)))
     got_alone = np.empty((len(test), len(measured)))
+    got_exact = np.empty((len(test), len(measured)))
     for r in range(len(test)):
         values = dict(zip(names, truth[r].tolist()))
-        m = model.measurer(model.vertices(model.predict_weights(values)))
+        w_all = model.predict_weights(values)
+        m = model.measurer(model.vertices(w_all))
         got_all[r] = [m[n] for n in measured]
+        # (c) the same request through the exact solver, from (a)'s body.
+        res = solve_exact(model, {n: values[n] for n in measured}, w_all)
+        m = model.measurer(res.vertices)
+        got_exact[r] = [m[n] for n in measured]
         for j, name in enumerate(measured):
             w = model.predict_weights({name: values[name]}, others="trend")
             got_alone[r, j] = model.measurer(model.vertices(w))[name]
     return {"k": model.n_components, "names": measured, "true": truth[:, col],
-            "all": got_all, "alone": got_alone, "model": model}
+            "all": got_all, "alone": got_alone, "exact": got_exact, "model": model}
 
 
 def fit_line(x: np.ndarray, y: np.ndarray) -> dict:
@@ -407,13 +415,16 @@ def _markdown(rep: dict) -> str:
             f"A model of k = {mc['k']} components built on {mc['n_train']} subjects; each of "
             f"the {mc['n_test']} held-out subjects (holdout {mc['holdout']:g}, seed {mc['seed']}) "
             "synthesized from its true attributes, (a) all requested together, (b) each "
-            "alone with the others following the population trend, and measured on the mesh. "
+            "alone with the others following the population trend, (c) all together "
+            "through the exact solver (bodyshape_app.solve), and measured on the mesh. "
             "Absolute error: mm, kg for weight.", "",
             "| measurement | unit | (a) all: mean | (a) all: p95 | (b) alone: mean "
-            "| (b) alone: p95 |", "|---|---|---:|---:|---:|---:|"]
+            "| (b) alone: p95 | (c) exact: mean | (c) exact: p95 |",
+            "|---|---|---:|---:|---:|---:|---:|---:|"]
     for r in mc["measurements"]:
         out.append(f"| {r['name']} | {r['unit']} | {r['all_mean']:.2f} | {r['all_p95']:.2f} "
-                   f"| {r['alone_mean']:.2f} | {r['alone_p95']:.2f} |")
+                   f"| {r['alone_mean']:.2f} | {r['alone_p95']:.2f} "
+                   f"| {r['exact_mean']:.2f} | {r['exact_p95']:.2f} |")
     if mc["underdetermined"]:
         out += ["", f"> **Note:** {mc['n_train']} training subjects for "
                 f"{len(mc['measurements']) + len(mc['skipped'])} attributes plus an intercept: "
@@ -576,7 +587,10 @@ def evaluate(model_path, corpus_dir, out_dir, holdout: float = 0.2, seed: int = 
         unit, factor = _unit(model.attribute(name))
         err_all = factor * np.abs(mc["all"][:, j] - mc["true"][:, j])
         err_alone = factor * np.abs(mc["alone"][:, j] - mc["true"][:, j])
+        err_exact = factor * np.abs(mc["exact"][:, j] - mc["true"][:, j])
         rows_mc.append({"name": name, "unit": unit,
+                        "exact_mean": float(err_exact.mean()),
+                        "exact_p95": float(np.percentile(err_exact, 95)),
                         "all_mean": float(err_all.mean()),
                         "all_p95": float(np.percentile(err_all, 95)),
                         "alone_mean": float(err_alone.mean()),
