@@ -100,9 +100,15 @@ def test_measurement_control_table(tiny):
     # 6 bodies cannot determine a regression on 12 measurements: flagged.
     assert mc["underdetermined"] and "underdetermined" in (tiny["out"] / "report.md").read_text()
     rows = {r["name"]: r for r in mc["measurements"]}
-    assert list(rows) == list(MEASUREMENT_NAMES) and mc["skipped"] == []
+    # Age is a default attribute but not measurable on a mesh: reported as skipped.
+    assert list(rows) == list(MEASUREMENT_NAMES) and mc["skipped"] == ["age"]
     assert rows["weight"]["unit"] == "kg" and rows["stature"]["unit"] == "mm"
+    # The exact solver, started from (a), gets closer overall (this tiny model
+    # cannot meet every request: its few components hit the population wall).
+    lengths = [r for r in rows.values() if r["unit"] == "mm"]
+    assert sum(r["exact_mean"] for r in lengths) < sum(r["all_mean"] for r in lengths)
     for r in rows.values():
+        assert np.isfinite(r["exact_mean"]) and r["exact_mean"] <= r["exact_p95"] + 1e-9
         for key in ("all", "alone"):
             errs = np.array(r[f"{key}_errors"])
             assert errs.shape == (2,) and np.all(np.isfinite(errs)) and np.all(errs >= 0)
