@@ -29,7 +29,7 @@ class _Plot(QtWidgets.QWidget):
 
     def __init__(self, parent=None):
         super().__init__(parent)
-        self.figure = Figure(figsize=(4.2, 3.4), dpi=90, tight_layout=True)
+        self.figure = Figure(figsize=(4.2, 3.4), dpi=90, layout="constrained")
         self.canvas = FigureCanvasQTAgg(self.figure)
         self.ax = self.figure.add_subplot(111)
         self.controls = QtWidgets.QHBoxLayout()
