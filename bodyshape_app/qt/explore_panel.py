@@ -38,6 +38,16 @@ class _Plot(QtWidgets.QWidget):
         lay.addLayout(self.controls)
         lay.addWidget(self.canvas, 1)
 
+    def draw(self) -> None:
+        """Redraw on the next pass of the event loop, if the plot can be seen
+        (a hidden canvas has no size to lay the axes out in)."""
+        if self.isVisible():
+            self.canvas.draw_idle()
+
+    def showEvent(self, event) -> None:  # noqa: N802 (Qt's name)
+        super().showEvent(event)
+        self.canvas.draw_idle()
+
 
 class ScatterTab(_Plot):
     """Any two attributes over the training bodies, their line, the current body."""
@@ -98,7 +108,7 @@ class ScatterTab(_Plot):
             return
         px, py = self.marker_position()
         self.marker.set_data([px], [py])
-        self.canvas.draw_idle()
+        self.draw()
 
 
 class ComponentTab(_Plot):
@@ -160,7 +170,7 @@ class ComponentTab(_Plot):
         m, st = self.state.model, self.state
         name, j = self.attr.currentText(), self.pc.value() - 1
         self.marker.set_data([float(_shown(m, name, st.measured[name]))], [st.weights[j]])
-        self.canvas.draw_idle()
+        self.draw()
 
 
 class CorrelationTab(_Plot):
@@ -188,7 +198,7 @@ class CorrelationTab(_Plot):
             for j in range(len(c)):
                 ax.text(j, i, f"{c[i, j]:.1f}", ha="center", va="center", fontsize=5)
         self.figure.colorbar(im, ax=ax, shrink=0.8)
-        self.canvas.draw_idle()
+        self.draw()
 
     def update_marker(self) -> None:
         pass
