@@ -162,6 +162,29 @@ def cmd_simulate_scan(args) -> int:
     return 0
 
 
+def cmd_fit(args) -> int:
+    from model_builder.fitting import fit_files
+
+    scan = Path(args.scan)
+    truth = args.truth
+    if truth is None and not args.no_truth:
+        guess = scan.with_name(scan.stem + "_truth.ply")
+        truth = guess if guess.is_file() else None
+    prior = None if args.no_prior else (args.prior or "default")
+    res = fit_files(scan, args.markers, args.output, report=args.report, truth=truth,
+                    frame=args.frame, progress=_Progress("fit"), prior=prior)
+    rep = res.report
+    msg = (f"fitted {scan} in {rep['run_time_s']:.1f} s: scan-to-surface mean "
+           f"{rep['scan_to_surface']['mean_mm']:.2f} mm, 95th {rep['scan_to_surface']['p95_mm']:.2f} mm")
+    if "truth" in rep:
+        c = rep["truth"]["correspondence"]
+        msg += f"; vs truth: mean {c['mean_mm']:.2f} mm, 95th {c['p95_mm']:.2f} mm"
+    for note in rep["notes"]:
+        log.info("note: %s", note)
+    log.info("%s", msg)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from model_builder.population import add_population_arguments
 
@@ -258,6 +281,28 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--units", choices=("m", "cm", "mm"), default="m",
                    help="units of the written scan (default m)")
     s.set_defaults(func=cmd_simulate_scan)
+
+    s = sub.add_parser("fit", help="fit the template to a scan with landmark markers "
+                                   "(per-vertex affine, Allen et al. 2003)")
+    s.add_argument("scan", metavar="SCAN", help="scan: PLY/OBJ/STL point cloud or mesh")
+    s.add_argument("--markers", required=True, metavar="MARKERS.csv",
+                   help="landmark markers, CSV name,x,y,z in the scan's frame and units")
+    s.add_argument("-o", "--output", required=True, metavar="FITTED.ply",
+                   help="fitted body in template topology (written only if the fit converged)")
+    s.add_argument("--report", metavar="fit.json", help="accuracy report (JSON)")
+    s.add_argument("--truth", metavar="TRUTH.ply",
+                   help="true body, scan frame (default: <SCAN>_truth.ply if it exists)")
+    s.add_argument("--no-truth", action="store_true", help="ignore a <SCAN>_truth.ply beside")
+    s.add_argument("--frame", choices=("body", "scan"), default="body",
+                   help="write the fit in metres and the template's axes, floor y = 0 "
+                        "(body, default) or in the scan's frame and units (scan)")
+    g = s.add_mutually_exclusive_group()
+    g.add_argument("--prior", metavar="MODEL.npz",
+                   help="shape model whose fitted body is the starting shape "
+                        "(default: the bundled combined model)")
+    g.add_argument("--no-prior", action="store_true",
+                   help="start from the bare template (thin-plate warped to the markers)")
+    s.set_defaults(func=cmd_fit)
     return p
 
 
