@@ -64,12 +64,8 @@ class MainWindow(QtWidgets.QMainWindow):
 
         self.scene = BodyScene(self.plotter, self.state.vertices(), self.state.faces())
         self.scene.set_view("front")
-        from .explore_panel import ExplorePanel
-
-        # Hidden until asked for: its plots redraw with every slider move.
-        self.explore = ExplorePanel(self.state, self)
-        self.addDockWidget(QtCore.Qt.DockWidgetArea.BottomDockWidgetArea, self.explore)
-        self.explore.hide()
+        # Made when first asked for: its plots redraw with every slider move.
+        self.explore = None
         self._build_actions()
         self._build_toolbar()
         self._build_panel()
@@ -122,9 +118,8 @@ class MainWindow(QtWidgets.QMainWindow):
             v.addAction(self._action(name.capitalize(), lambda _=False, n=name: self.set_view(n),
                                      str(i)))
         v.addSeparator()
-        self.act_explore = self.explore.toggleViewAction()
-        self.act_explore.setText("&Explore panel")
-        self.act_explore.setShortcut(QtGui.QKeySequence("F2"))
+        self.act_explore = self._action("&Explore panel", self.show_explore, "F2",
+                                        checkable=True, checked=False)
         v.addAction(self.act_explore)
         v.addAction(self._action("&Trend strip…", self.open_trend, "Ctrl+T",
                                  tip="Bodies along one attribute, the held ones fixed"))
@@ -279,6 +274,19 @@ class MainWindow(QtWidgets.QMainWindow):
 
     # ------------------------------------------------------------------
     # View
+    def show_explore(self, on: bool = True) -> None:
+        """Show (creating it the first time) or hide the Explore panel."""
+        if on and self.explore is None:
+            from .explore_panel import ExplorePanel
+
+            self.explore = ExplorePanel(self.state, self)
+            self.addDockWidget(QtCore.Qt.DockWidgetArea.BottomDockWidgetArea, self.explore)
+            # Closing the dock with its own button unticks the menu entry.
+            self.explore.visibilityChanged.connect(
+                lambda vis: self.act_explore.setChecked(vis) if not vis else None)
+        if self.explore is not None:
+            self.explore.setVisible(on)
+
     def open_trend(self):
         from .trend_dialog import TrendDialog
 
