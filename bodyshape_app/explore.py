@@ -83,6 +83,47 @@ def shape_variance_explained(model: ShapeModel, name: str) -> float:
     return float(1.0 - np.sum(resid ** 2) / total) if total > 0 else 0.0
 
 
+def gaussian_conditional(mean: np.ndarray, cov: np.ndarray, given: dict[int, float]
+                         ) -> tuple[np.ndarray, np.ndarray]:
+    """The normal distribution N(mean, cov) conditioned on some coordinates.
+
+    Parameters
+    ----------
+    mean : (p,) float
+    cov : (p, p) float
+    given : dict of int to float
+        Index -> known value.
+
+    Returns
+    -------
+    mean : (p,) float64
+        ``mu_a + S_ab S_bb^-1 (x_b - mu_b)`` for the free coordinates ``a``;
+        the given ones hold their values.
+    cov : (p, p) float64
+        ``S_aa - S_ab S_bb^-1 S_ba``, zero in the given rows and columns.
+    """
+    mu = np.asarray(mean, np.float64)
+    cov = np.asarray(cov, np.float64)
+    p = len(mu)
+    b = np.array(sorted(given), dtype=int)
+    if len(b) == 0:
+        return mu.copy(), cov.copy()
+    a = np.array([i for i in range(p) if i not in given], dtype=int)
+    xb = np.array([given[i] for i in b], dtype=np.float64)
+    s_bb, s_ab = cov[np.ix_(b, b)], cov[np.ix_(a, b)]
+    try:
+        gain = np.linalg.solve(s_bb, s_ab.T).T
+    except np.linalg.LinAlgError:  # a singular given block: least squares
+        gain = s_ab @ np.linalg.pinv(s_bb)
+    out_mean = np.empty(p)
+    out_mean[b] = xb
+    out_mean[a] = mu[a] + gain @ (xb - mu[b])
+    out_cov = np.zeros((p, p))
+    cond = cov[np.ix_(a, a)] - gain @ s_ab.T
+    out_cov[np.ix_(a, a)] = 0.5 * (cond + cond.T)
+    return out_mean, out_cov
+
+
 def conditional(model: ShapeModel, given: dict[str, float]) -> tuple[dict, dict]:
     """Expected value and standard deviation of every attribute given some.
 
@@ -96,23 +137,10 @@ def conditional(model: ShapeModel, given: dict[str, float]) -> tuple[dict, dict]
     """
     given = model.check_values(given)
     A = model.train_attributes
-    mu = A.mean(axis=0)
-    cov = np.cov(A, rowvar=False)
     names = model.attribute_names
-    g = [names.index(n) for n in names if n in given]
-    f = [i for i in range(len(names)) if i not in g]
-    mean = mu.copy()
-    var = np.diag(cov).copy()
-    if g:
-        xg = np.array([given[names[i]] for i in g])
-        S_gg = cov[np.ix_(g, g)]
-        S_fg = cov[np.ix_(f, g)]
-        K = S_fg @ np.linalg.pinv(S_gg)
-        mean[f] = mu[f] + K @ (xg - mu[g])
-        var[f] = np.diag(cov[np.ix_(f, f)] - K @ S_fg.T)
-        mean[g] = xg
-        var[g] = 0.0
-    sd = np.sqrt(np.clip(var, 0, None))
+    mean, cov = gaussian_conditional(A.mean(axis=0), np.cov(A, rowvar=False),
+                                     {names.index(k): v for k, v in given.items()})
+    sd = np.sqrt(np.clip(np.diag(cov), 0, None))
     return dict(zip(names, mean.tolist())), dict(zip(names, sd.tolist()))
 
 

@@ -665,12 +665,10 @@ class Population:
         BodyShapeError
             If a name is unknown or a value is not a finite number.
         """
+        from bodyshape_app.explore import gaussian_conditional
+
         stats = self._stats(sex)
-        mu = stats.mean.astype(np.float64)
-        cov = stats.covariance.astype(np.float64)
-        p = len(self.variables)
-        b_idx: list[int] = []
-        x_b: list[float] = []
+        known: dict[int, float] = {}
         for name, value in given.items():
             i = self.index(name)
             try:
@@ -679,27 +677,8 @@ class Population:
                 raise BodyShapeError(f"given value for {name!r} is not a number: {value!r}") from None
             if not math.isfinite(v):
                 raise BodyShapeError(f"given value for {name!r} is not finite: {value!r}")
-            b_idx.append(i)
-            x_b.append(v)
-        if not b_idx:
-            return mu.copy(), cov.copy()
-        b = np.array(b_idx)
-        given_set = set(b_idx)
-        a = np.array([i for i in range(p) if i not in given_set], dtype=int)
-        s_bb = cov[np.ix_(b, b)]
-        s_ab = cov[np.ix_(a, b)]
-        # K = S_ab S_bb^-1 (pseudo-inverse if the given block is singular).
-        try:
-            gain = np.linalg.solve(s_bb, s_ab.T).T
-        except np.linalg.LinAlgError:
-            gain = s_ab @ np.linalg.pinv(s_bb)
-        out_mean = np.empty(p)
-        out_mean[b] = x_b
-        out_mean[a] = mu[a] + gain @ (np.asarray(x_b) - mu[b])
-        out_cov = np.zeros((p, p))
-        cond = cov[np.ix_(a, a)] - gain @ s_ab.T
-        out_cov[np.ix_(a, a)] = 0.5 * (cond + cond.T)
-        return out_mean, out_cov
+            known[i] = v
+        return gaussian_conditional(stats.mean, stats.covariance, known)
 
 
 def _cov_factor(cov: np.ndarray) -> np.ndarray:
