@@ -63,6 +63,12 @@ def _warn_outside(model, values: dict) -> None:
                   "is an extrapolation", file=sys.stderr)
 
 
+def cmd_gui(args) -> int:
+    from .qt.app import run
+
+    return run(args.model, args.individual)
+
+
 def cmd_info(args) -> int:
     from .model import ShapeModel
 
@@ -292,8 +298,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--model", default=None,
                    help="model file or bundled name (male, female, all; default all)")
     s.add_argument("individual", nargs="?", help="start from this mesh (template topology)")
-    s.set_defaults(func=lambda a: __import__("bodyshape_app.qt.app", fromlist=["run"])
-                   .run(a.model, a.individual))
+    s.set_defaults(func=cmd_gui)
 
     s = sub.add_parser("info", help="describe a model file")
     s.add_argument("model", nargs="?", default=None,
