@@ -55,6 +55,9 @@ def _print_table(model, requested: dict, achieved: dict, hold=()) -> None:
 
 
 def _warn_outside(model, values: dict) -> None:
+    if "sex" in model.attribute_names and "sex" not in values:
+        print("bodyshape: note: the combined model without --set sex=0 (female) or 1 (male) "
+              "blends both sexes as the population trend implies", file=sys.stderr)
     for name, x in values.items():
         a = model.attribute(name)
         if not a.percentile(1) <= x <= a.percentile(99):
