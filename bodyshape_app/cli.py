@@ -54,10 +54,13 @@ def _print_table(model, requested: dict, achieved: dict, hold=()) -> None:
         print(f"{a.name:<{width}}  {req:>10}  {_fmt_value(a.unit, achieved[a.name]):>10}")
 
 
-def _warn_outside(model, values: dict) -> None:
+def _note_blend(model, values: dict) -> None:
     if "sex" in model.attribute_names and "sex" not in values:
         print("bodyshape: note: the combined model without --set sex=0 (female) or 1 (male) "
               "blends both sexes as the population trend implies", file=sys.stderr)
+
+
+def _warn_outside(model, values: dict) -> None:
     for name, x in values.items():
         a = model.attribute(name)
         if not a.percentile(1) <= x <= a.percentile(99):
@@ -121,6 +124,7 @@ def cmd_synth(args) -> int:
         return 0
     values = model.check_values(to_si(model, parse_assignments(args.set), args.units))
     _warn_outside(model, values)
+    _note_blend(model, values)
     body = synthesize(model, values, others=args.others, exact=args.exact)
     _print_table(model, values, body.achieved)
     if body.message:
@@ -168,6 +172,7 @@ def cmd_render(args) -> int:
     else:
         values = model.check_values(to_si(model, parse_assignments(args.set), args.units))
         _warn_outside(model, values)
+        _note_blend(model, values)
         body = synthesize(model, values, exact=args.exact)
         vertices = body.vertices
     try:
