@@ -268,9 +268,16 @@ class AppState:
     # ------------------------------------------------------------------
     def session(self) -> dict:
         """What :meth:`load_session` restores: model, body, requests, holds."""
+        from .model import BUNDLED, resolve_model_path
+
+        model = self.model.name
+        path = self.model.path
+        if path is not None and not (model in BUNDLED
+                                     and path.resolve() == resolve_model_path(model).resolve()):
+            model = str(path.resolve())  # a user's own model: by path
         return {
             "format": "bodyshape-session", "format_version": SESSION_FORMAT,
-            "model": str(self.model.path) if self.model.path else self.model.name,
+            "model": model,
             "exact": self.exact,
             "weights": self.weights.tolist(),
             "offset": None if self.offset is None else np.round(self.offset, 7).tolist(),

@@ -208,3 +208,10 @@ def test_trend_strip_window(qtbot, window, tmp_path):
     img = Image.open(out)
     assert img.width > img.height  # a strip
     dialog.close()
+
+
+def test_session_names_a_bundled_model_by_name(window, tmp_path):
+    import json
+
+    assert window.save_session(tmp_path / "s.json")
+    assert json.loads((tmp_path / "s.json").read_text())["model"] == "male"
