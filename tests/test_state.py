@@ -1,0 +1,81 @@
+"""The app's state without Qt: what the window binds to."""
+
+import numpy as np
+import pytest
+
+from bodyshape_app.errors import BodyShapeError
+from bodyshape_app.meshes import write_mesh
+from bodyshape_app.model import ShapeModel
+from bodyshape_app.state import AppState
+
+
+@pytest.fixture()
+def state():
+    return AppState(ShapeModel.load("male"))
+
+
+def test_follow_hold_and_exact(state):
+    events = []
+    state.subscribe(events.append)
+    st0 = state.measured["stature"]
+    state.set_value("weight", 100.0)
+    assert events[-1] == "body"
+    assert state.measured["weight"] == pytest.approx(100.0, abs=0.1)
+    assert state.measured["stature"] > st0 + 0.01  # followed the trend
+    state.set_hold("stature", True)
+    held = state.measured["stature"]
+    state.set_value("weight", 70.0)
+    assert abs(state.measured["stature"] - held) < 1e-3
+    assert state.requested == {"stature": pytest.approx(held), "weight": 70.0}
+
+
+def test_deferred_measurement(state):
+    state.set_value("stature", 1.85, remeasure=False)
+    assert state.measured_stale
+    assert state.measured["stature"] == pytest.approx(1.85, abs=1e-3)  # the solver's
+    state.remeasure()
+    assert not state.measured_stale
+
+
+def test_undo_redo_and_reset(state):
+    w0 = state.weights.copy()
+    state.set_value("hip_breadth", 0.30, undoable=True)
+    w1 = state.weights.copy()
+    assert state.undo() and np.allclose(state.weights, w0)
+    assert state.redo() and np.allclose(state.weights, w1)
+    state.reset()
+    assert np.allclose(state.weights, w0) and state.can_undo
+
+
+def test_individual_keeps_its_detail_and_session_roundtrip(state, tmp_path):
+    model = state.model
+    v = model.vertices(model.stdev * 0.5)
+    v[200] += [0, 0, 0.01]  # a detail outside the model
+    path = tmp_path / "person.ply"
+    write_mesh(path, v, model.faces)
+    state.load_individual(path)
+    np.testing.assert_allclose(state.vertices(), v, atol=1e-5)
+    state.set_value("waist_circumference", state.measured["waist_circumference"] + 0.03)
+    assert state.vertices()[200, 2] - model.vertices(state.weights)[200, 2] == \
+        pytest.approx(0.01, abs=1e-3)
+    state.save_session(tmp_path / "s.json")
+    other = AppState(ShapeModel.load("male"))
+    other.load_session(AppState.read_session(tmp_path / "s.json"))
+    np.testing.assert_allclose(other.vertices(), state.vertices(), atol=1e-6)
+
+
+def test_bad_input_changes_nothing(state, tmp_path):
+    w = state.weights.copy()
+    with pytest.raises(BodyShapeError):
+        state.set_value("stature", float("nan"))
+    (tmp_path / "bad.json").write_text("{}")
+    with pytest.raises(BodyShapeError, match="not a BodyShape session"):
+        AppState.read_session(tmp_path / "bad.json")
+    np.testing.assert_allclose(state.weights, w)
+
+
+def test_switch_population_keeps_measurements(state):
+    state.set_value("stature", 1.70)
+    state.set_model(ShapeModel.load("female"))
+    assert state.model.name == "female"
+    assert state.measured["stature"] == pytest.approx(1.70, abs=0.01)
