@@ -185,6 +185,25 @@ def cmd_fit(args) -> int:
     return 0
 
 
+def cmd_model_from_scans(args) -> int:
+    """``model``: from a corpus folder, or (``--from-scans``) fit the scans first."""
+    if args.from_scans is None:
+        if args.corpus is None:
+            raise BodyShapeError("model: give a CORPUS_DIR or --from-scans SCAN_DIR")
+        return cmd_model(args)
+    if args.corpus is not None:
+        raise BodyShapeError("model: give either a CORPUS_DIR or --from-scans SCAN_DIR, not both")
+    from model_builder.from_scans import fit_folder
+
+    res = fit_folder(args.from_scans, work=args.work, scheduler=args.scheduler,
+                     workers=args.workers, progress=_Progress("fitting scans"))
+    log.info("%d scans fitted (%d resumed), %d failed%s; corpus in %s", len(res.fitted),
+             len(res.resumed), len(res.failed),
+             (": " + ", ".join(sorted(res.failed))) if res.failed else "", res.corpus)
+    args.corpus = str(res.corpus)
+    return cmd_model(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     from model_builder.population import add_population_arguments
 
@@ -220,7 +239,18 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_corpus)
 
     s = sub.add_parser("model", help="build a PCA + regression shape model from a corpus")
-    s.add_argument("corpus", metavar="CORPUS_DIR")
+    s.add_argument("corpus", metavar="CORPUS_DIR", nargs="?",
+                   help="corpus folder (or use --from-scans)")
+    s.add_argument("--from-scans", metavar="SCAN_DIR",
+                   help="fit the scans in SCAN_DIR (<name>.ply + <name>_markers.csv, "
+                        "subjects.csv for sex/age) on dask, then build from the fits")
+    s.add_argument("--work", metavar="DIR",
+                   help="with --from-scans: folder of fitted bodies, resumed on a rerun "
+                        "(default SCAN_DIR/fits)")
+    s.add_argument("--scheduler", metavar="ADDRESS",
+                   help="with --from-scans: an existing dask scheduler (default: local cluster)")
+    s.add_argument("--workers", type=_positive_int,
+                   help="with --from-scans: local worker processes (default: all cores)")
     s.add_argument("-o", "--output", required=True, help="model file to write (.npz)")
     g = s.add_mutually_exclusive_group()
     g.add_argument("--components", type=int, help="keep K components (default 40)")
@@ -230,7 +260,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--attributes", type=_attribute_list,
                    help="comma-separated regression attributes (default: the measurements and age;"
                         " numeric corpus columns such as age are allowed)")
-    s.set_defaults(func=cmd_model)
+    s.set_defaults(func=cmd_model_from_scans)
 
     s = sub.add_parser("default-models",
                        help="rebuild the bundled models (corpus seed 0, 125 + 125 subjects)")

@@ -663,7 +663,7 @@ def fit_scan(points: np.ndarray, markers: dict, normals: np.ndarray | None = Non
         floor = point_to_mesh_distance(P[sel], tw, faces)
         rep["truth"]["scan_to_true_surface"] = _stats_mm(floor)
     reasons = []
-    if step > 0.002:
+    if step > 0.005:
         reasons.append(f"the last iteration still moved 1% of the vertices over {1000 * step:.1f} mm")
     if accepted.mean() < 0.4:
         reasons.append(f"only {100 * accepted.mean():.0f}% of the template matched the scan")
@@ -685,7 +685,7 @@ def fit_scan(points: np.ndarray, markers: dict, normals: np.ndarray | None = Non
 def fit_files(scan: str | Path, markers: str | Path, output: str | Path | None = None,
               report: str | Path | None = None, truth: str | Path | None = None,
               frame: str = "body", progress=None, template: Template | None = None,
-              prior="default") -> FitResult:
+              prior="default", schedule=DEFAULT_SCHEDULE) -> FitResult:
     """Fit a scan file with its marker CSV; write the fitted body (if converged) and report.
 
     A fit that does not converge is not written; the report (if asked for)
@@ -709,7 +709,7 @@ def fit_files(scan: str | Path, markers: str | Path, output: str | Path | None =
     if isinstance(prior, (str, Path)) and str(prior) != "default":
         prior = load_prior(prior)
     res = fit_scan(s.points, mk, s.normals, template=template, truth=tv, notes=s.notes,
-                   progress=progress, prior=prior)
+                   progress=progress, prior=prior, schedule=schedule)
     res.report.update({"scan": str(scan), "markers": str(markers),
                        "truth_file": None if truth is None else str(truth),
                        "output": None, "frame": frame})

@@ -1,0 +1,227 @@
+"""Raw scans with markers -> a corpus of fitted bodies -> a shape model.
+
+``bodyshape-build model --from-scans SCAN_DIR -o MODEL.npz`` fits every scan
+in ``SCAN_DIR`` (``<name>.ply`` with ``<name>_markers.csv`` beside it) on a
+dask.distributed cluster (a local cluster of worker processes, or an existing
+one given by its scheduler address), writes each fitted body into a work
+folder as it arrives, skips and reports scans that fail, and on a rerun fits
+only what is not there yet.  The fitted bodies are then measured and written
+as a corpus folder (``<name>.ply`` + ``attributes.csv``) for the ordinary
+builder.
+
+Sex and age come from ``SCAN_DIR/subjects.csv`` (``id,sex,age``) when it
+exists; the builder needs a sex for every subject.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from bodyshape_app.atomic import write_text
+from bodyshape_app.errors import BodyShapeError
+
+log = logging.getLogger(__name__)
+
+SCAN_SUFFIXES = (".ply", ".obj", ".stl")
+_NOT_SCANS = ("_truth", "_fit", "_fitted")
+
+
+@dataclass
+class FolderFit:
+    """What :func:`fit_folder` did.
+
+    Attributes
+    ----------
+    fitted : list of str
+        Names with a fitted body in the work folder (new and resumed).
+    resumed : list of str
+        Names found already fitted.
+    failed : dict of str to str
+        Name -> why it failed (not in the corpus).
+    corpus : Path
+        The corpus folder written.
+    """
+
+    fitted: list = field(default_factory=list)
+    resumed: list = field(default_factory=list)
+    failed: dict = field(default_factory=dict)
+    corpus: Path | None = None
+
+
+def find_scans(folder: str | Path) -> list[tuple[str, Path, Path]]:
+    """(name, scan, markers) for every scan in ``folder``, sorted by name."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise BodyShapeError(f"{folder}: not a folder of scans")
+    out = []
+    for p in sorted(folder.iterdir()):
+        if p.suffix.lower() not in SCAN_SUFFIXES or p.name.startswith("."):
+            continue
+        if any(p.stem.endswith(s) for s in _NOT_SCANS):
+            continue
+        out.append((p.stem, p, p.with_name(p.stem + "_markers.csv")))
+    if not out:
+        raise BodyShapeError(f"{folder}: no scans (.ply/.obj/.stl with <name>_markers.csv)")
+    return out
+
+
+def _fit_task(scan: str, markers: str, truth: str | None, prior):
+    """Run on a worker: fit one scan; returns (vertices, report) or (None, error text)."""
+    from bodyshape_app.errors import BodyShapeError as _E
+    from model_builder.fitting import fit_files
+
+    try:
+        res = fit_files(scan, markers, None, truth=truth, prior=prior)
+    except _E as exc:
+        return None, str(exc)
+    return res.vertices, res.report
+
+
+def read_subjects(folder: Path) -> dict[str, dict]:
+    """``subjects.csv`` (id, sex[, age]) of a scan folder, or {}."""
+    path = folder / "subjects.csv"
+    if not path.is_file():
+        return {}
+    with open(path, newline="", encoding="utf-8") as fh:
+        rows = list(csv.DictReader(fh))
+    if rows and "id" not in rows[0]:
+        raise BodyShapeError(f"{path}: needs an 'id' column (and 'sex', optionally 'age')")
+    return {r["id"]: r for r in rows}
+
+
+def write_corpus(work: Path, names: list[str], subjects: dict, out: Path) -> Path:
+    """Measure the fitted bodies and write ``out/attributes.csv`` (+ links to the meshes)."""
+    import shutil
+
+    from bodyshape_app.measure import measure
+    from bodyshape_app.meshes import read_mesh
+    from bodyshape_app.vocabulary import MEASUREMENT_NAMES
+
+    out.mkdir(parents=True, exist_ok=True)
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["id", "sex", "age", *MEASUREMENT_NAMES])
+    for name in names:
+        v, _ = read_mesh(work / f"{name}.ply")
+        m = measure(v)
+        info = subjects.get(name, {})
+        sex = (info.get("sex") or "unknown").strip().lower()
+        age = (info.get("age") or "nan").strip()
+        w.writerow([name, sex, age, *(f"{m[k]:.6g}" for k in MEASUREMENT_NAMES)])
+        dst = out / f"{name}.ply"
+        if not dst.exists():
+            shutil.copyfile(work / f"{name}.ply", dst)
+    write_text(out / "attributes.csv", buf.getvalue())
+    return out
+
+
+def fit_folder(scan_dir: str | Path, work: str | Path | None = None,
+               scheduler: str | None = None, workers: int | None = None,
+               prior="default", progress=None) -> FolderFit:
+    """Fit every scan of a folder on dask.distributed, resuming, then write the corpus.
+
+    Parameters
+    ----------
+    scan_dir : path-like
+    work : path-like, optional
+        Work folder for fitted bodies and reports (default ``SCAN_DIR/fits``);
+        a rerun fits only the scans without a result there.
+    scheduler : str, optional
+        Address of an existing dask scheduler (``tcp://host:8786``); a local
+        cluster of ``workers`` processes otherwise.
+    prior : see :func:`model_builder.fitting.fit_scan`
+    progress : callable(done, total), optional
+
+    Returns
+    -------
+    FolderFit
+    """
+    from bodyshape_app.meshes import write_mesh
+    from bodyshape_app.template import load_template
+
+    scan_dir = Path(scan_dir)
+    work = Path(work) if work else scan_dir / "fits"
+    work.mkdir(parents=True, exist_ok=True)
+    scans = find_scans(scan_dir)
+    result = FolderFit()
+    todo = []
+    for name, scan, markers in scans:
+        if (work / f"{name}.ply").is_file() and (work / f"{name}.json").is_file():
+            result.resumed.append(name)
+        elif not markers.is_file():
+            result.failed[name] = f"no markers file {markers.name}"
+        else:
+            truth = scan.with_name(name + "_truth.ply")
+            todo.append((name, str(scan), str(markers), str(truth) if truth.is_file() else None))
+    if result.resumed:
+        log.info("resuming: %d of %d scans already fitted in %s", len(result.resumed),
+                 len(scans), work)
+    faces = load_template().faces
+    done = 0
+    if progress:
+        progress(0, max(len(todo), 1))
+    if todo:
+        from dask.distributed import Client, LocalCluster, as_completed
+
+        cluster = None
+        if scheduler:
+            client = Client(scheduler)
+        else:
+            import os
+
+            n = workers or max(1, min(len(todo), os.cpu_count() or 1))
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                   dashboard_address=None)
+            client = Client(cluster)
+        try:
+            futures = {client.submit(_fit_task, s, m, t, prior, pure=False): name
+                       for name, s, m, t in todo}
+            for fut in as_completed(futures):
+                name = futures[fut]
+                try:
+                    verts, rep = fut.result()
+                except Exception as exc:      # a worker crashed: report, go on
+                    verts, rep = None, f"{type(exc).__name__}: {exc}"
+                if verts is None:
+                    result.failed[name] = rep
+                    write_text(work / f"{name}.failed.txt", rep + "\n")
+                    log.warning("%s: failed: %s", name, rep)
+                else:
+                    write_mesh(work / f"{name}.ply", verts, faces, dtype=np.float64)
+                    write_text(work / f"{name}.json", json.dumps(rep, indent=1) + "\n")
+                    (work / f"{name}.failed.txt").unlink(missing_ok=True)
+                    result.fitted.append(name)
+                done += 1
+                if progress:
+                    progress(done, len(todo))
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    result.fitted = sorted(set(result.fitted) | set(result.resumed))
+    if result.failed:
+        log.warning("%d scan(s) failed and are left out: %s", len(result.failed),
+                    ", ".join(sorted(result.failed)))
+    if len(result.fitted) == 0:
+        raise BodyShapeError(f"{scan_dir}: no scan could be fitted")
+    subjects = read_subjects(scan_dir)
+    result.corpus = write_corpus(work, result.fitted, subjects, work / "corpus")
+    write_text(work / "summary.json", json.dumps(
+        {"fitted": result.fitted, "resumed": result.resumed, "failed": result.failed},
+        indent=1) + "\n")
+    unknown = [n for n in result.fitted
+               if (subjects.get(n, {}).get("sex") or "").strip().lower() not in ("male", "female")]
+    if unknown:
+        raise BodyShapeError(
+            f"{len(unknown)} fitted subject(s) have no sex ({', '.join(unknown[:5])}"
+            f"{', ...' if len(unknown) > 5 else ''}): the model builder needs one; give "
+            f"{scan_dir / 'subjects.csv'} with columns id,sex[,age] (the fits are kept in "
+            f"{work}, a rerun only measures and builds)")
+    return result
