@@ -61,7 +61,10 @@ def main() -> None:
         c, R, tr = similarity(t.vertices[idx], mk)
         start = trimesh.Trimesh(c * t.vertices @ R.T + tr, t.faces, process=False)
         t0 = time.perf_counter()
-        x = nricp_amberg(start, scan.points, source_landmarks=idx, target_positions=mk)
+        # A face-less Trimesh: nricp matches to its vertices (a PointCloud
+        # target fails inside trimesh 4.x/5.x's _from_mesh).
+        target = trimesh.Trimesh(scan.points, np.zeros((0, 3), int), process=False)
+        x = nricp_amberg(start, target, source_landmarks=idx, target_positions=mk)
         rows.append((path, "trimesh nricp_amberg", time.perf_counter() - t0, *errors(x)))
         print(*rows[-1], flush=True)
     print("\n| body | fitter | time s | corr mean mm | corr 95th mm | scan-to-surface mm |")
