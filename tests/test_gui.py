@@ -215,3 +215,12 @@ def test_session_names_a_bundled_model_by_name(window, tmp_path):
 
     assert window.save_session(tmp_path / "s.json")
     assert json.loads((tmp_path / "s.json").read_text())["model"] == "male"
+
+
+def test_camera_never_moves_on_update(qtbot, window):
+    window.plotter.camera.azimuth = 30
+    before = window.plotter.camera_position
+    drag(qtbot, window, "stature", 1.92)
+    window.set_population("female")
+    window.state.reset()
+    assert window.plotter.camera_position == before

@@ -215,8 +215,8 @@ class MainWindow(QtWidgets.QMainWindow):
     def _on_state(self, what: str) -> None:
         if what == "model":
             self._build_panel()
+            # The camera stays where the user left it (presets re-frame).
             self.scene.update(self.state.vertices(self.resolution), self.state.faces(self.resolution))
-            self.scene.set_view(self.scene.view)
         if getattr(self, "_applying", False):
             self._dirty = True
             return
