@@ -211,23 +211,37 @@ def measurement_control(corpus, sex: str, k: int, names: list[str], train: np.nd
     col = [names.index(n) for n in measured]
     from bodyshape_app.solve import solve_exact
 
-    got_all = np.empty((len(test), len(measured)))
-    got_alone = np.empty((len(test), len(measured)))
-    got_exact = np.empty((len(test), len(measured)))
+    got_all, got_alone, got_exact, kept, failed = [], [], [], [], []
     for r in range(len(test)):
         values = dict(zip(names, truth[r].tolist()))
-        w_all = model.predict_weights(values)
-        m = model.measurer(model.vertices(w_all))
-        got_all[r] = [m[n] for n in measured]
-        # (c) the same request through the exact solver, from (a)'s body.
-        res = solve_exact(model, {n: values[n] for n in measured}, w_all)
-        m = model.measurer(res.vertices)
-        got_exact[r] = [m[n] for n in measured]
-        for j, name in enumerate(measured):
-            w = model.predict_weights({name: values[name]}, others="trend")
-            got_alone[r, j] = model.measurer(model.vertices(w))[name]
-    return {"k": model.n_components, "names": measured, "true": truth[:, col],
-            "all": got_all, "alone": got_alone, "exact": got_exact, "model": model}
+        try:
+            w_all = model.predict_weights(values)
+            m = model.measurer(model.vertices(w_all))
+            row_all = [m[n] for n in measured]
+            # (c) the same request through the exact solver, from (a)'s body.
+            res = solve_exact(model, {n: values[n] for n in measured}, w_all)
+            m = model.measurer(res.vertices)
+            row_exact = [m[n] for n in measured]
+            row_alone = []
+            for name in measured:
+                w = model.predict_weights({name: values[name]}, others="trend")
+                row_alone.append(model.measurer(model.vertices(w))[name])
+        except BodyShapeError as exc:
+            # A body the regression makes so wrong that a tape cannot be put
+            # round it (seen with underdetermined models): reported, not fatal.
+            log.warning("held-out subject %s: %s", corpus.ids[test[r]], exc)
+            failed.append(str(corpus.ids[test[r]]))
+            continue
+        got_all.append(row_all)
+        got_exact.append(row_exact)
+        got_alone.append(row_alone)
+        kept.append(r)
+    if not kept:
+        raise BodyShapeError("no held-out subject could be synthesized and measured")
+    shape = (len(kept), len(measured))
+    return {"k": model.n_components, "names": measured, "true": truth[kept][:, col],
+            "all": np.reshape(got_all, shape), "alone": np.reshape(got_alone, shape),
+            "exact": np.reshape(got_exact, shape), "model": model, "failed": failed}
 
 
 def fit_line(x: np.ndarray, y: np.ndarray) -> dict:
@@ -425,6 +439,9 @@ def _markdown(rep: dict) -> str:
         out.append(f"| {r['name']} | {r['unit']} | {r['all_mean']:.2f} | {r['all_p95']:.2f} "
                    f"| {r['alone_mean']:.2f} | {r['alone_p95']:.2f} "
                    f"| {r['exact_mean']:.2f} | {r['exact_p95']:.2f} |")
+    if mc.get("failed"):
+        out += ["", f"> **Note:** {len(mc['failed'])} held-out subject(s) could not be "
+                f"measured on their synthesized body and are left out: {', '.join(mc['failed'])}."]
     if mc["underdetermined"]:
         out += ["", f"> **Note:** {mc['n_train']} training subjects for "
                 f"{len(mc['measurements']) + len(mc['skipped'])} attributes plus an intercept: "
@@ -599,6 +616,7 @@ def evaluate(model_path, corpus_dir, out_dir, holdout: float = 0.2, seed: int = 
     measurement = {"k": int(mc["k"]), "holdout": float(holdout), "seed": int(seed),
                    "n_train": int(len(train)), "n_test": int(len(test)),
                    "test_ids": corpus.ids[test].tolist(), "measurements": rows_mc,
+                   "failed": mc["failed"],
                    "skipped": skipped, "underdetermined": bool(underdetermined)}
 
     # 5. Fig. 2 -----------------------------------------------------------
