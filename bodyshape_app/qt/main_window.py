@@ -193,7 +193,7 @@ class MainWindow(QtWidgets.QMainWindow):
 
     def _apply_pending(self) -> None:
         pending, self._pending = self._pending, {}
-        self._applying, self._dirty = True, False
+        self._applying = True
         dragging = any(r._dragging for r in self.panel.rows.values())
         try:
             for name, value in pending.items():
@@ -218,8 +218,7 @@ class MainWindow(QtWidgets.QMainWindow):
             # The camera stays where the user left it (presets re-frame).
             self.scene.update(self.state.vertices(self.resolution), self.state.faces(self.resolution))
         if getattr(self, "_applying", False):
-            self._dirty = True
-            return
+            return  # _apply_pending redraws once for the whole batch
         if what != "measured":
             self._redraw()
         self._refresh_widgets()
