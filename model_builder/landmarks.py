@@ -99,9 +99,9 @@ def pick_landmarks(body) -> list[dict]:
     # lateral point there is the shoulder's top-outer corner.
     near_sh = np.where((np.linalg.norm(v - sh, axis=1) < 0.10) & (y > sh[1] + 0.015))[0]
     out["acromion_left"] = _extreme(v, near_sh, [1.0, 0.25, 0.0])
-    # Elbow and wrist: out from the joint, perpendicular to the arm in the
-    # frontal plane (lateral-up), and on the thumb side (front) at the wrist.
-    el, wr = j["l-elbow"], j["l-hand"]
+    # Elbow: out from the joint, perpendicular to the arm in the frontal
+    # plane (lateral-up).
+    el = j["l-elbow"]
     arm_dir = (el - sh) / np.linalg.norm(el - sh)
     lateral = np.cross(arm_dir, [0, 0, 1.0])
     lateral *= np.sign(lateral[0])

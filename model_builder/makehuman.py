@@ -20,7 +20,6 @@ import hashlib
 import io
 import json
 import logging
-import re
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
