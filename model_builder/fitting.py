@@ -45,6 +45,16 @@ log = logging.getLogger(__name__)
 MIN_MARKERS = 6
 MIN_POINTS = 1000
 # Marker-implied scale -> unit factor (scan unit in metres).
+# Shape-model start (fit_prior): correspondence / least-squares rounds, the
+# weight of the |w / stdev|^2 prior (weak: the data term, not the prior,
+# should decide the shape; 1.0 left the start ~15 mm from the truth on the
+# tuning bodies, 0.001 ~5 mm), the point-to-point share of the data
+# residual (point-to-plane alone lets the body slide along the surface) and
+# the vertex stride of the data matches.
+PRIOR_ITERATIONS = 8
+PRIOR_REG = 0.001
+PRIOR_P2P = 0.1
+PRIOR_STRIDE = 3
 UNIT_RANGES = (("m", 1.0, 0.5, 2.0), ("cm", 0.01, 50.0, 200.0), ("mm", 0.001, 500.0, 2000.0))
 
 
@@ -211,19 +221,31 @@ def thin_plate_warp(src: np.ndarray, dst: np.ndarray, points: np.ndarray,
 def fit_prior(mean: np.ndarray, components: np.ndarray, stdev: np.ndarray,
               lm_idx: np.ndarray, markers: np.ndarray, points: np.ndarray | None = None,
               normals: np.ndarray | None = None, tree: cKDTree | None = None,
-              border: np.ndarray | None = None, iterations: int = 4, reg: float = 1.0,
-              max_dist: float = 0.05) -> np.ndarray:
+              border: np.ndarray | None = None, iterations: int | None = None,
+              reg: float | None = None, max_dist: float = 0.05, faces: np.ndarray | None = None,
+              oriented: bool = True, p2p: float | None = None, stride: int | None = None
+              ) -> np.ndarray:
     """Fit a PCA body model to markers (and the scan): the fit's starting shape.
 
-    Minimises |y_lm(w) + d - markers|^2 + sum_accepted (n . (y_i(w) + d - q_i))^2
-    + reg * |w / stdev|^2 over the weights w and a translation d; linear in
-    (w, d), so each iteration is one small dense solve.
+    Minimises wm^2 |y_lm(w) + d - markers|^2
+    + sum_accepted r_i [(n_i . (y_i - q_i))^2 + p2p |y_i - q_i|^2]
+    + reg * |w / stdev|^2 over the weights w and a translation d, with
+    y = y(w) + d; linear in (w, d), so each iteration is one small dense
+    solve.  The matches q_i (nearest scan points, n_i their normals) are
+    recomputed from the current body each iteration (alternating
+    correspondence / least squares); a match is rejected when far, on a
+    hole's border or with a normal that disagrees with the body's, and r_i is
+    a robust (Geman-McClure) weight of the point-to-plane residual.
 
     Returns
     -------
     (V, 3) float
         The body y(w) + d.
     """
+    iterations = PRIOR_ITERATIONS if iterations is None else iterations
+    reg = PRIOR_REG if reg is None else reg
+    p2p = PRIOR_P2P if p2p is None else p2p
+    stride = PRIOR_STRIDE if stride is None else stride
     V = len(mean) // 3
     C = components.reshape(len(components), V, 3)
     mu = mean.reshape(V, 3)
@@ -243,17 +265,30 @@ def fit_prior(mean: np.ndarray, components: np.ndarray, stdev: np.ndarray,
     y = mu + np.einsum("k,kvc->vc", sol[:k], C) + sol[k:]
     if points is None:
         return y
-    sub = np.arange(0, V, 3)                       # every third vertex is plenty
-    for _ in range(iterations):
+    sub = np.arange(0, V, stride)
+    Bsub = block(sub).reshape(len(sub), 3, k + 3)
+    scale = 0.01                                   # robust scale, metres
+    for it in range(iterations):
         dist, nn = tree.query(y[sub], k=1, workers=-1)
         ok = (dist < max_dist) & ~border[nn]
-        idx, q, n = sub[ok], points[nn[ok]], normals[nn[ok]]
-        Bi = block(idx).reshape(len(idx), 3, k + 3)
-        A_d = np.einsum("nc,nck->nk", n, Bi)
-        b_d = np.einsum("nc,nc->n", n, q - mu[idx])
-        sol = np.linalg.lstsq(np.vstack([wmark * A_m, A_d, R]),
-                              np.r_[wmark * b_m, b_d, np.zeros(k + 3)], rcond=None)[0]
+        if faces is not None:
+            yn = _vertex_normals(y, faces)[sub]
+            dot = np.einsum("ij,ij->i", yn, normals[nn])
+            ok &= (dot > 0.5) if oriented else (np.abs(dot) > 0.5)
+        q, n, Bi = points[nn[ok]], normals[nn[ok]], Bsub[ok]
+        r_pl = np.einsum("nc,nc->n", n, y[sub[ok]] - q)
+        rw = np.sqrt(1.0 / (1.0 + (r_pl / scale) ** 2) ** 2)
+        A_d = rw[:, None] * np.einsum("nc,nck->nk", n, Bi)
+        b_d = rw * np.einsum("nc,nc->n", n, q - mu[sub[ok]])
+        rows = [wmark * A_m, A_d, R]
+        rhs = [wmark * b_m, b_d, np.zeros(k + 3)]
+        if p2p > 0:
+            s = np.sqrt(p2p) * rw[:, None]
+            rows.append((s[:, :, None] * Bi).reshape(-1, k + 3))
+            rhs.append((s * (q - mu[sub[ok]])).ravel())
+        sol = np.linalg.lstsq(np.vstack(rows), np.concatenate(rhs), rcond=None)[0]
         y = mu + np.einsum("k,kvc->vc", sol[:k], C) + sol[k:]
+        scale = max(0.004, 0.7 * scale)
     return y
 
 
@@ -571,7 +606,7 @@ def fit_scan(points: np.ndarray, markers: dict, normals: np.ndarray | None = Non
         # A body of the shape model fitted to the markers and the scan: most of
         # the way there, with the model's own correspondence.
         rest = fit_prior(prior[0], prior[1], prior[2], lm_idx, M, P,
-                         N, tree, border)
+                         N, tree, border, faces=template.faces, oriented=oriented)
     else:
         rest = scale_body * template.vertices
         if warp:
