@@ -55,6 +55,16 @@ PRIOR_ITERATIONS = 8
 PRIOR_REG = 0.001
 PRIOR_P2P = 0.1
 PRIOR_STRIDE = 3
+# Free-form stages.  TANGENT_TIE: weight of a per-vertex pull of the
+# tangential part of x_i - start_i back to zero (off: on the tuning bodies
+# 0.1 raised the mean correspondence error 3.7 -> 4.1 mm, because the
+# free-form stages also correct the start's tangential error).  DATA_P2P:
+# point-to-point share of the data target (0.1 made no measurable
+# difference).  OCCLUDED_TOL: a data match is rejected when another vertex
+# is nearer its scan point by more than this (metres).
+TANGENT_TIE = 0.0
+DATA_P2P = 0.0
+OCCLUDED_TOL = 0.002
 UNIT_RANGES = (("m", 1.0, 0.5, 2.0), ("cm", 0.01, 50.0, 200.0), ("mm", 0.001, 500.0, 2000.0))
 
 
@@ -612,6 +622,7 @@ def fit_scan(points: np.ndarray, markers: dict, normals: np.ndarray | None = Non
         if warp:
             rest = thin_plate_warp(scale_body * src, M, rest)
     system = AffineSystem(rest, template.faces)
+    rest_n = _vertex_normals(rest, template.faces)
     V = template.n_vertices
     T = np.zeros((V, 4, 3))
     T[:, :3, :] = np.eye(3)
@@ -639,11 +650,19 @@ def fit_scan(points: np.ndarray, markers: dict, normals: np.ndarray | None = Non
                 tang = off - np.einsum("ij,ij->i", off, qn)[:, None] * qn
                 ok &= np.linalg.norm(tang, axis=1) < max(tangent_tol, 0.25 * stage.max_dist)
                 ok &= (dot > 0.5) if oriented else (np.abs(dot) > 0.5)
+                if OCCLUDED_TOL is not None:
+                    # A vertex hidden behind another part of the body (inside
+                    # an eye socket, the mouth): some other vertex is much
+                    # nearer its scan point, which belongs to that one.
+                    dq, _ = cKDTree(x).query(q, k=1, workers=-1)
+                    ok &= dist[:, 0] < dq + OCCLUDED_TOL
                 # Only neighbours close to the nearest (same sheet) are averaged.
                 near = dist <= dist[:, :1] + 0.004
                 qbar = (P[nn] * near[..., None]).sum(1) / near.sum(1, keepdims=True)
                 d = np.einsum("ij,ij->i", qbar - x, qn)
                 target = x + d[:, None] * qn
+                if DATA_P2P > 0:
+                    target = (1 - DATA_P2P) * target + DATA_P2P * qbar
                 accepted = ok
                 idx = np.flatnonzero(ok)
                 terms.append(system.point_term(idx, np.full(len(idx), stage.alpha),
@@ -653,6 +672,10 @@ def fit_scan(points: np.ndarray, markers: dict, normals: np.ndarray | None = Non
                                 "gamma": stage.gamma, "accepted": int(ok.sum()),
                                 "data_rms_mm": round(1000 * float(np.sqrt(np.mean(d[ok] ** 2)))
                                                      if ok.any() else float("nan"), 3)})
+            if TANGENT_TIE > 0:
+                off = x - rest
+                tie = rest + np.einsum("ij,ij->i", off, rest_n)[:, None] * rest_n
+                terms.append(system.point_term(np.arange(V), np.full(V, TANGENT_TIE), tie))
             T = system.solve(terms, stage.beta, prior=T)
             x_new = system.apply(T)
             # The 99th percentile: a few fingertips may flip between fingers.
