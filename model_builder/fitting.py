@@ -50,11 +50,12 @@ MIN_POINTS = 1000
 # should decide the shape; 1.0 left the start ~15 mm from the truth on the
 # tuning bodies, 0.001 ~5 mm), the point-to-point share of the data
 # residual (point-to-plane alone lets the body slide along the surface) and
-# the vertex stride of the data matches.
+# the vertex stride of the data matches (1, every vertex: 3.02 -> 2.84 mm
+# mean correspondence on the tuning bodies over every third).
 PRIOR_ITERATIONS = 8
 PRIOR_REG = 0.001
 PRIOR_P2P = 0.1
-PRIOR_STRIDE = 3
+PRIOR_STRIDE = 1
 # Free-form stages.  TANGENT_TIE: weight of a per-vertex pull of the
 # tangential part of x_i - start_i back to zero (off: on the tuning bodies
 # 0.1 raised the mean correspondence error 3.7 -> 4.1 mm, because the
