@@ -18,7 +18,17 @@ smoothness alone; then the data term on while the smoothness and marker
 weights fall, correspondences recomputed each iteration.  A data match is
 rejected when the nearest scan point is too far, its normal disagrees with
 the template's, or it lies on the border of a hole, so holes are filled by
-the smooth template, not pulled into.
+the smooth template, not pulled into; so is a match whose scan point has
+another vertex much nearer (a vertex hidden behind the body, as in the eye
+sockets, would otherwise be pulled out onto the face).
+
+The start is a body of the PCA shape model fitted to the markers and the
+scan (``fit_prior``: a few alternating correspondence / least-squares
+rounds on the model weights, with a weak prior on them), not just to the
+markers: the free-form stages' data term is point-to-plane and the
+smoothness is on the transforms, so neither stops the surface sliding
+along a smooth limb; the model's own correspondence from a good start is
+what keeps it in place.
 
 The data target c_i is the projection of x_i onto the tangent plane of the
 scan near its nearest point (the mean of a few nearest points, to average
@@ -44,7 +54,6 @@ log = logging.getLogger(__name__)
 
 MIN_MARKERS = 6
 MIN_POINTS = 1000
-# Marker-implied scale -> unit factor (scan unit in metres).
 # Shape-model start (fit_prior): correspondence / least-squares rounds, the
 # weight of the |w / stdev|^2 prior (weak: the data term, not the prior,
 # should decide the shape; 1.0 left the start ~15 mm from the truth on the
@@ -66,6 +75,7 @@ PRIOR_STRIDE = 1
 TANGENT_TIE = 0.0
 DATA_P2P = 0.0
 OCCLUDED_TOL = 0.002
+# Marker-implied scale -> unit factor (scan unit in metres).
 UNIT_RANGES = (("m", 1.0, 0.5, 2.0), ("cm", 0.01, 50.0, 200.0), ("mm", 0.001, 500.0, 2000.0))
 
 
@@ -288,7 +298,7 @@ def fit_prior(mean: np.ndarray, components: np.ndarray, stdev: np.ndarray,
             ok &= (dot > 0.5) if oriented else (np.abs(dot) > 0.5)
         q, n, Bi = points[nn[ok]], normals[nn[ok]], Bsub[ok]
         r_pl = np.einsum("nc,nc->n", n, y[sub[ok]] - q)
-        rw = np.sqrt(1.0 / (1.0 + (r_pl / scale) ** 2) ** 2)
+        rw = 1.0 / (1.0 + (r_pl / scale) ** 2)       # sqrt of the Geman-McClure weight
         A_d = rw[:, None] * np.einsum("nc,nck->nk", n, Bi)
         b_d = rw * np.einsum("nc,nc->n", n, q - mu[sub[ok]])
         rows = [wmark * A_m, A_d, R]

@@ -76,11 +76,26 @@ def test_fit_is_close_to_the_truth_and_to_the_scan(fitted, scanned):
     assert fitted.converged
     assert (d / "fit.ply").is_file() and (d / "fit.json").is_file()
     assert rep["scan_to_surface"]["mean_mm"] < 2.5
-    assert rep["truth"]["correspondence"]["mean_mm"] < 12
-    assert rep["truth"]["correspondence"]["p95_mm"] < 30
+    # The aims (the shape-model start fitted to the scan, 2.9 / 7.9 mm
+    # here when written).
+    assert rep["truth"]["correspondence"]["mean_mm"] < 5
+    assert rep["truth"]["correspondence"]["p95_mm"] < 12
     assert rep["truth"]["landmarks"]["mean_mm"] < 12
     v, f = read_mesh(d / "fit.ply")
     assert v.shape == (13380, 3) and abs(v[:, 1].min()) < 1e-9
+
+
+def test_vertices_hidden_behind_the_face_are_not_pulled_onto_it(fitted, scanned, body):
+    from scipy.spatial import cKDTree
+
+    _, scan = scanned
+    head = body[:, 1] > 0.9 * body[:, 1].max()
+    dist, _ = cKDTree(scan.points).query(body)
+    hidden = head & (dist > 0.008)        # eye sockets and the like
+    assert hidden.sum() > 100
+    assert fitted.accepted[hidden].mean() < 0.05
+    err = np.linalg.norm(fitted.scan_vertices - body, axis=1)
+    assert err[hidden].mean() < 0.006
 
 
 def test_holes_are_filled_by_the_template_not_collapsed(fitted, scanned, body):
