@@ -209,7 +209,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = argparse.ArgumentParser(
         prog="bodyshape-build",
-        description="Offline builder: MakeHuman import, population statistics, corpus.")
+        description="Offline builder: MakeHuman import, population statistics, corpus, "
+                    "shape models and their evaluation, scan simulation and fitting.")
     p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
