@@ -383,6 +383,12 @@ def main(argv: list[str] | None = None) -> int:
     except BodyShapeError as exc:
         print(f"bodyshape: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:
+        # The reader went away (``| head``): not an error of ours.
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":

@@ -347,6 +347,12 @@ def main(argv: list[str] | None = None) -> int:
     except BodyShapeError as exc:
         print(f"bodyshape-build: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:
+        # The reader went away (``| head``): not an error of ours.
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except KeyboardInterrupt:
         print("bodyshape-build: interrupted", file=sys.stderr)
         return 130
