@@ -81,7 +81,11 @@ def atomic_dir(path: str | os.PathLike, force: bool = False) -> Iterator[Path]:
         if path.exists():
             old = path.with_name(f".{path.name}.old-{os.getpid()}")
             os.replace(path, old)
-            os.replace(tmp, path)
+            try:
+                os.replace(tmp, path)
+            except BaseException:
+                os.replace(old, path)  # put the previous result back
+                raise
             if old.is_dir():
                 shutil.rmtree(old, ignore_errors=True)
             else:

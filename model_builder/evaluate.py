@@ -33,14 +33,12 @@ from __future__ import annotations
 import json
 import logging
 import math
-import os
-import shutil
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
+from bodyshape_app.atomic import atomic_dir
 from bodyshape_app.errors import BodyShapeError
 
 log = logging.getLogger(__name__)
@@ -363,22 +361,6 @@ def _check_out_dir(out_dir: Path) -> None:
                              "refusing to replace it (choose another -o)")
 
 
-def _replace_dir(tmp: Path, out_dir: Path) -> None:
-    """Move the finished report folder onto ``out_dir`` (an old report is replaced)."""
-    if not out_dir.exists():
-        os.replace(tmp, out_dir)
-        return
-    old = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.old-", dir=out_dir.parent))
-    old.rmdir()
-    os.replace(out_dir, old)
-    try:
-        os.replace(tmp, out_dir)
-    except BaseException:
-        os.replace(old, out_dir)
-        raise
-    shutil.rmtree(old, ignore_errors=True)
-
-
 def _unit(attr) -> tuple[str, float]:
     """Display unit and factor from SI for an attribute's errors."""
     return ("mm", 1000.0) if attr.unit == "m" else (attr.unit or "-", 1.0)
@@ -642,13 +624,9 @@ def evaluate(model_path, corpus_dir, out_dir, holdout: float = 0.2, seed: int = 
         else {k: v for k, v in _PLOTS.items() if k != "pc1_stature"},
     }
 
-    # Write everything in a folder beside out_dir, then swap it in.
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-", dir=out_dir.parent))
-    try:
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o777 & ~umask)
+    # Write everything in a folder beside out_dir, then swap it in (an
+    # earlier report is replaced, anything else was refused above).
+    with atomic_dir(out_dir, force=True) as tmp:
         log.info("plotting")
         _plot_compactness(tmp / _PLOTS["compactness"], cumulative, k_model, comp_ks)
         _plot_curve(tmp / _PLOTS["generalization"], eval_ks,
@@ -667,9 +645,5 @@ def evaluate(model_path, corpus_dir, out_dir, holdout: float = 0.2, seed: int = 
             json.dumps(report, indent=1, default=_json_default) + "\n", encoding="utf-8")
         (tmp / "report.md").write_text(_markdown(report) + "\n", encoding="utf-8")
         _check_out_dir(out_dir)
-        _replace_dir(tmp, out_dir)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     log.info("wrote %s in %.1f s", out_dir / "report.md", report["run_time_s"])
     return report
