@@ -10,7 +10,7 @@ import sys
 import numpy as np
 
 from . import __version__
-from .errors import BodyShapeError
+from .errors import BodyShapeError, run_command
 
 log = logging.getLogger(__name__)
 
@@ -378,17 +378,7 @@ def main(argv: list[str] | None = None) -> int:
         from .qt.app import run
 
         return run()
-    try:
-        return int(args.func(args) or 0)
-    except BodyShapeError as exc:
-        print(f"bodyshape: error: {exc}", file=sys.stderr)
-        return 2
-    except BrokenPipeError:
-        # The reader went away (``| head``): not an error of ours.
-        import os
-
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 0
+    return run_command("bodyshape", args.func, args)
 
 
 if __name__ == "__main__":

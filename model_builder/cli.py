@@ -9,7 +9,7 @@ import time
 from pathlib import Path
 
 from bodyshape_app import __version__
-from bodyshape_app.errors import BodyShapeError
+from bodyshape_app.errors import BodyShapeError, run_command
 
 log = logging.getLogger(__name__)
 
@@ -342,20 +342,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
                         format="%(levelname)s: %(message)s")
-    try:
-        return int(args.func(args) or 0)
-    except BodyShapeError as exc:
-        print(f"bodyshape-build: error: {exc}", file=sys.stderr)
-        return 2
-    except BrokenPipeError:
-        # The reader went away (``| head``): not an error of ours.
-        import os
-
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 0
-    except KeyboardInterrupt:
-        print("bodyshape-build: interrupted", file=sys.stderr)
-        return 130
+    return run_command("bodyshape-build", args.func, args)
 
 
 if __name__ == "__main__":
