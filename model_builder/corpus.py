@@ -13,7 +13,6 @@ template topology, feet on the floor.
 from __future__ import annotations
 
 import csv
-import hashlib
 import io
 import json
 import logging
@@ -363,10 +362,6 @@ def _csv_text(subjects: list[Subject], mod_cols: list[str]) -> str:
     return buf.getvalue()
 
 
-def _sha256_file(path: Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-
-
 def generate_corpus(out_dir: str | Path, n_male: int = 125, n_female: int = 125, seed: int = 0,
                     jobs: int | None = None, force: bool = False,
                     body_path: str | Path | None = None,
@@ -394,7 +389,7 @@ def generate_corpus(out_dir: str | Path, n_male: int = 125, n_female: int = 125,
     from bodyshape_app.assets_path import asset_path
     from bodyshape_app.template import load_template
     from model_builder.makehuman import MakeHumanBody, default_asset_path
-    from model_builder.population import default_population_path
+    from model_builder.population import default_population_path, file_sha256
 
     for label, n in (("--n-male", n_male), ("--n-female", n_female)):
         if not isinstance(n, (int, np.integer)) or n < 0:
@@ -447,9 +442,9 @@ def generate_corpus(out_dir: str | Path, n_male: int = 125, n_female: int = 125,
             "format_version": 1,
             "generator": f"bodyshape-build corpus {__version__}",
             "seed": seed, "n_male": n_male, "n_female": n_female,
-            "template_sha256": _sha256_file(body_path),
-            "landmarks_sha256": _sha256_file(asset_path("landmarks.json")),
-            "population_sha256": _sha256_file(population_path),
+            "template_sha256": file_sha256(body_path),
+            "landmarks_sha256": file_sha256(asset_path("landmarks.json")),
+            "population_sha256": file_sha256(population_path),
             "measurements": list(MEASUREMENT_NAMES),
             "units": {n: BY_NAME[n].unit for n in MEASUREMENT_NAMES},
             "solved_controls": [c.name for c in SOLVED] + [c.name for c in FEMALE_ONLY],
