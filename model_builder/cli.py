@@ -50,7 +50,7 @@ class _Progress:
 
 
 def cmd_import_makehuman(args) -> int:
-    from model_builder.landmarks import pick_landmarks, write_landmarks
+    from model_builder.makehuman.landmarks import pick_landmarks, write_landmarks
     from model_builder.makehuman import MakeHumanBody, import_makehuman
 
     out = Path(args.output)
