@@ -9,6 +9,8 @@ nipples).  The rules are code so that the landmark file is reproducible:
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 
 from bodyshape_app.atomic import write_text
@@ -200,8 +202,6 @@ def _target_centre(body, modifier: str, v: np.ndarray, midline: bool = False,
 
 def write_landmarks(landmarks: list[dict], path) -> None:
     """Write the landmark list as JSON (atomically)."""
-    import json
-
     doc = {"format_version": 1, "template": "MakeHuman hm08 body (13,380 vertices)",
            "convention": "vertex indices into the template; +X is the body's left",
            "landmarks": landmarks}
