@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .geometry import vertex_face_incidence, vertex_normals
+
 #: Camera presets: direction from the body towards the camera (+Z is the
 #: body's front, +X its left).
 VIEWS = {
@@ -22,30 +24,11 @@ BACKGROUND = (0.97, 0.97, 0.98)
 RULER_COLOUR = (0.25, 0.25, 0.3)
 
 
-def _incidence(faces: np.ndarray, n_vertices: int):
-    """(V, F) sparse vertex-face incidence: sums face values onto their corners."""
-    import scipy.sparse as sp
-
-    rows = faces.ravel()
-    cols = np.repeat(np.arange(len(faces)), 3)
-    return sp.csr_matrix((np.ones(len(rows), np.float32), (rows, cols)),
-                         shape=(n_vertices, len(faces)))
-
-
-def vertex_normals(vertices: np.ndarray, faces: np.ndarray, incidence=None) -> np.ndarray:
-    """Area-weighted unit vertex normals, (V, 3) float32.
-
-    With a precomputed ``incidence`` (:func:`_incidence`) a couple of
-    milliseconds on 53k vertices; pyvista's ``compute_normals`` costs
-    15-35 ms and, on VTK 9.7, returns stale normals when some are present.
-    """
-    v = np.asarray(vertices, dtype=np.float32)
-    fn = np.cross(v[faces[:, 1]] - v[faces[:, 0]], v[faces[:, 2]] - v[faces[:, 0]])
-    if incidence is None:
-        incidence = _incidence(faces, len(v))
-    n = incidence @ fn
-    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-20)
-    return n.astype(np.float32)
+def _normals(vertices: np.ndarray, faces: np.ndarray, incidence=None) -> np.ndarray:
+    # float32 like the VTK points; computed here rather than by pyvista's
+    # compute_normals, which costs 15-35 ms and, on VTK 9.7, returns stale
+    # normals when some are present.
+    return vertex_normals(vertices, faces, incidence, dtype=np.float32)
 
 
 class BodyScene:
@@ -64,8 +47,8 @@ class BodyScene:
         self.plotter = plotter
         self.faces = np.asarray(faces, dtype=np.int64)
         self.mesh = pv.PolyData(np.asarray(vertices, np.float32), self._vtk_faces(self.faces))
-        self._inc = _incidence(self.faces, self.mesh.n_points)
-        self.mesh.point_data["Normals"] = vertex_normals(vertices, self.faces, self._inc)
+        self._inc = vertex_face_incidence(self.faces, self.mesh.n_points)
+        self.mesh.point_data["Normals"] = _normals(vertices, self.faces, self._inc)
         self.mesh.point_data.active_normals_name = "Normals"
         plotter.set_background(BACKGROUND)
         # Our own normals (updated in place each frame) with Gouraud shading;
@@ -94,13 +77,13 @@ class BodyScene:
             self.faces = np.asarray(faces, np.int64)
             self.mesh.points = v
             self.mesh.faces = self._vtk_faces(self.faces)
-            self._inc = _incidence(self.faces, len(v))
-            self.mesh.point_data["Normals"] = vertex_normals(v, self.faces, self._inc)
+            self._inc = vertex_face_incidence(self.faces, len(v))
+            self.mesh.point_data["Normals"] = _normals(v, self.faces, self._inc)
             self.mesh.point_data.active_normals_name = "Normals"
         else:
             self.mesh.points[:] = v
             # In place, like the points: no new VTK arrays each frame.
-            self.mesh.point_data["Normals"][:] = vertex_normals(v, self.faces, self._inc)
+            self.mesh.point_data["Normals"][:] = _normals(v, self.faces, self._inc)
         self.mesh.GetPoints().Modified()
         self.mesh.GetPointData().GetNormals().Modified()
         self.mesh.Modified()
@@ -227,7 +210,7 @@ def render_strip(bodies: list[tuple[str, np.ndarray]], faces: np.ndarray, path,
         for i, (label, v) in enumerate(bodies):
             shifted = np.asarray(v) - v.mean(axis=0) * [1, 0, 1] + right * (i * gap)
             mesh = pv.PolyData(shifted.astype(np.float32), BodyScene._vtk_faces(faces))
-            mesh.point_data["Normals"] = vertex_normals(shifted, faces)
+            mesh.point_data["Normals"] = _normals(shifted, faces)
             mesh.point_data.active_normals_name = "Normals"
             actor = plotter.add_mesh(mesh, color=BODY_COLOUR, specular=0.15, diffuse=0.85,
                                      ambient=0.12, name=f"body{i}")

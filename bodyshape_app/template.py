@@ -1,16 +1,17 @@
-"""The template mesh every body shares: vertices, triangles, landmarks."""
+"""The template mesh every body shares: vertices, triangles, landmarks, cached topology."""
 
 from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field
-from functools import lru_cache
+from functools import cached_property, lru_cache
 from pathlib import Path
 
 import numpy as np
 
 from .assets_path import asset_path
 from .errors import BodyShapeError
+from .geometry import unique_edges, vertex_face_incidence, vertex_normals
 
 
 def quads_to_triangles(quads: np.ndarray) -> np.ndarray:
@@ -55,6 +56,32 @@ class Template:
     @property
     def n_vertices(self) -> int:
         return int(self.vertices.shape[0])
+
+    # Topology every body shares, computed once (as trimesh caches its mesh
+    # properties); cached_property writes the instance __dict__ directly, so
+    # it works on this frozen dataclass.
+    @cached_property
+    def _edge_table(self) -> tuple[np.ndarray, np.ndarray]:
+        return unique_edges(self.faces)
+
+    @property
+    def edges(self) -> np.ndarray:
+        """(E, 2) int64 unique edges, ``a < b``, sorted."""
+        return self._edge_table[0]
+
+    @property
+    def face_edges(self) -> np.ndarray:
+        """(F, 3) int64 index into :attr:`edges` of each face's edges 0-1, 1-2, 2-0."""
+        return self._edge_table[1]
+
+    @cached_property
+    def incidence(self):
+        """(V, F) sparse vertex-face incidence (:func:`~bodyshape_app.geometry.vertex_face_incidence`)."""
+        return vertex_face_incidence(self.faces, self.n_vertices)
+
+    def vertex_normals(self, vertices: np.ndarray, dtype=np.float64) -> np.ndarray:
+        """(V, 3) area-weighted unit normals of a body in this topology."""
+        return vertex_normals(vertices, self.faces, self.incidence, dtype=dtype)
 
     def check_vertices(self, vertices: np.ndarray, what: str = "mesh") -> np.ndarray:
         """Return ``vertices`` as (V, 3) float64, or raise if not in this topology."""

@@ -48,6 +48,7 @@ import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 from bodyshape_app.errors import BodyShapeError
+from bodyshape_app.geometry import unique_edges, vertex_normals
 from bodyshape_app.template import Template, load_template
 
 log = logging.getLogger(__name__)
@@ -293,7 +294,7 @@ def fit_prior(mean: np.ndarray, components: np.ndarray, stdev: np.ndarray,
         dist, nn = tree.query(y[sub], k=1, workers=-1)
         ok = (dist < max_dist) & ~border[nn]
         if faces is not None:
-            yn = _vertex_normals(y, faces)[sub]
+            yn = vertex_normals(y, faces)[sub]
             dot = np.einsum("ij,ij->i", yn, normals[nn])
             ok &= (dot > 0.5) if oriented else (np.abs(dot) > 0.5)
         q, n, Bi = points[nn[ok]], normals[nn[ok]], Bsub[ok]
@@ -412,21 +413,6 @@ def point_to_mesh_distance(points: np.ndarray, vertices: np.ndarray, faces: np.n
     return best
 
 
-def _edges(faces: np.ndarray) -> np.ndarray:
-    e = np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
-    return np.unique(e, axis=0)
-
-
-def _vertex_normals(x: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    fn = np.cross(x[faces[:, 1]] - x[faces[:, 0]], x[faces[:, 2]] - x[faces[:, 0]])
-    vn = np.zeros_like(x)
-    for c in range(3):
-        for col in range(3):
-            vn[:, col] += np.bincount(faces[:, c], weights=fn[:, col], minlength=len(x))
-    ln = np.linalg.norm(vn, axis=1, keepdims=True)
-    return vn / np.where(ln > 0, ln, 1)
-
-
 class AffineSystem:
     """The sparse normal equations of the affine-per-vertex energy.
 
@@ -437,7 +423,7 @@ class AffineSystem:
         self.rest = np.asarray(rest, float)
         V = len(self.rest)
         self.V = V
-        e = _edges(faces)
+        e = unique_edges(faces)[0]
         E = len(e)
         inc = sp.csr_matrix((np.r_[np.ones(E), -np.ones(E)],
                              (np.r_[np.arange(E), np.arange(E)], np.r_[e[:, 0], e[:, 1]])),
@@ -633,7 +619,7 @@ def fit_scan(points: np.ndarray, markers: dict, normals: np.ndarray | None = Non
         if warp:
             rest = thin_plate_warp(scale_body * src, M, rest)
     system = AffineSystem(rest, template.faces)
-    rest_n = _vertex_normals(rest, template.faces)
+    rest_n = vertex_normals(rest, template.faces)
     V = template.n_vertices
     T = np.zeros((V, 4, 3))
     T[:, :3, :] = np.eye(3)
@@ -648,7 +634,7 @@ def fit_scan(points: np.ndarray, markers: dict, normals: np.ndarray | None = Non
         for _ in range(stage.iterations):
             terms = [system.point_term(lm_idx, np.full(len(names), stage.gamma), M)]
             if stage.alpha > 0:
-                xn = _vertex_normals(x, faces)
+                xn = vertex_normals(x, faces)
                 k = 5
                 dist, nn = tree.query(x, k=k, workers=-1)
                 q = P[nn[:, 0]]
