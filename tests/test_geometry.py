@@ -33,9 +33,10 @@ def test_vertex_normals_are_trimeshs_area_weighted_normals():
     ours = vertex_normals(v, f)
     assert np.allclose(ours, theirs, atol=1e-9)
     assert np.allclose(np.linalg.norm(ours, axis=1), 1.0)
-    # The float32 path the renderer takes, with a precomputed incidence.
+    # The float32 path the renderer takes, with a precomputed incidence
+    # (float32 coordinates of small noisy triangles: ~2e-4 at worst).
     inc = vertex_face_incidence(f, len(v))
-    assert np.allclose(vertex_normals(v, f, inc, dtype=np.float32), theirs, atol=1e-4)
+    assert np.allclose(vertex_normals(v, f, inc, dtype=np.float32), theirs, atol=1e-3)
 
 
 def test_a_vertex_on_no_face_gets_a_zero_normal():
