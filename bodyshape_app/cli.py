@@ -11,6 +11,7 @@ import numpy as np
 
 from . import __version__
 from .errors import BodyShapeError, run_command
+from .units import LENGTH_UNITS, fmt, fmt_range, system_of
 
 log = logging.getLogger(__name__)
 
@@ -29,29 +30,25 @@ def cmd_measure(args) -> int:
         return 0
     width = max(map(len, values))
     for name, value in values.items():
-        info = BY_NAME[name]
-        shown = f"{value:8.2f} kg" if info.unit == "kg" else f"{value * 100:8.1f} cm"
-        print(f"{name:<{width}}  {shown}")
+        print(f"{name:<{width}}  {fmt(value, BY_NAME[name].unit):>9}")
     return 0
 
 
-def _fmt_value(unit: str, value: float, units: str = "cm") -> str:
-    if unit == "kg":
-        return f"{value:7.2f} kg"
-    if unit == "m":
-        return f"{value * 100:7.1f} cm" if units != "in" else f"{value / 0.0254:7.2f} in"
-    if unit == "year":
-        return f"{value:7.1f} y"
-    return f"{value:7.2f}"  # dimensionless (sex: 0 female, 1 male)
+def _fmt_value(unit: str, value: float, units: str = "m") -> str:
+    """A value for a table: in inches where lengths were typed in inches, else cm."""
+    return fmt(value, unit, system_of(units))
 
 
-def _print_table(model, requested: dict, achieved: dict, hold=()) -> None:
+def _print_table(model, requested: dict, achieved: dict, hold=(), units: str = "m") -> None:
     width = max(map(len, model.attribute_names))
     print(f"{'attribute':<{width}}  {'requested':>10}  {'achieved':>10}")
     for a in model.attributes:
-        req = (_fmt_value(a.unit, requested[a.name]) if a.name in requested
+        req = (_fmt_value(a.unit, requested[a.name], units) if a.name in requested
                else "held" if a.name in hold else "-")
-        print(f"{a.name:<{width}}  {req:>10}  {_fmt_value(a.unit, achieved[a.name]):>10}")
+        # Demographics are not measurable on a mesh: the regression's guess.
+        note = "" if a.measured else "  (predicted from the shape)"
+        print(f"{a.name:<{width}}  {req:>10}  {_fmt_value(a.unit, achieved[a.name], units):>10}"
+              f"{note}")
 
 
 def _note_blend(model, values: dict) -> None:
@@ -60,12 +57,14 @@ def _note_blend(model, values: dict) -> None:
               "blends both sexes as the population trend implies", file=sys.stderr)
 
 
-def _warn_outside(model, values: dict) -> None:
+def _warn_outside(model, values: dict, units: str = "m") -> None:
+    system = system_of(units)
     for name, x in values.items():
         a = model.attribute(name)
         if not a.percentile(1) <= x <= a.percentile(99):
-            print(f"bodyshape: warning: {name} = {x:g} {a.unit} is outside the population's "
-                  f"1st-99th percentiles ({a.percentile(1):g}-{a.percentile(99):g}); the body "
+            print(f"bodyshape: warning: {name} = {fmt(x, a.unit, system)} is outside the "
+                  f"population's 1st-99th percentiles "
+                  f"({fmt_range(a.percentile(1), a.percentile(99), a.unit, system)}); the body "
                   "is an extrapolation", file=sys.stderr)
 
 
@@ -91,9 +90,18 @@ def cmd_info(args) -> int:
     print("attributes (population 5th-95th percentile):")
     width = max(map(len, m.attribute_names))
     for a in m.attributes:
-        print(f"  {a.name:<{width}}  {_fmt_value(a.unit, a.percentile(5))} - "
-              f"{_fmt_value(a.unit, a.percentile(95))}   {a.definition}")
+        print(f"  {a.name:<{width}}  {fmt_range(a.percentile(5), a.percentile(95), a.unit):>15}"
+              f"   {a.definition}")
     return 0
+
+
+def _check_output(args) -> None:
+    """Refuse an output the command cannot write before any work is done."""
+    from .meshes import mesh_format
+
+    if getattr(args, "batch", None):
+        return  # a folder; its meshes' format is --format's, checked by argparse
+    mesh_format(args.output, args.format)
 
 
 def _write_body(args, model, vertices) -> None:
@@ -107,13 +115,14 @@ def cmd_synth(args) -> int:
     from .model import ShapeModel
     from .synth import parse_assignments, read_requests, synthesize, synthesize_batch, to_si
 
+    if args.batch and args.set:
+        raise BodyShapeError("--batch and --set do not mix: put the values in the CSV")
+    _check_output(args)
     model = ShapeModel.load(args.model)
     if args.batch:
-        if args.set:
-            raise BodyShapeError("--batch and --set do not mix: put the values in the CSV")
         requests = read_requests(args.batch, model, units=args.units)
         for _, values in requests:
-            _warn_outside(model, values)
+            _warn_outside(model, values, args.units)
         bodies = synthesize_batch(model, requests, args.output, fmt=args.format or "ply",
                                   resolution=args.resolution, others=args.others,
                                   force=args.force, exact=args.exact)
@@ -123,10 +132,10 @@ def cmd_synth(args) -> int:
         print(f"wrote {len(requests)} bodies and achieved.csv to {args.output}", file=sys.stderr)
         return 0
     values = model.check_values(to_si(model, parse_assignments(args.set), args.units))
-    _warn_outside(model, values)
+    _warn_outside(model, values, args.units)
     _note_blend(model, values)
     body = synthesize(model, values, others=args.others, exact=args.exact)
-    _print_table(model, values, body.achieved)
+    _print_table(model, values, body.achieved, units=args.units)
     if body.message:
         print(f"bodyshape: warning: {body.message}", file=sys.stderr)
     _write_body(args, model, body.vertices)
@@ -138,6 +147,7 @@ def cmd_edit(args) -> int:
     from .model import ShapeModel
     from .synth import edit_body, parse_assignments, to_si
 
+    _check_output(args)
     model = ShapeModel.load(args.model)
     vertices, _ = read_mesh(args.individual)
     model.template.check_vertices(vertices, str(args.individual))
@@ -148,7 +158,7 @@ def cmd_edit(args) -> int:
     for h in hold:
         model.attribute(h)
     body = edit_body(model, vertices, changes, hold=hold, exact=args.exact)
-    _print_table(model, changes, body.achieved, hold=hold)
+    _print_table(model, changes, body.achieved, hold=hold, units=args.units)
     if body.message:
         print(f"bodyshape: warning: {body.message}", file=sys.stderr)
     _write_body(args, model, body.vertices)
@@ -171,7 +181,7 @@ def cmd_render(args) -> int:
         model.template.check_vertices(vertices, str(args.mesh))
     else:
         values = model.check_values(to_si(model, parse_assignments(args.set), args.units))
-        _warn_outside(model, values)
+        _warn_outside(model, values, args.units)
         _note_blend(model, values)
         body = synthesize(model, values, exact=args.exact)
         vertices = body.vertices
@@ -211,10 +221,11 @@ def cmd_trend(args) -> int:
     hold = _hold_values(model, args.hold, values)
     bodies = trend_bodies(model, args.attribute, n=args.n, hold=hold, exact=args.exact)
     unit = model.attribute(args.attribute).unit
-    labels = [f"{args.attribute}\n{_fmt_value(unit, v).strip()}" for v, _ in bodies]
+    labels = [f"{args.attribute}\n{_fmt_value(unit, v, args.units)}" for v, _ in bodies]
     render_strip([(lab, v) for lab, (_, v) in zip(labels, bodies)], model.faces, args.output,
                  view=args.view)
-    held = ", ".join(f"{k} {_fmt_value(model.attribute(k).unit, v).strip()}" for k, v in hold.items())
+    held = ", ".join(f"{k} {_fmt_value(model.attribute(k).unit, v, args.units)}"
+                     for k, v in hold.items())
     print(f"wrote {args.output}: {args.attribute} from its 5th to 95th percentile; "
           f"{'held: ' + held if held else 'the others follow the population trend'}",
           file=sys.stderr)
@@ -257,32 +268,59 @@ def cmd_predict(args) -> int:
         head += f"  {'ANSUR II':>10}  {'sd':>9}"
     print(head)
     for a in model.attributes:
-        line = f"{a.name:<{width}}  {_fmt_value(a.unit, mean[a.name]):>10}  " + (
-            "     given" if a.name in given else f"{_fmt_value(a.unit, sd[a.name]):>9}")
+        u = args.units
+        line = f"{a.name:<{width}}  {_fmt_value(a.unit, mean[a.name], u):>10}  " + (
+            "     given" if a.name in given else f"{_fmt_value(a.unit, sd[a.name], u):>9}")
         if pop and a.name in pop:
             m, s = pop[a.name]
-            line += f"  {_fmt_value(a.unit, m):>10}  " + (
-                "     given" if a.name in given else f"{_fmt_value(a.unit, s):>9}")
+            line += f"  {_fmt_value(a.unit, m, u):>10}  " + (
+                "     given" if a.name in given else f"{_fmt_value(a.unit, s, u):>9}")
         print(line)
     return 0
 
 
+VIEW_HELP = "camera: front, side (from the left), back or three-quarter (default front)"
+
+EPILOG = """\
+examples:
+  bodyshape                                   open the slider window
+  bodyshape info male                         the bundled male model's attributes
+  bodyshape synth --set stature=1.80 --set weight=75 -o body.ply
+  bodyshape synth --units cm --set stature=180 --set sex=1 -o body.glb
+  bodyshape synth --model female --batch requests.csv -o crowd/
+  bodyshape edit scan.ply --set weight=70 --hold stature -o thinner.ply
+  bodyshape render --set stature=1.9 --view side -o tall.png
+  bodyshape trend weight --model male --hold stature -o weight.png
+  bodyshape predict --model female --set stature=1.70
+
+Values are in metres and kilograms unless --units says otherwise."""
+
+
+def _sub(sub, name: str, help: str, description: str, **kw) -> argparse.ArgumentParser:
+    """A subcommand with its one-line help (in the list) and its description."""
+    return sub.add_parser(name, help=help, description=description, **kw)
+
+
 def _add_output_options(s, batch: bool = False) -> None:
     s.add_argument("-o", "--output", required=True,
-                   help="output folder" if batch else "mesh file to write (.ply, .obj, .stl, .glb)")
+                   help="mesh file to write (.ply, .obj, .stl, .glb)"
+                        + ("; with --batch, the folder to write" if batch else ""))
     s.add_argument("--format", choices=("ply", "obj", "stl", "glb"),
-                   help="mesh format (default: from the file name; ply for --batch)")
+                   help="mesh format (default: from the file name"
+                        + ("; ply for --batch)" if batch else ")"))
     s.add_argument("--resolution", choices=("base", "fine"), default="base",
                    help="template resolution (13k vertices) or one Loop subdivision (53k)")
 
 
-def _add_model_options(s) -> None:
+def _add_model_options(s, csv: bool = False) -> None:
     s.add_argument("--model", default=None,
                    help="model file, or a bundled model: male, female, all (default: all)")
     s.add_argument("--set", action="append", metavar="NAME=VALUE",
                    help="attribute value (metres, kilograms; see --units); repeatable")
-    s.add_argument("--units", choices=("m", "cm", "mm", "in"), default="m",
-                   help="unit of the lengths given with --set or in the CSV (default m)")
+    s.add_argument("--units", choices=tuple(LENGTH_UNITS), default="m",
+                   help="unit of the lengths given with --set"
+                        + (" or in the CSV" if csv else "")
+                        + " (default m); tables then show inches for in, else cm")
     s.add_argument("--exact", action="store_true",
                    help="refine the regression's body until its measured values are the "
                         "requested (and held) ones, to 1 mm and 0.1 kg")
@@ -291,40 +329,53 @@ def _add_model_options(s) -> None:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="bodyshape",
-        description="Synthesize and measure 3D human bodies from anthropometric measurements.")
+        description="Synthesize and measure 3D human bodies from anthropometric measurements "
+                    "(Allen, Curless & Popovic 2004). Without a command, opens the window.",
+        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
 
-    s = sub.add_parser("measure", help="print the measurements of a mesh in template topology")
+    s = _sub(sub, "measure", "print the measurements of a mesh in template topology",
+             "Measure a body mesh with the template's vertices (an export, a fitted scan): "
+             "stature, breadths, girths and weight, in cm and kg (SI with --json).")
     s.add_argument("mesh", help="OBJ, PLY, STL or GLB mesh with the template's vertices")
     s.add_argument("--json", action="store_true",
                    help="one JSON object, name to value in SI units (m, kg)")
     s.set_defaults(func=cmd_measure)
 
-    s = sub.add_parser("gui", help="open the slider window (the default without a command)")
+    s = _sub(sub, "gui", "open the slider window (the default without a command)",
+             "Open the window: a live 3D body and one slider per attribute, optionally "
+             "starting from an individual's mesh.")
     s.add_argument("--model", default=None,
                    help="model file or bundled name (male, female, all; default all)")
     s.add_argument("individual", nargs="?", help="start from this mesh (template topology)")
     s.set_defaults(func=cmd_gui)
 
-    s = sub.add_parser("info", help="describe a model file")
+    s = _sub(sub, "info", "describe a model file",
+             "Describe a model: its population, size, provenance and each attribute's "
+             "5th-95th percentile range.")
     s.add_argument("model", nargs="?", default=None,
                    help="model file or bundled name (male, female, all; default all)")
     s.set_defaults(func=cmd_info)
 
-    s = sub.add_parser("synth", help="synthesize a body (or one per CSV row) from measurements")
-    _add_model_options(s)
+    s = _sub(sub, "synth", "synthesize a body (or one per CSV row) from measurements",
+             "Synthesize the body with the given measurements (the others follow the "
+             "population trend) and print requested against achieved values; with --batch, "
+             "one body per CSV row into a folder, with achieved.csv.")
+    _add_model_options(s, csv=True)
     s.add_argument("--others", choices=("trend", "mean"), default="trend",
                    help="attributes not given follow the population trend (default) or sit "
                         "at the mean")
     s.add_argument("--batch", metavar="REQUESTS.csv",
                    help="one body per row: optional id column, a column per attribute")
     s.add_argument("--force", action="store_true", help="with --batch: replace a non-empty -o")
-    _add_output_options(s)
+    _add_output_options(s, batch=True)
     s.set_defaults(func=cmd_synth)
 
-    s = sub.add_parser("edit", help="change an individual's measurements")
+    s = _sub(sub, "edit", "change an individual's measurements",
+             "Change some measurements of a body in template topology, keeping its own "
+             "detail: held attributes stay, the others follow the population trend.")
     s.add_argument("individual", help="mesh in template topology (a fitted scan, an export)")
     _add_model_options(s)
     s.add_argument("--hold", metavar="A,B,...",
@@ -332,17 +383,21 @@ def build_parser() -> argparse.ArgumentParser:
     _add_output_options(s)
     s.set_defaults(func=cmd_edit)
 
-    s = sub.add_parser("render", help="draw a body off screen into a PNG")
+    s = _sub(sub, "render", "draw a body off screen into a PNG",
+             "Draw a synthesized body (from --set values) or a mesh into a PNG, without a "
+             "window, with a height ruler.")
     _add_model_options(s)
     s.add_argument("--mesh", help="render this mesh (template topology) instead of --set values")
     s.add_argument("--view", choices=("front", "side", "back", "three-quarter"),
-                   default="front")
+                   default="front", help=VIEW_HELP)
     s.add_argument("--size", default="600x900", help="image size WIDTHxHEIGHT (default 600x900)")
     s.add_argument("--no-ruler", action="store_true", help="leave out the height ruler")
     s.add_argument("-o", "--output", required=True, help="PNG to write")
     s.set_defaults(func=cmd_render)
 
-    s = sub.add_parser("trend", help="a strip of bodies along one attribute (Fig. 3 of the paper)")
+    s = _sub(sub, "trend", "a strip of bodies along one attribute (Fig. 3 of the paper)",
+             "Render bodies side by side as one attribute goes from its 5th to its 95th "
+             "percentile: held attributes stay fixed, the others follow the population trend.")
     s.add_argument("attribute", help="the attribute varied from its 5th to 95th percentile")
     _add_model_options(s)
     s.add_argument("--hold", metavar="A,B,...",
@@ -350,11 +405,13 @@ def build_parser() -> argparse.ArgumentParser:
                         "follow the population trend")
     s.add_argument("-n", type=int, default=5, help="bodies in the strip (default 5)")
     s.add_argument("--view", choices=("front", "side", "back", "three-quarter"),
-                   default="front")
+                   default="front", help=VIEW_HELP)
     s.add_argument("-o", "--output", required=True, help="PNG to write")
     s.set_defaults(func=cmd_trend)
 
-    s = sub.add_parser("predict", help="the typical values of every attribute given some")
+    s = _sub(sub, "predict", "the typical values of every attribute given some",
+             "Given some attributes, print the expected value and standard deviation of "
+             "every other one in the model's population (optionally the survey's own).")
     _add_model_options(s)
     s.add_argument("--population", action="store_true",
                    help="also print the survey's own conditional statistics (per-sex models)")
@@ -375,9 +432,8 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
                         format="%(levelname)s: %(message)s")
     if args.command is None:
-        from .qt.app import run
-
-        return run()
+        # The window, as 'bodyshape gui' opens it (and its errors alike).
+        args.func, args.model, args.individual = cmd_gui, None, None
     return run_command("bodyshape", args.func, args)
 
 

@@ -15,17 +15,13 @@ import numpy as np
 from .atomic import atomic_dir
 from .errors import BodyShapeError
 from .model import ShapeModel
-
-#: Length units accepted on the command line and in CSVs -> factor to metres.
-LENGTH_UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254}
+from .units import LENGTH_UNITS, values_to_si  # noqa: F401 (LENGTH_UNITS: old name)
 
 
 def to_si(model: ShapeModel, values: dict[str, float], units: str = "m") -> dict[str, float]:
-    """Convert lengths given in ``units`` to metres (masses stay kilograms)."""
-    if units not in LENGTH_UNITS:
-        raise BodyShapeError(f"unknown unit {units!r}; use one of {', '.join(LENGTH_UNITS)}")
-    f = LENGTH_UNITS[units]
-    return {k: v * f if model.attribute(k).unit == "m" else v for k, v in values.items()}
+    """Convert lengths given in ``units`` to metres (masses stay kilograms),
+    refusing unit slips (:func:`bodyshape_app.units.values_to_si`)."""
+    return values_to_si(model, values, units)
 
 
 def parse_assignments(items: list[str] | None) -> dict[str, float]:
@@ -166,6 +162,9 @@ def synthesize_batch(model: ShapeModel, requests, out_dir: str | Path, fmt: str 
                      exact: bool = False, progress=None) -> list[Body]:
     """One body per request into ``out_dir``, plus ``achieved.csv``.
 
+    ``achieved.csv`` has the measured attributes under their names and the
+    demographic ones, predicted from the shape, as ``<name>_predicted``.
+
     Built in a temporary folder and renamed into place: a failure leaves
     ``out_dir`` as it was.
     """
@@ -176,7 +175,9 @@ def synthesize_batch(model: ShapeModel, requests, out_dir: str | Path, fmt: str 
     with atomic_dir(out_dir, force=force) as tmp:
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")
-        w.writerow(["id", *model.attribute_names])
+        # Demographics are predicted from the shape, not achieved: say so.
+        w.writerow(["id", *(n if model.attribute(n).measured else f"{n}_predicted"
+                            for n in model.attribute_names)])
         for i, (rid, values) in enumerate(requests):
             body = synthesize(model, values, others=others, exact=exact)
             write_mesh(tmp / f"{rid}.{fmt}", body.vertices, model.faces, resolution=resolution)

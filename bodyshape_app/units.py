@@ -1,0 +1,195 @@
+"""The one unit table: SI in files and APIs, cm or inches and kg or lb on screen.
+
+Every place that converts a value for a person (the CLI's tables and
+warnings, the sliders, the Explore panel, the trend strip) or reads one from
+a person (``--set``, a batch CSV) goes through this module, so a length is
+shown with the same label and decimals everywhere.
+
+It also catches unit slips: ``--set stature=180`` with the default unit
+(metres) is no human stature, but 180 cm is; :func:`check_plausible`
+refuses such a value and names the unit that would make it plausible.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import BodyShapeError
+
+#: Length units a person may type (``--units``), as metres per unit.
+LENGTH_UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254}
+
+#: Mass units, as kilograms per unit (the international avoirdupois pound).
+MASS_UNITS = {"kg": 1.0, "lb": 0.45359237}
+
+
+@dataclass(frozen=True)
+class Unit:
+    """How values of one SI unit are shown in one display unit.
+
+    Attributes
+    ----------
+    label : str
+        Written after the number ("cm"; "" for dimensionless values).
+    scale : float
+        Display units per SI unit (100 for cm).
+    decimals : int
+        Decimals shown: about a millimetre, a tenth of a kilogram.
+    """
+
+    label: str
+    scale: float
+    decimals: int
+
+    def from_si(self, value):
+        """SI value(s) -> display units (a float or an array, as given)."""
+        if np.ndim(value):
+            return np.asarray(value, dtype=float) * self.scale
+        return float(value) * self.scale
+
+    def to_si(self, value):
+        """Display value(s) -> SI units."""
+        if np.ndim(value):
+            return np.asarray(value, dtype=float) / self.scale
+        return float(value) / self.scale
+
+    def number(self, si_value: float) -> str:
+        """The number alone, at this unit's decimals ("180.0")."""
+        return f"{self.from_si(si_value):.{self.decimals}f}"
+
+    def format(self, si_value: float) -> str:
+        """Number and label ("180.0 cm"; "0.92" when dimensionless)."""
+        return f"{self.number(si_value)} {self.label}".rstrip()
+
+
+#: Every display unit, by the name a person types or the model file uses.
+UNITS = {
+    "m": Unit("m", 1.0, 3),
+    "cm": Unit("cm", 100.0, 1),
+    "mm": Unit("mm", 1000.0, 0),
+    # 0.01 in is a quarter millimetre: two decimals keep typed values exact
+    # to the sliders' step.
+    "in": Unit("in", 1.0 / LENGTH_UNITS["in"], 2),
+    "kg": Unit("kg", 1.0, 1),
+    "lb": Unit("lb", 1.0 / MASS_UNITS["lb"], 1),
+    "year": Unit("y", 1.0, 1),
+    "1": Unit("", 1.0, 2),
+}
+
+#: Display unit of each SI unit in each unit system (View > Units).
+SYSTEMS = {
+    "metric": {"m": "cm", "kg": "kg"},
+    "imperial": {"m": "in", "kg": "lb"},
+}
+
+#: A value is plausible for an attribute from half its population's 1st
+#: percentile to twice its 99th: wide enough for any adult the model can
+#: extrapolate to, narrow enough that a length typed in the wrong unit
+#: (factors of 2.54 and more apart) falls outside.
+PLAUSIBLE_FACTOR = 2.0
+
+
+def display_unit(si_unit: str, system: str = "metric") -> Unit:
+    """The :class:`Unit` showing values of ``si_unit`` in a unit ``system``.
+
+    Units the table does not know are shown as they are, with two decimals.
+    """
+    if system not in SYSTEMS:
+        raise BodyShapeError(f"unknown unit system {system!r}; use one of {', '.join(SYSTEMS)}")
+    name = SYSTEMS[system].get(si_unit, si_unit)
+    return UNITS.get(name, Unit(si_unit, 1.0, 2))
+
+
+def system_of(length_unit: str) -> str:
+    """The display system matching a typed length unit (inches: imperial)."""
+    return "imperial" if length_unit == "in" else "metric"
+
+
+def fmt(si_value: float, si_unit: str, system: str = "metric") -> str:
+    """``fmt(1.8, "m")`` -> ``"180.0 cm"``; ``fmt(75, "kg", "imperial")`` -> ``"165.3 lb"``."""
+    return display_unit(si_unit, system).format(si_value)
+
+
+def fmt_range(lo: float, hi: float, si_unit: str, system: str = "metric") -> str:
+    """``fmt_range(1.51, 1.88, "m")`` -> ``"151.0-188.0 cm"``: one label, same decimals."""
+    u = display_unit(si_unit, system)
+    return f"{u.number(lo)}-{u.number(hi)} {u.label}".rstrip()
+
+
+def axis_label(name: str, si_unit: str, system: str = "metric") -> str:
+    """A plot axis label: ``"hip breadth (cm)"``; no brackets when dimensionless."""
+    label = display_unit(si_unit, system).label
+    text = name.replace("_", " ")
+    return f"{text} ({label})" if label else text
+
+
+def plausible_range(attribute) -> tuple[float, float] | None:
+    """(low, high) SI values a person could mean for ``attribute``, or None
+    where the population's values reach zero (sex: no ratio to judge by)."""
+    lo, hi = attribute.percentile(1), attribute.percentile(99)
+    if not lo > 0:
+        return None
+    return lo / PLAUSIBLE_FACTOR, hi * PLAUSIBLE_FACTOR
+
+
+def check_plausible(attribute, value: float, unit: str = "m", option: str = "--units") -> float:
+    """Convert a typed value to SI, refusing one no body has.
+
+    Parameters
+    ----------
+    attribute : bodyshape_app.model.Attribute
+    value : float
+        As typed: in ``unit`` for lengths, in the attribute's own unit otherwise.
+    unit : str
+        A key of :data:`LENGTH_UNITS`; it applies to lengths only.
+    option : str
+        The option that sets the unit, named in the hint.
+
+    Returns
+    -------
+    float
+        The value in SI units.
+
+    Raises
+    ------
+    BodyShapeError
+        When the value is outside :func:`plausible_range`, with the hint
+        ``did you mean --units cm?`` where another length unit makes it
+        plausible.
+    """
+    if unit not in LENGTH_UNITS:
+        raise BodyShapeError(f"unknown unit {unit!r}; use one of {', '.join(LENGTH_UNITS)}")
+    is_length = attribute.unit == "m"
+    si = value * LENGTH_UNITS[unit] if is_length else value
+    rng = plausible_range(attribute)
+    if rng is None or not math.isfinite(si) or si <= 0 or rng[0] <= si <= rng[1]:
+        # Non-finite and non-positive values are the model's to refuse, with
+        # their own messages.
+        return si
+    typed = f"{value:g} {unit if is_length else UNITS.get(attribute.unit, Unit('', 1, 2)).label}"
+    message = (f"{attribute.name} = {typed.rstrip()} is not a plausible {attribute.name} "
+               f"(the population's 1st-99th percentiles are "
+               f"{fmt_range(attribute.percentile(1), attribute.percentile(99), attribute.unit)})")
+    if is_length:
+        median = attribute.percentile(50)
+        others = [u for u, f in LENGTH_UNITS.items()
+                  if u != unit and rng[0] <= value * f <= rng[1]]
+        if others:
+            # Of several units that fit, the one nearest the typical value.
+            best = min(others, key=lambda u: abs(math.log(value * LENGTH_UNITS[u] / median)))
+            message += f"; did you mean {option} {best}?"
+    raise BodyShapeError(message)
+
+
+def values_to_si(model, values: dict[str, float], units: str = "m",
+                 option: str = "--units") -> dict[str, float]:
+    """Typed attribute values -> SI (lengths from ``units``; masses stay kg).
+
+    Each value is validated by the model and checked by
+    :func:`check_plausible`.
+    """
+    values = model.check_values(values)
+    return {k: check_plausible(model.attribute(k), v, units, option) for k, v in values.items()}
