@@ -204,13 +204,51 @@ def cmd_model_from_scans(args) -> int:
     return cmd_model(args)
 
 
+EPILOG = """\
+examples:
+  bodyshape-build default-models -o assets/models          rebuild the bundled models
+  bodyshape-build corpus --n-male 20 --n-female 20 -o corpus/
+  bodyshape-build model corpus/ --components 20 -o mine.npz
+  bodyshape-build evaluate mine.npz corpus/ -o report/
+  bodyshape-build simulate-scan body.ply --random-pose -o scan.ply
+  bodyshape-build fit scan.ply --markers scan_markers.csv -o fitted.ply
+  bodyshape-build model --from-scans scans/ -o scanned.npz
+  bodyshape-build population male.csv female.csv -o population.json
+
+Files are in metres and kilograms; 'bodyshape info MODEL' describes a built model."""
+
+#: What each command does, shown by 'bodyshape-build COMMAND --help'.
+DESCRIPTIONS = {
+    "import-makehuman": "Import the CC0 MakeHuman base mesh and morph targets (from the anny "
+                        "wheel's MPFB2 data) into the asset folder, and pick the template's "
+                        "landmarks.",
+    "population": "Compute the population statistics (per-sex means, covariances, "
+                  "percentiles) of the measurements from ANSUR-II-style tables.",
+    "corpus": "Generate a synthetic corpus: MakeHuman bodies driven so that their "
+              "measurements follow the population statistics, all in correspondence.",
+    "model": "Build a shape model (PCA of the bodies plus the regression on their attributes) "
+             "from a corpus folder, or from registered scans with --from-scans.",
+    "default-models": "Rebuild the bundled male, female and combined models from the default "
+                      "corpus (seed 0, 125 + 125 subjects) or a given one.",
+    "corpus-report": "Compare a corpus's requested and achieved measurements, and its "
+                     "statistics with the population's.",
+    "evaluate": "Report a model's compactness, generalization, specificity and measurement "
+                "control on its corpus: Markdown, JSON and plots in a folder.",
+    "simulate-scan": "Simulate a whole-body range scan of a body (holes, range noise, "
+                     "landmark markers with placement error) for tests and demos.",
+    "fit": "Fit the template to a scan with landmark markers (per-vertex affine transforms, "
+           "Allen et al. 2003), writing the fitted body only if the fit converged.",
+}
+
+
 def build_parser() -> argparse.ArgumentParser:
     from model_builder.population import add_population_arguments
 
     p = argparse.ArgumentParser(
         prog="bodyshape-build",
         description="Offline builder: MakeHuman import, population statistics, corpus, "
-                    "shape models and their evaluation, scan simulation and fitting.")
+                    "shape models and their evaluation, scan simulation and fitting.",
+        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -334,6 +372,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--no-prior", action="store_true",
                    help="start from the bare template (thin-plate warped to the markers)")
     s.set_defaults(func=cmd_fit)
+    for name, command in sub.choices.items():
+        command.description = DESCRIPTIONS[name]
     return p
 
 

@@ -109,3 +109,91 @@ def test_console_scripts_run():
         res = subprocess.run([sys.executable, "-m", mod, "--help"], capture_output=True,
                              text=True, timeout=60)
         assert res.returncode == 0 and "usage" in res.stdout
+
+
+def test_a_model_name_with_terminal_escapes_is_printed_escaped(tmp_path, capsys):
+    from bodyshape_app.model import ShapeModel, save_model
+
+    m = ShapeModel.load("male")
+    evil = tmp_path / "evil.npz"
+    save_model(evil, mean=m.mean, components=m.components, stdev=m.stdev, faces=m.faces,
+               train_weights=m.train_weights, train_attributes=m.train_attributes,
+               metadata=dict(m.metadata, name="evil\x1b[2J\x1b]0;owned\x07"))
+    assert app_main(["info", str(evil)]) == 0
+    out = capsys.readouterr().out
+    assert "\x1b" not in out and "\x07" not in out
+    assert "evil\\x1b[2J\\x1b]0;owned\\x07" in out
+    # ... and in an error line, a file name from the user is escaped too.
+    assert app_main(["measure", str(tmp_path / "a\x1b[31m.ply")]) == 2
+    err = capsys.readouterr().err
+    assert "\x1b" not in err and "a\\x1b[31m.ply" in err
+
+
+def test_errors_are_one_line_and_runtime_warnings_stay_out(capsys):
+    from bodyshape_app.errors import BodyShapeError, run_command
+
+    def fails(_args):
+        with np.errstate(all="warn"):
+            np.float64(1.0) / np.float64(0.0)  # numpy's RuntimeWarning
+        # A numpy-style multi-line message, wrapped by a command.
+        raise BodyShapeError("model.npz: not readable (ValueError: shapes\n  (3,) and (4,)\n"
+                             "  not aligned)")
+
+    assert run_command("bodyshape", fails, None) == 2
+    err = capsys.readouterr().err
+    assert err == "bodyshape: error: model.npz: not readable (ValueError: shapes (3,) and " \
+                  "(4,) not aligned)\n"
+
+
+def test_help_describes_every_command_and_shows_examples(capsys):
+    import argparse
+    import shlex
+
+    from bodyshape_app.cli import EPILOG, build_parser
+    from model_builder.cli import EPILOG as BUILD_EPILOG
+    from model_builder.cli import build_parser as build_builder
+
+    for parser, epilog, prog in ((build_parser(), EPILOG, "bodyshape"),
+                                 (build_builder(), BUILD_EPILOG, "bodyshape-build")):
+        sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+        for name, s in sub.choices.items():
+            assert s.description, f"{prog} {name} has no description"
+        examples = [ln.split("  ")[1].strip() if ln.startswith("  ") else None
+                    for ln in epilog.splitlines()]
+        examples = [e for e in examples if e and e.startswith(prog)]
+        assert len(examples) >= 3
+        for line in examples:  # every example is a command line the parser takes
+            parser.parse_args(shlex.split(line)[1:])
+    with pytest.raises(SystemExit):
+        app_main(["--help"])
+    assert "examples:" in capsys.readouterr().out
+
+    def help_of(*args):
+        with pytest.raises(SystemExit):
+            app_main([*args, "--help"])
+        return " ".join(capsys.readouterr().out.split())
+
+    assert "or in the CSV" in help_of("synth") and "--batch" in help_of("synth")
+    edit = help_of("edit")
+    assert "CSV" not in edit and "--batch" not in edit
+    for cmd in ("render", "trend"):
+        assert "--view {front,side,back,three-quarter} camera:" in help_of(cmd)
+
+
+def test_missing_qt_libraries_are_named_with_the_install_line(monkeypatch, capsys):
+    import bodyshape_app.qt.app as qtapp
+
+    if not sys.platform.startswith("linux"):
+        pytest.skip("the check is for Linux's system libraries")
+    monkeypatch.setattr(qtapp, "_loadable",
+                        lambda so: so not in ("libxcb-icccm.so.4", "libxcb-keysyms.so.1"))
+    monkeypatch.delenv("QT_QPA_PLATFORM", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    monkeypatch.setenv("DISPLAY", ":0")
+    for argv in (["gui"], []):  # 'bodyshape' alone opens the window too
+        assert app_main(argv) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and err.startswith("bodyshape: error: ")
+        assert "libxcb-icccm.so.4, libxcb-keysyms.so.1" in err
+        assert err.rstrip().endswith("apt-get install -y libxcb-icccm4 libxcb-keysyms1")
+        assert "cursor" not in err  # Qt's own message names the wrong library

@@ -1,6 +1,7 @@
 """``bodyshape info / synth / edit``: the commands a user types."""
 
 import csv
+import re
 
 import pytest
 
@@ -54,7 +55,76 @@ def test_synth_bad_input(tmp_path, capsys, args, message):
 def test_synth_warns_outside_the_population(tmp_path, capsys):
     assert main(["synth", "--model", "male", "--set", "stature=2.2",
                  "-o", str(tmp_path / "b.ply")]) == 0
-    assert "outside the population" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "outside the population" in err
+    # The value and the range in the table's units, at the same decimals.
+    assert "stature = 220.0 cm" in err and re.search(r"\(\d+\.\d-\d+\.\d cm\)", err)
+
+
+@pytest.mark.parametrize("args, hint", [
+    (["--set", "stature=180"], "did you mean --units cm?"),
+    (["--set", "stature=180", "--exact"], "did you mean --units cm?"),
+    (["--units", "in", "--set", "stature=1.7"], "did you mean --units m?"),
+    (["--units", "cm", "--set", "stature=1.8"], "did you mean --units m?"),
+    (["--units", "mm", "--set", "hip_breadth=33"], "did you mean --units cm?"),
+])
+def test_unit_slips_are_refused_with_a_hint(tmp_path, capsys, args, hint):
+    out = tmp_path / "body.ply"
+    assert main(["synth", "--model", "male", *args, "-o", str(out)]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == ""  # refused before any body is made
+    lines = captured.err.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("bodyshape: error: ")
+    assert hint in lines[0]
+    assert not out.exists()
+
+
+def test_unit_slip_in_a_batch_csv_names_the_line(tmp_path, capsys):
+    req = tmp_path / "req.csv"
+    req.write_text("id,stature\na,1.75\nb,180\n")
+    assert main(["synth", "--model", "male", "--batch", str(req), "-o",
+                 str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert "line 3" in err and "did you mean --units cm?" in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_edit_and_predict_catch_slips_too(tmp_path, capsys):
+    assert main(["predict", "--model", "male", "--set", "stature=180"]) == 2
+    assert "--units cm" in capsys.readouterr().err
+    start = tmp_path / "start.ply"
+    assert main(["synth", "--model", "male", "-o", str(start)]) == 0
+    capsys.readouterr()
+    assert main(["edit", str(start), "--model", "male", "--units", "in",
+                 "--set", "stature=1.8", "-o", str(tmp_path / "e.ply")]) == 2
+    assert "--units m?" in capsys.readouterr().err
+
+
+def test_unsupported_output_is_refused_before_any_work(tmp_path, capsys):
+    assert main(["synth", "--set", "stature=1.8", "-o", str(tmp_path / "x.fbx")]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == ""  # no table computed and printed first
+    assert captured.err.count("\n") == 1 and "unsupported mesh format 'fbx'" in captured.err
+    # edit refuses it before even reading the individual.
+    assert main(["edit", str(tmp_path / "absent.ply"), "--set", "stature=1.8",
+                 "-o", str(tmp_path / "x.fbx")]) == 2
+    assert "'fbx'" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_inches_give_a_table_in_inches(tmp_path, capsys):
+    assert main(["synth", "--model", "male", "--units", "in", "--set", "stature=70",
+                 "-o", str(tmp_path / "b.ply")]) == 0
+    table = capsys.readouterr().out
+    assert re.search(r"stature +70\.00 in +70\.\d\d in", table)
+    assert "lb" in table and " cm" not in table
+
+
+def test_demographics_are_labelled_predicted(tmp_path, capsys):
+    assert main(["synth", "--model", "male", "--set", "stature=1.8",
+                 "-o", str(tmp_path / "b.ply")]) == 0
+    age = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("age ")]
+    assert age and "predicted" in age[0]
 
 
 def test_batch(tmp_path):
@@ -69,6 +139,9 @@ def test_batch(tmp_path):
     names = sorted(p.name for p in out.iterdir())
     assert names == sorted(["small.obj", "tall.obj", "body0003.obj", "achieved.csv"])
     rows = {r["id"]: r for r in csv.DictReader(open(out / "achieved.csv"))}
+    # Demographics are predicted from the shape, not achieved: headed so.
+    header = next(csv.reader(open(out / "achieved.csv")))
+    assert "age_predicted" in header and "age" not in header and "stature" in header
     assert float(rows["tall"]["stature"]) == pytest.approx(1.95, abs=0.01)
     assert float(rows["small"]["weight"]) == pytest.approx(55, abs=3)
     v, _ = read_mesh(out / "tall.obj")

@@ -9,23 +9,26 @@ from PySide6 import QtCore, QtWidgets
 
 from .. import explore
 from ..state import AppState
+from ..units import axis_label, display_unit
 
 TRAIN_COLOUR = "#7a8fa6"
 BODY_COLOUR = "#c0392b"
 
 
-def _label(model, name: str) -> str:
-    unit = model.attribute(name).unit
-    return f"{name.replace('_', ' ')} ({'cm' if unit == 'm' else unit})"
+def _label(model, name: str, system: str) -> str:
+    return axis_label(name, model.attribute(name).unit, system)
 
 
-def _shown(model, name: str, values):
-    """Values in display units (lengths in cm)."""
-    return np.asarray(values) * (100.0 if model.attribute(name).unit == "m" else 1.0)
+def _shown(model, name: str, values, system: str):
+    """Values in the display units of ``system`` (View > Units)."""
+    return display_unit(model.attribute(name).unit, system).from_si(values)
 
 
 class _Plot(QtWidgets.QWidget):
     """A matplotlib canvas with a row of controls above it."""
+
+    #: The unit system of the axes; :meth:`ExplorePanel.set_units` sets it.
+    system = "metric"
 
     def __init__(self, parent=None):
         super().__init__(parent)
@@ -84,16 +87,17 @@ class ScatterTab(_Plot):
         ax = self.ax
         ax.clear()
         xs, ys = explore.column(m, x), explore.column(m, y)
-        ax.scatter(_shown(m, x, xs), _shown(m, y, ys), s=9, color=TRAIN_COLOUR, alpha=0.7,
-                   label=f"{m.metadata['n_subjects']} training bodies")
+        sy = self.system
+        ax.scatter(_shown(m, x, xs, sy), _shown(m, y, ys, sy), s=9, color=TRAIN_COLOUR,
+                   alpha=0.7, label=f"{m.metadata['n_subjects']} training bodies")
         fit = explore.attribute_fit(m, x, y)
         line_x = np.linspace(xs.min(), xs.max(), 2)
-        ax.plot(_shown(m, x, line_x), _shown(m, y, fit(line_x)), color="#2c3e50", lw=1.2,
-                label=f"regression, R² = {fit.r2:.2f}")
+        ax.plot(_shown(m, x, line_x, sy), _shown(m, y, fit(line_x), sy), color="#2c3e50",
+                lw=1.2, label=f"regression, R² = {fit.r2:.2f}")
         (self.marker,) = ax.plot([], [], marker="*", ms=14, color=BODY_COLOUR, ls="",
                                  label="current body")
-        ax.set_xlabel(_label(m, x))
-        ax.set_ylabel(_label(m, y))
+        ax.set_xlabel(_label(m, x, sy))
+        ax.set_ylabel(_label(m, y, sy))
         ax.legend(fontsize=7, loc="best")
         self.update_marker()
 
@@ -101,7 +105,8 @@ class ScatterTab(_Plot):
         """Where the current body is drawn, in display units."""
         m, st = self.state.model, self.state
         x, y = self.x_box.currentText(), self.y_box.currentText()
-        return (float(_shown(m, x, st.measured[x])), float(_shown(m, y, st.measured[y])))
+        return (float(_shown(m, x, st.measured[x], self.system)),
+                float(_shown(m, y, st.measured[y], self.system)))
 
     def update_marker(self) -> None:
         if self.marker is None:
@@ -148,18 +153,18 @@ class ComponentTab(_Plot):
         ax = self.ax
         ax.clear()
         xs = explore.column(m, name)
-        ax.scatter(_shown(m, name, xs), m.train_weights[:, j], s=9, color=TRAIN_COLOUR,
-                   alpha=0.7)
+        ax.scatter(_shown(m, name, xs, self.system), m.train_weights[:, j], s=9,
+                   color=TRAIN_COLOUR, alpha=0.7)
         fit = explore.component_fit(m, j, name)
         line_x = np.linspace(xs.min(), xs.max(), 2)
-        ax.plot(_shown(m, name, line_x), fit(line_x), color="#2c3e50", lw=1.2,
+        ax.plot(_shown(m, name, line_x, self.system), fit(line_x), color="#2c3e50", lw=1.2,
                 label=f"fit, R² = {fit.r2:.2f}")
         (self.marker,) = ax.plot([], [], marker="*", ms=14, color=BODY_COLOUR, ls="",
                                  label="current body")
         share = m.metadata.get("explained_variance_ratio", [0] * (j + 1))[j]
         ax.set_title(f"component {j + 1} ({100 * share:.1f} % of the shape variance)",
                      fontsize=9)
-        ax.set_xlabel(_label(m, name))
+        ax.set_xlabel(_label(m, name, self.system))
         ax.set_ylabel(f"weight of component {j + 1}")
         ax.legend(fontsize=7)
         self.update_marker()
@@ -169,7 +174,8 @@ class ComponentTab(_Plot):
             return
         m, st = self.state.model, self.state
         name, j = self.attr.currentText(), self.pc.value() - 1
-        self.marker.set_data([float(_shown(m, name, st.measured[name]))], [st.weights[j]])
+        self.marker.set_data([float(_shown(m, name, st.measured[name], self.system))],
+                             [st.weights[j]])
         self.draw()
 
 
@@ -207,6 +213,8 @@ class CorrelationTab(_Plot):
 class TypicalTab(QtWidgets.QWidget):
     """Expected value and spread of every attribute given the held ones."""
 
+    system = "metric"
+
     def __init__(self, state: AppState, parent=None):
         super().__init__(parent)
         self.state = state
@@ -242,11 +250,10 @@ class TypicalTab(QtWidgets.QWidget):
             "A linear model: a rough approximation of the population.")
         self.table.setRowCount(len(m.attribute_names))
         for i, a in enumerate(m.attributes):
-            f = 100.0 if a.unit == "m" else 1.0
-            unit = "cm" if a.unit == "m" else a.unit
+            unit = display_unit(a.unit, self.system)
             cells = [a.name + (" (demographic)" if not a.measured else ""),
-                     f"{mean[a.name] * f:.1f} {unit}",
-                     "given" if a.name in given else f"{sd[a.name] * f:.1f}",
+                     unit.format(mean[a.name]),
+                     "given" if a.name in given else unit.number(sd[a.name]),
                      f"{100 * self._explains[a.name]:.0f} %"]
             for j, text in enumerate(cells):
                 self.table.setItem(i, j, QtWidgets.QTableWidgetItem(text))
@@ -256,7 +263,7 @@ class TypicalTab(QtWidgets.QWidget):
 class ExplorePanel(QtWidgets.QDockWidget):
     """Scatter, Fig. 2, correlations and typical values, following the sliders."""
 
-    def __init__(self, state: AppState, parent=None):
+    def __init__(self, state: AppState, parent=None, system: str = "metric"):
         super().__init__("Explore", parent)
         self.setObjectName("explore_panel")
         self.state = state
@@ -270,7 +277,18 @@ class ExplorePanel(QtWidgets.QDockWidget):
         self.tabs.addTab(self.correlation, "Correlations")
         self.tabs.addTab(self.typical, "Typical")
         self.setWidget(self.tabs)
+        self.set_units(system)
         state.subscribe(self._on_state)
+
+    def set_units(self, system: str) -> None:
+        """Show lengths and masses in ``system`` (View > Units): cm/kg or in/lb."""
+        for tab in (self.scatter, self.component, self.correlation, self.typical):
+            tab.system = system
+        if self.isVisible():  # a hidden panel is redrawn when it is shown
+            # Redrawn in place: the chosen axes and component stay.
+            self.scatter.rebuild()
+            self.component.rebuild()
+            self.typical.update_marker()
 
     def _on_state(self, what: str) -> None:
         if not self.isVisible():

@@ -66,6 +66,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.scene.set_view("front")
         # Made when first asked for: its plots redraw with every slider move.
         self.explore = None
+        self.trend_dialog = None
         self._build_actions()
         self._build_toolbar()
         self._build_panel()
@@ -238,14 +239,18 @@ class MainWindow(QtWidgets.QMainWindow):
         st = self.state
         for name, row in self.panel.rows.items():
             row.show_value(st.requested.get(name), st.measured[name], name in st.holds)
-        p = st.typicality
-        if p > 0.999:
-            text, colour = ("far outside the data: "
-                            f"{100 * p:.2f} % of people are more typical"), "#b00"
-        elif p > 0.95:
-            text, colour = f"unusual: {100 * p:.1f} % of people are more typical", "#b60"
+        # typicality p: the share of people whose measurements are nearer the
+        # average; 1 - p are at least as far from it as this body.
+        further = 1.0 - st.typicality
+        if further < 0.001:
+            text, colour = ("far outside the data: fewer than 0.1 % of people are this far "
+                            "from the average"), "#b00"
+        elif further < 0.05:
+            text, colour = (f"unusual: only {100 * further:.1f} % of people are this far "
+                            "from the average"), "#b60"
         else:
-            text, colour = f"typical: {100 * p:.0f} % of people are more typical", "#070"
+            text, colour = (f"typical: {100 * further:.0f} % of people are further from the "
+                            "average"), "#070"
         self.plausibility.setText(f" Plausibility: {text} ")
         if colour != getattr(self, "_plausibility_colour", None):
             # Style sheets re-polish the widget: only when the colour changes.
@@ -278,7 +283,7 @@ class MainWindow(QtWidgets.QMainWindow):
         if on and self.explore is None:
             from .explore_panel import ExplorePanel
 
-            self.explore = ExplorePanel(self.state, self)
+            self.explore = ExplorePanel(self.state, self, system=self.system)
             self.addDockWidget(QtCore.Qt.DockWidgetArea.BottomDockWidgetArea, self.explore)
             # Closing the dock with its own button unticks the menu entry.
             self.explore.visibilityChanged.connect(
@@ -289,7 +294,7 @@ class MainWindow(QtWidgets.QMainWindow):
     def open_trend(self):
         from .trend_dialog import TrendDialog
 
-        self.trend_dialog = TrendDialog(self.state, self)
+        self.trend_dialog = TrendDialog(self.state, self, system=self.system)
         self.trend_dialog.show()
         return self.trend_dialog
 
@@ -305,6 +310,10 @@ class MainWindow(QtWidgets.QMainWindow):
         self.system = system
         for row in self.panel.rows.values():
             row.set_units(system)
+        if self.explore is not None:
+            self.explore.set_units(system)
+        if self.trend_dialog is not None and self.trend_dialog.isVisible():
+            self.trend_dialog.set_units(system)
         self._refresh_widgets()
 
     def set_resolution(self, resolution: str) -> None:
@@ -342,8 +351,12 @@ class MainWindow(QtWidgets.QMainWindow):
         try:
             self.state.load_individual(path)
         except BodyShapeError as exc:
-            self.show_error("Cannot open the individual",
-                            f"{exc}\n\nThe body you were editing is unchanged.")
+            st = self.state
+            # Reassure only where there is an edit to keep: not over the
+            # untouched average body the window starts with.
+            edited = st.can_undo or st.requested or st.holds or st.source != "average"
+            self.show_error("Cannot open the individual", str(exc) + (
+                "\n\nThe body you were editing is unchanged." if edited else ""))
             return False
         self.statusBar().showMessage(f"Editing {Path(path).name}", 5000)
         return True

@@ -5,24 +5,9 @@ from __future__ import annotations
 from PySide6 import QtCore, QtWidgets
 
 from ..model import Attribute
+from ..units import display_unit, fmt_range
 
 STEPS = 1000
-
-#: Display units: (label, factor from SI, decimals) per SI unit and system.
-DISPLAY = {
-    "metric": {"m": ("cm", 100.0, 1), "kg": ("kg", 1.0, 1)},
-    "imperial": {"m": ("in", 1 / 0.0254, 2), "kg": ("lb", 2.2046226218, 1)},
-}
-
-
-def display_unit(unit: str, system: str) -> tuple[str, float, int]:
-    """(label, factor, decimals) showing an SI ``unit`` in a unit ``system``."""
-    if unit in DISPLAY[system]:
-        return DISPLAY[system][unit]
-    if unit == "year":
-        return ("y", 1.0, 0)
-    return ("", 1.0, 2)
-
 
 class AttributeRow(QtWidgets.QWidget):
     """Slider, spin box, unit, range, measured value and hold toggle of one attribute.
@@ -104,7 +89,8 @@ class AttributeRow(QtWidgets.QWidget):
 
     def set_units(self, system: str) -> None:
         self.system = system
-        label, factor, decimals = display_unit(self.attribute.unit, system)
+        unit = display_unit(self.attribute.unit, system)
+        label, factor, decimals = unit.label, unit.scale, unit.decimals
         self.factor = factor
         self.unit_label.setText(label)
         with QtCore.QSignalBlocker(self.spin):
@@ -115,23 +101,22 @@ class AttributeRow(QtWidgets.QWidget):
         if a.name == "sex":
             self.range_label.setText("0 female - 1 male")
         else:
-            lo, hi = a.percentile(5) * factor, a.percentile(95) * factor
-            self.range_label.setText(f"population 5th-95th: {lo:.{decimals}f} - "
-                                     f"{hi:.{decimals}f} {label}")
+            self.range_label.setText("population 5th-95th: " + fmt_range(
+                a.percentile(5), a.percentile(95), a.unit, system))
 
     def show_value(self, requested: float | None, measured: float, held: bool) -> None:
         """Reflect the state without emitting anything (no feedback loop)."""
         shown = measured if requested is None else requested
-        label, factor, decimals = display_unit(self.attribute.unit, self.system)
+        unit = display_unit(self.attribute.unit, self.system)
         with QtCore.QSignalBlocker(self.slider), QtCore.QSignalBlocker(self.spin), \
                 QtCore.QSignalBlocker(self.hold):
             if not self._dragging:
                 self.slider.setValue(self._to_slider(shown))
             if not self.spin.hasFocus():
-                self.spin.setValue(shown * factor)
+                self.spin.setValue(unit.from_si(shown))
             self.hold.setChecked(held)
         what = "measured" if self.attribute.measured else "predicted"
-        self.measured_label.setText(f"{what} {measured * factor:.{decimals}f} {label}")
+        self.measured_label.setText(f"{what} {unit.format(measured)}")
 
     # --- user input --------------------------------------------------------
     def _on_pressed(self) -> None:

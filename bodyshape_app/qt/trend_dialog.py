@@ -8,6 +8,7 @@ from .. import explore
 from ..errors import BodyShapeError
 from ..render import render_strip
 from ..state import AppState
+from ..units import fmt
 
 
 class TrendDialog(QtWidgets.QDialog):
@@ -17,13 +18,14 @@ class TrendDialog(QtWidgets.QDialog):
     the others follow the population trend.
     """
 
-    def __init__(self, state: AppState, parent=None):
+    def __init__(self, state: AppState, parent=None, system: str = "metric"):
         from pyvistaqt import QtInteractor
 
         super().__init__(parent)
         self.setWindowTitle("Trend strip")
         self.resize(1200, 620)
         self.state = state
+        self.system = system  # the main window's View > Units
         self.attr = QtWidgets.QComboBox()
         self.attr.setObjectName("trend_attribute")
         self.attr.addItems([n for n in state.model.attribute_names if n not in state.holds])
@@ -65,11 +67,15 @@ class TrendDialog(QtWidgets.QDialog):
             QtWidgets.QMessageBox.critical(self, "Cannot draw the strip", str(exc))
             return
         unit = self.state.model.attribute(name).unit
-        f, u = (100.0, "cm") if unit == "m" else (1.0, unit)
-        self.bodies = [(f"{name}\n{v * f:.1f} {u}", verts) for v, verts in bodies]
+        self.bodies = [(f"{name}\n{fmt(v, unit, self.system)}", verts) for v, verts in bodies]
         self.plotter.clear_actors()  # clear() would also drop the lights
         render_strip(self.bodies, self.state.model.faces, None, plotter=self.plotter)
         self.plotter.render()
+
+    def set_units(self, system: str) -> None:
+        """Label the strip in another unit system (redraws it)."""
+        self.system = system
+        self.draw()
 
     def save(self, path) -> None:
         render_strip(self.bodies, self.state.model.faces, path)
