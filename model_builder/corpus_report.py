@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from bodyshape_app.errors import BodyShapeError
+from bodyshape_app.units import UNITS
 from bodyshape_app.vocabulary import BY_NAME, MEASUREMENT_NAMES
 
 
@@ -47,7 +48,8 @@ def read_attributes(path: str | Path) -> dict[str, np.ndarray]:
 
 
 def _scale(name: str) -> tuple[float, str]:
-    return (1.0, "kg") if BY_NAME[name].unit == "kg" else (1000.0, "mm")
+    unit = UNITS["kg"] if BY_NAME[name].unit == "kg" else UNITS["mm"]
+    return unit.scale, unit.label
 
 
 def report(corpus_dir: str | Path, population=None) -> str:

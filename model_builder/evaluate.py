@@ -40,6 +40,7 @@ import numpy as np
 
 from bodyshape_app.atomic import atomic_dir
 from bodyshape_app.errors import BodyShapeError
+from bodyshape_app.units import UNITS
 
 log = logging.getLogger(__name__)
 
@@ -363,7 +364,8 @@ def _check_out_dir(out_dir: Path) -> None:
 
 def _unit(attr) -> tuple[str, float]:
     """Display unit and factor from SI for an attribute's errors."""
-    return ("mm", 1000.0) if attr.unit == "m" else (attr.unit or "-", 1.0)
+    mm = UNITS["mm"]
+    return (mm.label, mm.scale) if attr.unit == "m" else (attr.unit or "-", 1.0)
 
 
 def _markdown(rep: dict) -> str:

@@ -30,10 +30,11 @@ import numpy as np
 
 from bodyshape_app.atomic import atomic_path
 from bodyshape_app.errors import BodyShapeError
+from bodyshape_app.units import LENGTH_UNITS
 
 log = logging.getLogger(__name__)
 
-UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
+UNITS = {u: LENGTH_UNITS[u] for u in ("m", "cm", "mm")}  # a scanner writes these
 
 
 @dataclass

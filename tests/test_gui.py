@@ -224,3 +224,62 @@ def test_camera_never_moves_on_update(qtbot, window):
     window.set_population("female")
     window.state.reset()
     assert window.plotter.camera_position == before
+
+
+def test_imperial_units_reach_the_explore_panel_and_the_trend_strip(qtbot, window):
+    from PySide6 import QtGui
+
+    imperial = next(a for a in window.findChildren(QtGui.QAction)
+                    if a.text() == "Imperial (in, lb)")
+    imperial.trigger()  # View > Units > Imperial
+    window.act_explore.trigger()
+    qtbot.waitUntil(window.explore.isVisible)
+    scatter = window.explore.scatter
+    scatter.x_box.setCurrentText("stature")
+    scatter.y_box.setCurrentText("weight")
+    assert scatter.ax.get_xlabel() == "stature (in)"
+    assert scatter.ax.get_ylabel() == "weight (lb)"
+    x, y = scatter.marker.get_data()
+    assert x[0] == pytest.approx(window.state.measured["stature"] / 0.0254, rel=1e-6)
+    assert y[0] == pytest.approx(window.state.measured["weight"] / 0.45359237, rel=1e-6)
+    assert window.explore.component.ax.get_xlabel() == "stature (in)"
+    table = window.explore.typical.table
+    cells = [table.item(r, 1).text() for r in range(table.rowCount())]
+    names = window.state.model.attribute_names
+    assert cells[names.index("stature")].endswith(" in")
+    assert cells[names.index("weight")].endswith(" lb")
+    assert not any("cm" in c or "kg" in c for c in cells)
+    # Back to metric: the chosen axes stay, in cm.
+    window.set_units("metric")
+    assert scatter.x_box.currentText() == "stature"
+    assert scatter.ax.get_xlabel() == "stature (cm)"
+    window.set_units("imperial")
+    dialog = window.open_trend()
+    qtbot.addWidget(dialog)
+    qtbot.waitUntil(lambda: len(dialog.bodies) == 5, timeout=10000)
+    assert all(label.endswith(" in") for label, _ in dialog.bodies
+               if label.startswith("stature"))
+    assert all(" cm" not in label for label, _ in dialog.bodies)
+    dialog.close()
+
+
+def test_plausibility_label_says_how_many_are_further_out(qtbot, window):
+    import re
+
+    text = window.plausibility.text()
+    m = re.fullmatch(r" Plausibility: typical: (\d+) % of people are further from the average ",
+                     text)
+    assert m, text
+    assert int(m.group(1)) == round(100 * (1 - window.state.typicality))
+
+
+def test_bad_individual_mentions_the_edit_only_when_there_is_one(qtbot, window, tmp_path):
+    import trimesh
+
+    box = tmp_path / "box.ply"
+    trimesh.creation.box().export(box)
+    assert not window.open_individual(box)  # nothing edited yet
+    assert "unchanged" not in window.errors[-1][1]
+    drag(qtbot, window, "stature", 1.85)
+    assert not window.open_individual(box)
+    assert "The body you were editing is unchanged." in window.errors[-1][1]
