@@ -1,7 +1,6 @@
 """The one exception type users see: a clear message and a non-zero exit."""
 
 import contextlib
-import io
 import logging
 import os
 import re
@@ -40,8 +39,13 @@ def one_line(text: str) -> str:
     return " ".join(printable(text).split())
 
 
-class _PrintableStream(io.TextIOBase):
-    """A text stream that writes through :func:`printable` to another."""
+class _PrintableStream:
+    """A text stream that writes through :func:`printable` to another.
+
+    Not an ``io.TextIOBase``: its defaults (``isatty`` false, no
+    ``fileno``) would hide the real stream's; everything but writing is
+    the wrapped stream's own.
+    """
 
     def __init__(self, stream):
         self._stream = stream
