@@ -121,9 +121,12 @@ class Measurer:
         self.face_edges = inv.reshape(3, -1).T
         self.lm = self.template.landmarks
         self.names = MEASUREMENT_NAMES
-        # The left leg's surface on the template: the thigh girth only looks
-        # at edges of this region.
-        tv = self.template.vertices
+        # The left leg's surface: the thigh girth only looks at edges of
+        # this region.  The region is a set of vertices of the topology,
+        # picked on its reference shape (see _reference_shape), so that every
+        # Measurer of one topology has the same definition whatever its
+        # template's rest shape (a model's template rests on its mean body).
+        tv = _reference_shape(self.template)
         crotch_y = tv[self.lm["crotch"], 1]
         left_leg = (tv[:, 0] > 0.01) & (tv[:, 1] < crotch_y + 0.05)
         self.edge_regions = {"left_leg": left_leg[self.edges].all(axis=1)}
@@ -325,6 +328,24 @@ class Measurer:
         for k in girth.landmarks:
             g[self.lm[k]] += dc / len(girth.landmarks)
         return perimeter
+
+
+def _reference_shape(template: Template) -> np.ndarray:
+    """The shape a topology's regions are picked on, (V, 3) float64.
+
+    The bundled template's own rest shape for the bundled topology (the
+    one the corpus was measured with), whichever body a template of that
+    topology rests on; a template of another topology uses its rest shape.
+    The regions' borders run close to the inner thighs, so picking them on
+    another body (a model's mean) would move a few edges in or out and the
+    thigh girth by millimetres.
+    """
+    bundled = load_template()
+    if (template is bundled or (template.faces.shape == bundled.faces.shape
+                                and np.array_equal(template.faces, bundled.faces)
+                                and template.landmarks == bundled.landmarks)):
+        return bundled.vertices
+    return template.vertices
 
 
 def _scatter_add(g: np.ndarray, index: np.ndarray, values: np.ndarray) -> None:
