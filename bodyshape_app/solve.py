@@ -2,23 +2,30 @@
 
 The paper's regression gives a body whose measurements are only near those
 asked for (girths are not linear in the shape, and regression leaves
-residuals).  This solver starts from any body (the regression's answer, the
-average, a projected individual) and moves its weights until the *measured*
-values are the requested ones, staying as close as possible to the start and
-inside the population:
+residuals).  This solver moves a body's weights until the *measured* values
+are the requested ones.  An edit is a change from an *origin* body (the
+individual being edited, or the population's average for a body made from
+measurements) towards the requests:
 
-    minimise   sum_i ((m_i(w) - t_i) / tol_i)^2            (the requests)
-             + lam * ||(w - w0) / sigma||^2                (stay near the start)
-             + wall(||w / sigma||)                         (stay plausible)
-
-by Levenberg-Marquardt on the analytic Jacobians of the measurements
-(:meth:`bodyshape_app.measure.Measurer.evaluate`) chained through the PCA
-components.  The residual scale ``tol`` (0.1 mm, 0.01 kg) makes the requests
-dominate; the small ``lam`` picks, among the bodies that meet them, the one
-nearest the start; the wall, a steep penalty beyond the population's 99.9 %
-ellipsoid, stops unreachable requests from producing monsters: they end at
-the closest plausible body and are reported as unmet.  (The wall is the
-chi-square ellipsoid plus a limit of 4 standard deviations per component.)
+- **held** measurements are hard equality constraints: they keep their
+  values whatever else happens;
+- **requested** measurements travel a straight path from the origin's values
+  (``s = 0``) to the requested ones (``s = 1``); at each point of the path the
+  body is the one nearest the linear answer for that point (the regression's
+  or the paper's ``w + M (a' - a)``, itself on a path from the origin)
+  that meets the path's values exactly (Gauss-Newton on the analytic
+  Jacobians of :meth:`bodyshape_app.measure.Measurer.evaluate`, minimum-norm
+  steps in standard-deviation units);
+- **plausibility** limits how far along the path the body may go: the
+  result must lie inside the population's 99.9 % ellipsoid (chi-square) and
+  within 4 standard deviations per component, both measured from a
+  *reference* body (the population's average, or the individual being
+  edited: an individual far from the average may change as much as the
+  population varies).  The wall is widened to include the origin, so a body
+  already outside it can still be edited.  When the requests' end lies
+  beyond the wall the result is the last plausible point of the path: it
+  falls short of every request that moved, never overshoots one, and the
+  requests are reported as unmet.
 """
 
 from __future__ import annotations
@@ -34,12 +41,13 @@ from .errors import BodyShapeError
 TOLERANCE = {"m": 1e-4, "kg": 0.01}
 # What counts as met in the result: 1 mm and 0.1 kg.
 MET = {"m": 1e-3, "kg": 0.1}
-PRIOR = 1e-2
-WALL = 1e8  # per squared SD beyond the wall: ~1 cm of miss costs 0.01 SD
 WALL_QUANTILE = 0.999
 # ... and no single component beyond this many standard deviations: the
 # chi-square ball alone would allow 8 SD along one axis (a 2.3 m man).
 COMPONENT_LIMIT = 4.0
+# How close to the wall a stopped request ends (share of the wall's radius):
+# the search along the path stops within this of the wall, inside it.
+WALL_MARGIN = 1e-3
 
 
 @dataclass
@@ -86,7 +94,9 @@ def wall_radius(n_components: int) -> float:
 
 
 def solve_exact(model, targets: dict[str, float], start: np.ndarray,
-                offset: np.ndarray | None = None, max_iterations: int = 12) -> SolveResult:
+                offset: np.ndarray | None = None, hold: tuple[str, ...] | list[str] = (),
+                origin: np.ndarray | None = None, reference: np.ndarray | None = None,
+                max_iterations: int = 12) -> SolveResult:
     """Weights whose mesh has exactly ``targets`` (measurement -> value).
 
     Parameters
@@ -96,12 +106,25 @@ def solve_exact(model, targets: dict[str, float], start: np.ndarray,
         Measurements to meet (SI units); demographic attributes (sex, age)
         are not measurable and are refused.
     start : (k,) float
-        The starting body; the result stays as close to it as the requests
-        allow.
+        The linear answer to the requests (the regression's, or the paper's
+        edit ``w + M (a' - a)``): among the bodies that meet them, the
+        result is the one nearest it.
     offset : (V, 3) float, optional
         Added to the model body before measuring: an individual's detail
         outside the model (``vertices - model.vertices(model.project(vertices))``),
         so the mesh that is met is the one the user gets.
+    hold : sequence of str
+        Names in ``targets`` that are hard constraints: met whatever the
+        other requests and the wall allow.
+    origin : (k,) float, optional
+        The body the change starts from (the individual being edited); the
+        population's average (zeros) by default.  Requests that cannot all
+        be met stop on the path from its measured values.
+    reference : (k,) float, optional
+        Centre of the plausibility wall: ``origin`` by default.  Pass zeros
+        to keep the result within the population itself.
+    max_iterations : int
+        Gauss-Newton iterations per point of the path.
     """
     targets = model.check_values(targets)
     measurer = model.measurer
@@ -110,18 +133,26 @@ def solve_exact(model, targets: dict[str, float], start: np.ndarray,
     if bad:
         raise BodyShapeError(f"{', '.join(bad)}: not measurable on a mesh; the exact solver "
                              "takes measurements only")
+    unknown = [h for h in hold if h not in targets]
+    if unknown:
+        raise BodyShapeError(f"held {', '.join(unknown)}: no value given to hold")
     sigma = model.stdev
-    z0 = np.asarray(start, float) / sigma
-    w = np.asarray(start, float).copy()
+    zs = np.asarray(start, float) / sigma
+    zo = np.zeros_like(zs) if origin is None else np.asarray(origin, float) / sigma
+    zr = zo if reference is None else np.asarray(reference, float) / sigma
     if not names:
+        w = zs * sigma
         v = model.vertices(w) + (0.0 if offset is None else offset)
         return SolveResult(w, v, {})
     t = np.array([targets[n] for n in names])
+    held = np.array([n in hold for n in names])
     units = [model.attribute(n).unit for n in names]
     tol = np.array([TOLERANCE[u] for u in units])
     met = np.array([MET[u] for u in units])
-    radius = wall_radius(model.n_components)
     comps_t = (model.components * sigma[:, None]).T  # d vertices / d z, (3V, k)
+    # The wall, widened to include the origin.
+    radius = max(wall_radius(model.n_components), float(np.linalg.norm(zo - zr)))
+    limit = np.maximum(COMPONENT_LIMIT, np.abs(zo - zr))
 
     def evaluate(z, jacobian):
         v = model.vertices(z * sigma)
@@ -131,60 +162,83 @@ def solve_exact(model, targets: dict[str, float], start: np.ndarray,
         J = jac.reshape(len(names), -1) @ comps_t if jacobian else None
         return v, vals, J
 
-    def cost_parts(z, vals):
-        r = (vals - t) / tol
-        c = r @ r + PRIOR * np.sum((z - z0) ** 2)
-        nz = np.linalg.norm(z)
-        if nz > radius:
-            c += WALL * (nz - radius) ** 2
-        over = np.abs(z) - COMPONENT_LIMIT
-        c += WALL * np.sum(np.clip(over, 0, None) ** 2)
-        return c, r
+    def beyond(z):
+        """How far beyond the wall (<= 0 inside), in shares of its size."""
+        d = z - zr
+        return max(np.linalg.norm(d) / radius, float(np.max(np.abs(d) / limit))) - 1.0
 
-    # Start inside the wall: an extreme request's regression answer can lie
-    # far outside it, where the wall's steepness would stall the iterations.
-    z = np.clip(z0, -COMPONENT_LIMIT, COMPONENT_LIMIT)
-    if np.linalg.norm(z) > radius:
-        z *= radius / np.linalg.norm(z)
-    v, vals, J = evaluate(z, jacobian=True)
-    cost, r = cost_parts(z, vals)
-    damping = 1e-3
-    it = 0
-    for it in range(1, max_iterations + 1):
-        if np.all(np.abs(vals - t) < 0.1 * met):
-            break
-        if J is None:  # the last accepted trial was evaluated without it
-            v, vals, J = evaluate(z, jacobian=True)
-        Js = J / tol[:, None]
-        H = Js.T @ Js + PRIOR * np.eye(len(z))
-        g = Js.T @ r + PRIOR * (z - z0)
-        nz = np.linalg.norm(z)
-        if nz > radius:
-            u = z / nz
-            H += WALL * np.outer(u, u)
-            g += WALL * (nz - radius) * u
-        over = np.abs(z) - COMPONENT_LIMIT
-        out = over > 0
-        H[out, out] += WALL
-        g[out] += WALL * over[out] * np.sign(z[out])
-        accepted = False
-        for _ in range(6):
-            step = np.linalg.solve(H + damping * np.diag(np.diag(H) + 1e-9), -g)
-            z_new = z + step
-            # Trials are measured without the Jacobian (half the cost); it
-            # is computed only if another iteration needs it.
-            v_new, vals_new, _ = evaluate(z_new, jacobian=False)
-            cost_new, r_new = cost_parts(z_new, vals_new)
-            if cost_new < cost:
-                progress = (cost - cost_new) / cost
-                z, v, vals, J, cost, r = z_new, v_new, vals_new, None, cost_new, r_new
-                damping = max(damping / 10, 1e-9)
-                accepted = True
+    iterations = 0
+
+    def meet(goal, centre, z):
+        """The body nearest ``centre`` whose measurements are ``goal``, from ``z``.
+
+        Returns (z, vertices, values, converged).
+        """
+        nonlocal iterations
+        v, vals, J = evaluate(z, jacobian=True)
+        for _ in range(max_iterations):
+            if np.all(np.abs(vals - goal) < 0.1 * met):
+                return z, v, vals, True
+            iterations += 1
+            if J is None:  # trials are measured without it (half the cost)
+                _, _, J = evaluate(z, jacobian=True)
+            Js = J / tol[:, None]
+            r = (goal - vals) / tol
+            # Minimum-norm step onto the linearised constraints from the
+            # centre: at convergence z - centre lies in the rows' span, so z
+            # is the constrained point nearest the centre.
+            y = np.linalg.lstsq(Js, r - Js @ (centre - z), rcond=1e-10)[0]
+            step = centre - z + y
+            err = np.max(np.abs(r))
+            for _ in range(8):  # halve the step until the misfit shrinks
+                z_new = z + step
+                v_new, vals_new, _ = evaluate(z_new, jacobian=False)
+                if np.max(np.abs((goal - vals_new) / tol)) < err:
+                    break
+                step = step / 2
+            else:
+                return z, v, vals, False
+            z, v, vals, J = z_new, v_new, vals_new, None
+        return z, v, vals, bool(np.all(np.abs(vals - goal) < 0.1 * met))
+
+    z, v, vals, ok = meet(t, zs, zs)
+    if not (ok and beyond(z) <= 0):
+        # The origin's own values start the path of the requested
+        # measurements; held ones keep their targets all along it.
+        _, a0, _ = evaluate(zo, jacobian=False)
+        a0 = np.where(held, t, a0)
+
+        def point(s, z):
+            return meet(a0 + s * (t - a0), zo + s * (zs - zo), z)
+
+        # Beyond the wall (or not reachable): the last plausible point of the
+        # path, by regula falsi (Illinois) on the wall's function of s.
+        lo = point(0.0, zo)
+        s_lo, f_lo = 0.0, min(beyond(lo[0]), 0.0)
+        s_hi, f_hi = 1.0, beyond(z) if ok else 1.0
+        best = lo
+        side = 0
+        for _ in range(30):
+            if s_hi - s_lo < 1e-4:
                 break
-            damping *= 10
-        if not accepted or progress < 1e-4:
-            break
+            s = s_lo + (s_hi - s_lo) * (-f_lo) / (f_hi - f_lo)
+            s = min(max(s, s_lo + 0.02 * (s_hi - s_lo)), s_hi - 0.02 * (s_hi - s_lo))
+            trial = point(s, best[0])
+            f = beyond(trial[0]) if trial[3] else 1.0
+            if f <= 0:
+                s_lo, f_lo, best = s, f, trial
+                if f >= -WALL_MARGIN:
+                    break
+                if side == -1:
+                    f_hi /= 2
+                side = -1
+            else:
+                s_hi, f_hi = s, f
+                if side == 1:
+                    f_lo /= 2
+                side = 1
+        z, v, vals, _ = best
     w = z * sigma
     achieved = dict(zip(names, vals.tolist()))
     unmet = {n: float(a - b) for n, a, b, m in zip(names, vals, t, met) if abs(a - b) > m}
-    return SolveResult(w, v, achieved, unmet, it)
+    return SolveResult(w, v, achieved, unmet, iterations)

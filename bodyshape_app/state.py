@@ -171,12 +171,25 @@ class AppState:
         w = self.model.edit(self.weights, changes, current, hold=hold)
         self.message = ""
         if self.exact:
-            from .solve import solve_exact
+            from .solve import MET, solve_exact
 
-            targets = {h: self.requested.get(h, current[h]) for h in hold}
-            targets.update(changes)
-            targets = {k: v for k, v in targets.items() if self.model.attribute(k).measured}
-            res = solve_exact(self.model, targets, w, offset=self.offset)
+            # Held values are hard constraints: what was asked for where the
+            # body meets it (no drift along a drag), else what it measures.
+            held = {}
+            for h in hold:
+                asked, now = self.requested.get(h), self.measured[h]
+                unit = self.model.attribute(h).unit
+                met = asked is not None and abs(asked - now) <= MET.get(unit, 0.0)
+                held[h] = asked if met else now
+            targets = {k: v for k, v in {**held, **changes}.items()
+                       if self.model.attribute(k).measured}
+            # The change starts from the current body; the wall is the
+            # population's for a body made from measurements, centred on
+            # the individual for a loaded one.
+            res = solve_exact(self.model, targets, w, offset=self.offset,
+                              hold=[h for h in held if h in targets], origin=self.weights,
+                              reference=None if self.offset is not None
+                              else np.zeros_like(self.weights))
             w, self.message = res.weights, res.message
             solved = res.achieved
         else:

@@ -72,7 +72,8 @@ def synthesize(model: ShapeModel, values: dict[str, float], others: str = "trend
     """The body with the given attribute values (SI units).
 
     With ``exact``, the regression's body is refined until its measured
-    values are the requested ones (:func:`bodyshape_app.solve.solve_exact`).
+    values are the requested ones (:func:`bodyshape_app.solve.solve_exact`),
+    within the population's range: a request beyond it stops short.
     """
     w = model.predict_weights(values, others=others)
     message = ""
@@ -92,8 +93,10 @@ def edit_body(model: ShapeModel, vertices: np.ndarray, changes: dict[str, float]
     The body is projected into the model (its weights ``w``), edited there
     (``w' = w + M (a' - a)``), and the *change* of the model body is added to
     the original mesh, so a fitted scan keeps its own details.  With
-    ``exact``, the changed and held measurements of the resulting mesh are
-    then made exactly the requested and current ones.
+    ``exact``, the changed measurements of the resulting mesh are made the
+    requested ones and the held ones keep their current values exactly; the
+    plausibility wall is centred on the individual, so it limits how far the
+    change goes, never what is held.
     """
     v0 = model.template.check_vertices(vertices, "individual")
     w = model.project(v0)
@@ -105,9 +108,10 @@ def edit_body(model: ShapeModel, vertices: np.ndarray, changes: dict[str, float]
     if exact:
         from .solve import solve_exact
 
-        targets = {n: current[n] for n in hold if n not in changes}
-        targets.update(changes)
-        res = solve_exact(model, _measurable(model, targets), w2, offset=offset)
+        held = {n: current[n] for n in hold if n not in changes}
+        targets = _measurable(model, {**held, **changes})
+        res = solve_exact(model, targets, w2, offset=offset,
+                          hold=[n for n in held if n in targets], origin=w)
         w2, message = res.weights, res.message
     v = model.vertices(w2) + offset
     return Body(w2, v, dict(changes), model.attributes_of(w2, v), message)
