@@ -199,3 +199,45 @@ def test_wrong_topology_is_one_clear_error(measurer):
     bad[5, 1] = np.nan
     with pytest.raises(BodyShapeError, match="NaN"):
         measure(bad)
+
+
+def test_one_definition_whatever_the_measurer(tmp_path, capsys):
+    # A model's Measurer rests on the model's mean body, the default one on
+    # the bundled template: both, and `bodyshape measure`, give one answer.
+    import json
+
+    from bodyshape_app.cli import main
+    from bodyshape_app.meshes import write_mesh
+    from bodyshape_app.model import ShapeModel
+
+    model = ShapeModel.load("female")
+    default = Measurer()
+    rng = np.random.default_rng(7)
+    worst = 0.0
+    for i in range(30):
+        v = model.vertices(rng.normal(size=model.n_components) * model.stdev * 1.5)
+        a, b = model.measurer(v), default(v)
+        worst = max(worst, max(abs(a[k] - b[k]) for k in a if k != "weight"))
+        assert a["weight"] == pytest.approx(b["weight"], abs=1e-6)
+        if i < 3:
+            path = tmp_path / f"b{i}.ply"
+            write_mesh(path, v, model.faces)
+            assert main(["measure", "--json", str(path)]) == 0
+            cli = json.loads(capsys.readouterr().out)
+            assert max(abs(cli[k] - a[k]) for k in a if k != "weight") < 1e-4
+            assert cli["weight"] == pytest.approx(a["weight"], abs=1e-3)
+    assert worst < 1e-4
+
+
+def test_exact_thigh_is_what_measure_reports(tmp_path, capsys):
+    from bodyshape_app.cli import main
+
+    out = tmp_path / "t.ply"
+    assert main(["synth", "--model", "female", "--set", "thigh_circumference=0.60",
+                 "--exact", "-o", str(out)]) == 0
+    capsys.readouterr()
+    assert main(["measure", "--json", str(out)]) == 0
+    import json
+
+    assert json.loads(capsys.readouterr().out)["thigh_circumference"] == pytest.approx(
+        0.60, abs=1e-4)

@@ -1,0 +1,157 @@
+"""Exact edits of individuals: held values hold, requests never overshoot.
+
+The individuals are built away from the population's mean (at the 5th and
+95th percentiles, pushed out along random components to or beyond the
+plausibility wall, with smooth detail outside the model added, as a fitted
+scan has), since that is where a wall centred on the mean used to move what
+was held.
+"""
+
+import numpy as np
+import pytest
+
+from bodyshape_app.cli import main
+from bodyshape_app.measure import measure
+from bodyshape_app.meshes import read_mesh, write_mesh
+from bodyshape_app.model import ShapeModel
+from bodyshape_app.solve import solve_exact, wall_radius
+from bodyshape_app.state import AppState
+from bodyshape_app.synth import edit_body, synthesize
+
+
+@pytest.fixture(scope="module")
+def female():
+    return ShapeModel.load("female")
+
+
+@pytest.fixture(scope="module")
+def male():
+    return ShapeModel.load("male")
+
+
+def _individual(model, values, seed, norm, detail=0.003):
+    """A body with ``values``, pushed out to Mahalanobis ``norm``, plus smooth
+    detail of about ``detail`` metres that the model cannot represent."""
+    rng = np.random.default_rng(seed)
+    base = synthesize(model, values).weights / model.stdev
+    d = rng.normal(size=model.n_components)
+    d -= d @ base / (base @ base) * base if base @ base > 0 else 0.0
+    # The norm is reached along d, orthogonal to the body's own direction.
+    extra = np.sqrt(max(norm ** 2 - base @ base, 0.0))
+    z = base + extra * d / np.linalg.norm(d)
+    v = model.vertices(z * model.stdev)
+    bumps = sum(np.sin(v @ rng.normal(scale=8.0, size=3) + rng.uniform(0, 2 * np.pi))[:, None]
+                * rng.normal(size=3) for _ in range(6))
+    return v + detail * bumps / 6
+
+
+def _individuals(model):
+    p5 = {"stature": model.attribute("stature").percentile(5),
+          "weight": model.attribute("weight").percentile(5)}
+    p95 = {"stature": model.attribute("stature").percentile(95),
+           "weight": model.attribute("weight").percentile(95)}
+    r = wall_radius(model.n_components)
+    return {"5th, at the wall": _individual(model, p5, 1, r),
+            "95th, beyond the wall": _individual(model, p95, 2, r + 1.5),
+            "scan-like 157.6 cm": _individual(model, {"stature": 1.576, "weight": 57.7}, 3,
+                                              r + 0.8)}
+
+
+@pytest.fixture(scope="module")
+def individuals(female):
+    return _individuals(female)
+
+
+def test_individuals_lie_away_from_the_mean(female, individuals):
+    for label, v in individuals.items():
+        assert female.mahalanobis(female.project(v)) > 0.95 * wall_radius(female.n_components)
+
+
+@pytest.mark.parametrize("label", ["5th, at the wall", "95th, beyond the wall",
+                                   "scan-like 157.6 cm"])
+def test_held_stature_holds_while_weight_moves(female, individuals, label):
+    v = individuals[label]
+    before = measure(v)
+    for gain in (8.0, -6.0):
+        target = before["weight"] + gain
+        body = edit_body(female, v, {"weight": target}, hold=["stature"], exact=True)
+        after = measure(body.vertices)
+        assert abs(after["stature"] - before["stature"]) < 1e-3, (label, gain)
+        assert abs(after["weight"] - target) < 0.1, (label, gain)
+        assert not body.message
+
+
+def test_held_values_hold_when_the_request_is_beyond_reach(female, individuals):
+    v = individuals["scan-like 157.6 cm"]
+    before = measure(v)
+    target = before["weight"] + 150.0
+    body = edit_body(female, v, {"weight": target}, hold=["stature", "hip_breadth"],
+                     exact=True)
+    after = measure(body.vertices)
+    assert abs(after["stature"] - before["stature"]) < 1e-3
+    assert abs(after["hip_breadth"] - before["hip_breadth"]) < 1e-3
+    # The request moved as far as is plausible, short of the target.
+    assert before["weight"] + 5 < after["weight"] < target
+    assert "weight" in body.message and "stature" not in body.message
+
+
+def test_a_request_beyond_the_wall_falls_short_never_over(male):
+    base = measure(male.vertices(np.zeros(male.n_components)))["weight"]
+    for target in (130.0, 250.0):
+        body = synthesize(male, {"weight": target}, exact=True)
+        got = measure(body.vertices)["weight"]
+        assert got <= target + 0.01, target
+        assert got > base + 20, target  # it went towards the request
+    body = synthesize(male, {"weight": 250.0}, exact=True)
+    assert body.message and "weight by -" in body.message
+
+
+def test_several_requests_beyond_reach_each_stop_between_start_and_target(female):
+    req = {"stature": 1.95, "shoulder_breadth": 0.30, "hip_breadth": 0.36}
+    start = measure(female.vertices(np.zeros(female.n_components)))
+    res = solve_exact(female, req, female.predict_weights(req))
+    assert res.unmet
+    for k, t in req.items():
+        lo, hi = sorted((start[k], t))
+        assert lo - 1e-4 <= res.achieved[k] <= hi + 1e-4, k
+
+
+def test_app_drag_with_a_loaded_individual_keeps_what_is_held(female, individuals, tmp_path):
+    path = tmp_path / "scan.ply"
+    write_mesh(path, individuals["95th, beyond the wall"], female.faces)
+    state = AppState(female)
+    state.load_individual(path)
+    stature = state.measured["stature"]
+    weight = state.measured["weight"]
+    state.set_hold("stature", True)
+    state.begin_edit()
+    for step in range(1, 9):  # a slider dragged up 8 kg, 1 kg a frame
+        state.set_value("weight", weight + step, remeasure=False)
+    state.remeasure()
+    assert state.exact
+    assert abs(state.measured["stature"] - stature) < 1e-3
+    assert abs(state.measured["weight"] - (weight + 8)) < 0.1
+    assert abs(measure(state.vertices())["stature"] - stature) < 1e-3
+
+
+def test_cli_edit_holds_and_measure_agrees(female, individuals, tmp_path, capsys):
+    scan = tmp_path / "fitted.ply"
+    write_mesh(scan, individuals["scan-like 157.6 cm"], female.faces)
+    before = measure(read_mesh(scan)[0])
+    out = tmp_path / "edited.ply"
+    for weight in (before["weight"] + 8, before["weight"] + 12):
+        assert main(["edit", str(scan), "--model", "female", "--set", f"weight={weight}",
+                     "--hold", "stature", "--exact", "-o", str(out)]) == 0
+        assert "could not meet" not in capsys.readouterr().err
+        after = measure(read_mesh(out)[0])
+        assert abs(after["stature"] - before["stature"]) < 1e-3
+        assert abs(after["weight"] - weight) < 0.1
+
+
+def test_cli_synth_beyond_the_wall_undershoots(tmp_path, capsys):
+    out = tmp_path / "big.ply"
+    assert main(["synth", "--model", "male", "--set", "weight=250", "--exact",
+                 "-o", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "could not meet" in err and "weight by -" in err
+    assert measure(read_mesh(out)[0])["weight"] < 250
