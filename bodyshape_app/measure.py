@@ -110,15 +110,10 @@ class Measurer:
             raise BodyShapeError(f"landmark set lacks {', '.join(missing)}")
         faces = self.template.faces
         self.faces = faces
-        nv = self.template.n_vertices
         # Unique edges and, per face, the indices of its three edges: a
         # plane section is then a set of crossed edges linked by faces.
-        e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-        e.sort(axis=1)
-        key = e[:, 0] * nv + e[:, 1]
-        uniq, inv = np.unique(key, return_inverse=True)
-        self.edges = np.stack([uniq // nv, uniq % nv], axis=1)
-        self.face_edges = inv.reshape(3, -1).T
+        self.edges = self.template.edges
+        self.face_edges = self.template.face_edges
         self.lm = self.template.landmarks
         self.names = MEASUREMENT_NAMES
         # The left leg's surface: the thigh girth only looks at edges of
