@@ -20,16 +20,21 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import re
 import zipfile
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
 
 import numpy as np
+from numpy.lib import format as npformat
 
 from .atomic import atomic_path
 from .errors import BodyShapeError
+from .readers import is_number, loads_json, open_regular
 from .template import Template
+from .vocabulary import BY_NAME
 
 #: Version of the layout written by :func:`save_model`; readers accept up to it.
 FORMAT_VERSION = 1
@@ -46,6 +51,27 @@ _ARRAYS = {
     "train_weights": ("f", 2),
     "train_attributes": ("f", 2),
 }
+#: Largest model file and largest sum of its members, uncompressed: the
+#: bundled models are 7 MB; 100k vertices x 400 components of float32 is 0.5 GB.
+MAX_MODEL_BYTES = 1 << 30
+MAX_METADATA_BYTES = 64 << 20
+MAX_VERTICES = 2_000_000
+MAX_COMPONENTS = 10_000
+# Deflated float data barely shrinks; a bomb of zeros shrinks ~1000:1.
+# Small members (metadata of repeated keys) may compress well and cost little.
+_MAX_RATIO = 50
+_RATIO_FLOOR = 1 << 20
+_COMPRESSIONS = (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED)
+# Traditional encryption, strong encryption, masked local headers.
+_ENCRYPTED_FLAGS = 0x1 | 0x40 | 0x2000
+_META_DEPTH = 16
+_KIND_WORDS = {"f": "float", "iu": "integer", "U": "text"}
+_ATTR_NAME = re.compile(r"[a-z_][a-z0-9_]*")
+#: Units an attribute may have: metres, kilograms, years, dimensionless.
+UNITS = ("m", "kg", "year", "1", "")
+KINDS = ("length", "breadth", "girth", "mass", "demographic")
+# The percentile levels the app reads (sliders, warnings, ranges).
+_NEEDED_PERCENTILES = ("1", "5", "50", "95", "99")
 _META_KEYS = ("name", "sex", "attributes", "landmarks", "n_subjects", "provenance")
 _ATTR_KEYS = ("name", "unit", "kind", "definition", "mean", "std", "min", "max", "percentiles")
 
@@ -83,6 +109,9 @@ def resolve_model_path(name_or_path: str | Path | None) -> Path:
 
     if name_or_path is None:
         name_or_path = "all"
+    if not isinstance(name_or_path, (str, os.PathLike)):
+        raise BodyShapeError(f"a model is named by a string or a path, not "
+                             f"{type(name_or_path).__name__} {_short(name_or_path)!r}")
     if str(name_or_path) in BUNDLED:
         return asset_path("models", f"{name_or_path}.npz")
     return Path(name_or_path)
@@ -137,36 +166,10 @@ class ShapeModel:
             metadata, or a format version newer than this reader's.
         """
         path = resolve_model_path(name_or_path)
-        if not path.is_file():
+        if not path.exists():
             hint = " (bundled models: male, female, all)" if not path.suffix else ""
             raise BodyShapeError(f"{path}: no such model file{hint}")
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                files = set(z.files)
-                for key in ("format_version", "metadata", *_ARRAYS):
-                    if key not in files:
-                        raise BodyShapeError(f"{path}: not a BodyShape model: missing '{key}'")
-                version = z["format_version"]
-                if version.shape != () or version.dtype.kind not in "iu":
-                    raise BodyShapeError(f"{path}: format_version must be an integer scalar")
-                version = int(version)
-                if version > FORMAT_VERSION:
-                    raise BodyShapeError(
-                        f"{path}: model format {version} is newer than this BodyShape reads "
-                        f"(up to {FORMAT_VERSION}); upgrade BodyShape to open it")
-                if version < 1:
-                    raise BodyShapeError(f"{path}: invalid format_version {version}")
-                arrays = {k: np.array(z[k]) for k in _ARRAYS}
-                meta_raw = z["metadata"]
-        except BodyShapeError:
-            raise
-        except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError) as exc:
-            raise BodyShapeError(f"{path}: not a readable model file, truncated or damaged "
-                                 f"({type(exc).__name__}: {exc})") from None
-        try:
-            metadata = json.loads(str(meta_raw))
-        except json.JSONDecodeError as exc:
-            raise BodyShapeError(f"{path}: metadata is not valid JSON ({exc})") from None
+        arrays, metadata = _read_model_file(path)
         _validate(path, arrays, metadata)
         return cls(arrays, metadata, path)
 
@@ -418,55 +421,299 @@ class ShapeModel:
         return out
 
 
-def _validate(path: Path, arrays: dict, meta: dict) -> None:
-    """Raise BodyShapeError naming the first inconsistency of a model file."""
+# ----------------------------------------------------------------------
+# Reading the file.  Nothing is handed to numpy's own npz reader: the zip
+# structure, each member's .npy header and the metadata are checked first, so
+# a damaged or hostile file costs at most about its declared sizes, which are
+# capped and tied to the shapes the metadata implies.
+
+def _read_model_file(path: Path) -> tuple[dict, dict]:
+    """The arrays and metadata of a model file, structurally checked."""
+    def bad(msg):
+        raise BodyShapeError(f"{path}: {msg}")
+
+    with open_regular(path, MAX_MODEL_BYTES, "model file") as fh:
+        file_size = os.fstat(fh.fileno()).st_size
+        try:
+            zf = zipfile.ZipFile(fh)
+        except Exception as exc:  # zipfile raises many types on damaged input
+            bad(f"not a readable model file, truncated or damaged ({_why(exc)})")
+        with zf:
+            try:
+                members = _members(path, zf, file_size)
+                for key in ("format_version", "metadata", *_ARRAYS):
+                    if key not in members:
+                        bad(f"not a BodyShape model: missing '{key}'")
+                version = _read_member(path, zf, members["format_version"], "iu", ())
+                version = int(version)
+                if version > FORMAT_VERSION:
+                    bad(f"model format {version} is newer than this BodyShape reads "
+                        f"(up to {FORMAT_VERSION}); upgrade BodyShape to open it")
+                if version < 1:
+                    bad(f"invalid format_version {version}")
+                meta_raw = _read_member(path, zf, members["metadata"], "U", ())
+                metadata = loads_json(str(meta_raw[()]), str(path), "model metadata",
+                                      max_depth=_META_DEPTH)
+                _check_metadata(path, metadata)
+                # Headers first: every shape is checked against the others
+                # before any array data is read.
+                headers = {k: _header(path, zf, members[k]) for k in _ARRAYS}
+                _check_shapes(path, {k: h[:2] for k, h in headers.items()},
+                              len(metadata["attributes"]))
+                arrays = {k: _read_member(path, zf, members[k], None, None, headers[k])
+                          for k in _ARRAYS}
+            except BodyShapeError:
+                raise
+            except Exception as exc:
+                bad(f"not a readable model file, truncated or damaged ({_why(exc)})")
+    return arrays, metadata
+
+
+def _why(exc: BaseException) -> str:
+    return f"{type(exc).__name__}: {_short(exc, 120)}"
+
+
+def _short(x, n: int = 40) -> str:
+    s = str(x)
+    return s if len(s) <= n else s[:n] + "..."
+
+
+def _members(path: Path, zf: zipfile.ZipFile, file_size: int) -> dict:
+    """``key -> ZipInfo`` of the archive's ``<key>.npy`` members, each checked."""
+    out = {}
+    total = 0
+    for info in zf.infolist():
+        name = info.filename
+        if info.flag_bits & _ENCRYPTED_FLAGS:
+            raise BodyShapeError(f"{path}: member {name!r} is encrypted; model files are not")
+        if info.compress_type not in _COMPRESSIONS:
+            raise BodyShapeError(f"{path}: member {name!r} uses zip compression method "
+                                 f"{info.compress_type}; model files are stored or deflated")
+        if info.header_offset + info.compress_size > file_size:
+            raise BodyShapeError(f"{path}: member {name!r} runs past the end of the file "
+                                 "(truncated or damaged)")
+        if info.compress_type == zipfile.ZIP_STORED and info.file_size != info.compress_size:
+            raise BodyShapeError(f"{path}: member {name!r} has inconsistent sizes (damaged)")
+        if (info.file_size > _RATIO_FLOOR
+                and info.file_size > _MAX_RATIO * max(info.compress_size, 1)):
+            raise BodyShapeError(
+                f"{path}: member {name!r} would expand {info.compress_size} bytes to "
+                f"{info.file_size}; refusing a likely zip bomb")
+        total += info.file_size
+        if total > MAX_MODEL_BYTES:
+            raise BodyShapeError(f"{path}: the archive's members add up to more than "
+                                 f"{MAX_MODEL_BYTES >> 20} MiB")
+        key = name[:-4] if name.endswith(".npy") else name
+        if key in out:
+            raise BodyShapeError(f"{path}: member {name!r} appears twice")
+        out[key] = info
+    return out
+
+
+def _header(path: Path, zf: zipfile.ZipFile, info: zipfile.ZipInfo):
+    """``(dtype, shape, fortran_order, header_length)`` of a ``.npy`` member."""
+    key = info.filename[:-4]
+    with zf.open(info) as fp:
+        try:
+            major, minor = npformat.read_magic(fp)
+            if (major, minor) == (1, 0):
+                shape, fortran, dtype = npformat.read_array_header_1_0(fp)
+            elif (major, minor) == (2, 0):
+                shape, fortran, dtype = npformat.read_array_header_2_0(fp)
+            else:
+                raise ValueError(f"unsupported .npy version {major}.{minor}")
+        except Exception as exc:  # TokenError, SyntaxError, ValueError, ...
+            raise BodyShapeError(f"{path}: '{key}' is not a readable array "
+                                 f"({_why(exc)})") from None
+        header_len = fp.tell()
+    if dtype.hasobject or dtype.fields is not None or dtype.subdtype is not None:
+        raise BodyShapeError(f"{path}: '{key}' has dtype {dtype}; model files hold plain "
+                             "numbers and text")
+    count = math.prod(shape)
+    if header_len + count * dtype.itemsize != info.file_size:
+        raise BodyShapeError(f"{path}: '{key}' declares shape {shape} of {dtype} but holds "
+                             f"{info.file_size - header_len} bytes (truncated or damaged)")
+    return dtype, shape, fortran, header_len
+
+
+def _read_member(path: Path, zf: zipfile.ZipFile, info: zipfile.ZipInfo, kinds, shape,
+                 header=None) -> np.ndarray:
+    """The array of a ``.npy`` member whose dtype kind is in ``kinds`` and shape ``shape``."""
+    key = info.filename[:-4]
+    dtype, got, fortran, header_len = header or _header(path, zf, info)
+    if kinds is not None and dtype.kind not in kinds:
+        raise BodyShapeError(f"{path}: '{key}' has dtype {dtype}, expected "
+                             f"{_KIND_WORDS.get(kinds, kinds)}")
+    if shape is not None and got != shape:
+        raise BodyShapeError(f"{path}: '{key}' has shape {got}, expected {shape}")
+    if key == "metadata" and dtype.itemsize > MAX_METADATA_BYTES:
+        raise BodyShapeError(f"{path}: metadata is larger than {MAX_METADATA_BYTES >> 20} MiB")
+    nbytes = math.prod(got) * dtype.itemsize
+    with zf.open(info) as fp:
+        fp.read(header_len)
+        data = fp.read(nbytes)
+        # Reading on to the end makes zipfile check the member's CRC.
+        if len(data) != nbytes or fp.read(1):
+            raise BodyShapeError(f"{path}: '{key}' is truncated or damaged")
+    a = np.frombuffer(data, dtype=dtype).reshape(got, order="F" if fortran else "C")
+    return a
+
+
+def _check_shapes(path: Path, shapes: dict, p: int) -> None:
+    """Each array's dtype kind, dimensions and agreement with the others and the caps.
+
+    ``shapes`` maps each key of ``_ARRAYS`` to ``(dtype, shape)``; ``p`` is the
+    number of attributes in the metadata.
+    """
     def bad(msg):
         raise BodyShapeError(f"{path}: {msg}")
 
     for key, (kinds, ndim) in _ARRAYS.items():
-        a = arrays[key]
-        if a.dtype.kind not in kinds:
-            bad(f"'{key}' has dtype {a.dtype}, expected {'float' if kinds == 'f' else 'integer'}")
-        if a.ndim != ndim:
-            bad(f"'{key}' has shape {a.shape}, expected {ndim} dimensions")
-        if kinds == "f" and not np.isfinite(a).all():
-            bad(f"'{key}' contains NaN or infinity")
-    d = arrays["mean"].shape[0]
-    k = arrays["components"].shape[0]
-    if d % 3:
-        bad(f"'mean' has {d} entries, not a multiple of 3")
-    if arrays["components"].shape[1] != d:
-        bad(f"'components' has shape {arrays['components'].shape}, expected ({k}, {d})")
-    if arrays["stdev"].shape != (k,):
-        bad(f"'stdev' has shape {arrays['stdev'].shape}, expected ({k},)")
-    if np.any(arrays["stdev"] <= 0):
-        bad("'stdev' must be positive")
-    f = arrays["faces"]
-    if f.shape[1] != 3 or f.size == 0 or f.min() < 0 or f.max() >= d // 3:
-        bad(f"'faces' must be (F, 3) indices below {d // 3}")
-    n = arrays["train_weights"].shape[0]
-    if arrays["train_weights"].shape != (n, k):
-        bad(f"'train_weights' has shape {arrays['train_weights'].shape}, expected (n, {k})")
+        dtype, shape = shapes[key]
+        if dtype.kind not in kinds or dtype.itemsize > 8:
+            bad(f"'{key}' has dtype {dtype}, expected {_KIND_WORDS[kinds]}")
+        if len(shape) != ndim:
+            bad(f"'{key}' has shape {shape}, expected {ndim} dimensions")
+    d = shapes["mean"][1][0]
+    k = shapes["components"][1][0]
+    if d % 3 or d == 0:
+        bad(f"'mean' has {d} entries, not a positive multiple of 3")
+    if d // 3 > MAX_VERTICES:
+        bad(f"'mean' has {d // 3} vertices; this BodyShape reads up to {MAX_VERTICES}")
+    if not 1 <= k <= MAX_COMPONENTS:
+        bad(f"'components' has {k} rows; expected 1 to {MAX_COMPONENTS} components")
+    if shapes["components"][1][1] != d:
+        bad(f"'components' has shape {shapes['components'][1]}, expected ({k}, {d})")
+    if shapes["stdev"][1] != (k,):
+        bad(f"'stdev' has shape {shapes['stdev'][1]}, expected ({k},)")
+    f = shapes["faces"][1]
+    if f[1] != 3 or f[0] == 0:
+        bad(f"'faces' has shape {f}; expected (F, 3) indices below {d // 3}")
+    n = shapes["train_weights"][1][0]
+    if n < 1 or shapes["train_weights"][1] != (n, k):
+        bad(f"'train_weights' has shape {shapes['train_weights'][1]}, expected (n, {k})")
+    if shapes["train_attributes"][1] != (n, p):
+        bad(f"'train_attributes' has shape {shapes['train_attributes'][1]}, "
+            f"expected ({n}, {p}) for {p} attributes")
+
+
+def _check_metadata(path: Path, meta) -> None:
+    """Every metadata field's type and range (what :func:`save_model` writes)."""
+    def bad(msg):
+        raise BodyShapeError(f"{path}: {msg}")
+
     if not isinstance(meta, dict):
         bad("metadata must be a JSON object")
     for key in _META_KEYS:
         if key not in meta:
             bad(f"metadata lacks '{key}'")
+    for key in ("name", "sex"):
+        if not isinstance(meta[key], str) or not meta[key]:
+            bad(f"metadata '{key}' must be a non-empty string")
+    n = meta["n_subjects"]
+    if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+        bad("metadata 'n_subjects' must be a positive integer")
     attrs = meta["attributes"]
     if not isinstance(attrs, list) or not attrs:
         bad("metadata 'attributes' must be a non-empty list")
-    for a in attrs:
-        missing = [x for x in _ATTR_KEYS if not isinstance(a, dict) or x not in a]
-        if missing:
-            bad(f"attribute entry {a.get('name', a) if isinstance(a, dict) else a!r} "
-                f"lacks {', '.join(missing)}")
-    p = len(attrs)
-    if arrays["train_attributes"].shape != (n, p):
-        bad(f"'train_attributes' has shape {arrays['train_attributes'].shape}, "
-            f"expected ({n}, {p}) for {p} attributes")
+    seen = set()
+    for i, a in enumerate(attrs):
+        _check_attribute(bad, i, a)
+        if a["name"] in seen:
+            bad(f"attribute {a['name']!r} is listed twice")
+        seen.add(a["name"])
     lm = meta["landmarks"]
-    if not isinstance(lm, dict) or any(not isinstance(v, int) or not 0 <= v < d // 3
+    if not isinstance(lm, dict) or any(not isinstance(v, int) or isinstance(v, bool) or v < 0
                                        for v in lm.values()):
+        bad("metadata 'landmarks' must map names to vertex indices")
+    prov = meta["provenance"]
+    if not isinstance(prov, dict) or any(
+            not (v is None or isinstance(v, str) or is_number(v)) for v in prov.values()):
+        bad("metadata 'provenance' must be an object of strings (corpus, builder, date, ...)")
+    if "n_components" in meta and (not isinstance(meta["n_components"], int)
+                                   or isinstance(meta["n_components"], bool)):
+        bad("metadata 'n_components' must be an integer")
+    ev = meta.get("explained_variance_ratio", [])
+    if not isinstance(ev, list) or any(not is_number(x) or not 0 <= x <= 1 for x in ev):
+        bad("metadata 'explained_variance_ratio' must be a list of fractions")
+    ids = meta.get("subject_ids", [])
+    if not isinstance(ids, list) or any(not isinstance(x, str) for x in ids):
+        bad("metadata 'subject_ids' must be a list of strings")
+    for key in ("units", "description"):
+        if key in meta and not isinstance(meta[key], str):
+            bad(f"metadata '{key}' must be a string")
+
+
+def _check_attribute(bad, i: int, a) -> None:
+    """One entry of the metadata's ``attributes`` list."""
+    if not isinstance(a, dict):
+        bad(f"attribute entry {i + 1} must be an object, not {_short(a)!r}")
+    missing = [x for x in _ATTR_KEYS if x not in a]
+    name = a.get("name", f"entry {i + 1}")
+    if missing:
+        bad(f"attribute {_short(name)!r} lacks {', '.join(missing)}")
+    if not isinstance(name, str) or not _ATTR_NAME.fullmatch(name):
+        bad(f"attribute entry {i + 1}: name {_short(name)!r} is not a snake_case identifier")
+    unit, kind = a["unit"], a["kind"]
+    if not isinstance(unit, str) or unit not in UNITS:
+        bad(f"attribute {name!r}: unknown unit {_short(unit)!r}; "
+            f"known: {', '.join(repr(u) for u in UNITS)}")
+    if kind not in KINDS:
+        bad(f"attribute {name!r}: unknown kind {_short(kind)!r}; known: {', '.join(KINDS)}")
+    if kind != "demographic":
+        info = BY_NAME.get(name)
+        if info is None:
+            bad(f"attribute {name!r} is of kind {kind!r} but is not a measurement BodyShape "
+                "knows; other attributes are 'demographic'")
+        if (info.unit, info.kind) != (unit, kind):
+            bad(f"attribute {name!r} must be a {info.kind} in {info.unit}, not a {kind} "
+                f"in {unit}")
+    if not isinstance(a["definition"], str):
+        bad(f"attribute {name!r}: definition must be a string")
+    for key in ("mean", "std", "min", "max"):
+        if not is_number(a[key]):
+            bad(f"attribute {name!r}: {key} must be a finite number, not {_short(a[key])!r}")
+    if a["std"] < 0 or not a["min"] <= a["max"]:
+        bad(f"attribute {name!r}: std must be >= 0 and min <= max")
+    pct = a["percentiles"]
+    if not isinstance(pct, dict) or any(q not in pct for q in _NEEDED_PERCENTILES):
+        bad(f"attribute {name!r}: percentiles must map at least "
+            f"{', '.join(_NEEDED_PERCENTILES)} to values")
+    levels = []
+    for q, v in pct.items():
+        try:
+            level = float(q)
+        except ValueError:
+            level = math.nan
+        if not 0 <= level <= 100 or not is_number(v):
+            bad(f"attribute {name!r}: percentile {_short(q)!r}: {_short(v)!r} is not a level "
+                "0-100 with a finite value")
+        levels.append((level, v))
+    values = [v for _, v in sorted(levels)]
+    if any(b < a_ for a_, b in zip(values, values[1:])):
+        bad(f"attribute {name!r}: percentiles decrease")
+    if "percentiles_source" in a and not isinstance(a["percentiles_source"], str):
+        bad(f"attribute {name!r}: percentiles_source must be a string")
+
+
+def _validate(path: Path, arrays: dict, meta: dict) -> None:
+    """Raise BodyShapeError naming the first inconsistency of a model's content."""
+    def bad(msg):
+        raise BodyShapeError(f"{path}: {msg}")
+
+    _check_metadata(path, meta)
+    _check_shapes(path, {k: (a.dtype, a.shape) for k, a in arrays.items() if k in _ARRAYS},
+                  len(meta["attributes"]))
+    for key, (kinds, _) in _ARRAYS.items():
+        if kinds == "f" and not np.isfinite(arrays[key]).all():
+            bad(f"'{key}' contains NaN or infinity")
+    if np.any(arrays["stdev"] <= 0):
+        bad("'stdev' must be positive")
+    n_vertices = arrays["mean"].shape[0] // 3
+    f = arrays["faces"]
+    if f.min() < 0 or f.max() >= n_vertices:
+        bad(f"'faces' must be (F, 3) indices below {n_vertices}")
+    if any(v >= n_vertices for v in meta["landmarks"].values()):
         bad("metadata 'landmarks' must map names to vertex indices")
 
 

@@ -15,6 +15,7 @@ import numpy as np
 from .atomic import atomic_dir
 from .errors import BodyShapeError
 from .model import ShapeModel
+from .readers import SAFE_ID, parse_number, read_csv_rows
 
 #: Length units accepted on the command line and in CSVs -> factor to metres.
 LENGTH_UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254}
@@ -120,37 +121,25 @@ def read_requests(path: str | Path, model: ShapeModel, units: str = "m"
     Blank cells are "not requested".  Returns ``[(id, values), ...]``.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except FileNotFoundError:
-        raise BodyShapeError(f"{path}: no such file") from None
-    reader = csv.DictReader(io.StringIO(text))
-    if not reader.fieldnames:
-        raise BodyShapeError(f"{path}: empty CSV (no header row)")
-    cols = [c.strip() for c in reader.fieldnames]
+    table = read_csv_rows(path, "batch CSV")
+    cols = table.header
     unknown = [c for c in cols if c != "id" and c not in model.attribute_names]
     if unknown:
         raise BodyShapeError(f"{path}: unknown column(s) {', '.join(unknown)}; the model's "
                              f"attributes are {', '.join(model.attribute_names)}")
     rows = []
     seen = set()
-    for line, row in enumerate(reader, start=2):
-        row = {(k or "").strip(): (v or "").strip() for k, v in row.items()}
-        rid = row.get("id") or f"body{line - 1:04d}"
-        if not rid.replace("-", "").replace("_", "").replace(".", "").isalnum():
-            raise BodyShapeError(f"{path}: line {line}: id {rid!r} is not a safe file name")
+    for n, (line, cells) in enumerate(table.rows, start=1):
+        row = dict(zip(cols, cells))
+        rid = row.get("id") or f"body{n:04d}"
+        if not SAFE_ID.fullmatch(rid):
+            raise BodyShapeError(f"{path}: line {line}: id {rid[:40]!r} is not a safe file name "
+                                 "(letters, digits, '.', '_', '-'; not starting with '.')")
         if rid in seen:
             raise BodyShapeError(f"{path}: line {line}: duplicate id {rid!r}")
         seen.add(rid)
-        values = {}
-        for c in cols:
-            if c == "id" or not row.get(c):
-                continue
-            try:
-                values[c] = float(row[c])
-            except ValueError:
-                raise BodyShapeError(f"{path}: line {line}, column {c}: not a number: "
-                                     f"{row[c]!r}") from None
+        values = {c: parse_number(row[c], f"{path}: line {line}, column {c}")
+                  for c in cols if c != "id" and row[c]}
         try:
             values = model.check_values(to_si(model, values, units))
         except BodyShapeError as exc:
