@@ -108,7 +108,7 @@ def open_regular(path: str | Path, limit: int, what: str = "file") -> io.Buffere
     try:
         st = os.stat(path)
     except FileNotFoundError:
-        raise BodyShapeError(f"{path}: no such {what}") from None
+        raise BodyShapeError(f"{path}: {what} not found (no such file)") from None
     except (OSError, ValueError) as exc:
         raise BodyShapeError(f"{path}: cannot read the {what} "
                              f"({getattr(exc, 'strerror', None) or exc})") from None

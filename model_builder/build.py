@@ -15,15 +15,20 @@ from bodyshape_app import __version__
 from bodyshape_app.errors import BodyShapeError
 from bodyshape_app.meshes import read_mesh
 from bodyshape_app.model import save_model
+from bodyshape_app.readers import MiB, read_bytes_capped
 from bodyshape_app.template import Template, load_template
 from bodyshape_app.vocabulary import BY_NAME, MEASUREMENT_NAMES
-from model_builder.corpus_report import read_attributes
+from model_builder.corpus_report import ATTRIBUTES_LIMIT, read_attributes
 from model_builder.pca import PCA
 
 log = logging.getLogger(__name__)
 
 PERCENTILES = ("1", "5", "10", "25", "50", "75", "90", "95", "99")
 DEFAULT_COMPONENTS = 40
+
+#: A body mesh in template topology is ~1 MB as binary PLY; ASCII at fine
+#: resolution a few tens of MB.
+MESH_LIMIT = 512 * MiB
 
 # Non-measurement attributes a model can regress on, with their description.
 DEMOGRAPHIC = {
@@ -65,15 +70,18 @@ def load_corpus(folder: str | Path, template: Template | None = None,
         raise BodyShapeError(f"{folder}: not a corpus folder")
     table = read_attributes(folder)
     template = template or load_template()
+    # read_attributes has checked the ids: distinct, and safe file names (no
+    # separators, no leading dot), so every <id>.ply is inside the folder.
     ids = table["id"]
-    h = hashlib.sha256((folder / "attributes.csv").read_bytes())
+    h = hashlib.sha256(read_bytes_capped(folder / "attributes.csv", ATTRIBUTES_LIMIT,
+                                         "corpus attributes.csv"))
     verts = np.empty((len(ids), template.n_vertices, 3))
     for i, sid in enumerate(ids):
         path = folder / f"{sid}.ply"
         v, f = read_mesh(path)
         template.check_vertices(v, str(path))
         verts[i] = v
-        h.update(path.read_bytes())
+        h.update(read_bytes_capped(path, MESH_LIMIT, "corpus mesh"))
         if progress:
             progress(i + 1, len(ids))
     sex = np.asarray(table["sex"]).astype(str)

@@ -11,39 +11,89 @@
 
 from __future__ import annotations
 
-import csv
+import math
 from pathlib import Path
 
 import numpy as np
 
 from bodyshape_app.errors import BodyShapeError
+from bodyshape_app.readers import SAFE_ID, MiB, parse_number, read_csv_rows
 from bodyshape_app.vocabulary import BY_NAME, MEASUREMENT_NAMES
 
 
-def read_attributes(path: str | Path) -> dict[str, np.ndarray]:
-    """Columns of a corpus ``attributes.csv``: numeric ones as float arrays."""
-    path = Path(path)
-    if path.is_dir():
-        path = path / "attributes.csv"
-    try:
-        with open(path, newline="", encoding="utf-8") as fh:
-            rows = list(csv.DictReader(fh))
-    except FileNotFoundError:
-        raise BodyShapeError(f"{path}: no such file (is this a corpus folder?)") from None
-    if not rows:
+#: attributes.csv holds a row of ~40 short cells per subject.
+ATTRIBUTES_LIMIT = 256 * MiB
+
+
+def read_attributes(folder: str | Path) -> dict[str, np.ndarray]:
+    """Columns of a corpus folder's ``attributes.csv``.
+
+    The measurements, their ``requested_`` columns and ``age`` are float
+    arrays (measurements positive; ``age`` >= 0, or NaN where unknown, as
+    :func:`model_builder.from_scans.write_corpus` writes it); ``id`` and
+    ``sex`` are strings; other columns are floats where every cell is a
+    finite number, strings otherwise.
+
+    Raises
+    ------
+    BodyShapeError
+        ``folder`` is not a folder; ``attributes.csv`` is missing,
+        unreadable or malformed, lacks a column, has a non-numeric or
+        out-of-range value (line and column named), or an id that is
+        duplicated or not a safe file name (meshes are ``<id>.ply``).
+    """
+    folder = Path(folder)
+    if not folder.is_dir():
+        what = "not a folder" if folder.exists() else "no such folder"
+        raise BodyShapeError(f"{folder}: {what}; a corpus is a folder holding attributes.csv "
+                             "and one <id>.ply per subject")
+    path = folder / "attributes.csv"
+    table = read_csv_rows(path, "corpus attributes.csv (is this a corpus folder?)",
+                          limit=ATTRIBUTES_LIMIT)
+    if not table.rows:
         raise BodyShapeError(f"{path}: no subjects")
     need = ["id", "sex", "age", *MEASUREMENT_NAMES]
-    missing = [c for c in need if c not in rows[0]]
+    missing = [c for c in need if c not in table.header]
     if missing:
         raise BodyShapeError(f"{path}: missing column(s) {', '.join(missing)}")
+    seen: dict[str, int] = {}
+    for line, cells in table.rows:
+        sid = cells[table.column("id")]
+        if not SAFE_ID.fullmatch(sid):
+            raise BodyShapeError(f"{path}: line {line}: id {sid[:40]!r} is not a safe file name "
+                                 "(letters, digits, '.', '_', '-'; not starting with '.')")
+        if sid in seen:
+            raise BodyShapeError(f"{path}: line {line}: id {sid!r} already on line {seen[sid]}")
+        seen[sid] = line
     out: dict[str, np.ndarray] = {}
-    for key in rows[0]:
-        col = [r[key] for r in rows]
-        try:
-            out[key] = np.array(col, dtype=float)
-        except ValueError:
+    for j, key in enumerate(table.header):
+        col = [cells[j] for _, cells in table.rows]
+        if key in MEASUREMENT_NAMES or key.removeprefix("requested_") in MEASUREMENT_NAMES:
+            out[key] = np.array([parse_number(c, f"{path}: line {line}, column {key}",
+                                              positive=True)
+                                 for (line, _), c in zip(table.rows, col)])
+        elif key == "age":
+            out[key] = np.array([_age(c, f"{path}: line {line}, column age")
+                                 for (line, _), c in zip(table.rows, col)])
+        elif key in ("id", "sex"):
             out[key] = np.array(col)
+        else:
+            try:
+                values = np.array([float(c) for c in col])
+            except ValueError:
+                out[key] = np.array(col)
+            else:
+                out[key] = values if np.isfinite(values).all() else np.array(col)
     return out
+
+
+def _age(cell: str, where: str) -> float:
+    if cell.lower() == "nan":
+        return math.nan  # unknown: write_corpus's placeholder
+    x = parse_number(cell, where)
+    if not 0 <= x <= 150:
+        raise BodyShapeError(f"{where}: age {cell!r} is not 0-150 years")
+    return x
 
 
 def _scale(name: str) -> tuple[float, str]:

@@ -26,8 +26,12 @@ import numpy as np
 
 from bodyshape_app.atomic import write_text
 from bodyshape_app.errors import BodyShapeError
+from bodyshape_app.readers import MiB, parse_number, read_csv_rows
 
 log = logging.getLogger(__name__)
+
+#: subjects.csv: a short row per scanned subject.
+SUBJECTS_LIMIT = 64 * MiB
 
 SCAN_SUFFIXES = (".ply", ".obj", ".stl")
 _NOT_SCANS = ("_truth", "_fit", "_fitted")
@@ -85,15 +89,42 @@ def _fit_task(scan: str, markers: str, truth: str | None, prior):
 
 
 def read_subjects(folder: Path) -> dict[str, dict]:
-    """``subjects.csv`` (id, sex[, age]) of a scan folder, or {}."""
-    path = folder / "subjects.csv"
-    if not path.is_file():
+    """``subjects.csv`` (id, sex[, age]) of a scan folder, or {}.
+
+    Returns
+    -------
+    dict
+        Id -> the row as ``{column: cell}``.
+
+    Raises
+    ------
+    BodyShapeError
+        A malformed or unreadable file, no ``id`` column, a duplicate id, a
+        sex other than male/female, or an age that is not 0-150 years.
+    """
+    path = Path(folder) / "subjects.csv"
+    if not path.exists():
         return {}
-    with open(path, newline="", encoding="utf-8") as fh:
-        rows = list(csv.DictReader(fh))
-    if rows and "id" not in rows[0]:
+    table = read_csv_rows(path, "subjects.csv", limit=SUBJECTS_LIMIT)
+    if "id" not in table.header:
         raise BodyShapeError(f"{path}: needs an 'id' column (and 'sex', optionally 'age')")
-    return {r["id"]: r for r in rows}
+    out: dict[str, dict] = {}
+    for line, cells in table.rows:
+        row = dict(zip(table.header, cells))
+        sid = row["id"]
+        if not sid:
+            raise BodyShapeError(f"{path}: line {line}: empty id")
+        if sid in out:
+            raise BodyShapeError(f"{path}: line {line}: id {sid!r} is listed twice")
+        sex = row.get("sex", "").lower()
+        if sex not in ("", "male", "female"):
+            raise BodyShapeError(f"{path}: line {line}: sex {sex[:20]!r} is not male or female")
+        if row.get("age"):
+            age = parse_number(row["age"], f"{path}: line {line}, column age")
+            if not 0 <= age <= 150:
+                raise BodyShapeError(f"{path}: line {line}: age {row['age']!r} is not 0-150 years")
+        out[sid] = row
+    return out
 
 
 def write_corpus(work: Path, names: list[str], subjects: dict, out: Path) -> Path:

@@ -49,6 +49,7 @@ import numpy as np
 
 from bodyshape_app import atomic
 from bodyshape_app.errors import BodyShapeError
+from bodyshape_app.readers import MiB, load_json, read_bytes_capped
 from bodyshape_app.vocabulary import BY_NAME, MEASUREMENT_NAMES, MEASUREMENTS
 
 logger = logging.getLogger(__name__)
@@ -75,6 +76,13 @@ SEXES: tuple[str, ...] = ("male", "female")
 
 #: Significant digits kept for every float in the JSON.
 SIGNIFICANT_DIGITS = 6
+
+#: An ANSUR II table (~4,000 subjects x 108 columns) is under 2 MiB.
+ANSUR_LIMIT = 256 * MiB
+
+#: The shipped statistics are a few kB; other surveys with more variables
+#: stay far below this.
+POPULATION_LIMIT = 16 * MiB
 
 _SEX_KEYS = ("n", "mean", "std", "covariance", "correlation", "percentiles",
              "min", "max")
@@ -130,19 +138,14 @@ def read_ansur_table(path: str | Path) -> dict[str, np.ndarray]:
     Raises
     ------
     BodyShapeError
-        If the file cannot be read, is empty, lacks a needed column (named,
-        with the file), has a row that is too short, an empty or non-numeric
-        (or non-finite) cell in a needed column (row, line and column named),
-        or has no data rows.
+        If the file cannot be read (missing, a folder or device, over
+        :data:`ANSUR_LIMIT`), is empty, lacks a needed column (named, with the
+        file), has a row that is too short, an empty, non-numeric,
+        non-finite cell in a needed column, or a zero or negative
+        measurement (row, line and column named), or has no data rows.
     """
     path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise BodyShapeError(f"ANSUR table not found: {path}") from None
-    except OSError as exc:
-        raise BodyShapeError(f"cannot read ANSUR table {path}: {exc.strerror or exc}") from None
-    text = _decode(raw, path)
+    text = _decode(read_bytes_capped(path, ANSUR_LIMIT, "ANSUR table"), path)
 
     reader = csv.reader(io.StringIO(text, newline=""))
     try:
@@ -200,6 +203,11 @@ def read_ansur_table(path: str | Path) -> dict[str, np.ndarray]:
                 if not math.isfinite(value):
                     raise BodyShapeError(
                         f"non-finite value {cell!r} in column {col!r} at {where}")
+                if value <= 0 and col != AGE_COLUMN:
+                    # A zero or negative length (a missing value coded as 0
+                    # or -1) would pull the statistics toward impossible bodies.
+                    raise BodyShapeError(f"implausible value {cell!r} in column {col!r} at "
+                                         f"{where}: measurements must be positive")
                 values[col].append(value)
     except csv.Error as exc:
         raise BodyShapeError(f"{path}: malformed CSV at line {reader.line_num}: {exc}") from None
@@ -449,7 +457,8 @@ class Population:
         for key in _TOP_KEYS:
             if key not in data:
                 raise fail(f"missing key {key!r}")
-        if data["format_version"] != FORMAT_VERSION:
+        if (not isinstance(data["format_version"], int) or isinstance(data["format_version"], bool)
+                or data["format_version"] != FORMAT_VERSION):
             raise fail(f"unsupported format_version {data['format_version']!r} "
                        f"(expected {FORMAT_VERSION})")
         if not isinstance(data["source"], str):
@@ -474,9 +483,14 @@ class Population:
 
         def array(value: Any, shape: tuple[int, ...], name: str) -> np.ndarray:
             try:
-                a = np.array(value, dtype=np.float64)
+                # No dtype forced: strings ("1.5"), booleans and nulls stay
+                # what they are and are refused, instead of being converted.
+                a = np.array(value)
             except (TypeError, ValueError):
                 raise fail(f"{name} is not numeric") from None
+            if a.dtype.kind not in "iuf":
+                raise fail(f"{name} is not numeric")
+            a = a.astype(np.float64)
             if a.shape != shape:
                 raise fail(f"{name} has shape {a.shape}, expected {shape}")
             if not np.all(np.isfinite(a)):
@@ -718,16 +732,7 @@ def load_population(path: str | Path | None = None) -> Population:
         key / has an array of the wrong shape (the message names it).
     """
     path = default_population_path() if path is None else Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise BodyShapeError(f"population statistics not found: {path}") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise BodyShapeError(f"cannot read population statistics {path}: {exc}") from None
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise BodyShapeError(f"{path} is not valid JSON: {exc}") from None
+    data = load_json(path, POPULATION_LIMIT, "population statistics")
     return Population.from_dict(data, path=path)
 
 

@@ -30,10 +30,14 @@ import numpy as np
 
 from bodyshape_app.atomic import atomic_path
 from bodyshape_app.errors import BodyShapeError
+from bodyshape_app.readers import MiB, parse_number, read_csv_rows
 
 log = logging.getLogger(__name__)
 
 UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
+
+#: A marker file lists ~74 landmarks; a megabyte is thousands of them.
+MARKER_FILE_LIMIT = 1 * MiB
 
 
 @dataclass
@@ -248,27 +252,18 @@ def read_markers(path: str | Path) -> dict[str, np.ndarray]:
         Missing file, a malformed row, a repeated name or a non-finite value.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise BodyShapeError(f"{path}: marker file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise BodyShapeError(f"{path}: cannot read markers ({exc})") from None
+    table = read_csv_rows(path, "marker file", limit=MARKER_FILE_LIMIT, header=False,
+                          comments=True)
     out: dict[str, np.ndarray] = {}
-    for k, row in enumerate(csv.reader(io.StringIO(text)), start=1):
-        if not row or not "".join(row).strip() or row[0].startswith("#"):
-            continue
-        if k == 1 and row[0].strip().lower() == "name":
+    for k, (line, row) in enumerate(table.rows):
+        if k == 0 and row[0].lower() == "name":
             continue
         if len(row) != 4:
-            raise BodyShapeError(f"{path}, line {k}: expected name,x,y,z, got {len(row)} fields")
-        name = row[0].strip()
-        try:
-            p = np.array([float(c) for c in row[1:]])
-        except ValueError:
-            raise BodyShapeError(f"{path}, line {k}: coordinates are not numbers") from None
-        if not np.isfinite(p).all():
-            raise BodyShapeError(f"{path}, line {k}: coordinate is NaN or infinite")
+            raise BodyShapeError(f"{path}, line {line}: expected name,x,y,z, got {len(row)} fields")
+        name = row[0]
+        if not name:
+            raise BodyShapeError(f"{path}, line {line}: the marker has no name")
+        p = np.array([parse_number(c, f"{path}, line {line}") for c in row[1:]])
         if name in out:
             raise BodyShapeError(f"{path}: marker {name!r} is listed twice")
         out[name] = p
