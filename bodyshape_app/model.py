@@ -166,7 +166,11 @@ class ShapeModel:
             metadata, or a format version newer than this reader's.
         """
         path = resolve_model_path(name_or_path)
-        if not path.exists():
+        try:
+            exists = path.exists()
+        except (OSError, ValueError):  # a NUL byte or an over-long name
+            exists = False
+        if not exists:
             hint = " (bundled models: male, female, all)" if not path.suffix else ""
             raise BodyShapeError(f"{path}: no such model file{hint}")
         arrays, metadata = _read_model_file(path)

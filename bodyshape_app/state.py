@@ -21,8 +21,19 @@ import numpy as np
 
 from .errors import BodyShapeError
 from .model import ShapeModel
+from .readers import is_number, load_json
 
 SESSION_FORMAT = 1
+
+#: A session holds ~40 weights and at most a body's offsets (~1 MB of JSON).
+SESSION_LIMIT = 256 << 20
+MAX_SESSION_WEIGHTS = 10_000
+#: Farther than this many standard deviations on any component (or from an
+#: attribute's mean) is no body the model was made from: a damaged file.
+MAX_SESSION_SD = 10.0
+#: A loaded individual's detail outside the model is millimetres to
+#: centimetres; metres are a damaged file.
+MAX_OFFSET_M = 1.0
 
 
 @dataclass
@@ -287,44 +298,117 @@ class AppState:
     def save_session(self, path: str | Path) -> None:
         from .atomic import write_text
 
-        write_text(path, json.dumps(self.session()) + "\n")
+        try:
+            text = json.dumps(self.session(), allow_nan=False)
+        except ValueError:
+            # Not reachable through the state's own methods, which refuse
+            # non-finite input; a file that could not be opened is worse.
+            raise BodyShapeError(f"{path}: the body has non-finite values; not saved") from None
+        write_text(path, text + "\n")
 
     @staticmethod
     def read_session(path: str | Path) -> dict:
-        try:
-            doc = json.loads(Path(path).read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise BodyShapeError(f"{path}: no such session file") from None
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise BodyShapeError(f"{path}: not a session file ({exc})") from None
+        """Read and check a session file (every field's type; values against
+        the model are checked by :meth:`load_session`).
+
+        Raises
+        ------
+        BodyShapeError
+            Missing, a folder or device, too large, not UTF-8 JSON, not a
+            session, from a newer BodyShape, or a field of the wrong type.
+        """
+        doc = load_json(path, SESSION_LIMIT, "session file", max_depth=8)
         if not isinstance(doc, dict) or doc.get("format") != "bodyshape-session":
             raise BodyShapeError(f"{path}: not a BodyShape session file")
-        if int(doc.get("format_version", 0)) > SESSION_FORMAT:
+        version = doc.get("format_version")
+        if not isinstance(version, int) or isinstance(version, bool) or version < 1:
+            raise BodyShapeError(f"{path}: session format_version must be a positive integer, "
+                                 f"not {str(version)[:20]!r}")
+        if version > SESSION_FORMAT:
             raise BodyShapeError(f"{path}: session from a newer BodyShape; upgrade to open it")
+        try:
+            _check_session_types(doc)
+        except BodyShapeError as exc:
+            raise BodyShapeError(f"{path}: {exc}") from None
         return doc
 
     def load_session(self, doc: dict, model: ShapeModel | None = None) -> None:
-        """Restore a session (its model already loaded, or this state's)."""
+        """Restore a session (its model already loaded, or this state's).
+
+        Everything is checked, and the restored body measured, before any
+        state changes: a bad session leaves the body, its undo history and
+        the model as they were.
+        """
         model = model or self.model
-        try:
-            w = np.asarray(doc["weights"], dtype=float)
-            offset = None if doc.get("offset") is None else np.asarray(doc["offset"], float)
-            requested = {str(k): float(v) for k, v in doc.get("requested", {}).items()}
-            holds = set(map(str, doc.get("holds", [])))
-        except (KeyError, TypeError, ValueError) as exc:
-            raise BodyShapeError(f"session file is damaged ({exc})") from None
+        _check_session_types(doc)
+        w = np.asarray(doc["weights"], dtype=float)
         if w.shape != (model.n_components,):
             raise BodyShapeError(f"session has {w.size} weights; model {model.name} has "
                                  f"{model.n_components}")
-        if offset is not None and offset.shape != (model.n_vertices, 3):
-            raise BodyShapeError("session's individual does not match the model's topology")
-        for name in list(requested) + list(holds):
+        sd = np.abs(w) / model.stdev
+        if not np.isfinite(w).all() or sd.max() > MAX_SESSION_SD:
+            raise BodyShapeError(f"session's body is {sd.max():.3g} standard deviations from the "
+                                 f"average on a component; at most {MAX_SESSION_SD} is a body")
+        offset = doc.get("offset")
+        if offset is not None:
+            try:
+                offset = np.asarray(offset, dtype=float)
+            except (TypeError, ValueError):
+                raise BodyShapeError("session's individual is not an array of numbers") from None
+            if offset.shape != (model.n_vertices, 3):
+                raise BodyShapeError("session's individual does not match the model's topology")
+            if not np.isfinite(offset).all() or np.abs(offset).max() > MAX_OFFSET_M:
+                raise BodyShapeError("session's individual has non-finite or implausible "
+                                     f"offsets (over {MAX_OFFSET_M} m)")
+        requested = model.check_values(doc.get("requested", {}))
+        for name, x in requested.items():
+            a = model.attribute(name)
+            spread = MAX_SESSION_SD * max(a.std, a.max - a.min, 1e-9)
+            if not a.mean - spread <= x <= a.mean + spread:
+                raise BodyShapeError(f"session requests {name} = {x:g} {a.unit}, outside what "
+                                     f"model {model.name} can make")
+        holds = set(doc.get("holds", []))
+        for name in holds:
             model.attribute(name)
+        vertices = model.vertices(w) + (0 if offset is None else offset)
+        measured = model.attributes_of(w, vertices)
+        # Validated: commit.
         self.model, self.weights, self.offset = model, w, offset
         self.requested, self.holds = requested, holds
         self.exact = bool(doc.get("exact", True))
         self.source = str(doc.get("source", "session"))
         self._undo.clear()
         self._redo.clear()
-        self._remeasure()
+        self.measured, self.measured_stale = measured, False
         self._emit("model")
+
+
+def _check_session_types(doc) -> None:
+    """Raise BodyShapeError naming the first session field of the wrong type."""
+    if not isinstance(doc, dict):
+        raise BodyShapeError("session is not a JSON object")
+    model = doc.get("model")
+    if not isinstance(model, str) or not model:
+        raise BodyShapeError(f"session's model must be a name or a path, not "
+                             f"{str(model)[:40]!r}")
+    w = doc.get("weights")
+    if not isinstance(w, list) or not all(is_number(x) for x in w):
+        raise BodyShapeError("session's weights must be a list of finite numbers")
+    if len(w) > MAX_SESSION_WEIGHTS:
+        raise BodyShapeError(f"session has {len(w)} weights; models have at most "
+                             f"{MAX_SESSION_WEIGHTS}")
+    offset = doc.get("offset")
+    if offset is not None and (not isinstance(offset, list) or not all(
+            isinstance(r, list) and len(r) == 3 and all(is_number(x) for x in r)
+            for r in offset)):
+        raise BodyShapeError("session's offset must be null or a list of [x, y, z] numbers")
+    requested = doc.get("requested", {})
+    if not isinstance(requested, dict) or not all(is_number(v) for v in requested.values()):
+        raise BodyShapeError("session's requested values must map attributes to finite numbers")
+    holds = doc.get("holds", [])
+    if not isinstance(holds, list) or not all(isinstance(h, str) for h in holds):
+        raise BodyShapeError("session's holds must be a list of attribute names")
+    if not isinstance(doc.get("exact", True), bool):
+        raise BodyShapeError("session's exact must be true or false")
+    if not isinstance(doc.get("source", ""), str):
+        raise BodyShapeError("session's source must be a string")
