@@ -111,7 +111,7 @@ def resolve_model_path(name_or_path: str | Path | None) -> Path:
         name_or_path = "all"
     if not isinstance(name_or_path, (str, os.PathLike)):
         raise BodyShapeError(f"a model is named by a string or a path, not "
-                             f"{type(name_or_path).__name__} {_short(name_or_path)!r}")
+                             f"{type(name_or_path).__name__} {_short(name_or_path)}")
     if str(name_or_path) in BUNDLED:
         return asset_path("models", f"{name_or_path}.npz")
     return Path(name_or_path)
@@ -474,11 +474,12 @@ def _read_model_file(path: Path) -> tuple[dict, dict]:
 
 
 def _why(exc: BaseException) -> str:
-    return f"{type(exc).__name__}: {_short(exc, 120)}"
+    return f"{type(exc).__name__}: {str(exc)[:120]}"
 
 
 def _short(x, n: int = 40) -> str:
-    s = str(x)
+    """``repr(x)``, cut to about ``n`` characters (a hostile value may be huge)."""
+    s = repr(x)
     return s if len(s) <= n else s[:n] + "..."
 
 
@@ -651,19 +652,19 @@ def _check_metadata(path: Path, meta) -> None:
 def _check_attribute(bad, i: int, a) -> None:
     """One entry of the metadata's ``attributes`` list."""
     if not isinstance(a, dict):
-        bad(f"attribute entry {i + 1} must be an object, not {_short(a)!r}")
+        bad(f"attribute entry {i + 1} must be an object, not {_short(a)}")
     missing = [x for x in _ATTR_KEYS if x not in a]
     name = a.get("name", f"entry {i + 1}")
     if missing:
-        bad(f"attribute {_short(name)!r} lacks {', '.join(missing)}")
+        bad(f"attribute {_short(name)} lacks {', '.join(missing)}")
     if not isinstance(name, str) or not _ATTR_NAME.fullmatch(name):
-        bad(f"attribute entry {i + 1}: name {_short(name)!r} is not a snake_case identifier")
+        bad(f"attribute entry {i + 1}: name {_short(name)} is not a snake_case identifier")
     unit, kind = a["unit"], a["kind"]
     if not isinstance(unit, str) or unit not in UNITS:
-        bad(f"attribute {name!r}: unknown unit {_short(unit)!r}; "
+        bad(f"attribute {name!r}: unknown unit {_short(unit)}; "
             f"known: {', '.join(repr(u) for u in UNITS)}")
     if kind not in KINDS:
-        bad(f"attribute {name!r}: unknown kind {_short(kind)!r}; known: {', '.join(KINDS)}")
+        bad(f"attribute {name!r}: unknown kind {_short(kind)}; known: {', '.join(KINDS)}")
     if kind != "demographic":
         info = BY_NAME.get(name)
         if info is None:
@@ -676,7 +677,7 @@ def _check_attribute(bad, i: int, a) -> None:
         bad(f"attribute {name!r}: definition must be a string")
     for key in ("mean", "std", "min", "max"):
         if not is_number(a[key]):
-            bad(f"attribute {name!r}: {key} must be a finite number, not {_short(a[key])!r}")
+            bad(f"attribute {name!r}: {key} must be a finite number, not {_short(a[key])}")
     if a["std"] < 0 or not a["min"] <= a["max"]:
         bad(f"attribute {name!r}: std must be >= 0 and min <= max")
     pct = a["percentiles"]
@@ -690,7 +691,7 @@ def _check_attribute(bad, i: int, a) -> None:
         except ValueError:
             level = math.nan
         if not 0 <= level <= 100 or not is_number(v):
-            bad(f"attribute {name!r}: percentile {_short(q)!r}: {_short(v)!r} is not a level "
+            bad(f"attribute {name!r}: percentile {_short(q)}: {_short(v)} is not a level "
                 "0-100 with a finite value")
         levels.append((level, v))
     values = [v for _, v in sorted(levels)]

@@ -318,14 +318,6 @@ class AppState:
             session, from a newer BodyShape, or a field of the wrong type.
         """
         doc = load_json(path, SESSION_LIMIT, "session file", max_depth=8)
-        if not isinstance(doc, dict) or doc.get("format") != "bodyshape-session":
-            raise BodyShapeError(f"{path}: not a BodyShape session file")
-        version = doc.get("format_version")
-        if not isinstance(version, int) or isinstance(version, bool) or version < 1:
-            raise BodyShapeError(f"{path}: session format_version must be a positive integer, "
-                                 f"not {str(version)[:20]!r}")
-        if version > SESSION_FORMAT:
-            raise BodyShapeError(f"{path}: session from a newer BodyShape; upgrade to open it")
         try:
             _check_session_types(doc)
         except BodyShapeError as exc:
@@ -385,12 +377,18 @@ class AppState:
 
 def _check_session_types(doc) -> None:
     """Raise BodyShapeError naming the first session field of the wrong type."""
-    if not isinstance(doc, dict):
-        raise BodyShapeError("session is not a JSON object")
+    if not isinstance(doc, dict) or doc.get("format") != "bodyshape-session":
+        raise BodyShapeError("not a BodyShape session file")
+    version = doc.get("format_version")
+    if not isinstance(version, int) or isinstance(version, bool) or version < 1:
+        raise BodyShapeError(f"session format_version must be a positive integer, "
+                             f"not {repr(version)[:20]}")
+    if version > SESSION_FORMAT:
+        raise BodyShapeError("session from a newer BodyShape; upgrade to open it")
     model = doc.get("model")
     if not isinstance(model, str) or not model:
         raise BodyShapeError(f"session's model must be a name or a path, not "
-                             f"{str(model)[:40]!r}")
+                             f"{repr(model)[:40]}")
     w = doc.get("weights")
     if not isinstance(w, list) or not all(is_number(x) for x in w):
         raise BodyShapeError("session's weights must be a list of finite numbers")
