@@ -84,13 +84,25 @@ def read_bytes_capped(path: str | Path, limit: int, what: str = "file") -> bytes
     """
     with open_regular(path, limit, what) as fh:
         try:
-            data = fh.read(limit + 1)
+            data = _read_at_most(fh, limit + 1)
         except OSError as exc:
             raise BodyShapeError(f"{path}: cannot read the {what} "
                                  f"({exc.strerror or exc})") from None
     if len(data) > limit:
         raise BodyShapeError(f"{path}: the {what} is larger than {_size(limit)}")
     return data
+
+
+def _read_at_most(fh, n: int) -> bytes:
+    # read(n) would allocate n bytes up front; read what the file has (its
+    # stat size first, then in chunks: /proc files report 0) up to n.
+    size = os.fstat(fh.fileno()).st_size
+    chunks = [fh.read(min(size + 1, n))]
+    total = len(chunks[0])
+    while chunks[-1] and total < n:
+        chunks.append(fh.read(min(n - total, MiB)))
+        total += len(chunks[-1])
+    return b"".join(chunks)
 
 
 def open_regular(path: str | Path, limit: int, what: str = "file") -> io.BufferedReader:
