@@ -639,7 +639,9 @@ def _check_metadata(path: Path, meta) -> None:
                                    or isinstance(meta["n_components"], bool)):
         bad("metadata 'n_components' must be an integer")
     ev = meta.get("explained_variance_ratio", [])
-    if not isinstance(ev, list) or any(not is_number(x) or not 0 <= x <= 1 for x in ev):
+    # The last ratios of a rank-deficient PCA are zero give or take rounding.
+    if not isinstance(ev, list) or any(not is_number(x) or not -1e-9 <= x <= 1 + 1e-9
+                                       for x in ev):
         bad("metadata 'explained_variance_ratio' must be a list of fractions")
     ids = meta.get("subject_ids", [])
     if not isinstance(ids, list) or any(not isinstance(x, str) for x in ids):
