@@ -156,7 +156,8 @@ def markers_csv() -> str:
 # --------------------------------------------------------------------------
 # The real command lines, in a child process with a memory cap
 
-def _limit_memory(limit: int):
+def limit_memory(limit: int):
+    """A ``preexec_fn`` capping the child's address space at ``limit`` bytes."""
     def apply():
         resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
     return apply
@@ -173,7 +174,7 @@ def run_cli(module: str, *args: str, memory: int = 2 << 30, timeout: float = 300
                MKL_NUM_THREADS="1", PYTHONPATH=str(REPO))
     return subprocess.run([sys.executable, "-m", module, *args], capture_output=True,
                           text=True, cwd=REPO, env=env, timeout=timeout,
-                          preexec_fn=_limit_memory(memory))
+                          preexec_fn=limit_memory(memory))
 
 
 def assert_clean_exit(proc, ok=(0, 2)) -> None:

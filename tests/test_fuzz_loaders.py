@@ -13,8 +13,10 @@ import io
 import json
 import os
 import random
+import subprocess
 import sys
 import tracemalloc
+import zipfile
 
 import numpy as np
 import pytest
@@ -27,7 +29,8 @@ from bodyshape_app.meshes import write_mesh
 from bodyshape_app.model import ShapeModel
 from bodyshape_app.state import AppState
 from bodyshape_app.synth import read_requests
-from hostile import (REPO, ansur_csv, attributes_csv, markers_csv, run_cli, tiny_model)
+from hostile import (REPO, ansur_csv, attributes_csv, limit_memory, markers_csv, run_cli,
+                     tiny_model)
 from model_builder.corpus_report import read_attributes
 from model_builder.from_scans import read_subjects
 from model_builder.population import default_population_path, load_population, read_ansur_table
@@ -144,7 +147,6 @@ def test_bundled_model_bit_flips(base, male):
     # the damage matters), with a fixed seed so that a failure reproduces.
     files, d, _ = base
     raw = male.path.read_bytes()
-    import zipfile
     zf = zipfile.ZipFile(male.path)
     spots = [i.header_offset + k for i in zf.infolist() for k in range(0, 30 + 200)]
     spots += list(range(zf.start_dir, len(raw)))
@@ -313,14 +315,11 @@ def test_command_lines_in_a_memory_capped_child(base, tmp_path):
 
 
 def run_cli_driver(runs):
-    import subprocess
-
-    from hostile import _limit_memory
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1",
                PYTHONPATH=str(REPO))
     return subprocess.run([sys.executable, "-c", _DRIVER, json.dumps(runs)],
                           capture_output=True, text=True, cwd=REPO, env=env, timeout=600,
-                          preexec_fn=_limit_memory(2 << 30))
+                          preexec_fn=limit_memory(2 << 30))
 
 
 def test_real_processes_exit_2_with_one_line(base, tmp_path):

@@ -2,14 +2,15 @@
 clear BodyShapeError (exit 2 from the command lines), never a traceback, and
 nothing read without bound."""
 
+import csv
 import json
 import math
+import os
 import zipfile
 
 import numpy as np
 import pytest
 
-from bodyshape_app.cli import main as app_main
 from bodyshape_app.errors import BodyShapeError
 from bodyshape_app.model import ShapeModel
 from bodyshape_app.readers import read_csv_rows
@@ -194,6 +195,7 @@ def test_non_utf8(tmp_path, male):
 
 
 def test_field_over_128_kib(tmp_path, male):
+    limit = csv.field_size_limit()
     batch = tmp_path / "b.csv"
     batch.write_text("id,stature\n" + "a" * 200_000 + ",1.7\n")
     with pytest.raises(BodyShapeError, match="field larger than field limit"):
@@ -202,8 +204,7 @@ def test_field_over_128_kib(tmp_path, male):
     with pytest.raises(BodyShapeError, match="field larger"):
         read_subjects(tmp_path)
     # The module-wide limit is put back for other csv users.
-    import csv
-    assert csv.field_size_limit() == 131072
+    assert csv.field_size_limit() == limit
 
 
 def test_a_directory(tmp_path, male):
@@ -243,7 +244,6 @@ def test_dev_zero_is_not_read(tmp_path, male):
 
 
 def test_fifo_does_not_hang(tmp_path):
-    import os
     fifo = tmp_path / "pipe.csv"
     os.mkfifo(fifo)
     with pytest.raises(BodyShapeError, match="not a regular file"):
@@ -304,12 +304,15 @@ def test_negative_measurement(tmp_path):
 
 def test_valid_csvs_still_read(tmp_path, male):
     # The strict readers accept what the writers write.
-    t = read_ansur_table((tmp_path / "a.csv", (tmp_path / "a.csv").write_text(ansur_csv()))[0])
-    assert math.isclose(t["stature"][0], 1.75, rel_tol=1e-3)
-    assert set(read_markers((tmp_path / "m.csv", (tmp_path / "m.csv").write_text(
-        markers_csv()))[0])) == {"nose", "navel"}
+    (tmp_path / "a.csv").write_text(ansur_csv())
+    assert math.isclose(read_ansur_table(tmp_path / "a.csv")["stature"][0], 1.75, rel_tol=1e-3)
+    (tmp_path / "m.csv").write_text(markers_csv())
+    assert set(read_markers(tmp_path / "m.csv")) == {"nose", "navel"}
     a = read_attributes(_corpus(tmp_path, attributes_csv()))
     assert list(a["id"]) == ["s1", "s2"] and a["stature"].dtype == float
+    batch = tmp_path / "b.csv"
+    batch.write_text("\ufeffid,stature\n tall ,1.9\n,1.6\n")  # BOM, spaces, blank id
+    assert [r for r, _ in read_requests(batch, male)] == ["tall", "body0002"]
 
 
 # --- 12. Sessions ---------------------------------------------------------------
@@ -395,7 +398,7 @@ def test_valid_session_still_loads(edited, male):
     assert other.requested == pytest.approx(state.requested)
 
 
-def test_bad_session_through_the_cli_free_path(tmp_path):
+def test_a_session_naming_a_folder_as_its_model(tmp_path):
     # The GUI's open_session catches only BodyShapeError: everything above
     # must be one, and so must a model the session names that is not a model.
     path = tmp_path / "s.json"
