@@ -149,9 +149,12 @@ def test_cli_edit_holds_and_measure_agrees(female, individuals, tmp_path, capsys
 
 
 def test_cli_synth_beyond_the_wall_undershoots(tmp_path, capsys):
+    # 200 kg: past what the male model can make (~170 kg), yet inside what the
+    # CLI accepts as a weight at all (values past twice the 99th percentile
+    # are refused as slips).
     out = tmp_path / "big.ply"
-    assert main(["synth", "--model", "male", "--set", "weight=250", "--exact",
+    assert main(["synth", "--model", "male", "--set", "weight=200", "--exact",
                  "-o", str(out)]) == 0
     err = capsys.readouterr().err
     assert "could not meet" in err and "weight by -" in err
-    assert measure(read_mesh(out)[0])["weight"] < 250
+    assert measure(read_mesh(out)[0])["weight"] < 200
