@@ -1,12 +1,99 @@
-"""Write files so that a failure never leaves a half-written result behind."""
+"""The one output writer: a failure never leaves a half-written result, and
+nothing BodyShape did not write is ever deleted.
+
+Single files (:func:`atomic_path`, :func:`write_text`) are written to a
+temporary sibling and renamed onto the destination. Several files that
+belong together (a scan, its markers and its truth; a fit and its report)
+are staged together and renamed in one go at the end (:func:`staged_files`).
+
+Output folders (:func:`atomic_dir`: a batch of bodies, a corpus, a report)
+follow these rules:
+
+* **Stage.** Everything is written into ``.NAME.partial-PID-XXXX`` beside
+  the destination, which carries a marker file with the writer's pid and
+  host; the folder is renamed into place only when complete.
+* **Lock.** ``.NAME.lock`` beside the destination is ``flock``-ed for the
+  whole run: a second run into the same folder is refused at once with a
+  clear error, and the lock vanishes with its process (even after kill -9).
+* **Never delete what we did not write.** A finished folder carries
+  :data:`MANIFEST`, the list of entries BodyShape wrote. An existing
+  non-empty destination is refused, or, with ``force``, replaced only if
+  its manifest covers everything in it. The check is repeated at commit
+  time, so a file dropped into the destination during a run survives (and
+  the run fails, saying so).
+* **Recover.** The swap of an earlier output is two renames (old ->
+  ``.NAME.old-PID``, new -> NAME). The next run into the same destination
+  (holding the lock, so no writer is alive) puts a left-behind old folder
+  back if NAME is missing, finishes discarding it otherwise, and removes
+  the partial folders of dead processes.
+* **One error.** Any ``OSError`` (an unwritable, read-only or full target)
+  becomes one :class:`OutputError` line naming the destination.
+"""
 
 from __future__ import annotations
 
 import contextlib
+import errno
+import json
+import logging
 import os
+import shutil
+import socket
 import tempfile
 from pathlib import Path
 from typing import Iterator
+
+from .errors import BodyShapeError
+
+log = logging.getLogger(__name__)
+
+#: Inside every output folder BodyShape finished: what it wrote there.
+MANIFEST = ".bodyshape-output.json"
+#: Inside every staging folder while it is written: who writes it.
+PARTIAL_MARKER = ".bodyshape-partial.json"
+
+
+class OutputError(BodyShapeError, OSError):
+    """An output could not be written (one line for the user).
+
+    Also an ``OSError``, so code that handles failed writes still does.
+    """
+
+
+def _reason(exc: OSError) -> str:
+    return exc.strerror or str(exc)
+
+
+def _output_error(path, exc: OSError) -> OutputError:
+    return OutputError(f"cannot write {path}: {_reason(exc)}")
+
+
+def _umask() -> int:
+    umask = os.umask(0)
+    os.umask(umask)
+    return umask
+
+
+# ---------------------------------------------------------------------------
+# Single files
+
+
+def _stage_file(path: Path, suffix: str | None) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(
+        prefix=f".{path.name}.", suffix=path.suffix if suffix is None else suffix,
+        dir=path.parent)
+    os.close(fd)
+    # mkstemp creates 0600; give the result the permissions a plain open() would.
+    os.chmod(tmp, 0o666 & ~_umask())
+    return Path(tmp)
+
+
+def _check_file_target(path: Path) -> None:
+    if not path.name or path.name in (".", ".."):
+        raise OutputError(f"{path}: name a file to write, not a folder")
+    if path.is_dir():
+        raise OutputError(f"{path} is a folder; name a file to write")
 
 
 @contextlib.contextmanager
@@ -23,23 +110,26 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
     suffix : str, optional
         Suffix of the temporary file (some writers pick the format from it);
         defaults to the destination's own suffix.
+
+    Raises
+    ------
+    OutputError
+        If the temporary file cannot be made, written or renamed (any
+        ``OSError`` inside the block, too).
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(
-        prefix=f".{path.name}.", suffix=path.suffix if suffix is None else suffix,
-        dir=path.parent)
-    os.close(fd)
-    tmp_path = Path(tmp)
-    # mkstemp creates 0600; give the result the permissions a plain open() would.
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp_path, 0o666 & ~umask)
+    _check_file_target(path)
+    try:
+        tmp_path = _stage_file(path, suffix)
+    except OSError as exc:
+        raise _output_error(path, exc) from None
     try:
         yield tmp_path
         os.replace(tmp_path, path)
-    except BaseException:
+    except BaseException as exc:
         tmp_path.unlink(missing_ok=True)
+        if isinstance(exc, OSError) and not isinstance(exc, BodyShapeError):
+            raise _output_error(path, exc) from None
         raise
 
 
@@ -49,49 +139,320 @@ def write_text(path: str | os.PathLike, text: str) -> None:
         tmp.write_text(text, encoding="utf-8")
 
 
+class StagedFiles:
+    """Temporary siblings of several destinations, renamed into place together.
+
+    Made by :func:`staged_files`; :meth:`add` creates each temporary file at
+    once, so an unwritable destination fails before any work is done.
+    """
+
+    def __init__(self) -> None:
+        self._items: list[tuple[Path, Path]] = []   # (temporary, destination)
+
+    def add(self, path: str | os.PathLike, suffix: str | None = None) -> Path:
+        """Stage ``path``; returns the temporary file to write instead."""
+        path = Path(path)
+        _check_file_target(path)
+        if any(dest.absolute() == path.absolute() for _, dest in self._items):
+            raise OutputError(f"{path} is given for two outputs")
+        try:
+            tmp = _stage_file(path, suffix)
+        except OSError as exc:
+            raise _output_error(path, exc) from None
+        self._items.append((tmp, path))
+        return tmp
+
+    def drop(self, tmp: Path) -> None:
+        """Do not commit ``tmp`` (its destination stays as it was)."""
+        for i, (t, _) in enumerate(self._items):
+            if t == tmp:
+                t.unlink(missing_ok=True)
+                del self._items[i]
+                return
+
+    def _commit(self) -> None:
+        for tmp, dest in self._items:
+            try:
+                os.replace(tmp, dest)
+            except OSError as exc:
+                raise _output_error(dest, exc) from None
+        self._items.clear()
+
+    def _discard(self) -> None:
+        for tmp, _ in self._items:
+            tmp.unlink(missing_ok=True)
+        self._items.clear()
+
+
+@contextlib.contextmanager
+def staged_files() -> Iterator[StagedFiles]:
+    """Write several files that belong together: all of them or none.
+
+    Yields a :class:`StagedFiles`; on success every staged file is renamed
+    onto its destination (renames in one folder cannot run out of space,
+    so after the last write nothing can fail half-way but the filesystem
+    itself); on an exception all are removed and no destination changes.
+    """
+    staged = StagedFiles()
+    try:
+        yield staged
+        staged._commit()
+    except BaseException as exc:
+        staged._discard()
+        if isinstance(exc, OSError) and not isinstance(exc, BodyShapeError):
+            raise OutputError(f"cannot write the outputs: {_reason(exc)}") from None
+        raise
+
+
+# ---------------------------------------------------------------------------
+# Folders
+
+
+def _destination(path: str | os.PathLike) -> Path:
+    """``path`` made absolute (``-o .`` has a name), refusing what cannot be swapped."""
+    dest = Path(os.path.abspath(os.fspath(path)))
+    if not dest.name:
+        raise OutputError(f"{path}: cannot write an output folder at the filesystem root")
+    cwd = Path(os.path.abspath(os.getcwd()))
+    if dest == cwd or dest in cwd.parents:
+        raise OutputError(f"-o {path}: the output folder is written beside and swapped into "
+                          "place as a whole, so it cannot be the current folder or hold it; "
+                          "name a folder, e.g. -o bodies")
+    return dest
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True   # someone else's live process
+    except (OverflowError, ValueError):
+        return False
+    return True
+
+
+def _read_json(path: Path):
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+
+
+def _manifest_entries(folder: Path) -> set[str] | None:
+    """Names BodyShape wrote in ``folder``, or None if it has no (valid) manifest."""
+    doc = _read_json(folder / MANIFEST)
+    if not isinstance(doc, dict) or not isinstance(doc.get("entries"), list):
+        return None
+    return {str(e) for e in doc["entries"]}
+
+
+def _foreign(folder: Path) -> list[str] | None:
+    """Entries of ``folder`` BodyShape did not write (None: it has no manifest)."""
+    ours = _manifest_entries(folder)
+    names = sorted(os.listdir(folder))
+    if ours is None:
+        return None
+    return [n for n in names if n != MANIFEST and n not in ours]
+
+
+def _listing(names: list[str]) -> str:
+    return ", ".join(names[:3]) + (f" and {len(names) - 3} more" if len(names) > 3 else "")
+
+
+def _check_destination(dest: Path, force: bool, during: bool = False) -> None:
+    """Refuse a destination that holds anything we may not replace."""
+    if not os.path.lexists(dest):
+        return
+    if not dest.is_dir() or dest.is_symlink():
+        raise OutputError(f"{dest} exists and is not a folder; choose another -o")
+    names = os.listdir(dest)
+    if not names:
+        return
+    when = " (they appeared during the run; nothing was replaced)" if during else ""
+    if not force:
+        raise OutputError(f"{dest} exists and is not empty{when}; choose another -o or pass "
+                          "--force")
+    foreign = _foreign(dest)
+    if foreign is None:
+        raise OutputError(f"{dest} was not written by BodyShape (it has no {MANIFEST}); "
+                          "--force replaces only earlier BodyShape output: move its files or "
+                          "choose another -o")
+    if foreign:
+        raise OutputError(f"{dest} holds files BodyShape did not write ({_listing(foreign)})"
+                          f"{when}; --force replaces only BodyShape's own files: move them or "
+                          "choose another -o")
+
+
+def _discard_old(old: Path, dest: Path) -> None:
+    """Remove what BodyShape wrote in ``old``; anything else goes into ``dest``."""
+    ours = _manifest_entries(old) or set()
+    for name in ours:
+        p = old / name
+        if p.is_dir() and not p.is_symlink():
+            shutil.rmtree(p, ignore_errors=True)
+        elif os.path.lexists(p):
+            p.unlink()
+    (old / MANIFEST).unlink(missing_ok=True)
+    left = os.listdir(old)
+    for name in left:
+        # Dropped in during the instant of the swap: keep it where it was put.
+        if not os.path.lexists(dest / name):
+            os.rename(old / name, dest / name)
+    try:
+        old.rmdir()
+    except OSError:
+        log.warning("kept %s: it holds files BodyShape did not write (%s)", old,
+                    _listing(sorted(os.listdir(old))))
+
+
+def _recover(dest: Path) -> None:
+    """Undo what a killed run into ``dest`` left behind (called holding the lock)."""
+    parent = dest.parent
+    host = socket.gethostname()
+    for p in sorted(parent.glob(f".{dest.name}.old-*")):
+        pid = p.name.rsplit("-", 1)[-1]
+        if not p.is_dir() or not pid.isdigit() or _pid_alive(int(pid)):
+            continue
+        if not os.path.lexists(dest):
+            # Killed between the two renames: the previous output goes back.
+            os.rename(p, dest)
+            log.warning("restored %s from %s (an earlier run was interrupted)", dest, p.name)
+        elif _manifest_entries(dest) is not None:
+            _discard_old(p, dest)      # killed after the swap, before the clean-up
+    for p in parent.glob(f".{dest.name}.partial-*"):
+        if not p.is_dir() or p.is_symlink():
+            continue
+        mark = _read_json(p / PARTIAL_MARKER)
+        if mark is None:
+            with contextlib.suppress(OSError):
+                p.rmdir()    # killed before the marker was written: empty
+            continue
+        if not isinstance(mark, dict) or mark.get("host") != host:
+            continue         # another machine's (a shared disk): not ours to judge
+        if not _pid_alive(int(mark.get("pid", 0))):
+            shutil.rmtree(p, ignore_errors=True)
+            log.info("removed %s, left by an interrupted run", p.name)
+
+
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - Windows
+    fcntl = None
+
+
+@contextlib.contextmanager
+def _locked(dest: Path) -> Iterator[None]:
+    """Hold ``.NAME.lock`` beside ``dest``; refuse if another process holds it."""
+    lock = dest.with_name(f".{dest.name}.lock")
+    while True:
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o666)
+        try:
+            if fcntl is not None:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            if exc.errno not in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+                os.close(fd)
+                raise
+            holder = os.read(fd, 64).decode("ascii", "replace").strip() or "?"
+            os.close(fd)
+            raise OutputError(f"{dest}: another BodyShape run (pid {holder}) is writing it; "
+                              "wait for it to finish or choose another -o") from None
+        # The previous holder unlinks the file when done; if that happened
+        # between our open and flock, we hold a lock nobody else can see.
+        try:
+            same = os.stat(lock).st_ino == os.fstat(fd).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
+        os.close(fd)
+    try:
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        yield
+    finally:
+        with contextlib.suppress(OSError):
+            lock.unlink()
+        os.close(fd)
+
+
+def _commit_dir(tmp: Path, dest: Path, force: bool) -> None:
+    _check_destination(dest, force, during=True)
+    if not os.path.lexists(dest) or not os.listdir(dest):
+        try:
+            os.rename(tmp, dest)      # the kernel refuses a folder that is not empty
+        except OSError as exc:
+            if exc.errno in (errno.ENOTEMPTY, errno.EEXIST, errno.ENOTDIR):
+                _check_destination(dest, force, during=True)
+            raise
+        return
+    old = dest.with_name(f".{dest.name}.old-{os.getpid()}")
+    os.rename(dest, old)
+    # A crash here leaves ``old`` for _recover to put back.
+    try:
+        os.rename(tmp, dest)
+    except BaseException:
+        os.rename(old, dest)
+        raise
+    _discard_old(old, dest)
+
+
 @contextlib.contextmanager
 def atomic_dir(path: str | os.PathLike, force: bool = False) -> Iterator[Path]:
-    """Yield a temporary folder beside ``path``; move it onto ``path`` on success.
+    """Yield a staging folder beside ``path``; move it onto ``path`` on success.
 
-    ``path`` must not exist or be empty unless ``force``; an existing folder
-    is swapped out only once the new one is complete, so a failure or an
-    interruption leaves it as it was.
+    See the module docstring for the rules. ``path`` must not exist or be
+    empty, or, with ``force``, hold only what an earlier BodyShape run wrote
+    there; an existing folder is swapped out only once the new one is
+    complete, so a failure or an interruption leaves it as it was.
+
+    Parameters
+    ----------
+    path : path-like
+        The output folder.
+    force : bool
+        Replace an earlier BodyShape output folder.
 
     Raises
     ------
-    BodyShapeError
-        If ``path`` exists, is not empty and ``force`` is false (checked
-        before anything is written).
+    OutputError
+        If ``path`` may not be replaced (checked before anything is written
+        and again at commit time), another run is writing it, or the target
+        is unwritable (any ``OSError`` inside the block too).
     """
-    import shutil
-
-    from .errors import BodyShapeError
-
-    path = Path(path)
-    if path.exists() and (not path.is_dir() or any(path.iterdir())) and not force:
-        raise BodyShapeError(f"{path} exists and is not empty; choose another -o or pass --force")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.partial-", dir=path.parent))
+    dest = _destination(path)
     try:
-        yield tmp
-        # mkdtemp makes 0700; the result is an ordinary folder.
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o777 & ~umask)
-        if path.exists():
-            old = path.with_name(f".{path.name}.old-{os.getpid()}")
-            os.replace(path, old)
-            try:
-                os.replace(tmp, path)
-            except BaseException:
-                os.replace(old, path)  # put the previous result back
-                raise
-            if old.is_dir():
-                shutil.rmtree(old, ignore_errors=True)
-            else:
-                old.unlink()
-        else:
-            os.replace(tmp, path)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        lock = _locked(dest)
+        lock.__enter__()
+    except OSError as exc:
+        raise _output_error(path, exc) from None
+    try:
+        _recover(dest)
+        _check_destination(dest, force)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}.partial-{os.getpid()}-",
+                                    dir=dest.parent))
+        try:
+            (tmp / PARTIAL_MARKER).write_text(
+                json.dumps({"pid": os.getpid(), "host": socket.gethostname()}) + "\n",
+                encoding="utf-8")
+            yield tmp
+            (tmp / PARTIAL_MARKER).unlink()
+            entries = sorted(os.listdir(tmp))
+            (tmp / MANIFEST).write_text(
+                json.dumps({"written_by": "bodyshape", "entries": entries}, indent=1) + "\n",
+                encoding="utf-8")
+            # mkdtemp makes 0700; the result is an ordinary folder.
+            os.chmod(tmp, 0o777 & ~_umask())
+            _commit_dir(tmp, dest, force)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+    except OSError as exc:
+        if isinstance(exc, BodyShapeError):
+            raise
+        raise _output_error(path, exc) from None
+    finally:
+        lock.__exit__(None, None, None)

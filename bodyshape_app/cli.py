@@ -17,12 +17,11 @@ log = logging.getLogger(__name__)
 
 def cmd_measure(args) -> int:
     from .measure import Measurer
-    from .meshes import read_mesh
+    from .meshes import read_body
     from .vocabulary import BY_NAME
 
-    vertices, _ = read_mesh(args.mesh)
     measurer = Measurer()
-    measurer.template.check_vertices(vertices, what=str(args.mesh))
+    vertices = read_body(args.mesh, measurer.template)
     values = measurer(vertices)
     if args.json:
         print(json.dumps({k: round(v, 6) for k, v in values.items()}, indent=1))
@@ -114,13 +113,13 @@ def cmd_synth(args) -> int:
         requests = read_requests(args.batch, model, units=args.units)
         for _, values in requests:
             _warn_outside(model, values)
-        bodies = synthesize_batch(model, requests, args.output, fmt=args.format or "ply",
+        result = synthesize_batch(model, requests, args.output, fmt=args.format or "ply",
                                   resolution=args.resolution, others=args.others,
                                   force=args.force, exact=args.exact)
-        for (rid, _), body in zip(requests, bodies):
-            if body.message:
-                print(f"bodyshape: warning: {rid}: {body.message}", file=sys.stderr)
-        print(f"wrote {len(requests)} bodies and achieved.csv to {args.output}", file=sys.stderr)
+        for rid, message in result.warnings:
+            print(f"bodyshape: warning: {rid}: {message}", file=sys.stderr)
+        print(f"wrote {result.n_bodies} bodies and achieved.csv to {args.output}",
+              file=sys.stderr)
         return 0
     values = model.check_values(to_si(model, parse_assignments(args.set), args.units))
     _warn_outside(model, values)
@@ -134,13 +133,12 @@ def cmd_synth(args) -> int:
 
 
 def cmd_edit(args) -> int:
-    from .meshes import read_mesh
+    from .meshes import read_body
     from .model import ShapeModel
     from .synth import edit_body, parse_assignments, to_si
 
     model = ShapeModel.load(args.model)
-    vertices, _ = read_mesh(args.individual)
-    model.template.check_vertices(vertices, str(args.individual))
+    vertices = read_body(args.individual, model.template)
     changes = model.check_values(to_si(model, parse_assignments(args.set), args.units))
     if not changes:
         raise BodyShapeError("nothing to change: give --set NAME=VALUE")
@@ -158,27 +156,23 @@ def cmd_edit(args) -> int:
 def cmd_render(args) -> int:
     from pathlib import Path
 
-    from .meshes import read_mesh
+    from .meshes import read_body
     from .model import ShapeModel
-    from .render import render_png
+    from .render import parse_size, render_png
     from .synth import parse_assignments, synthesize, to_si
 
     if Path(args.output).suffix.lower() != ".png":
         raise BodyShapeError(f"{args.output}: the render is a PNG; name it .png")
+    width, height = parse_size(args.size)
     model = ShapeModel.load(args.model)
     if args.mesh:
-        vertices, _ = read_mesh(args.mesh)
-        model.template.check_vertices(vertices, str(args.mesh))
+        vertices = read_body(args.mesh, model.template)
     else:
         values = model.check_values(to_si(model, parse_assignments(args.set), args.units))
         _warn_outside(model, values)
         _note_blend(model, values)
         body = synthesize(model, values, exact=args.exact)
         vertices = body.vertices
-    try:
-        width, height = (int(x) for x in args.size.lower().split("x"))
-    except ValueError:
-        raise BodyShapeError(f"--size expects WIDTHxHEIGHT, got {args.size!r}") from None
     render_png(vertices, model.faces, args.output, view=args.view, size=(width, height),
                ruler=not args.no_ruler)
     print(f"wrote {args.output}", file=sys.stderr)
@@ -198,13 +192,13 @@ def cmd_trend(args) -> int:
 
     from .explore import trend_bodies
     from .model import ShapeModel
-    from .render import render_strip
+    from .render import MAX_TREND_BODIES, render_strip
     from .synth import parse_assignments, to_si
 
     if Path(args.output).suffix.lower() != ".png":
         raise BodyShapeError(f"{args.output}: the strip is a PNG; name it .png")
-    if args.n < 2:
-        raise BodyShapeError(f"-n must be at least 2, got {args.n}")
+    if not 2 <= args.n <= MAX_TREND_BODIES:
+        raise BodyShapeError(f"-n must be from 2 to {MAX_TREND_BODIES}, got {args.n}")
     model = ShapeModel.load(args.model)
     model.attribute(args.attribute)
     values = model.check_values(to_si(model, parse_assignments(args.set), args.units))

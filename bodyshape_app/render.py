@@ -21,6 +21,39 @@ FLOOR_COLOUR = (0.85, 0.85, 0.87)
 BACKGROUND = (0.97, 0.97, 0.98)
 RULER_COLOUR = (0.25, 0.25, 0.3)
 
+#: Largest image side drawn: within the framebuffer limit of every OpenGL
+#: renderer we run on (Mesa's llvmpipe and EGL allow 16384; GPUs 16384-32768),
+#: and an 8192 x 8192 RGBA image is 256 MiB; beyond it VTK aborts the process.
+MAX_RENDER_SIDE = 8192
+#: Smallest side that still shows a body.
+MIN_RENDER_SIDE = 16
+#: Height of a trend strip (px); each body takes 0.45 of it in width.
+STRIP_HEIGHT = 700
+#: Most bodies in one trend strip: the widest strip that fits MAX_RENDER_SIDE.
+MAX_TREND_BODIES = int((MAX_RENDER_SIDE - 100) / (0.45 * STRIP_HEIGHT))
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """``"600x900"`` -> ``(600, 900)``, each side within what can be drawn.
+
+    Raises
+    ------
+    BodyShapeError
+        Not ``WIDTHxHEIGHT`` in whole pixels, or a side outside
+        ``MIN_RENDER_SIDE..MAX_RENDER_SIDE``.
+    """
+    from .errors import BodyShapeError
+
+    try:
+        width, height = (int(x) for x in str(text).lower().split("x"))
+    except ValueError:
+        raise BodyShapeError(f"--size expects WIDTHxHEIGHT, got {text!r}") from None
+    for side in (width, height):
+        if not MIN_RENDER_SIDE <= side <= MAX_RENDER_SIDE:
+            raise BodyShapeError(f"--size {text}: each side must be from {MIN_RENDER_SIDE} to "
+                                 f"{MAX_RENDER_SIDE} pixels")
+    return width, height
+
 
 def _incidence(faces: np.ndarray, n_vertices: int):
     """(V, F) sparse vertex-face incidence: sums face values onto their corners."""
@@ -198,7 +231,7 @@ def render_png(vertices: np.ndarray, faces: np.ndarray, path, view: str = "front
 
 
 def render_strip(bodies: list[tuple[str, np.ndarray]], faces: np.ndarray, path,
-                 view: str = "front", height: int = 700, plotter=None) -> None:
+                 view: str = "front", height: int = STRIP_HEIGHT, plotter=None) -> None:
     """Bodies side by side, each labelled, into one PNG (the paper's Fig. 3 rows).
 
     Parameters

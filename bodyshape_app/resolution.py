@@ -22,6 +22,7 @@ import hashlib
 import threading
 from collections import OrderedDict
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import scipy.sparse as sp
@@ -223,6 +224,44 @@ class FineOperator:
             raise BodyShapeError(
                 f"expected ({self.n_base}, 3) vertices for this topology, got {v.shape}")
         return self.matrix @ v
+
+    @cached_property
+    def _normal_solver(self):
+        # S is (V + E, V) with full column rank (its even rows alone are a
+        # diagonally dominant V x V block), so SᵀS is sparse, symmetric
+        # positive definite and banded like the 2-ring; one LU per topology
+        # (~0.1 s) makes every later fine -> base a pair of triangular solves.
+        from scipy.sparse.linalg import splu
+
+        S = self.matrix
+        return splu((S.T @ S).tocsc())
+
+    def invert(self, fine_vertices: np.ndarray) -> tuple[np.ndarray, float]:
+        """The base vertices whose subdivision is ``fine_vertices``.
+
+        Least squares over all fine vertices (``SᵀS x = Sᵀ f``): exact (to
+        rounding) for a mesh this operator made, and the closest base body
+        for a fine mesh edited or rounded on the way (float32 files).
+
+        Parameters
+        ----------
+        fine_vertices : (V + E, 3) float
+
+        Returns
+        -------
+        vertices : (V, 3) float64
+        residual : float
+            Largest distance between ``fine_vertices`` and the subdivision
+            of the result (metres for a body): ~0 for our own exports.
+        """
+        f = np.asarray(fine_vertices, dtype=np.float64)
+        if f.shape != (self.n_fine, 3):
+            raise BodyShapeError(
+                f"expected ({self.n_fine}, 3) fine vertices for this topology, got {f.shape}")
+        S = self.matrix
+        x = self._normal_solver.solve(np.asarray(S.T @ f))
+        residual = float(np.abs(S @ x - f).max(initial=0.0))
+        return x, residual
 
     def apply_to_basis(self, basis: np.ndarray) -> np.ndarray:
         """Map a stack of per-vertex fields (a PCA mean or basis) to the fine mesh.

@@ -6,7 +6,6 @@ Qt-free; the app's window calls the same functions.
 from __future__ import annotations
 
 import csv
-import io
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -113,31 +112,71 @@ def edit_body(model: ShapeModel, vertices: np.ndarray, changes: dict[str, float]
     return Body(w2, v, dict(changes), model.attributes_of(w2, v), message)
 
 
-def read_requests(path: str | Path, model: ShapeModel, units: str = "m"
-                  ) -> list[tuple[str, dict[str, float]]]:
-    """Rows of a batch CSV: an optional ``id`` column, a column per attribute.
+class BatchRequests:
+    """The rows of a batch CSV, checked in full up front and then read one at a time.
 
-    Blank cells are "not requested".  Returns ``[(id, values), ...]``.
+    Iterating yields ``(id, values)`` (values in SI units) and reads the
+    file again row by row, so a batch of any length costs the memory of one
+    row (plus the set of ids, to refuse duplicates). Made by
+    :func:`read_requests`.
     """
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except FileNotFoundError:
-        raise BodyShapeError(f"{path}: no such file") from None
-    reader = csv.DictReader(io.StringIO(text))
-    if not reader.fieldnames:
-        raise BodyShapeError(f"{path}: empty CSV (no header row)")
-    cols = [c.strip() for c in reader.fieldnames]
-    unknown = [c for c in cols if c != "id" and c not in model.attribute_names]
-    if unknown:
-        raise BodyShapeError(f"{path}: unknown column(s) {', '.join(unknown)}; the model's "
-                             f"attributes are {', '.join(model.attribute_names)}")
-    rows = []
-    seen = set()
-    for line, row in enumerate(reader, start=2):
-        row = {(k or "").strip(): (v or "").strip() for k, v in row.items()}
+
+    def __init__(self, path: Path, model: ShapeModel, units: str):
+        self.path, self._model, self._units = path, model, units
+        n = 0
+        for _ in self._rows():
+            n += 1
+        if not n:
+            raise BodyShapeError(f"{path}: no rows")
+        self._n = n
+
+    def __len__(self) -> int:
+        return self._n
+
+    def __iter__(self):
+        return self._rows()
+
+    def _rows(self):
+        path, model = self.path, self._model
+        try:
+            fh = open(path, encoding="utf-8-sig", newline="")
+        except FileNotFoundError:
+            raise BodyShapeError(f"{path}: no such file") from None
+        except OSError as exc:
+            raise BodyShapeError(f"{path}: cannot read ({exc.strerror or exc})") from None
+        with fh:
+            reader = csv.DictReader(fh)
+            try:
+                fieldnames = reader.fieldnames
+            except (UnicodeDecodeError, csv.Error) as exc:
+                raise BodyShapeError(f"{path}: not a CSV file ({exc})") from None
+            if not fieldnames:
+                raise BodyShapeError(f"{path}: empty CSV (no header row)")
+            cols = [c.strip() for c in fieldnames]
+            unknown = [c for c in cols if c != "id" and c not in model.attribute_names]
+            if unknown:
+                raise BodyShapeError(
+                    f"{path}: unknown column(s) {', '.join(unknown)}; the model's "
+                    f"attributes are {', '.join(model.attribute_names)}")
+            seen = set()
+            line = 1
+            while True:
+                try:
+                    row = next(reader)
+                except StopIteration:
+                    return
+                except (UnicodeDecodeError, csv.Error) as exc:
+                    raise BodyShapeError(f"{path}: line {line + 1}: not CSV ({exc})") from None
+                line += 1
+                yield self._parse(row, line, cols, seen)
+
+    def _parse(self, row, line, cols, seen):
+        path, model = self.path, self._model
+        row = {(k or "").strip(): (v if isinstance(v, str) else "").strip()
+               for k, v in row.items()}
         rid = row.get("id") or f"body{line - 1:04d}"
-        if not rid.replace("-", "").replace("_", "").replace(".", "").isalnum():
+        if not rid.replace("-", "").replace("_", "").replace(".", "").isalnum() \
+                or rid.startswith("."):
             raise BodyShapeError(f"{path}: line {line}: id {rid!r} is not a safe file name")
         if rid in seen:
             raise BodyShapeError(f"{path}: line {line}: duplicate id {rid!r}")
@@ -152,37 +191,76 @@ def read_requests(path: str | Path, model: ShapeModel, units: str = "m"
                 raise BodyShapeError(f"{path}: line {line}, column {c}: not a number: "
                                      f"{row[c]!r}") from None
         try:
-            values = model.check_values(to_si(model, values, units))
+            values = model.check_values(to_si(model, values, self._units))
         except BodyShapeError as exc:
             raise BodyShapeError(f"{path}: line {line}: {exc}") from None
-        rows.append((rid, values))
-    if not rows:
-        raise BodyShapeError(f"{path}: no rows")
-    return rows
+        return rid, values
+
+
+def read_requests(path: str | Path, model: ShapeModel, units: str = "m") -> BatchRequests:
+    """Rows of a batch CSV: an optional ``id`` column, a column per attribute.
+
+    Blank cells are "not requested". The whole file is checked here (a bad
+    row is refused before anything is made); the returned
+    :class:`BatchRequests` then yields ``(id, values)`` one row at a time.
+    """
+    return BatchRequests(Path(path), model, units)
+
+
+@dataclass
+class BatchResult:
+    """What :func:`synthesize_batch` keeps of a batch: counts and warnings, not bodies.
+
+    Attributes
+    ----------
+    n_bodies : int
+    warnings : list of (str, str)
+        ``(id, message)`` for each body the exact solve could not finish.
+    """
+
+    n_bodies: int
+    warnings: list
 
 
 def synthesize_batch(model: ShapeModel, requests, out_dir: str | Path, fmt: str = "ply",
                      resolution: str = "base", others: str = "trend", force: bool = False,
-                     exact: bool = False, progress=None) -> list[Body]:
+                     exact: bool = False, progress=None) -> BatchResult:
     """One body per request into ``out_dir``, plus ``achieved.csv``.
 
-    Built in a temporary folder and renamed into place: a failure leaves
-    ``out_dir`` as it was.
+    Streams: each body is written as soon as it is made and only its
+    ``achieved.csv`` row is kept (on disk), so memory stays flat in the
+    number of requests. Built in a staging folder and moved into place by
+    :func:`bodyshape_app.atomic.atomic_dir`: a failure leaves ``out_dir`` as
+    it was.
+
+    Parameters
+    ----------
+    requests : iterable of (str, dict)
+        ``(id, values)`` pairs, e.g. :func:`read_requests`; ``len()`` is
+        used for progress if it has one.
     """
     from .meshes import mesh_format, write_mesh
 
     fmt = mesh_format(f"x.{fmt}")
-    bodies = []
+    try:
+        total = len(requests)
+    except TypeError:
+        total = None
+    warnings = []
+    n = 0
     with atomic_dir(out_dir, force=force) as tmp:
-        buf = io.StringIO()
-        w = csv.writer(buf, lineterminator="\n")
-        w.writerow(["id", *model.attribute_names])
-        for i, (rid, values) in enumerate(requests):
-            body = synthesize(model, values, others=others, exact=exact)
-            write_mesh(tmp / f"{rid}.{fmt}", body.vertices, model.faces, resolution=resolution)
-            w.writerow([rid, *(f"{body.achieved[n]:.6g}" for n in model.attribute_names)])
-            bodies.append(body)
-            if progress:
-                progress(i + 1, len(requests))
-        (tmp / "achieved.csv").write_text(buf.getvalue(), encoding="utf-8")
-    return bodies
+        with open(tmp / "achieved.csv", "w", encoding="utf-8", newline="") as fh:
+            w = csv.writer(fh, lineterminator="\n")
+            w.writerow(["id", *model.attribute_names])
+            for rid, values in requests:
+                body = synthesize(model, values, others=others, exact=exact)
+                write_mesh(tmp / f"{rid}.{fmt}", body.vertices, model.faces,
+                           resolution=resolution)
+                w.writerow([rid, *(f"{body.achieved[n_]:.6g}" for n_ in model.attribute_names)])
+                if body.message:
+                    warnings.append((rid, body.message))
+                n += 1
+                del body
+                if progress:
+                    progress(n, total)
+    return BatchResult(n, warnings)
