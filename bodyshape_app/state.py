@@ -247,10 +247,9 @@ class AppState:
 
     def load_individual(self, path: str | Path) -> None:
         """Start from a mesh in template topology: project it, keep its detail."""
-        from .meshes import read_mesh
+        from .meshes import read_body
 
-        vertices, _ = read_mesh(path)
-        v = self.model.template.check_vertices(vertices, str(path))
+        v = read_body(path, self.model.template)   # any format, base or fine
         self.begin_edit()
         w = self.model.project(v)
         self.weights = w

@@ -762,32 +762,40 @@ def fit_files(scan: str | Path, markers: str | Path, output: str | Path | None =
     """
     import json
 
-    from bodyshape_app.atomic import write_text
-    from bodyshape_app.meshes import read_mesh, write_mesh
+    from bodyshape_app.atomic import staged_files
+    from bodyshape_app.meshes import mesh_format, read_body, write_mesh
     from model_builder.scans import read_markers
 
     template = template or load_template()
     if frame not in ("body", "scan"):
         raise BodyShapeError(f"--frame must be body or scan, not {frame!r}")
+    out_fmt = mesh_format(output) if output is not None else None
     s = read_scan(scan)
     mk = read_markers(markers)
     tv = None
     if truth is not None:
-        tv, _ = read_mesh(truth)
-        tv = template.check_vertices(tv, str(truth))
+        tv = read_body(truth, template)
     if isinstance(prior, (str, Path)) and str(prior) != "default":
         prior = load_prior(prior)
-    res = fit_scan(s.points, mk, s.normals, template=template, truth=tv, notes=s.notes,
-                   progress=progress, prior=prior, schedule=schedule)
-    res.report.update({"scan": str(scan), "markers": str(markers),
-                       "truth_file": None if truth is None else str(truth),
-                       "output": None, "frame": frame})
-    if res.converged and output is not None:
-        write_mesh(output, res.vertices if frame == "body" else res.scan_vertices,
-                   template.faces, dtype=np.float64)
-        res.report["output"] = str(output)
-    if report is not None:
-        write_text(report, json.dumps(res.report, indent=1) + "\n")
+    # Stage both outputs before the fit (minutes): an unwritable -o or
+    # --report fails now, and the mesh and its report land together.
+    with staged_files() as staged:
+        tmp_out = staged.add(output) if output is not None else None
+        tmp_report = staged.add(report) if report is not None else None
+        res = fit_scan(s.points, mk, s.normals, template=template, truth=tv, notes=s.notes,
+                       progress=progress, prior=prior, schedule=schedule)
+        res.report.update({"scan": str(scan), "markers": str(markers),
+                           "truth_file": None if truth is None else str(truth),
+                           "output": None, "frame": frame})
+        if tmp_out is not None:
+            if res.converged:
+                write_mesh(tmp_out, res.vertices if frame == "body" else res.scan_vertices,
+                           template.faces, fmt=out_fmt, dtype=np.float64)
+                res.report["output"] = str(output)
+            else:
+                staged.drop(tmp_out)
+        if tmp_report is not None:
+            tmp_report.write_text(json.dumps(res.report, indent=1) + "\n", encoding="utf-8")
     if not res.converged:
         raise BodyShapeError(f"{scan}: the fit did not converge ({'; '.join(res.report['not_converged_because'])}); "
                              "nothing written" + (f", see {report}" if report else ""))

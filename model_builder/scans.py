@@ -282,21 +282,26 @@ def simulate_scan_files(body: str | Path, output: str | Path, markers: str | Pat
     ``markers`` defaults to ``<output stem>_markers.csv``, ``truth`` to
     ``<output stem>_truth.ply`` (the body in the scan's frame and units).
     """
-    from bodyshape_app.meshes import read_mesh, write_mesh
+    from bodyshape_app.atomic import staged_files
+    from bodyshape_app.meshes import mesh_format, read_body, write_mesh
     from bodyshape_app.template import load_template
 
     template = load_template()
-    v, f = read_mesh(body)
-    template.check_vertices(v, str(body))
+    v = read_body(body, template)
     output = Path(output)
     if output.suffix.lower() != ".ply":
         raise BodyShapeError(f"{output}: the scan is written as a PLY point cloud (.ply)")
     markers = Path(markers) if markers else output.with_name(output.stem + "_markers.csv")
     truth = Path(truth) if truth else output.with_name(output.stem + "_truth.ply")
-    scan = simulate_scan(v, template.faces, template.landmarks, **kwargs)
-    write_mesh(truth, scan.truth, template.faces, dtype=np.float64)
-    write_markers(markers, scan.markers)
-    write_point_cloud(output, scan.points, scan.normals)
+    truth_fmt = mesh_format(truth)
+    # The three files belong together: all are staged (so an unwritable one
+    # fails before the scan is made) and renamed into place at the end.
+    with staged_files() as out:
+        tmp_truth, tmp_markers, tmp_scan = out.add(truth), out.add(markers), out.add(output)
+        scan = simulate_scan(v, template.faces, template.landmarks, **kwargs)
+        write_mesh(tmp_truth, scan.truth, template.faces, fmt=truth_fmt, dtype=np.float64)
+        write_markers(tmp_markers, scan.markers)
+        write_point_cloud(tmp_scan, scan.points, scan.normals)
     log.info("scanned %s: %d points (%.0f%% of the surface visible), %d markers (missing %s)",
              body, scan.stats["points"], 100 * scan.stats["visible_fraction"],
              scan.stats["markers"], ", ".join(scan.stats["missing_markers"]) or "none")

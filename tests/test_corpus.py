@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from bodyshape_app.atomic import MANIFEST
 from bodyshape_app.errors import BodyShapeError
 from bodyshape_app.measure import Measurer
 from bodyshape_app.meshes import read_mesh
@@ -35,7 +36,7 @@ def _digest(folder):
 def test_layout_and_progress(corpus):
     out, seen = corpus
     names = sorted(p.name for p in out.iterdir())
-    assert names == sorted(["attributes.csv", "corpus.json"]
+    assert names == sorted(["attributes.csv", "corpus.json", MANIFEST]
                            + [f"M{i:04d}.ply" for i in range(3)]
                            + [f"F{i:04d}.ply" for i in range(3)])
     assert seen[-1] == (6, 6) and [d for d, _ in seen] == list(range(1, 7))

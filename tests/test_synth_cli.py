@@ -5,6 +5,7 @@ import csv
 import pytest
 
 from bodyshape_app.cli import main
+from bodyshape_app.atomic import MANIFEST
 from bodyshape_app.meshes import read_mesh
 from bodyshape_app.measure import measure
 
@@ -67,7 +68,8 @@ def test_batch(tmp_path):
     assert main(["synth", "--model", "male", "--batch", str(req), "-o", str(out),
                  "--format", "obj"]) == 0
     names = sorted(p.name for p in out.iterdir())
-    assert names == sorted(["small.obj", "tall.obj", "body0003.obj", "achieved.csv"])
+    # The manifest marks the folder as BodyShape's own (what --force may replace).
+    assert names == sorted(["small.obj", "tall.obj", "body0003.obj", "achieved.csv", MANIFEST])
     rows = {r["id"]: r for r in csv.DictReader(open(out / "achieved.csv"))}
     assert float(rows["tall"]["stature"]) == pytest.approx(1.95, abs=0.01)
     assert float(rows["small"]["weight"]) == pytest.approx(55, abs=3)
