@@ -41,7 +41,7 @@ import shutil
 import socket
 import tempfile
 from pathlib import Path
-from typing import Iterator
+from typing import Iterable, Iterator
 
 from .errors import BodyShapeError
 
@@ -248,12 +248,18 @@ def _manifest_entries(folder: Path) -> set[str] | None:
     return {str(e) for e in doc["entries"]}
 
 
-def _foreign(folder: Path) -> list[str] | None:
-    """Entries of ``folder`` BodyShape did not write (None: it has no manifest)."""
+def _foreign(folder: Path, known: frozenset = frozenset()) -> list[str] | None:
+    """Entries of ``folder`` BodyShape did not write (None: it has no manifest).
+
+    ``known`` names the files this kind of output always has, for folders
+    written before manifests existed.
+    """
     ours = _manifest_entries(folder)
     names = sorted(os.listdir(folder))
     if ours is None:
-        return None
+        if not known or not set(names) & known:
+            return None
+        ours = known
     return [n for n in names if n != MANIFEST and n not in ours]
 
 
@@ -261,7 +267,8 @@ def _listing(names: list[str]) -> str:
     return ", ".join(names[:3]) + (f" and {len(names) - 3} more" if len(names) > 3 else "")
 
 
-def _check_destination(dest: Path, force: bool, during: bool = False) -> None:
+def _check_destination(dest: Path, force: bool, during: bool = False,
+                       known: frozenset = frozenset()) -> None:
     """Refuse a destination that holds anything we may not replace."""
     if not os.path.lexists(dest):
         return
@@ -274,7 +281,7 @@ def _check_destination(dest: Path, force: bool, during: bool = False) -> None:
     if not force:
         raise OutputError(f"{dest} exists and is not empty{when}; choose another -o or pass "
                           "--force")
-    foreign = _foreign(dest)
+    foreign = _foreign(dest, known)
     if foreign is None:
         raise OutputError(f"{dest} was not written by BodyShape (it has no {MANIFEST}); "
                           "--force replaces only earlier BodyShape output: move its files or "
@@ -285,9 +292,11 @@ def _check_destination(dest: Path, force: bool, during: bool = False) -> None:
                           "choose another -o")
 
 
-def _discard_old(old: Path, dest: Path) -> None:
+def _discard_old(old: Path, dest: Path, known: frozenset = frozenset()) -> None:
     """Remove what BodyShape wrote in ``old``; anything else goes into ``dest``."""
-    ours = _manifest_entries(old) or set()
+    ours = _manifest_entries(old)
+    if ours is None:
+        ours = known
     for name in ours:
         p = old / name
         if p.is_dir() and not p.is_symlink():
@@ -325,13 +334,18 @@ def _recover(dest: Path) -> None:
         if not p.is_dir() or p.is_symlink():
             continue
         mark = _read_json(p / PARTIAL_MARKER)
+        if mark is None and (p / MANIFEST).is_file():
+            # Finished but not yet renamed: the pid is in the folder's name.
+            pid = p.name[len(f".{dest.name}.partial-"):].split("-", 1)[0]
+            mark = {"host": host, "pid": int(pid)} if pid.isdigit() else {}
         if mark is None:
             with contextlib.suppress(OSError):
                 p.rmdir()    # killed before the marker was written: empty
             continue
         if not isinstance(mark, dict) or mark.get("host") != host:
             continue         # another machine's (a shared disk): not ours to judge
-        if not _pid_alive(int(mark.get("pid", 0))):
+        pid = mark.get("pid")
+        if isinstance(pid, int) and pid > 0 and not _pid_alive(pid):
             shutil.rmtree(p, ignore_errors=True)
             log.info("removed %s, left by an interrupted run", p.name)
 
@@ -378,14 +392,14 @@ def _locked(dest: Path) -> Iterator[None]:
         os.close(fd)
 
 
-def _commit_dir(tmp: Path, dest: Path, force: bool) -> None:
-    _check_destination(dest, force, during=True)
+def _commit_dir(tmp: Path, dest: Path, force: bool, known: frozenset) -> None:
+    _check_destination(dest, force, during=True, known=known)
     if not os.path.lexists(dest) or not os.listdir(dest):
         try:
             os.rename(tmp, dest)      # the kernel refuses a folder that is not empty
         except OSError as exc:
             if exc.errno in (errno.ENOTEMPTY, errno.EEXIST, errno.ENOTDIR):
-                _check_destination(dest, force, during=True)
+                _check_destination(dest, force, during=True, known=known)
             raise
         return
     old = dest.with_name(f".{dest.name}.old-{os.getpid()}")
@@ -396,11 +410,12 @@ def _commit_dir(tmp: Path, dest: Path, force: bool) -> None:
     except BaseException:
         os.rename(old, dest)
         raise
-    _discard_old(old, dest)
+    _discard_old(old, dest, known)
 
 
 @contextlib.contextmanager
-def atomic_dir(path: str | os.PathLike, force: bool = False) -> Iterator[Path]:
+def atomic_dir(path: str | os.PathLike, force: bool = False,
+               known: Iterable[str] = ()) -> Iterator[Path]:
     """Yield a staging folder beside ``path``; move it onto ``path`` on success.
 
     See the module docstring for the rules. ``path`` must not exist or be
@@ -414,6 +429,10 @@ def atomic_dir(path: str | os.PathLike, force: bool = False) -> Iterator[Path]:
         The output folder.
     force : bool
         Replace an earlier BodyShape output folder.
+    known : iterable of str
+        File names this kind of output writes: with ``force``, a folder
+        without a manifest (written by an older BodyShape) that holds only
+        such names is replaceable too.
 
     Raises
     ------
@@ -423,6 +442,7 @@ def atomic_dir(path: str | os.PathLike, force: bool = False) -> Iterator[Path]:
         is unwritable (any ``OSError`` inside the block too).
     """
     dest = _destination(path)
+    known = frozenset(known)
     try:
         dest.parent.mkdir(parents=True, exist_ok=True)
         lock = _locked(dest)
@@ -431,7 +451,7 @@ def atomic_dir(path: str | os.PathLike, force: bool = False) -> Iterator[Path]:
         raise _output_error(path, exc) from None
     try:
         _recover(dest)
-        _check_destination(dest, force)
+        _check_destination(dest, force, known=known)
         tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}.partial-{os.getpid()}-",
                                     dir=dest.parent))
         try:
@@ -439,14 +459,14 @@ def atomic_dir(path: str | os.PathLike, force: bool = False) -> Iterator[Path]:
                 json.dumps({"pid": os.getpid(), "host": socket.gethostname()}) + "\n",
                 encoding="utf-8")
             yield tmp
-            (tmp / PARTIAL_MARKER).unlink()
-            entries = sorted(os.listdir(tmp))
+            entries = sorted(n for n in os.listdir(tmp) if n != PARTIAL_MARKER)
             (tmp / MANIFEST).write_text(
                 json.dumps({"written_by": "bodyshape", "entries": entries}, indent=1) + "\n",
                 encoding="utf-8")
+            (tmp / PARTIAL_MARKER).unlink()   # after the manifest: one of them marks it
             # mkdtemp makes 0700; the result is an ordinary folder.
             os.chmod(tmp, 0o777 & ~_umask())
-            _commit_dir(tmp, dest, force)
+            _commit_dir(tmp, dest, force, known)
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise

@@ -626,7 +626,8 @@ def evaluate(model_path, corpus_dir, out_dir, holdout: float = 0.2, seed: int = 
 
     # Write everything in a folder beside out_dir, then swap it in (an
     # earlier report is replaced, anything else was refused above).
-    with atomic_dir(out_dir, force=True) as tmp:
+    with atomic_dir(out_dir, force=True,
+                    known=["report.json", "report.md", *_PLOTS.values()]) as tmp:
         log.info("plotting")
         _plot_compactness(tmp / _PLOTS["compactness"], cumulative, k_model, comp_ks)
         _plot_curve(tmp / _PLOTS["generalization"], eval_ks,
