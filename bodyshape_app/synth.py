@@ -6,6 +6,7 @@ Qt-free; the app's window calls the same functions.
 from __future__ import annotations
 
 import csv
+import gc
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -261,6 +262,11 @@ def synthesize_batch(model: ShapeModel, requests, out_dir: str | Path, fmt: str 
                     warnings.append((rid, body.message))
                 n += 1
                 del body
+                # trimesh meshes (the writer's, the girth slices') are reference
+                # cycles; left to the full collections they pile up to hundreds
+                # of MB over a batch. A young-generation pass per body (~0.1 ms)
+                # frees them while they are young.
+                gc.collect(1)
                 if progress:
                     progress(n, total)
     return BatchResult(n, warnings)
