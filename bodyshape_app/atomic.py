@@ -56,8 +56,23 @@ PARTIAL_MARKER = ".bodyshape-partial.json"
 class OutputError(BodyShapeError, OSError):
     """An output could not be written (one line for the user).
 
-    Also an ``OSError``, so code that handles failed writes still does.
+    Also an ``OSError`` (with the cause's ``errno`` and ``strerror``), so
+    code that handles failed writes still does.
+
+    Parameters
+    ----------
+    message : str
+        The whole line, e.g. ``"cannot write /proc/b: No such file or directory"``.
+    errno, reason : optional
+        The ``OSError`` behind it, if any.
     """
+
+    def __init__(self, message: str, errno: int | None = None, reason: str | None = None):
+        super().__init__(errno, reason or message)
+        self.message = message
+
+    def __str__(self) -> str:
+        return self.message
 
 
 def _reason(exc: OSError) -> str:
@@ -65,7 +80,7 @@ def _reason(exc: OSError) -> str:
 
 
 def _output_error(path, exc: OSError) -> OutputError:
-    return OutputError(f"cannot write {path}: {_reason(exc)}")
+    return OutputError(f"cannot write {path}: {_reason(exc)}", exc.errno, _reason(exc))
 
 
 def _umask() -> int:
@@ -200,7 +215,8 @@ def staged_files() -> Iterator[StagedFiles]:
     except BaseException as exc:
         staged._discard()
         if isinstance(exc, OSError) and not isinstance(exc, BodyShapeError):
-            raise OutputError(f"cannot write the outputs: {_reason(exc)}") from None
+            raise OutputError(f"cannot write the outputs: {_reason(exc)}", exc.errno,
+                              _reason(exc)) from None
         raise
 
 

@@ -80,11 +80,9 @@ def write_mesh(path: str | Path, vertices: np.ndarray, faces: np.ndarray,
             data = _glb_with_targets(data)
     except Exception as exc:  # trimesh raises assorted types
         raise BodyShapeError(f"{path}: cannot encode {fmt} ({exc})") from None
-    try:
-        with atomic_path(path) as tmp:
-            tmp.write_bytes(data if isinstance(data, bytes) else data.encode())
-    except OSError as exc:
-        raise BodyShapeError(f"{path}: cannot write ({exc.strerror or exc})") from None
+    # An OSError comes out of atomic_path as one OutputError line.
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(data if isinstance(data, bytes) else data.encode())
     return Path(path)
 
 

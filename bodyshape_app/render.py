@@ -215,10 +215,16 @@ class BodyScene:
 
 def render_png(vertices: np.ndarray, faces: np.ndarray, path, view: str = "front",
                size: tuple[int, int] = (600, 900), ruler: bool = True) -> None:
-    """Draw the scene off screen into a PNG (written atomically)."""
+    """Draw the scene off screen into a PNG (written atomically).
+
+    ``size`` is (width, height) in pixels, each within
+    ``MIN_RENDER_SIDE..MAX_RENDER_SIDE`` (checked before VTK sees it).
+    """
     import pyvista as pv
 
     from .atomic import atomic_path
+
+    size = parse_size(f"{int(size[0])}x{int(size[1])}")
 
     plotter = pv.Plotter(off_screen=True, window_size=list(size))
     try:
