@@ -220,6 +220,30 @@ def staged_files() -> Iterator[StagedFiles]:
         raise
 
 
+def check_writable(path: str | os.PathLike) -> None:
+    """Fail now, not after minutes of work, if ``path`` could not be written.
+
+    Makes and removes a temporary file in the nearest existing folder on the
+    way to ``path``; creates nothing that stays.
+
+    Raises
+    ------
+    OutputError
+    """
+    path = Path(os.path.abspath(os.fspath(path)))
+    folder = path.parent
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    try:
+        if not folder.is_dir():
+            raise NotADirectoryError(errno.ENOTDIR, "not a folder")
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.probe-", dir=folder)
+        os.close(fd)
+        os.unlink(tmp)
+    except OSError as exc:
+        raise _output_error(path, exc) from None
+
+
 # ---------------------------------------------------------------------------
 # Folders
 

@@ -93,9 +93,11 @@ def _attribute_list(text: str) -> list[str]:
 
 
 def cmd_model(args) -> int:
+    from bodyshape_app.atomic import check_writable
     from model_builder.build import build_model, load_corpus, write_model
     from model_builder.population import load_population
 
+    check_writable(args.output)   # before reading the corpus and building
     t0 = time.monotonic()
     corpus = load_corpus(args.corpus, progress=_Progress("reading corpus"))
     population = load_population() if args.sex != "all" else None
@@ -114,10 +116,12 @@ def cmd_model(args) -> int:
 def cmd_default_models(args) -> int:
     import tempfile
 
+    from bodyshape_app.atomic import check_writable
     from model_builder.build import build_model, load_corpus, write_model
     from model_builder.corpus import generate_corpus
     from model_builder.population import load_population
 
+    check_writable(Path(args.output) / "all.npz")   # before minutes of corpus and PCA
     t0 = time.monotonic()
     with tempfile.TemporaryDirectory(prefix="bodyshape-corpus-") as tmp:
         folder = args.corpus

@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bodyshape_app.atomic import atomic_dir
+from bodyshape_app.atomic import atomic_dir, check_writable
 from bodyshape_app.errors import BodyShapeError
 
 log = logging.getLogger(__name__)
@@ -499,6 +499,7 @@ def evaluate(model_path, corpus_dir, out_dir, holdout: float = 0.2, seed: int = 
         raise BodyShapeError(f"need at least one specificity sample, got {n_samples}")
     out_dir = Path(out_dir)
     _check_out_dir(out_dir)
+    check_writable(out_dir)
     model_path = Path(model_path)
     if not model_path.is_file():
         raise BodyShapeError(f"{model_path}: no such model file")

@@ -203,10 +203,20 @@ def test_unwritable_outputs_are_one_line(argv, req, capsys):
     assert len(err.strip().splitlines()) == 1
 
 
-def test_builder_unwritable_outputs_are_one_line(tmp_path, capsys):
-    assert build_main(["corpus", "--n-male", "1", "--n-female", "0", "-o", "/proc/c"]) == 2
+@pytest.mark.parametrize("argv, target", [
+    (["corpus", "--n-male", "1", "--n-female", "0", "-o", "/proc/c"], "/proc/c"),
+    # Refused before the minutes of reading, building or evaluating.
+    (["model", "CORPUS", "-o", "/proc/m.npz"], "/proc/m.npz"),
+    (["default-models", "-o", "/proc/models"], "/proc/models/all.npz"),
+    (["evaluate", "MODEL", "CORPUS", "-o", "/proc/report"], "/proc/report"),
+])
+def test_builder_unwritable_outputs_are_one_line(tmp_path, capsys, argv, target):
+    argv = [str(tmp_path) if a == "CORPUS" else str(tmp_path / "m.npz") if a == "MODEL" else a
+            for a in argv]
+    assert build_main(argv) == 2
     err = capsys.readouterr().err
-    assert "cannot write /proc/c" in err and "Traceback" not in err
+    assert f"cannot write {target}" in err and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1
 
 
 def test_a_full_disk_is_one_line_and_leaves_nothing(tmp_path, req, capsys, monkeypatch):
