@@ -16,6 +16,8 @@ process, so imports and the model are counted once in every row:
   not written; it measures only what was held).
 
 Streaming should stay flat in N; keep-all grows by about one body per row.
+``--root`` runs the children on another checkout (e.g. the code before
+streaming, whose ``synthesize_batch`` kept every body) for a before/after.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from __future__ import annotations
 import argparse
 import os
 import platform
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -60,8 +63,9 @@ def write_requests(path: Path, rows: int) -> None:
             fh.write(f"b{i:06d},{1.60 + 0.3 * (i % 97) / 96:.4f},{60 + 40 * (i % 89) / 88:.2f}\n")
 
 
-def run(mode: str, model: str, csv_path: Path, out: Path) -> tuple[float, float]:
-    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+def run(mode: str, model: str, csv_path: Path, out: Path, root: Path = ROOT
+        ) -> tuple[float, float]:
+    env = dict(os.environ, PYTHONPATH=str(root) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     res = subprocess.run([sys.executable, "-c", CHILD, mode, model, str(csv_path), str(out)],
                          env=env, capture_output=True, text=True, check=True)
     kib, seconds = res.stdout.split()
@@ -73,27 +77,28 @@ def main() -> None:
     p.add_argument("--rows", type=int, nargs="+", default=[1000, 10000])
     p.add_argument("--baseline-rows", type=int, nargs="*", default=[1000])
     p.add_argument("--model", default="male")
+    p.add_argument("--root", type=Path, default=ROOT,
+                   help="checkout whose bodyshape_app the children import (default: this one)")
     args = p.parse_args()
-    print(f"# {platform.processor() or platform.machine()}, Python {platform.python_version()}")
+    print(f"# {platform.processor() or platform.machine()}, Python {platform.python_version()}, "
+          f"code from {args.root}")
     print(f"{'run':<22} {'peak RSS':>10} {'time':>9}")
     with tempfile.TemporaryDirectory(prefix="bench-batch-") as tmp:
         tmp = Path(tmp)
-        mib, s = run("floor", args.model, tmp / "none.csv", tmp / "none")
+        mib, s = run("floor", args.model, tmp / "none.csv", tmp / "none", args.root)
         print(f"{'import + model':<22} {mib:8.0f} MiB {s:7.1f} s")
         for n in sorted(set(args.rows) | set(args.baseline_rows)):
             csv_path = tmp / f"req{n}.csv"
             write_requests(csv_path, n)
             if n in args.rows:
                 t = time.perf_counter()
-                mib, s = run("stream", args.model, csv_path, tmp / f"out{n}")
+                mib, s = run("stream", args.model, csv_path, tmp / f"out{n}", args.root)
                 print(f"{f'streaming {n}':<22} {mib:8.0f} MiB {s:7.1f} s", flush=True)
                 n_files = len(list((tmp / f"out{n}").iterdir()))
-                assert n_files == n + 2, n_files  # bodies, achieved.csv, manifest
-                import shutil
-
+                assert n_files >= n + 1, n_files  # bodies, achieved.csv (+ manifest)
                 shutil.rmtree(tmp / f"out{n}")
             if n in args.baseline_rows:
-                mib, s = run("keep", args.model, csv_path, tmp / "unused")
+                mib, s = run("keep", args.model, csv_path, tmp / "unused", args.root)
                 print(f"{f'keep-all {n}':<22} {mib:8.0f} MiB {s:7.1f} s", flush=True)
 
 
