@@ -37,6 +37,7 @@ import errno
 import json
 import logging
 import os
+import re
 import shutil
 import socket
 import tempfile
@@ -360,9 +361,12 @@ def _recover(dest: Path) -> None:
     """Undo what a killed run into ``dest`` left behind (called holding the lock)."""
     parent = dest.parent
     host = socket.gethostname()
+    # Exact names only: ".a.old-12" is a's, ".a.old-x.old-12" is "a.old-x"'s.
+    old_name = re.compile(rf"\.{re.escape(dest.name)}\.old-(\d+)")
+    partial_name = re.compile(rf"\.{re.escape(dest.name)}\.partial-(\d+)-[A-Za-z0-9_]+")
     for p in sorted(parent.glob(f".{dest.name}.old-*")):
-        pid = p.name.rsplit("-", 1)[-1]
-        if not p.is_dir() or not pid.isdigit() or _pid_alive(int(pid)):
+        match = old_name.fullmatch(p.name)
+        if not match or not p.is_dir() or _pid_alive(int(match.group(1))):
             continue
         if not os.path.lexists(dest):
             # Killed between the two renames: the previous output goes back.
@@ -371,13 +375,13 @@ def _recover(dest: Path) -> None:
         elif _manifest_entries(dest) is not None:
             _discard_old(p, dest)      # killed after the swap, before the clean-up
     for p in parent.glob(f".{dest.name}.partial-*"):
-        if not p.is_dir() or p.is_symlink():
+        match = partial_name.fullmatch(p.name)
+        if not match or not p.is_dir() or p.is_symlink():
             continue
         mark = _read_json(p / PARTIAL_MARKER)
         if mark is None and (p / MANIFEST).is_file():
             # Finished but not yet renamed: the pid is in the folder's name.
-            pid = p.name[len(f".{dest.name}.partial-"):].split("-", 1)[0]
-            mark = {"host": host, "pid": int(pid)} if pid.isdigit() else {}
+            mark = {"host": host, "pid": int(match.group(1))}
         if mark is None:
             with contextlib.suppress(OSError):
                 p.rmdir()    # killed before the marker was written: empty

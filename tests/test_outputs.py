@@ -317,7 +317,7 @@ def test_fit_refuses_an_unwritable_report_before_fitting(tmp_path, body_ply, mon
 def test_stale_partial_of_a_live_process_is_kept(tmp_path):
     """Only a dead writer's staging folder is removed."""
     out = tmp_path / "crowd"
-    live = tmp_path / ".crowd.partial-alive"
+    live = tmp_path / f".crowd.partial-{os.getpid()}-alive"
     live.mkdir()
     import socket
 
