@@ -66,8 +66,10 @@ def write_requests(path: Path, rows: int) -> None:
 def run(mode: str, model: str, csv_path: Path, out: Path, root: Path = ROOT
         ) -> tuple[float, float]:
     env = dict(os.environ, PYTHONPATH=str(root) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    # cwd: `python -c` puts the current folder first on sys.path, ahead of PYTHONPATH.
     res = subprocess.run([sys.executable, "-c", CHILD, mode, model, str(csv_path), str(out)],
-                         env=env, capture_output=True, text=True, check=True)
+                         env=env, capture_output=True, text=True, check=True,
+                         cwd=csv_path.parent)
     kib, seconds = res.stdout.split()
     return int(kib) / 1024, float(seconds)
 
