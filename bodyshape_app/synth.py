@@ -15,17 +15,14 @@ import numpy as np
 from .atomic import atomic_dir
 from .errors import BodyShapeError
 from .model import ShapeModel
-
-#: Length units accepted on the command line and in CSVs -> factor to metres.
-LENGTH_UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254}
+from .readers import CSV_LIMIT, SAFE_ID, iter_csv, parse_number, read_text
+from .units import LENGTH_UNITS, values_to_si  # noqa: F401 (LENGTH_UNITS: old name)
 
 
 def to_si(model: ShapeModel, values: dict[str, float], units: str = "m") -> dict[str, float]:
-    """Convert lengths given in ``units`` to metres (masses stay kilograms)."""
-    if units not in LENGTH_UNITS:
-        raise BodyShapeError(f"unknown unit {units!r}; use one of {', '.join(LENGTH_UNITS)}")
-    f = LENGTH_UNITS[units]
-    return {k: v * f if model.attribute(k).unit == "m" else v for k, v in values.items()}
+    """Convert lengths given in ``units`` to metres (masses stay kilograms),
+    refusing unit slips (:func:`bodyshape_app.units.values_to_si`)."""
+    return values_to_si(model, values, units)
 
 
 def parse_assignments(items: list[str] | None) -> dict[str, float]:
@@ -72,7 +69,8 @@ def synthesize(model: ShapeModel, values: dict[str, float], others: str = "trend
     """The body with the given attribute values (SI units).
 
     With ``exact``, the regression's body is refined until its measured
-    values are the requested ones (:func:`bodyshape_app.solve.solve_exact`).
+    values are the requested ones (:func:`bodyshape_app.solve.solve_exact`),
+    within the population's range: a request beyond it stops short.
     """
     w = model.predict_weights(values, others=others)
     message = ""
@@ -92,8 +90,10 @@ def edit_body(model: ShapeModel, vertices: np.ndarray, changes: dict[str, float]
     The body is projected into the model (its weights ``w``), edited there
     (``w' = w + M (a' - a)``), and the *change* of the model body is added to
     the original mesh, so a fitted scan keeps its own details.  With
-    ``exact``, the changed and held measurements of the resulting mesh are
-    then made exactly the requested and current ones.
+    ``exact``, the changed measurements of the resulting mesh are made the
+    requested ones and the held ones keep their current values exactly; the
+    plausibility wall is centred on the individual, so it limits how far the
+    change goes, never what is held.
     """
     v0 = model.template.check_vertices(vertices, "individual")
     w = model.project(v0)
@@ -105,9 +105,10 @@ def edit_body(model: ShapeModel, vertices: np.ndarray, changes: dict[str, float]
     if exact:
         from .solve import solve_exact
 
-        targets = {n: current[n] for n in hold if n not in changes}
-        targets.update(changes)
-        res = solve_exact(model, _measurable(model, targets), w2, offset=offset)
+        held = {n: current[n] for n in hold if n not in changes}
+        targets = _measurable(model, {**held, **changes})
+        res = solve_exact(model, targets, w2, offset=offset,
+                          hold=[n for n in held if n in targets], origin=w)
         w2, message = res.weights, res.message
     v = model.vertices(w2) + offset
     return Body(w2, v, dict(changes), model.attributes_of(w2, v), message)
@@ -116,10 +117,11 @@ def edit_body(model: ShapeModel, vertices: np.ndarray, changes: dict[str, float]
 class BatchRequests:
     """The rows of a batch CSV, checked in full up front and then read one at a time.
 
-    Iterating yields ``(id, values)`` (values in SI units) and reads the
-    file again row by row, so a batch of any length costs the memory of one
-    row (plus the set of ids, to refuse duplicates). Made by
-    :func:`read_requests`.
+    Iterating yields ``(id, values)`` (values in SI units), parsing the
+    file again row by row (:func:`bodyshape_app.readers.iter_csv`), so a
+    batch of any length holds one row at a time (plus its text, capped by
+    :data:`bodyshape_app.readers.CSV_LIMIT`, and the set of ids, to refuse
+    duplicates). Made by :func:`read_requests`.
     """
 
     def __init__(self, path: Path, model: ShapeModel, units: str):
@@ -139,63 +141,29 @@ class BatchRequests:
 
     def _rows(self):
         path, model = self.path, self._model
-        try:
-            fh = open(path, encoding="utf-8-sig", newline="")
-        except FileNotFoundError:
-            raise BodyShapeError(f"{path}: no such file") from None
-        except OSError as exc:
-            raise BodyShapeError(f"{path}: cannot read ({exc.strerror or exc})") from None
-        with fh:
-            reader = csv.DictReader(fh)
+        rows = iter_csv(read_text(path, CSV_LIMIT, "batch CSV"), path, "batch CSV")
+        _, cols = next(rows)
+        unknown = [c for c in cols if c != "id" and c not in model.attribute_names]
+        if unknown:
+            raise BodyShapeError(f"{path}: unknown column(s) {', '.join(unknown)}; the model's "
+                                 f"attributes are {', '.join(model.attribute_names)}")
+        seen = set()
+        for n, (line, cells) in enumerate(rows, start=1):
+            row = dict(zip(cols, cells))
+            rid = row.get("id") or f"body{n:04d}"
+            if not SAFE_ID.fullmatch(rid):
+                raise BodyShapeError(f"{path}: line {line}: id {rid[:40]!r} is not a safe file "
+                                     "name (letters, digits, '.', '_', '-'; not starting with '.')")
+            if rid in seen:
+                raise BodyShapeError(f"{path}: line {line}: duplicate id {rid!r}")
+            seen.add(rid)
+            values = {c: parse_number(row[c], f"{path}: line {line}, column {c}")
+                      for c in cols if c != "id" and row[c]}
             try:
-                fieldnames = reader.fieldnames
-            except (UnicodeDecodeError, csv.Error) as exc:
-                raise BodyShapeError(f"{path}: not a CSV file ({exc})") from None
-            if not fieldnames:
-                raise BodyShapeError(f"{path}: empty CSV (no header row)")
-            cols = [c.strip() for c in fieldnames]
-            unknown = [c for c in cols if c != "id" and c not in model.attribute_names]
-            if unknown:
-                raise BodyShapeError(
-                    f"{path}: unknown column(s) {', '.join(unknown)}; the model's "
-                    f"attributes are {', '.join(model.attribute_names)}")
-            seen = set()
-            line = 1
-            while True:
-                try:
-                    row = next(reader)
-                except StopIteration:
-                    return
-                except (UnicodeDecodeError, csv.Error) as exc:
-                    raise BodyShapeError(f"{path}: line {line + 1}: not CSV ({exc})") from None
-                line += 1
-                yield self._parse(row, line, cols, seen)
-
-    def _parse(self, row, line, cols, seen):
-        path, model = self.path, self._model
-        row = {(k or "").strip(): (v if isinstance(v, str) else "").strip()
-               for k, v in row.items()}
-        rid = row.get("id") or f"body{line - 1:04d}"
-        if not rid.replace("-", "").replace("_", "").replace(".", "").isalnum() \
-                or rid.startswith("."):
-            raise BodyShapeError(f"{path}: line {line}: id {rid!r} is not a safe file name")
-        if rid in seen:
-            raise BodyShapeError(f"{path}: line {line}: duplicate id {rid!r}")
-        seen.add(rid)
-        values = {}
-        for c in cols:
-            if c == "id" or not row.get(c):
-                continue
-            try:
-                values[c] = float(row[c])
-            except ValueError:
-                raise BodyShapeError(f"{path}: line {line}, column {c}: not a number: "
-                                     f"{row[c]!r}") from None
-        try:
-            values = model.check_values(to_si(model, values, self._units))
-        except BodyShapeError as exc:
-            raise BodyShapeError(f"{path}: line {line}: {exc}") from None
-        return rid, values
+                values = model.check_values(to_si(model, values, self._units))
+            except BodyShapeError as exc:
+                raise BodyShapeError(f"{path}: line {line}: {exc}") from None
+            yield rid, values
 
 
 def read_requests(path: str | Path, model: ShapeModel, units: str = "m") -> BatchRequests:
@@ -228,6 +196,9 @@ def synthesize_batch(model: ShapeModel, requests, out_dir: str | Path, fmt: str 
                      exact: bool = False, progress=None) -> BatchResult:
     """One body per request into ``out_dir``, plus ``achieved.csv``.
 
+    ``achieved.csv`` has the measured attributes under their names and the
+    demographic ones, predicted from the shape, as ``<name>_predicted``.
+
     Streams: each body is written as soon as it is made and only its
     ``achieved.csv`` row is kept (on disk), so memory stays flat in the
     number of requests. Built in a staging folder and moved into place by
@@ -252,12 +223,14 @@ def synthesize_batch(model: ShapeModel, requests, out_dir: str | Path, fmt: str 
     with atomic_dir(out_dir, force=force) as tmp:
         with open(tmp / "achieved.csv", "w", encoding="utf-8", newline="") as fh:
             w = csv.writer(fh, lineterminator="\n")
-            w.writerow(["id", *model.attribute_names])
+            # Demographics are predicted from the shape, not achieved: say so.
+            w.writerow(["id", *(a if model.attribute(a).measured else f"{a}_predicted"
+                                for a in model.attribute_names)])
             for rid, values in requests:
                 body = synthesize(model, values, others=others, exact=exact)
                 write_mesh(tmp / f"{rid}.{fmt}", body.vertices, model.faces,
                            resolution=resolution)
-                w.writerow([rid, *(f"{body.achieved[n_]:.6g}" for n_ in model.attribute_names)])
+                w.writerow([rid, *(f"{body.achieved[a]:.6g}" for a in model.attribute_names)])
                 if body.message:
                     warnings.append((rid, body.message))
                 n += 1
