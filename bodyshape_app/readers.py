@@ -232,37 +232,60 @@ def parse_csv(text: str, path: str | Path, what: str = "CSV file", *,
         Malformed quoting, a NUL byte, a field over the cap, a bad header or
         a row of the wrong width (line named).
     """
+    names: list[str] = []
+    rows = []
+    for line, cells in iter_csv(text, path, what, field_limit=field_limit, header=header,
+                                comments=comments):
+        if line == 0:
+            names = cells
+        else:
+            rows.append((line, cells))
+    return CsvTable(names, rows, Path(path))
+
+
+def iter_csv(text: str, path: str | Path, what: str = "CSV file", *,
+             field_limit: int = FIELD_LIMIT, header: bool = True,
+             comments: bool = False) -> Iterator[tuple[int, list[str]]]:
+    """:func:`parse_csv` one row at a time: ``(0, header)`` first, then ``(line, cells)``.
+
+    Checks and raises as :func:`parse_csv` does, each row as it is reached,
+    so a caller that streams (a batch of bodies) holds one row at a time.
+    """
     path = Path(path)
     reader = csv.reader(io.StringIO(text, newline=""), strict=True)
     names: list[str] | None = None
-    rows: list[tuple[int, list[str]]] = []
     line = 1
     try:
-        with _field_limit(field_limit):
-            for cells in reader:
-                cells = [c.strip() for c in cells]
-                start, line = line, reader.line_num + 1
-                if not any(cells) or (comments and cells[0].startswith("#")):
-                    continue
-                if header and names is None:
-                    names = cells
-                    if any(not c for c in names):
-                        raise BodyShapeError(f"{path}: line {start}: the header has an empty "
-                                             "column name")
-                    dup = sorted({c for c in names if names.count(c) > 1})
-                    if dup:
-                        raise BodyShapeError(f"{path}: line {start}: column(s) "
-                                             f"{', '.join(dup)} appear twice in the header")
-                    continue
-                if names is not None and len(cells) != len(names):
-                    raise BodyShapeError(f"{path}: line {start}: {len(cells)} cells; the header "
-                                         f"has {len(names)} columns")
-                rows.append((start, cells))
+        while True:
+            # The csv module's limit is process-wide: ours only while parsing,
+            # not while the caller works on a row between two of them.
+            with _field_limit(field_limit):
+                cells = next(reader, None)
+            if cells is None:
+                break
+            cells = [c.strip() for c in cells]
+            start, line = line, reader.line_num + 1
+            if not any(cells) or (comments and cells[0].startswith("#")):
+                continue
+            if header and names is None:
+                names = cells
+                if any(not c for c in names):
+                    raise BodyShapeError(f"{path}: line {start}: the header has an empty "
+                                         "column name")
+                dup = sorted({c for c in names if names.count(c) > 1})
+                if dup:
+                    raise BodyShapeError(f"{path}: line {start}: column(s) "
+                                         f"{', '.join(dup)} appear twice in the header")
+                yield 0, names
+                continue
+            if names is not None and len(cells) != len(names):
+                raise BodyShapeError(f"{path}: line {start}: {len(cells)} cells; the header "
+                                     f"has {len(names)} columns")
+            yield start, cells
     except csv.Error as exc:
         raise BodyShapeError(f"{path}: line {line}: malformed {what} ({exc})") from None
     if header and names is None:
         raise BodyShapeError(f"{path}: empty {what} (no header row)")
-    return CsvTable(names or [], rows, path)
 
 
 def read_csv_rows(path: str | Path, what: str = "CSV file", *, limit: int = CSV_LIMIT,

@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bodyshape_app.atomic import atomic_dir
+from bodyshape_app.atomic import atomic_dir, check_writable
 from bodyshape_app.errors import BodyShapeError
 from bodyshape_app.units import UNITS
 
@@ -501,6 +501,7 @@ def evaluate(model_path, corpus_dir, out_dir, holdout: float = 0.2, seed: int = 
         raise BodyShapeError(f"need at least one specificity sample, got {n_samples}")
     out_dir = Path(out_dir)
     _check_out_dir(out_dir)
+    check_writable(out_dir)
     model_path = Path(model_path)
     if not model_path.is_file():
         raise BodyShapeError(f"{model_path}: no such model file")
@@ -628,7 +629,8 @@ def evaluate(model_path, corpus_dir, out_dir, holdout: float = 0.2, seed: int = 
 
     # Write everything in a folder beside out_dir, then swap it in (an
     # earlier report is replaced, anything else was refused above).
-    with atomic_dir(out_dir, force=True) as tmp:
+    with atomic_dir(out_dir, force=True,
+                    known=["report.json", "report.md", *_PLOTS.values()]) as tmp:
         log.info("plotting")
         _plot_compactness(tmp / _PLOTS["compactness"], cumulative, k_model, comp_ks)
         _plot_curve(tmp / _PLOTS["generalization"], eval_ks,
