@@ -11,11 +11,15 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import trimesh
 
 from .atomic import atomic_dir
 from .errors import BodyShapeError
+from .meshes import mesh_format, write_mesh
 from .model import ShapeModel
 from .readers import CSV_LIMIT, SAFE_ID, iter_csv, parse_number, read_text
+from .resolution import at_resolution
+from .solve import solve_exact
 from .units import LENGTH_UNITS, values_to_si  # noqa: F401 (LENGTH_UNITS: old name)
 
 
@@ -41,7 +45,7 @@ def parse_assignments(items: list[str] | None) -> dict[str, float]:
 
 @dataclass
 class Body:
-    """A synthesized or edited body.
+    """A synthesized or edited body: its mesh, its PCA weights and its measurements.
 
     Attributes
     ----------
@@ -50,7 +54,12 @@ class Body:
     requested : dict
         What was asked (SI units).
     achieved : dict
-        Every attribute of the result, measured on its mesh where measurable.
+        Every attribute of the result, measured on its mesh where measurable
+        (also :attr:`measurements`).
+    message : str
+        The exact solver's note on requests it could not meet ('' if none).
+    faces : (F, 3) int64
+        The template's triangles.
     """
 
     weights: np.ndarray
@@ -58,6 +67,21 @@ class Body:
     requested: dict
     achieved: dict
     message: str = ""
+    faces: np.ndarray | None = None
+
+    @property
+    def measurements(self) -> dict[str, float]:
+        """Every attribute of the body, name -> value (SI units)."""
+        return self.achieved
+
+    def to_trimesh(self, resolution: str = "base"):
+        """The body as a :class:`trimesh.Trimesh` (``"fine"``: one Loop subdivision)."""
+        v, f = at_resolution(self.vertices, self.faces, resolution)
+        return trimesh.Trimesh(v, f, process=False)
+
+    def export(self, path: str | Path, resolution: str = "base", fmt: str | None = None) -> Path:
+        """Write the mesh (OBJ, PLY, STL or GLB, from the suffix or ``fmt``), atomically."""
+        return write_mesh(path, self.vertices, self.faces, fmt=fmt, resolution=resolution)
 
 
 def _measurable(model: ShapeModel, values: dict) -> dict:
@@ -75,12 +99,10 @@ def synthesize(model: ShapeModel, values: dict[str, float], others: str = "trend
     w = model.predict_weights(values, others=others)
     message = ""
     if exact:
-        from .solve import solve_exact
-
         res = solve_exact(model, _measurable(model, values), w)
         w, message = res.weights, res.message
     v = model.vertices(w)
-    return Body(w, v, dict(values), model.attributes_of(w, v), message)
+    return Body(w, v, dict(values), model.attributes_of(w, v), message, model.faces)
 
 
 def edit_body(model: ShapeModel, vertices: np.ndarray, changes: dict[str, float],
@@ -103,15 +125,13 @@ def edit_body(model: ShapeModel, vertices: np.ndarray, changes: dict[str, float]
     w2 = model.edit(w, changes, current, hold=hold)
     message = ""
     if exact:
-        from .solve import solve_exact
-
         held = {n: current[n] for n in hold if n not in changes}
         targets = _measurable(model, {**held, **changes})
         res = solve_exact(model, targets, w2, offset=offset,
                           hold=[n for n in held if n in targets], origin=w)
         w2, message = res.weights, res.message
     v = model.vertices(w2) + offset
-    return Body(w2, v, dict(changes), model.attributes_of(w2, v), message)
+    return Body(w2, v, dict(changes), model.attributes_of(w2, v), message, model.faces)
 
 
 class BatchRequests:
@@ -211,8 +231,6 @@ def synthesize_batch(model: ShapeModel, requests, out_dir: str | Path, fmt: str 
         ``(id, values)`` pairs, e.g. :func:`read_requests`; ``len()`` is
         used for progress if it has one.
     """
-    from .meshes import mesh_format, write_mesh
-
     fmt = mesh_format(f"x.{fmt}")
     try:
         total = len(requests)
