@@ -557,8 +557,8 @@ def fit_scan(points: np.ndarray, markers: dict, normals: np.ndarray | None = Non
     Raises
     ------
     BodyShapeError
-        No or too few markers, unknown marker names, markers that imply no
-        plausible unit, too few scan points.
+        No or too few markers, unknown marker names, markers on a plane or
+        a line, markers that imply no plausible unit, too few scan points.
     """
     t0 = time.monotonic()
     template = template or load_template()
@@ -576,20 +576,24 @@ def fit_scan(points: np.ndarray, markers: dict, normals: np.ndarray | None = Non
     if len(markers) < MIN_MARKERS:
         raise BodyShapeError(f"{len(markers)} markers; the fit needs at least {MIN_MARKERS}, "
                              "spread over the body")
+    names = sorted(markers)
+    mk = np.array([markers[n] for n in names], float)
+    # The similarity to the markers, and every stage after it, is undetermined
+    # for markers without depth; test them (not the template's landmarks,
+    # which are always spread) before loading the prior or fitting anything.
+    # The ratio of singular values is the same in every unit.
+    sv = np.linalg.svd(mk - mk.mean(0), compute_uv=False)
+    if sv[2] < 0.05 * sv[0]:
+        raise BodyShapeError(f"the {len(names)} markers lie (nearly) on a plane or a line; "
+                             "give markers spread over the body (front and back, head to feet)")
     prior_path = None
     if isinstance(prior, str) and prior == "default":
         prior = load_prior()
     if prior is not None:
         prior_path = prior[3] if len(prior) > 3 else "given"
-    names = sorted(markers)
     lm_idx = np.array([template.landmarks[n] for n in names])
-    mk = np.array([markers[n] for n in names], float)
     base = template.vertices if prior is None else prior[0].reshape(-1, 3)
     src = base[lm_idx]
-    sv = np.linalg.svd(src - src.mean(0), compute_uv=False)
-    if sv[2] < 0.05 * sv[0]:
-        raise BodyShapeError("the markers lie (nearly) on a plane or a line; give markers "
-                             "spread over the body (front and back, head to feet)")
 
     # Similarity template -> scan; the unit is what is left of its scale
     # after a plausible body size.

@@ -143,8 +143,23 @@ def _run_fit(d, markers, extra=()):
     return rc, out
 
 
-@pytest.mark.parametrize("case", ["none", "few", "unknown", "planar"])
-def test_bad_markers_exit_2_and_write_nothing(scanned, tmp_path, case, capsys):
+@pytest.mark.parametrize("case, message", [
+    ("none", "no markers"),
+    ("few", "the fit needs at least"),
+    ("unknown", "unknown marker name(s) left_ear_lobe"),
+    ("planar", "markers lie (nearly) on a plane"),
+])
+def test_bad_markers_exit_2_and_write_nothing(scanned, tmp_path, case, message, capsys,
+                                              monkeypatch):
+    import model_builder.fitting as fitting
+
+    def no_fitting(*a, **k):
+        raise AssertionError("bad markers must be refused before any fitting work")
+
+    # Refused up front, not after a fit that then fails to converge.
+    monkeypatch.setattr(fitting, "load_prior", no_fitting)
+    monkeypatch.setattr(fitting, "fit_prior", no_fitting)
+    monkeypatch.setattr(fitting, "AffineSystem", no_fitting)
     d, _ = scanned
     mk = read_markers(d / "s_markers.csv")
     if case == "none":
@@ -161,6 +176,7 @@ def test_bad_markers_exit_2_and_write_nothing(scanned, tmp_path, case, capsys):
     assert rc == 2 and not out.exists()
     err = capsys.readouterr().err
     assert "error:" in err and "Traceback" not in err
+    assert message in err
 
 
 def test_empty_scan_and_missing_files_are_clear_errors(tmp_path, scanned, capsys):
