@@ -83,9 +83,103 @@ def load_corpus(folder: str | Path, template: Template | None = None,
     return Corpus(np.asarray(ids).astype(str), sex, verts, table, h.hexdigest(), template, folder)
 
 
+# Default attributes a corpus may lack for some subjects (age, from a scan
+# folder's subjects.csv): the default model is then built without them.
+OPTIONAL_DEFAULTS = ("age",)
+
+
 def default_attributes(sex: str) -> list[str]:
     """The measurements and age, plus ``sex`` for the combined model."""
     return list(MEASUREMENT_NAMES) + ["age"] + (["sex"] if sex == "all" else [])
+
+
+def _some(ids) -> str:
+    ids = list(ids)
+    return ", ".join(ids[:5]) + (", ..." if len(ids) > 5 else "")
+
+
+def _lacking(table: dict, name: str, rows: np.ndarray) -> list[str]:
+    """Ids of the rows whose ``name`` is absent, blank, not a number, NaN or infinite."""
+    ids = np.asarray(table["id"]).astype(str)[rows]
+    if name not in table:
+        return list(ids)
+    col = np.asarray(table[name])[rows]
+    if col.dtype.kind not in "fiu":
+        # read_attributes leaves a column as text when any value is not a
+        # number: find which.
+        def number(x):
+            try:
+                return float(x)
+            except ValueError:
+                return np.nan
+        col = np.array([number(x) for x in col], dtype=float)
+    return list(ids[~np.isfinite(col.astype(float))])
+
+
+def select_attributes(table: dict, sex: str = "all", requested: list[str] | None = None,
+                      rows: np.ndarray | None = None, pending=(),
+                      source: str = "attributes.csv") -> tuple[list[str], list[str]]:
+    """The regression attributes of a model, checked against the subjects it uses.
+
+    An attribute asked for must have a value for every subject; a default
+    one that some subject lacks (age) is left out, and a note says so.
+
+    Parameters
+    ----------
+    table : dict of str to (n,) array
+        Corpus columns (``attributes.csv``), ``id`` among them.
+    sex : {"male", "female", "all"}
+        The model's sex: picks the default attributes.
+    requested : list of str, optional
+        Attributes asked for (``--attributes``); default: :func:`default_attributes`.
+    rows : (m,) int, optional
+        The model's subjects (default all).
+    pending : iterable of str
+        Columns not measured yet (the measurements of scans still to be
+        fitted): known, and not checked.
+    source : str
+        Where the values come from, for the messages.
+
+    Returns
+    -------
+    names : list of str
+    notes : list of str
+        One line per default attribute left out.
+
+    Raises
+    ------
+    BodyShapeError
+        An attribute listed twice, unknown, not numeric, or without a value
+        for some subject.
+    """
+    rows = np.arange(len(table["id"])) if rows is None else np.asarray(rows)
+    pending = set(pending)
+    explicit = requested is not None
+    names = list(requested) if explicit else default_attributes(sex)
+    if len(set(names)) != len(names):
+        raise BodyShapeError("an attribute is listed twice")
+    chosen, notes = [], []
+    for name in names:
+        if name == "sex" or name in pending:
+            chosen.append(name)
+            continue
+        if name not in table and (explicit or name not in OPTIONAL_DEFAULTS):
+            raise BodyShapeError(f"attribute {name!r} is not a column of {source}")
+        lacking = _lacking(table, name, rows)
+        if not lacking:
+            chosen.append(name)
+        elif not explicit and name in OPTIONAL_DEFAULTS:
+            notes.append(f"{len(lacking)} of {len(rows)} subjects have no {name} in {source} "
+                         f"({_some(lacking)}): building without {name}")
+        elif name in table and len(lacking) == len(rows) and np.asarray(
+                table[name]).dtype.kind not in "fiu":
+            raise BodyShapeError(f"attribute {name!r} is not numeric")
+        else:
+            raise BodyShapeError(
+                f"attribute {name!r} has no value for {len(lacking)} of {len(rows)} subjects "
+                f"in {source} ({_some(lacking)}): give it for every subject, or leave it out "
+                "of the attributes")
+    return chosen, notes
 
 
 def attribute_matrix(corpus: Corpus, names: list[str], rows: np.ndarray) -> np.ndarray:
@@ -146,7 +240,9 @@ def build_model(corpus: Corpus, sex: str = "all", n_components: int | None = Non
         How many components to keep (default 40, as in the paper).
     attributes : list of str, optional
         Regression attributes: measurement names or numeric corpus columns
-        (``age``); default: the measurements and age (plus ``sex`` for ``all``).
+        (``age``), each with a value for every subject; default: the
+        measurements and age (plus ``sex`` for ``all``), without age (and a
+        logged note) when some subject has none.  See :func:`select_attributes`.
     rows : (m,) int, optional
         Restrict to these subjects (cross-validation).
     population : Population, optional
@@ -167,9 +263,10 @@ def build_model(corpus: Corpus, sex: str = "all", n_components: int | None = Non
         sel = sel[corpus.sex[sel] == sex]
     if len(sel) < 3:
         raise BodyShapeError(f"the corpus has {len(sel)} {sex} subject(s); a model needs >= 3")
-    names = attributes or default_attributes(sex)
-    if len(set(names)) != len(names):
-        raise BodyShapeError("an attribute is listed twice")
+    names, notes = select_attributes(corpus.table, sex, attributes or None, rows=sel,
+                                     source=f"{corpus.path.name}/attributes.csv")
+    for note in notes:
+        log.warning("%s", note)
     A = attribute_matrix(corpus, names, sel)
     X = corpus.vertices[sel].reshape(len(sel), -1)
     pca = PCA(n_components=n_components, variance=variance).fit(X)

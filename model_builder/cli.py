@@ -193,14 +193,20 @@ def cmd_model_from_scans(args) -> int:
         return cmd_model(args)
     if args.corpus is not None:
         raise BodyShapeError("model: give either a CORPUS_DIR or --from-scans SCAN_DIR, not both")
-    from model_builder.from_scans import fit_folder
+    from model_builder.from_scans import check_subjects, fit_folder
 
+    # subjects.csv against the model asked for, before hours of fits.
+    attributes, notes = check_subjects(args.from_scans, work=args.work, sex=args.sex,
+                                       attributes=args.attributes)
+    for note in notes:
+        log.warning("%s", note)
     res = fit_folder(args.from_scans, work=args.work, scheduler=args.scheduler,
                      workers=args.workers, progress=_Progress("fitting scans"))
     log.info("%d scans fitted (%d resumed), %d failed%s; corpus in %s", len(res.fitted),
              len(res.resumed), len(res.failed),
              (": " + ", ".join(sorted(res.failed))) if res.failed else "", res.corpus)
     args.corpus = str(res.corpus)
+    args.attributes = attributes
     return cmd_model(args)
 
 
@@ -244,7 +250,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="corpus folder (or use --from-scans)")
     s.add_argument("--from-scans", metavar="SCAN_DIR",
                    help="fit the scans in SCAN_DIR (<name>.ply + <name>_markers.csv, "
-                        "subjects.csv for sex/age) on dask, then build from the fits")
+                        "subjects.csv with id,sex[,age]) on dask, then build from the fits; "
+                        "subjects.csv is checked against the model before any fit")
     s.add_argument("--work", metavar="DIR",
                    help="with --from-scans: folder of fitted bodies, resumed on a rerun "
                         "(default SCAN_DIR/fits)")
@@ -259,8 +266,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--sex", choices=("male", "female", "all"), default="all",
                    help="subjects to use; 'all' makes sex an attribute (default)")
     s.add_argument("--attributes", type=_attribute_list,
-                   help="comma-separated regression attributes (default: the measurements and age;"
-                        " numeric corpus columns such as age are allowed)")
+                   help="comma-separated regression attributes, each needing a value for "
+                        "every subject (default: the measurements and age, plus sex for --sex "
+                        "all; age is left out, with a note naming who lacks it, when some "
+                        "subject has none); numeric corpus columns such as age are allowed")
     s.set_defaults(func=cmd_model_from_scans)
 
     s = sub.add_parser("default-models",

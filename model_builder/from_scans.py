@@ -9,8 +9,11 @@ only what is not there yet.  The fitted bodies are then measured and written
 as a corpus folder (``<name>.ply`` + ``attributes.csv``) for the ordinary
 builder.
 
-Sex and age come from ``SCAN_DIR/subjects.csv`` (``id,sex,age``) when it
-exists; the builder needs a sex for every subject.
+Sex and age come from ``SCAN_DIR/subjects.csv`` (``id,sex[,age]``).  It is
+checked before any fit starts (:func:`check_subjects`): every subject needs a
+sex; an attribute asked for (``--attributes ...,age``) needs a value for
+every subject of the model, and the default attributes leave age out, with a
+note, when some subject has none.
 """
 
 from __future__ import annotations
@@ -89,11 +92,99 @@ def read_subjects(folder: Path) -> dict[str, dict]:
     path = folder / "subjects.csv"
     if not path.is_file():
         return {}
-    with open(path, newline="", encoding="utf-8") as fh:
+    # utf-8-sig: spreadsheets write a byte-order mark that would rename "id".
+    with open(path, newline="", encoding="utf-8-sig") as fh:
         rows = list(csv.DictReader(fh))
     if rows and "id" not in rows[0]:
         raise BodyShapeError(f"{path}: needs an 'id' column (and 'sex', optionally 'age')")
     return {r["id"]: r for r in rows}
+
+
+def _to_fit(scans, work: Path) -> list[str]:
+    """Names of the scans that will be in the corpus if their fits succeed."""
+    return [name for name, _, markers in scans
+            if markers.is_file() or (work / f"{name}.ply").is_file()]
+
+
+def _check_sex(names: list[str], subjects: dict, scan_dir: Path) -> None:
+    unknown = [n for n in names
+               if (subjects.get(n, {}).get("sex") or "").strip().lower() not in ("male", "female")]
+    if unknown:
+        raise BodyShapeError(
+            f"{len(unknown)} subject(s) have no sex (male or female) in "
+            f"{scan_dir / 'subjects.csv'} ({', '.join(unknown[:5])}"
+            f"{', ...' if len(unknown) > 5 else ''}): the model builder needs one; give it "
+            "with columns id,sex[,age]")
+
+
+def _ages(names: list[str], subjects: dict, path: Path) -> np.ndarray:
+    """(n,) float ages, NaN where blank or absent."""
+    out = np.full(len(names), np.nan)
+    for i, name in enumerate(names):
+        text = (subjects.get(name, {}).get("age") or "").strip()
+        if text.lower() in ("", "nan"):
+            continue
+        try:
+            out[i] = float(text)
+        except ValueError:
+            raise BodyShapeError(f"{path}: age of {name} is not a number: {text!r}") from None
+        if not np.isfinite(out[i]):
+            raise BodyShapeError(f"{path}: age of {name} is not a number: {text!r}")
+    return out
+
+
+def check_subjects(scan_dir: str | Path, work: str | Path | None = None, sex: str = "all",
+                   attributes: list[str] | None = None) -> tuple[list[str], list[str]]:
+    """Check ``subjects.csv`` against a model's needs before any scan is fitted.
+
+    Parameters
+    ----------
+    scan_dir, work : see :func:`fit_folder`
+    sex : {"male", "female", "all"}
+        The model to build.
+    attributes : list of str, optional
+        Regression attributes asked for; default: the measurements and age
+        (plus sex for ``all``), without age when some subject has none.
+
+    Returns
+    -------
+    attributes : list of str
+        The attributes to build with.
+    notes : list of str
+        One line per default attribute left out.
+
+    Raises
+    ------
+    BodyShapeError
+        A subject without a sex, fewer than 3 subjects of the model's sex, an
+        attribute that is neither a measurement nor sex nor age, or one asked
+        for that some subject lacks: the message names them.
+    """
+    from bodyshape_app.vocabulary import MEASUREMENT_NAMES
+    from model_builder.build import select_attributes
+
+    scan_dir = Path(scan_dir)
+    work = Path(work) if work else scan_dir / "fits"
+    names = _to_fit(find_scans(scan_dir), work)
+    subjects = read_subjects(scan_dir)
+    _check_sex(names, subjects, scan_dir)
+    if sex not in ("male", "female", "all"):
+        raise BodyShapeError(f"--sex must be male, female or all, not {sex!r}")
+    known = {"sex", "age", *MEASUREMENT_NAMES}
+    unknown = [a for a in (attributes or []) if a not in known]
+    if unknown:
+        raise BodyShapeError(
+            f"attribute(s) {', '.join(map(repr, unknown))}: a corpus fitted from scans has "
+            "the measurements, sex and age (from subjects.csv), no other columns")
+    sexes = np.array([subjects[n]["sex"].strip().lower() for n in names])
+    rows = np.flatnonzero(sexes == sex) if sex != "all" else np.arange(len(names))
+    if len(rows) < 3:
+        raise BodyShapeError(f"{scan_dir} has {len(rows)} {'' if sex == 'all' else sex + ' '}"
+                             "subject(s) to fit; a model needs >= 3")
+    path = scan_dir / "subjects.csv"
+    table = {"id": np.array(names), "sex": sexes, "age": _ages(names, subjects, path)}
+    return select_attributes(table, sex, attributes or None, rows=rows,
+                             pending=MEASUREMENT_NAMES, source=path.name)
 
 
 def write_corpus(work: Path, names: list[str], subjects: dict, out: Path) -> Path:
@@ -142,14 +233,23 @@ def fit_folder(scan_dir: str | Path, work: str | Path | None = None,
     Returns
     -------
     FolderFit
+
+    Raises
+    ------
+    BodyShapeError
+        Before any fit: no scans, or a subject without a sex in
+        ``subjects.csv``; after the fits: none could be fitted.
     """
     from bodyshape_app.meshes import write_mesh
     from bodyshape_app.template import load_template
 
     scan_dir = Path(scan_dir)
     work = Path(work) if work else scan_dir / "fits"
-    work.mkdir(parents=True, exist_ok=True)
     scans = find_scans(scan_dir)
+    # The corpus needs a sex for every subject: say so before hours of fits.
+    subjects = read_subjects(scan_dir)
+    _check_sex(_to_fit(scans, work), subjects, scan_dir)
+    work.mkdir(parents=True, exist_ok=True)
     result = FolderFit()
     todo = []
     for name, scan, markers in scans:
@@ -211,17 +311,8 @@ def fit_folder(scan_dir: str | Path, work: str | Path | None = None,
                     ", ".join(sorted(result.failed)))
     if len(result.fitted) == 0:
         raise BodyShapeError(f"{scan_dir}: no scan could be fitted")
-    subjects = read_subjects(scan_dir)
     result.corpus = write_corpus(work, result.fitted, subjects, work / "corpus")
     write_text(work / "summary.json", json.dumps(
         {"fitted": result.fitted, "resumed": result.resumed, "failed": result.failed},
         indent=1) + "\n")
-    unknown = [n for n in result.fitted
-               if (subjects.get(n, {}).get("sex") or "").strip().lower() not in ("male", "female")]
-    if unknown:
-        raise BodyShapeError(
-            f"{len(unknown)} fitted subject(s) have no sex ({', '.join(unknown[:5])}"
-            f"{', ...' if len(unknown) > 5 else ''}): the model builder needs one; give "
-            f"{scan_dir / 'subjects.csv'} with columns id,sex[,age] (the fits are kept in "
-            f"{work}, a rerun only measures and builds)")
     return result

@@ -1,6 +1,9 @@
-"""Settings every test needs, applied before any Qt or VTK window exists."""
+"""Settings every test needs, applied before any Qt or VTK window exists, and
+the fixtures several modules share."""
 
 import os
+
+import pytest
 
 if not os.environ.get("DISPLAY"):
     # No X server (e.g. pytest run without xvfb-run): let Qt create windows
@@ -10,3 +13,19 @@ if not os.environ.get("DISPLAY"):
     # Render VTK through EGL (Mesa) directly, skipping the X attempt and its
     # "bad X server connection" warning.
     os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
+
+
+@pytest.fixture(scope="session")
+def male_corpus(tmp_path_factory):
+    """A corpus folder of 8 male bodies (seed 1), generated once per run.
+
+    Shared by every module that only reads a corpus (evaluate, fitting, the
+    scan-folder builder): copy it before changing anything in it.  Male i
+    of a seed is the same body whatever the corpus's size, so M0000 is the
+    body the fitting tests were written against.
+    """
+    from model_builder.corpus import generate_corpus
+
+    folder = tmp_path_factory.mktemp("shared") / "corpus"
+    generate_corpus(folder, n_male=8, n_female=0, seed=1, jobs=1)
+    return folder

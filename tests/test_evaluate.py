@@ -16,13 +16,10 @@ K = 4  # components of the tiny model
 
 
 @pytest.fixture(scope="module")
-def tiny(tmp_path_factory):
+def tiny(tmp_path_factory, male_corpus):
     """8 male bodies, a 4-component model of them and its evaluation report."""
-    from model_builder.corpus import generate_corpus
-
     root = tmp_path_factory.mktemp("evaluate")
-    corpus_dir = root / "corpus"
-    generate_corpus(corpus_dir, n_male=8, n_female=0, seed=1, jobs=1)
+    corpus_dir = male_corpus
     corpus = load_corpus(corpus_dir)
     built = build_model(corpus, "male", n_components=K)
     model_path = write_model(root / "male.npz", built)

@@ -19,12 +19,8 @@ QUICK = (Stage(0.0, 1.0, 10.0, np.inf, 1), Stage(1.0, 1.0, 3.0, 0.03, 2))
 
 
 @pytest.fixture(scope="module")
-def body(tmp_path_factory):
-    from model_builder.corpus import generate_corpus
-
-    folder = tmp_path_factory.mktemp("corpus")
-    generate_corpus(folder / "c", n_male=1, n_female=1, seed=1, jobs=1)
-    v, _ = read_mesh(folder / "c" / "M0000.ply")
+def body(male_corpus):
+    v, _ = read_mesh(male_corpus / "M0000.ply")
     return v
 
 
@@ -222,7 +218,7 @@ def test_a_fit_that_does_not_converge_is_flagged_and_not_written(scanned, tmp_pa
     assert DEFAULT_SCHEDULE[0].alpha == 0.0     # markers and smoothness come first
 
 
-def test_from_scans_resumes_skips_failures_and_writes_a_corpus(fitted, scanned, tmp_path):
+def test_from_scans_resumes_skips_failures_and_writes_a_corpus(scanned, tmp_path):
     import shutil
 
     from model_builder.corpus_report import read_attributes
@@ -236,8 +232,9 @@ def test_from_scans_resumes_skips_failures_and_writes_a_corpus(fitted, scanned, 
     shutil.copy(d / "s.ply", scans / "B.ply")                  # no markers: fails
     work = scans / "fits"
     work.mkdir()
-    shutil.copy(d / "fit.ply", work / "A.ply")                # fitted before: resumed
-    shutil.copy(d / "fit.json", work / "A.json")
+    # Fitted before (the scanned body stands in for its fit): resumed.
+    shutil.copy(d / "body.ply", work / "A.ply")
+    (work / "A.json").write_text("{}\n")
     (scans / "subjects.csv").write_text("id,sex,age\nA,male,30\n")
     res = fit_folder(scans)
     assert res.resumed == ["A"] and res.fitted == ["A"] and "B" in res.failed
@@ -245,5 +242,5 @@ def test_from_scans_resumes_skips_failures_and_writes_a_corpus(fitted, scanned, 
     assert list(table["id"]) == ["A"] and table["sex"][0] == "male"
     assert 1.5 < table["stature"][0] < 2.1
     (scans / "subjects.csv").unlink()
-    with pytest.raises(BodyShapeError, match="sex"):
+    with pytest.raises(BodyShapeError, match=r"no sex .* \(A\)"):
         fit_folder(scans)
