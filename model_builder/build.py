@@ -169,7 +169,7 @@ def select_attributes(table: dict, sex: str = "all", requested: list[str] | None
         if not lacking:
             chosen.append(name)
         elif not explicit and name in OPTIONAL_DEFAULTS:
-            notes.append(f"{len(lacking)} of {len(rows)} subjects have no {name} in {source} "
+            notes.append(f"no {name} for {len(lacking)} of {len(rows)} subjects in {source} "
                          f"({_some(lacking)}): building without {name}")
         elif name in table and len(lacking) == len(rows) and np.asarray(
                 table[name]).dtype.kind not in "fiu":

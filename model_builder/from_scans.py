@@ -102,8 +102,11 @@ def read_subjects(folder: Path) -> dict[str, dict]:
 
 def _to_fit(scans, work: Path) -> list[str]:
     """Names of the scans that will be in the corpus if their fits succeed."""
-    return [name for name, _, markers in scans
-            if markers.is_file() or (work / f"{name}.ply").is_file()]
+    return [name for name, _, markers in scans if markers.is_file() or _fitted(work, name)]
+
+
+def _fitted(work: Path, name: str) -> bool:
+    return (work / f"{name}.ply").is_file() and (work / f"{name}.json").is_file()
 
 
 def _check_sex(names: list[str], subjects: dict, scan_dir: Path) -> None:
@@ -253,7 +256,7 @@ def fit_folder(scan_dir: str | Path, work: str | Path | None = None,
     result = FolderFit()
     todo = []
     for name, scan, markers in scans:
-        if (work / f"{name}.ply").is_file() and (work / f"{name}.json").is_file():
+        if _fitted(work, name):
             result.resumed.append(name)
         elif not markers.is_file():
             result.failed[name] = f"no markers file {markers.name}"

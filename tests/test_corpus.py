@@ -83,6 +83,7 @@ def test_bodies_are_closed_standing_and_symmetric(corpus):
         np.testing.assert_allclose(v[body_mirror] * [-1, 1, 1], v, atol=2.5e-4)
 
 
+@pytest.mark.slow
 def test_same_seed_same_bytes_other_seed_other_bodies(corpus, tmp_path):
     out, _ = corpus
     again = tmp_path / "again"

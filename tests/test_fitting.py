@@ -38,6 +38,7 @@ def simulate_scan_files_from(body, out, **kw):
     return simulate_scan_files(src, out, n_points=60_000, **kw)
 
 
+# A full fit (~9 s on 2 cores): the tests that need it are marked slow.
 @pytest.fixture(scope="module")
 def fitted(scanned):
     d, _ = scanned
@@ -66,6 +67,7 @@ def test_simulated_scan_has_its_own_points_holes_noise_and_markers(body, scanned
     assert 0.0005 < np.mean(err) < 0.012
 
 
+@pytest.mark.slow
 def test_fit_is_close_to_the_truth_and_to_the_scan(fitted, scanned):
     d, _ = scanned
     rep = fitted.report
@@ -81,6 +83,7 @@ def test_fit_is_close_to_the_truth_and_to_the_scan(fitted, scanned):
     assert v.shape == (13380, 3) and abs(v[:, 1].min()) < 1e-9
 
 
+@pytest.mark.slow
 def test_vertices_hidden_behind_the_face_are_not_pulled_onto_it(fitted, scanned, body):
     from scipy.spatial import cKDTree
 
@@ -94,6 +97,7 @@ def test_vertices_hidden_behind_the_face_are_not_pulled_onto_it(fitted, scanned,
     assert err[hidden].mean() < 0.006
 
 
+@pytest.mark.slow
 def test_holes_are_filled_by_the_template_not_collapsed(fitted, scanned, body):
     t = load_template()
     holes = ~fitted.accepted
@@ -110,6 +114,7 @@ def test_holes_are_filled_by_the_template_not_collapsed(fitted, scanned, body):
     assert 0.85 < ratio < 1.15
 
 
+@pytest.mark.slow
 def test_similarity_start_handles_a_turned_shifted_millimetre_scan(body):
     t = load_template()
     T = random_pose(np.random.default_rng(4))
@@ -207,6 +212,7 @@ def test_implausible_scale_is_refused(body):
         fit_scan(scan.points * 37.0, mk, scan.normals, schedule=QUICK)
 
 
+@pytest.mark.slow
 def test_a_fit_that_does_not_converge_is_flagged_and_not_written(scanned, tmp_path):
     d, _ = scanned
     one = (Stage(0.0, 1.0, 10.0, np.inf, 1), Stage(1.0, 0.01, 0.1, 0.05, 1))

@@ -67,7 +67,7 @@ def test_default_model_without_ages_is_built_without_age_and_says_who(
     assert np.isfinite(model.train_attributes).all()
     notes = [r.getMessage() for r in caplog.records if "without age" in r.getMessage()]
     assert len(notes) == 1
-    assert f"{len(lacking)} of 4 subjects have no age" in notes[0]
+    assert f"no age for {len(lacking)} of 4 subjects in subjects.csv" in notes[0]
     assert ", ".join(lacking) in notes[0]
 
 
@@ -155,7 +155,7 @@ def test_corpus_model_without_some_ages(male_corpus, tmp_path, capsys, caplog):
         assert build_main(["model", str(corpus), "--sex", "male", "--components", "3",
                            "-o", str(out)]) == 0
     assert ShapeModel.load(out).attribute_names == list(MEASUREMENT_NAMES)
-    assert any("2 of 8 subjects have no age" in r.getMessage()
+    assert any("no age for 2 of 8 subjects" in r.getMessage()
                and "(M0002, M0005)" in r.getMessage() for r in caplog.records)
     other = tmp_path / "m2.npz"
     assert build_main(["model", str(corpus), "--sex", "male", "--components", "3",
