@@ -5,6 +5,12 @@ import os
 
 import pytest
 
+# The tests' arrays are small: OpenBLAS's threads gain little on them and,
+# on a busy machine, spin against each other (the quick run takes a third
+# longer with them).  Set before numpy's first import (no plugin here loads
+# it earlier); an explicit setting in the environment wins.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 if not os.environ.get("DISPLAY"):
     # No X server (e.g. pytest run without xvfb-run): let Qt create windows
     # anyway instead of aborting on the missing xcb display.  Pixel-checking
