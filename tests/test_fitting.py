@@ -19,12 +19,8 @@ QUICK = (Stage(0.0, 1.0, 10.0, np.inf, 1), Stage(1.0, 1.0, 3.0, 0.03, 2))
 
 
 @pytest.fixture(scope="module")
-def body(tmp_path_factory):
-    from model_builder.corpus import generate_corpus
-
-    folder = tmp_path_factory.mktemp("corpus")
-    generate_corpus(folder / "c", n_male=1, n_female=1, seed=1, jobs=1)
-    v, _ = read_mesh(folder / "c" / "M0000.ply")
+def body(male_corpus):
+    v, _ = read_mesh(male_corpus / "M0000.ply")
     return v
 
 
@@ -42,6 +38,7 @@ def simulate_scan_files_from(body, out, **kw):
     return simulate_scan_files(src, out, n_points=60_000, **kw)
 
 
+# A full fit (~9 s on 2 cores): the tests that need it are marked slow.
 @pytest.fixture(scope="module")
 def fitted(scanned):
     d, _ = scanned
@@ -70,6 +67,7 @@ def test_simulated_scan_has_its_own_points_holes_noise_and_markers(body, scanned
     assert 0.0005 < np.mean(err) < 0.012
 
 
+@pytest.mark.slow
 def test_fit_is_close_to_the_truth_and_to_the_scan(fitted, scanned):
     d, _ = scanned
     rep = fitted.report
@@ -85,6 +83,7 @@ def test_fit_is_close_to_the_truth_and_to_the_scan(fitted, scanned):
     assert v.shape == (13380, 3) and abs(v[:, 1].min()) < 1e-9
 
 
+@pytest.mark.slow
 def test_vertices_hidden_behind_the_face_are_not_pulled_onto_it(fitted, scanned, body):
     from scipy.spatial import cKDTree
 
@@ -98,6 +97,7 @@ def test_vertices_hidden_behind_the_face_are_not_pulled_onto_it(fitted, scanned,
     assert err[hidden].mean() < 0.006
 
 
+@pytest.mark.slow
 def test_holes_are_filled_by_the_template_not_collapsed(fitted, scanned, body):
     t = load_template()
     holes = ~fitted.accepted
@@ -114,6 +114,7 @@ def test_holes_are_filled_by_the_template_not_collapsed(fitted, scanned, body):
     assert 0.85 < ratio < 1.15
 
 
+@pytest.mark.slow
 def test_similarity_start_handles_a_turned_shifted_millimetre_scan(body):
     t = load_template()
     T = random_pose(np.random.default_rng(4))
@@ -143,8 +144,23 @@ def _run_fit(d, markers, extra=()):
     return rc, out
 
 
-@pytest.mark.parametrize("case", ["none", "few", "unknown", "planar"])
-def test_bad_markers_exit_2_and_write_nothing(scanned, tmp_path, case, capsys):
+@pytest.mark.parametrize("case, message", [
+    ("none", "no markers"),
+    ("few", "the fit needs at least"),
+    ("unknown", "unknown marker name(s) left_ear_lobe"),
+    ("planar", "markers lie (nearly) on a plane"),
+])
+def test_bad_markers_exit_2_and_write_nothing(scanned, tmp_path, case, message, capsys,
+                                              monkeypatch):
+    import model_builder.fitting as fitting
+
+    def no_fitting(*a, **k):
+        raise AssertionError("bad markers must be refused before any fitting work")
+
+    # Refused up front, not after a fit that then fails to converge.
+    monkeypatch.setattr(fitting, "load_prior", no_fitting)
+    monkeypatch.setattr(fitting, "fit_prior", no_fitting)
+    monkeypatch.setattr(fitting, "AffineSystem", no_fitting)
     d, _ = scanned
     mk = read_markers(d / "s_markers.csv")
     if case == "none":
@@ -161,6 +177,7 @@ def test_bad_markers_exit_2_and_write_nothing(scanned, tmp_path, case, capsys):
     assert rc == 2 and not out.exists()
     err = capsys.readouterr().err
     assert "error:" in err and "Traceback" not in err
+    assert message in err
 
 
 def test_empty_scan_and_missing_files_are_clear_errors(tmp_path, scanned, capsys):
@@ -206,7 +223,7 @@ def test_a_fit_that_does_not_converge_is_flagged_and_not_written(scanned, tmp_pa
     assert DEFAULT_SCHEDULE[0].alpha == 0.0     # markers and smoothness come first
 
 
-def test_from_scans_resumes_skips_failures_and_writes_a_corpus(fitted, scanned, tmp_path):
+def test_from_scans_resumes_skips_failures_and_writes_a_corpus(scanned, tmp_path):
     import shutil
 
     from model_builder.corpus_report import read_attributes
@@ -220,8 +237,9 @@ def test_from_scans_resumes_skips_failures_and_writes_a_corpus(fitted, scanned, 
     shutil.copy(d / "s.ply", scans / "B.ply")                  # no markers: fails
     work = scans / "fits"
     work.mkdir()
-    shutil.copy(d / "fit.ply", work / "A.ply")                # fitted before: resumed
-    shutil.copy(d / "fit.json", work / "A.json")
+    # Fitted before (the scanned body stands in for its fit): resumed.
+    shutil.copy(d / "body.ply", work / "A.ply")
+    (work / "A.json").write_text("{}\n")
     (scans / "subjects.csv").write_text("id,sex,age\nA,male,30\n")
     res = fit_folder(scans)
     assert res.resumed == ["A"] and res.fitted == ["A"] and "B" in res.failed
@@ -229,5 +247,5 @@ def test_from_scans_resumes_skips_failures_and_writes_a_corpus(fitted, scanned, 
     assert list(table["id"]) == ["A"] and table["sex"][0] == "male"
     assert 1.5 < table["stature"][0] < 2.1
     (scans / "subjects.csv").unlink()
-    with pytest.raises(BodyShapeError, match="sex"):
+    with pytest.raises(BodyShapeError, match=r"no sex .* \(A\)"):
         fit_folder(scans)
