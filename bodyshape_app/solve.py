@@ -22,9 +22,22 @@ measurements) towards the requests:
   *reference* body (the population's average, or the individual being
   edited: an individual far from the average may change as much as the
   population varies).  The wall is widened to include the origin, so a body
-  already outside it can still be edited.  When the requests' end lies
-  beyond the wall the result is the last plausible point of the path: it
-  falls short of every request that moved, never overshoots one, and the
+  already outside it can still be edited.
+- **beyond reach**: when the requests' end lies beyond the wall, the last
+  plausible point of the path (or the start itself, when it is plausible,
+  holds what is held and overshoots nothing, and is closer) is refined into
+  the *closest plausible body*: the one that minimises the remaining scaled
+  misses ``sum_i ((m_i - t_i) / tol_i)^2`` of the requests subject to the
+  held values (equalities), the wall, and no overshoot (each requested
+  measurement stays between the origin's value and its target).  Each step
+  is a Gauss-Newton step on the linearised measurements, solved as a small
+  quadratic programme in the k weights (SLSQP) with the wall's ellipsoid and
+  box kept exactly (the wall is convex, so every shorter step stays inside
+  it); measured values the step's curvature pushed over a bound or off a
+  held value are pulled back by a minimum-norm correction, and a step is
+  kept only if the result is plausible and closer.  The result falls short
+  of the requests it cannot meet, never overshoots one, and is never
+  further from them than the path's stop or the (plausible) start; the
   requests are reported as unmet.
 """
 
@@ -48,6 +61,10 @@ COMPONENT_LIMIT = 4.0
 # How close to the wall a stopped request ends (share of the wall's radius):
 # the search along the path stops within this of the wall, inside it.
 WALL_MARGIN = 1e-3
+# Refinement of a body beyond reach: at most this many Gauss-Newton steps,
+# stopping once a step gains less than this share of the remaining miss.
+REFINE_ITERATIONS = 20
+REFINE_GAIN = 1e-3
 
 
 @dataclass
@@ -169,13 +186,14 @@ def solve_exact(model, targets: dict[str, float], start: np.ndarray,
 
     iterations = 0
 
-    def meet(goal, centre, z):
+    def meet(goal, centre, z, first=None):
         """The body nearest ``centre`` whose measurements are ``goal``, from ``z``.
 
-        Returns (z, vertices, values, converged).
+        ``first`` is ``evaluate(z, True)`` when already known.  Returns
+        (z, vertices, values, converged).
         """
         nonlocal iterations
-        v, vals, J = evaluate(z, jacobian=True)
+        v, vals, J = evaluate(z, jacobian=True) if first is None else first
         for _ in range(max_iterations):
             if np.all(np.abs(vals - goal) < 0.1 * met):
                 return z, v, vals, True
@@ -201,7 +219,8 @@ def solve_exact(model, targets: dict[str, float], start: np.ndarray,
             z, v, vals, J = z_new, v_new, vals_new, None
         return z, v, vals, bool(np.all(np.abs(vals - goal) < 0.1 * met))
 
-    z, v, vals, ok = meet(t, zs, zs)
+    first = evaluate(zs, jacobian=True)
+    z, v, vals, ok = meet(t, zs, zs, first)
     if not (ok and beyond(z) <= 0):
         # The origin's own values start the path of the requested
         # measurements; held ones keep their targets all along it.
@@ -211,34 +230,159 @@ def solve_exact(model, targets: dict[str, float], start: np.ndarray,
         def point(s, z):
             return meet(a0 + s * (t - a0), zo + s * (zs - zo), z)
 
-        # Beyond the wall (or not reachable): the last plausible point of the
-        # path, by regula falsi (Illinois) on the wall's function of s.
         lo = point(0.0, zo)
-        s_lo, f_lo = 0.0, min(beyond(lo[0]), 0.0)
-        s_hi, f_hi = 1.0, beyond(z) if ok else 1.0
         best = lo
-        side = 0
-        for _ in range(30):
-            if s_hi - s_lo < 1e-4:
-                break
-            s = s_lo + (s_hi - s_lo) * (-f_lo) / (f_hi - f_lo)
-            s = min(max(s, s_lo + 0.02 * (s_hi - s_lo)), s_hi - 0.02 * (s_hi - s_lo))
-            trial = point(s, best[0])
-            f = beyond(trial[0]) if trial[3] else 1.0
-            if f <= 0:
-                s_lo, f_lo, best = s, f, trial
-                if f >= -WALL_MARGIN:
+        if len(names) <= len(zs):
+            # Beyond the wall (or not reachable): the last plausible point
+            # of the path, by regula falsi (Illinois) on the wall's function
+            # of s.  (With more measurements than components the path's
+            # inner points cannot be met, so it stays at the origin.)
+            s_lo, f_lo = 0.0, min(beyond(lo[0]), 0.0)
+            s_hi, f_hi = 1.0, beyond(z) if ok else 1.0
+            side = 0
+            for _ in range(30):
+                if s_hi - s_lo < 1e-4:
                     break
-                if side == -1:
-                    f_hi /= 2
-                side = -1
-            else:
-                s_hi, f_hi = s, f
-                if side == 1:
-                    f_lo /= 2
-                side = 1
+                s = s_lo + (s_hi - s_lo) * (-f_lo) / (f_hi - f_lo)
+                s = min(max(s, s_lo + 0.02 * (s_hi - s_lo)), s_hi - 0.02 * (s_hi - s_lo))
+                trial = point(s, best[0])
+                f = beyond(trial[0]) if trial[3] else 1.0
+                if f <= 0:
+                    s_lo, f_lo, best = s, f, trial
+                    if f >= -WALL_MARGIN:
+                        break
+                    if side == -1:
+                        f_hi /= 2
+                    side = -1
+                else:
+                    s_hi, f_hi = s, f
+                    if side == 1:
+                        f_lo /= 2
+                    side = 1
         z, v, vals, _ = best
+        # The start (the linear answer) competes when it is itself a body
+        # the user could be given: plausible, holding what is held and
+        # overshooting nothing.
+        lo_b, hi_b = np.minimum(a0, t), np.maximum(a0, t)
+        slack = 0.05 * met
+        v_s, vals_s, _ = first
+        if (beyond(zs) <= 0 and np.all(np.abs(vals_s - t)[held] <= 0.1 * met[held])
+                and np.all(((vals_s >= lo_b - slack) & (vals_s <= hi_b + slack))[~held])
+                and _miss(vals_s, t, tol, held) < _miss(vals, t, tol, held)):
+            z, v, vals = zs, v_s, vals_s
+        z, v, vals, steps = _refine(z, v, vals, t, tol, met, held, lo_b, hi_b, evaluate,
+                                    beyond, zr, radius, limit)
+        iterations += steps
     w = z * sigma
     achieved = dict(zip(names, vals.tolist()))
     unmet = {n: float(a - b) for n, a, b, m in zip(names, vals, t, met) if abs(a - b) > m}
     return SolveResult(w, v, achieved, unmet, iterations)
+
+
+def _miss(vals, t, tol, held):
+    """Sum of squared scaled misses of the requested (not held) measurements."""
+    r = ((vals - t) / tol)[~held]
+    return float(r @ r)
+
+
+def _refine(z, v, vals, t, tol, met, held, lo, hi, evaluate, beyond, zr, radius, limit):
+    """From a plausible ``z``, the closest plausible body to the targets ``t``.
+
+    Minimises :func:`_miss` subject to the held values, the wall (``beyond``
+    <= 0: the ball of ``radius`` and the box ``limit`` about ``zr``) and
+    ``lo <= values <= hi`` for the requests (no overshoot), by Gauss-Newton
+    steps whose linearised problem is solved by SLSQP.  Only plausible,
+    closer bodies are accepted, so the result is never further than ``z``.
+
+    Returns (z, vertices, values, steps).
+    """
+    from scipy.optimize import minimize
+
+    req = ~held
+    slack = 0.05 * met  # overshoot allowed in a result: well inside "met"
+    # The programme's wall lies a little inside the real one, so the
+    # correction of a step has room to move without leaving it.
+    r_in = radius * (1 - WALL_MARGIN)
+    l_in = limit * (1 - WALL_MARGIN)
+    k = len(z)
+    ident = np.eye(k)
+
+    def correct(z, v, vals, J):
+        """Pull a trial back onto held values and bounds (minimum norm, with
+        the Jacobian of the step's start).  Returns (z, v, vals, ok)."""
+        for _ in range(3):
+            over = req & (vals > hi + slack)
+            under = req & (vals < lo - slack)
+            off = held & (np.abs(vals - t) > 0.1 * met)
+            d = z - zr
+            outside = np.linalg.norm(d) > radius
+            boxed = np.abs(d) > limit
+            if not (over.any() or under.any() or off.any() or outside or boxed.any()):
+                return z, v, vals, True
+            rows = held | over | under
+            goal = np.where(over, hi, np.where(under, lo, t))
+            A = [J[rows] / tol[rows, None]]
+            b = [(goal - vals)[rows] / tol[rows]]
+            # Rows normalised so the wall's (in standard deviations) weigh
+            # alike with the measurements'.
+            scale = np.maximum(np.linalg.norm(A[0], axis=1, keepdims=True), 1e-12)
+            A, b = [A[0] / scale], [b[0] / scale[:, 0]]
+            if outside:
+                n = d / np.linalg.norm(d)
+                A.append(n[None])
+                b.append([r_in - np.linalg.norm(d)])
+            if boxed.any():
+                A.append(ident[boxed])
+                b.append(np.sign(d[boxed]) * l_in[boxed] - d[boxed])
+            dz = np.linalg.lstsq(np.vstack(A), np.concatenate(b), rcond=1e-10)[0]
+            z = z + dz
+            v, vals, _ = evaluate(z, jacobian=False)
+        return z, v, vals, False
+
+    F = _miss(vals, t, tol, held)
+    steps = 0
+    for _ in range(REFINE_ITERATIONS):
+        if F <= 0.0:
+            break
+        _, _, J = evaluate(z, jacobian=True)
+        Js = J / tol[:, None]
+        r = (t - vals) / tol
+        A, b = Js[req], r[req]
+        c = 1.0 / (b @ b + 1.0)  # the programme's objective is O(1) at d = 0
+        AtA, Atb = c * (A.T @ A), c * (A.T @ b)
+        mu = 1e-8  # a touch of damping: a unique step where the misses allow many
+        norm = np.linalg.norm(Js, axis=1)
+        norm[norm == 0] = 1.0
+        G, g = Js / norm[:, None], r / norm  # rows in standard deviations
+        hi_r, lo_r = (hi - vals) / tol / norm, (lo - vals) / tol / norm
+        cons = [{"type": "ineq", "fun": lambda d: (hi_r - G @ d)[req], "jac": lambda d: -G[req]},
+                {"type": "ineq", "fun": lambda d: (G @ d - lo_r)[req], "jac": lambda d: G[req]},
+                {"type": "ineq", "fun": lambda d: 1.0 - np.sum((z + d - zr) ** 2) / r_in ** 2,
+                 "jac": lambda d: -2.0 * (z + d - zr) / r_in ** 2}]
+        if held.any():
+            cons.append({"type": "eq", "fun": lambda d: (G @ d - g)[held],
+                         "jac": lambda d: G[held]})
+        bounds = list(zip(zr - l_in - z, zr + l_in - z))
+        sol = minimize(lambda d: (d @ AtA @ d - 2 * Atb @ d + mu * d @ d,
+                                  2 * (AtA @ d - Atb + mu * d)),
+                       np.zeros(k), jac=True, method="SLSQP", bounds=bounds,
+                       constraints=cons, options={"maxiter": 100, "ftol": 1e-12})
+        step = sol.x
+        if not np.all(np.isfinite(step)) or np.linalg.norm(step) < 1e-9:
+            break
+        steps += 1
+        for _ in range(6):  # halve the step until the result is plausible and closer
+            trial = z + step
+            v_t, vals_t, _ = evaluate(trial, jacobian=False)
+            trial, v_t, vals_t, ok = correct(trial, v_t, vals_t, J)
+            F_t = _miss(vals_t, t, tol, held)
+            if ok and beyond(trial) <= 0 and F_t < F:
+                break
+            step = step / 2
+        else:
+            break
+        gain = np.sqrt(F) - np.sqrt(F_t)
+        z, v, vals, F = trial, v_t, vals_t, F_t
+        if gain < max(1.0, REFINE_GAIN * np.sqrt(F)):
+            break
+    return z, v, vals, steps

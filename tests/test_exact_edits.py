@@ -9,12 +9,14 @@ was held.
 
 import numpy as np
 import pytest
+from scipy.optimize import minimize
 
+from bodyshape_app import solve
 from bodyshape_app.cli import main
 from bodyshape_app.measure import measure
 from bodyshape_app.meshes import read_mesh, write_mesh
 from bodyshape_app.model import ShapeModel
-from bodyshape_app.solve import solve_exact, wall_radius
+from bodyshape_app.solve import COMPONENT_LIMIT, TOLERANCE, solve_exact, wall_radius
 from bodyshape_app.state import AppState
 from bodyshape_app.synth import edit_body, synthesize
 
@@ -149,12 +151,114 @@ def test_cli_edit_holds_and_measure_agrees(female, individuals, tmp_path, capsys
 
 
 def test_cli_synth_beyond_the_wall_undershoots(tmp_path, capsys):
-    # 200 kg: past what the male model can make (~170 kg), yet inside what the
-    # CLI accepts as a weight at all (values past twice the 99th percentile
-    # are refused as slips).
+    # 240 kg: past what the male model can make plausibly (~227 kg), yet
+    # inside what the CLI accepts as a weight at all (values past twice the
+    # 99th percentile are refused as slips).
     out = tmp_path / "big.ply"
-    assert main(["synth", "--model", "male", "--set", "weight=200", "--exact",
+    assert main(["synth", "--model", "male", "--set", "weight=240", "--exact",
                  "-o", str(out)]) == 0
     err = capsys.readouterr().err
     assert "could not meet" in err and "weight by -" in err
-    assert measure(read_mesh(out)[0])["weight"] < 200
+    assert measure(read_mesh(out)[0])["weight"] < 240
+
+
+# ----------------------------------------------------------------------
+# Beyond reach: the closest plausible body, not merely the last one on a path.
+
+def _miss(model, achieved, targets, hold=()):
+    """Total scaled miss of the requests (0.1 mm or 0.01 kg = 1)."""
+    return float(np.sqrt(sum(((achieved[n] - t) / TOLERANCE[model.attribute(n).unit]) ** 2
+                              for n, t in targets.items() if n not in hold)))
+
+
+def _inside_wall(model, weights, reference):
+    z = (weights - reference) / model.stdev
+    return (np.linalg.norm(z) <= wall_radius(model.n_components) * (1 + 1e-9)
+            and np.max(np.abs(z)) <= COMPONENT_LIMIT * (1 + 1e-9))
+
+
+def _path_stop(monkeypatch, *args, **kwargs):
+    """What the solver gives without its refinement: the better of the path's
+    last plausible point and the (plausible) start."""
+    with monkeypatch.context() as m:
+        m.setattr(solve, "_refine", lambda z, v, vals, *a: (z, v, vals, 0))
+        return solve_exact(*args, **kwargs)
+
+
+def _heaviest_plausible(model):
+    """The heaviest body inside the wall, by an independent optimiser."""
+    sigma = model.stdev
+    comps = (model.components * sigma[:, None]).T
+    r = wall_radius(model.n_components)
+
+    def f(z):
+        vals, jac = model.measurer.evaluate(model.vertices(z * sigma), jacobian=True,
+                                            names=["weight"])
+        return -vals[0], -(jac.reshape(1, -1) @ comps)[0]
+
+    sol = minimize(f, np.zeros(model.n_components), jac=True, method="SLSQP",
+                   bounds=[(-COMPONENT_LIMIT, COMPONENT_LIMIT)] * model.n_components,
+                   constraints=[{"type": "ineq", "fun": lambda z: r ** 2 - z @ z,
+                                 "jac": lambda z: -2 * z}],
+                   options={"maxiter": 200, "ftol": 1e-10})
+    return -sol.fun
+
+
+def test_a_weight_beyond_reach_gives_the_heaviest_plausible_body(male, monkeypatch):
+    req = {"weight": 250.0}
+    start = male.predict_weights(req)
+    origin = measure(male.vertices(np.zeros(male.n_components)))["weight"]
+    res = solve_exact(male, req, start)
+    got = measure(res.vertices)["weight"]
+    assert _inside_wall(male, res.weights, np.zeros(male.n_components))
+    assert origin < got <= 250.0 + 0.01 and res.unmet
+    # As heavy as any plausible male body (give or take the wall's margin),
+    # not where the straight path from the average first hit the wall.
+    assert got > _heaviest_plausible(male) - 0.5
+    stop = _path_stop(monkeypatch, male, req, start)
+    assert got > measure(stop.vertices)["weight"] + 20
+    if _inside_wall(male, start, np.zeros(male.n_components)):
+        assert abs(got - 250) <= abs(measure(male.vertices(start))["weight"] - 250)
+
+
+def test_a_plausible_start_is_never_bettered_by_a_worse_result(male, monkeypatch):
+    # A plausible 200 kg start for a 250 kg request: the path from the average
+    # stops lighter, yet the answer may be no further from 250 kg than the start.
+    start = solve_exact(male, {"weight": 200.0}, male.predict_weights({"weight": 200.0}))
+    assert not start.unmet and _inside_wall(male, start.weights, np.zeros(male.n_components))
+    stop = _path_stop(monkeypatch, male, {"weight": 250.0}, start.weights)
+    assert stop.achieved["weight"] == pytest.approx(start.achieved["weight"], abs=1e-6)
+    res = solve_exact(male, {"weight": 250.0}, start.weights)
+    assert start.achieved["weight"] <= res.achieved["weight"] <= 250.0 + 0.01
+
+
+def test_conflicting_requests_on_an_individual_end_at_the_closest_plausible_body(
+        female, individuals, monkeypatch):
+    # Much heavier with narrower hips and shoulders, stature held: beyond reach.
+    v = individuals["scan-like 157.6 cm"]
+    w = female.project(v)
+    offset = v - female.vertices(w)
+    current = female.attributes_of(w, v)
+    before = measure(v)
+    changes = {"weight": before["weight"] + 60, "hip_breadth": before["hip_breadth"] - 0.06,
+               "shoulder_breadth": before["shoulder_breadth"] - 0.05}
+    hold = ["stature"]
+    start = female.edit(w, changes, current, hold=hold)
+    targets = {"stature": current["stature"], **changes}
+    args = (female, targets, start)
+    kwargs = {"offset": offset, "hold": hold, "origin": w}
+    res = solve_exact(*args, **kwargs)
+    after = measure(res.vertices)
+    assert res.unmet and set(res.unmet) <= set(changes)
+    assert abs(after["stature"] - before["stature"]) < 1e-3
+    assert _inside_wall(female, res.weights, w)  # the wall is centred on the individual
+    for n, t in changes.items():  # each falls short or is met, never overshoots
+        lo, hi = sorted((before[n], t))
+        slack = 0.01 if n == "weight" else 1e-4
+        assert lo - slack <= after[n] <= hi + slack, n
+    miss = _miss(female, after, targets, hold)
+    stop = _path_stop(monkeypatch, *args, **kwargs)
+    assert miss <= _miss(female, measure(stop.vertices), targets, hold) + 1e-6
+    assert miss < 0.9 * _miss(female, measure(stop.vertices), targets, hold)
+    if _inside_wall(female, start, w):
+        assert miss <= _miss(female, measure(female.vertices(start) + offset), targets, hold)
