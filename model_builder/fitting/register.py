@@ -754,7 +754,7 @@ def fit_files(scan: str | Path, markers: str | Path, output: str | Path | None =
 
     from bodyshape_app.atomic import staged_files
     from bodyshape_app.meshes import mesh_format, read_body, write_mesh
-    from model_builder.scans import read_markers
+    from model_builder.fitting.simulate import read_markers
 
     template = template or load_template()
     if frame not in ("body", "scan"):
