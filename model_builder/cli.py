@@ -153,7 +153,7 @@ def cmd_evaluate(args) -> int:
 
 
 def cmd_simulate_scan(args) -> int:
-    from model_builder.scans import random_pose, simulate_scan_files
+    from model_builder.fitting.simulate import random_pose, simulate_scan_files
 
     import numpy as np
 

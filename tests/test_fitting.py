@@ -11,8 +11,8 @@ from bodyshape_app.template import load_template
 from model_builder.cli import main as build_main
 from model_builder.fitting import (DEFAULT_SCHEDULE, Stage, fit_files, fit_scan, read_scan,
                                    similarity)
-from model_builder.scans import (random_pose, read_markers, simulate_scan, simulate_scan_files,
-                                 write_markers, write_point_cloud)
+from model_builder.fitting.scan import read_markers, write_markers, write_point_cloud
+from model_builder.fitting.simulate import random_pose, simulate_scan, simulate_scan_files
 
 # A short schedule for the tests that check behaviour rather than accuracy.
 QUICK = (Stage(0.0, 1.0, 10.0, np.inf, 1), Stage(1.0, 1.0, 3.0, 0.03, 2))
@@ -152,15 +152,17 @@ def _run_fit(d, markers, extra=()):
 ])
 def test_bad_markers_exit_2_and_write_nothing(scanned, tmp_path, case, message, capsys,
                                               monkeypatch):
-    import model_builder.fitting as fitting
+    import model_builder.fitting.fit as fit
+    import model_builder.fitting.prior as prior
+    import model_builder.fitting.register as register
 
     def no_fitting(*a, **k):
         raise AssertionError("bad markers must be refused before any fitting work")
 
     # Refused up front, not after a fit that then fails to converge.
-    monkeypatch.setattr(fitting, "load_prior", no_fitting)
-    monkeypatch.setattr(fitting, "fit_prior", no_fitting)
-    monkeypatch.setattr(fitting, "AffineSystem", no_fitting)
+    monkeypatch.setattr(fit, "load_prior", no_fitting)
+    monkeypatch.setattr(prior, "fit_prior", no_fitting)
+    monkeypatch.setattr(register, "AffineSystem", no_fitting)
     d, _ = scanned
     mk = read_markers(d / "s_markers.csv")
     if case == "none":

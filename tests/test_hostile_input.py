@@ -23,7 +23,7 @@ from model_builder.cli import main as build_main
 from model_builder.corpus_report import read_attributes
 from model_builder.from_scans import read_subjects
 from model_builder.population import load_population, read_ansur_table
-from model_builder.scans import read_markers
+from model_builder.fitting.scan import read_markers
 
 
 @pytest.fixture(scope="module")

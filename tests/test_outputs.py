@@ -288,7 +288,7 @@ def test_simulate_scan_leaves_nothing_when_an_output_is_unwritable(tmp_path, bod
 
 
 def test_simulate_scan_failure_midway_leaves_nothing(tmp_path, body_ply, monkeypatch):
-    import model_builder.scans as scans
+    import model_builder.fitting.simulate as scans
 
     def broken(*a, **k):
         raise OSError(28, "No space left on device")
@@ -300,8 +300,8 @@ def test_simulate_scan_failure_midway_leaves_nothing(tmp_path, body_ply, monkeyp
 
 
 def test_fit_refuses_an_unwritable_report_before_fitting(tmp_path, body_ply, monkeypatch):
-    import model_builder.fitting as fitting
-    from model_builder.scans import simulate_scan_files
+    import model_builder.fitting.files as fitting
+    from model_builder.fitting.simulate import simulate_scan_files
 
     scan = tmp_path / "scan.ply"
     simulate_scan_files(body_ply, scan)

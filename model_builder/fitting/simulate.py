@@ -15,30 +15,31 @@ horizontally, moving up the body) gives from a body in template topology:
 
 The true body stays known: it is written beside the scan, in the scan's frame
 and units.  Files: the scan is a PLY point cloud with normals (``x y z nx ny
-nz``, what a scanner's range grid gives), the markers a CSV ``name,x,y,z``.
+nz``, what a scanner's range grid gives), the markers a CSV ``name,x,y,z``,
+both written by :mod:`model_builder.fitting.scan`.
 """
 
 from __future__ import annotations
 
-import csv
-import io
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import trimesh
+from scipy.ndimage import maximum_filter
+from scipy.spatial.transform import Rotation
 
-from bodyshape_app.atomic import atomic_path
+from bodyshape_app.atomic import staged_files
 from bodyshape_app.errors import BodyShapeError
-from bodyshape_app.readers import MiB, parse_number, read_csv_rows
+from bodyshape_app.meshes import mesh_format, read_body, write_mesh
+from bodyshape_app.template import load_template
 from bodyshape_app.units import LENGTH_UNITS
+from model_builder.fitting.scan import MIN_POINTS, write_markers, write_point_cloud
 
 log = logging.getLogger(__name__)
 
 UNITS = {u: LENGTH_UNITS[u] for u in ("m", "cm", "mm")}  # a scanner writes these
-
-#: A marker file lists ~74 landmarks; a megabyte is thousands of them.
-MARKER_FILE_LIMIT = 1 * MiB
 
 
 @dataclass
@@ -100,8 +101,6 @@ def visible_from(points: np.ndarray, normals: np.ndarray, direction: np.ndarray,
     -------
     (N,) bool
     """
-    from scipy.ndimage import maximum_filter
-
     d = np.asarray(direction, float)
     up = np.array([0.0, 1.0, 0.0])
     right = np.cross(up, d)
@@ -124,8 +123,6 @@ def visible_from(points: np.ndarray, normals: np.ndarray, direction: np.ndarray,
 def random_pose(rng: np.random.Generator, max_tilt_deg: float = 5.0,
                 max_shift: float = 1.0) -> np.ndarray:
     """A random rigid transform (4, 4): any turn about the vertical, a small tilt, a shift."""
-    from scipy.spatial.transform import Rotation
-
     yaw = rng.uniform(-180, 180)
     tilt = rng.uniform(-max_tilt_deg, max_tilt_deg, size=2)
     R = Rotation.from_euler("yxz", [yaw, tilt[0], tilt[1]], degrees=True).as_matrix()
@@ -168,12 +165,10 @@ def simulate_scan(vertices: np.ndarray, faces: np.ndarray, landmarks: dict[str, 
     -------
     SimulatedScan
     """
-    import trimesh
-
     if unit not in UNITS:
         raise BodyShapeError(f"unknown unit {unit!r}; use one of {', '.join(UNITS)}")
-    if n_points < 1000:
-        raise BodyShapeError(f"--points must be at least 1000, got {n_points}")
+    if n_points < MIN_POINTS:
+        raise BodyShapeError(f"n_points must be at least {MIN_POINTS}, got {n_points}")
     rng = np.random.default_rng(seed)
     v = np.asarray(vertices, float)
     mesh = trimesh.Trimesh(v, faces, process=False, validate=False)
@@ -212,65 +207,6 @@ def simulate_scan(vertices: np.ndarray, faces: np.ndarray, landmarks: dict[str, 
                          stats)
 
 
-def write_point_cloud(path: str | Path, points: np.ndarray, normals: np.ndarray | None = None
-                      ) -> Path:
-    """Write a binary PLY point cloud (float32 ``x y z`` and, if given, ``nx ny nz``)."""
-    p = np.asarray(points, np.float32)
-    cols = ["x", "y", "z"]
-    data = p
-    if normals is not None:
-        cols += ["nx", "ny", "nz"]
-        data = np.hstack([p, np.asarray(normals, np.float32)])
-    header = ("ply\nformat binary_little_endian 1.0\n"
-              f"element vertex {len(p)}\n"
-              + "".join(f"property float {c}\n" for c in cols) + "end_header\n")
-    buf = io.BytesIO()
-    buf.write(header.encode("ascii"))
-    buf.write(np.ascontiguousarray(data, dtype="<f4").tobytes())
-    with atomic_path(path) as tmp:
-        tmp.write_bytes(buf.getvalue())
-    return Path(path)
-
-
-def write_markers(path: str | Path, markers: dict) -> Path:
-    """Write markers as CSV ``name,x,y,z``."""
-    out = io.StringIO()
-    w = csv.writer(out, lineterminator="\n")
-    w.writerow(["name", "x", "y", "z"])
-    for name, p in markers.items():
-        w.writerow([name, *(f"{float(c):.6g}" for c in p)])
-    with atomic_path(path) as tmp:
-        tmp.write_text(out.getvalue(), encoding="utf-8")
-    return Path(path)
-
-
-def read_markers(path: str | Path) -> dict[str, np.ndarray]:
-    """Read a marker CSV (``name,x,y,z``, header optional).
-
-    Raises
-    ------
-    BodyShapeError
-        Missing file, a malformed row, a repeated name or a non-finite value.
-    """
-    path = Path(path)
-    table = read_csv_rows(path, "marker file", limit=MARKER_FILE_LIMIT, header=False,
-                          comments=True)
-    out: dict[str, np.ndarray] = {}
-    for k, (line, row) in enumerate(table.rows):
-        if k == 0 and row[0].lower() == "name":
-            continue
-        if len(row) != 4:
-            raise BodyShapeError(f"{path}, line {line}: expected name,x,y,z, got {len(row)} fields")
-        name = row[0]
-        if not name:
-            raise BodyShapeError(f"{path}, line {line}: the marker has no name")
-        p = np.array([parse_number(c, f"{path}, line {line}") for c in row[1:]])
-        if name in out:
-            raise BodyShapeError(f"{path}: marker {name!r} is listed twice")
-        out[name] = p
-    return out
-
-
 def simulate_scan_files(body: str | Path, output: str | Path, markers: str | Path | None = None,
                         truth: str | Path | None = None, **kwargs) -> SimulatedScan:
     """Read a body (template topology), scan it, write scan, markers and truth.
@@ -278,10 +214,6 @@ def simulate_scan_files(body: str | Path, output: str | Path, markers: str | Pat
     ``markers`` defaults to ``<output stem>_markers.csv``, ``truth`` to
     ``<output stem>_truth.ply`` (the body in the scan's frame and units).
     """
-    from bodyshape_app.atomic import staged_files
-    from bodyshape_app.meshes import mesh_format, read_body, write_mesh
-    from bodyshape_app.template import load_template
-
     template = load_template()
     v = read_body(body, template)
     output = Path(output)

@@ -1,0 +1,85 @@
+"""Fit from files to files: read the scan and markers, fit, write the mesh and its report together."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from bodyshape_app.atomic import staged_files
+from bodyshape_app.errors import BodyShapeError
+from bodyshape_app.meshes import mesh_format, read_body, write_mesh
+from bodyshape_app.template import Template, load_template
+from model_builder.fitting.fit import fit_scan
+from model_builder.fitting.prior import load_prior
+from model_builder.fitting.register import DEFAULT_SCHEDULE
+from model_builder.fitting.report import FitResult, fit_report_text
+from model_builder.fitting.scan import read_markers, read_scan
+
+FRAMES = ("body", "scan")
+
+
+def fit_files(scan: str | Path, markers: str | Path, output: str | Path | None = None,
+              report: str | Path | None = None, truth: str | Path | None = None,
+              frame: str = "body", progress=None, template: Template | None = None,
+              prior="default", schedule=DEFAULT_SCHEDULE) -> FitResult:
+    """Fit a scan file with its marker CSV; write the fitted body (if converged) and report.
+
+    A fit that does not converge is not written; the report (if asked for)
+    is, and a BodyShapeError says why.
+
+    Parameters
+    ----------
+    scan, markers : str or Path
+        The scan (:func:`~model_builder.fitting.scan.read_scan`) and its
+        markers CSV.
+    output : str or Path, optional
+        The fitted mesh (any format :mod:`bodyshape_app.meshes` writes).
+    report : str or Path, optional
+        The fit report (JSON).
+    truth : str or Path, optional
+        The true body (simulated scans), scan frame.
+    frame : {"body", "scan"}
+        Write the body upright in metres, or in the scan's frame and units.
+    progress, schedule : see :func:`~model_builder.fitting.fit.fit_scan`
+    prior : "default", a model file path, a ShapePrior or None
+
+    Returns
+    -------
+    FitResult
+    """
+    template = template or load_template()
+    if frame not in FRAMES:
+        raise BodyShapeError(f"frame must be 'body' or 'scan', not {frame!r}")
+    out_fmt = mesh_format(output) if output is not None else None
+    s = read_scan(scan)
+    mk = read_markers(markers)
+    tv = None
+    if truth is not None:
+        tv = read_body(truth, template)
+    if isinstance(prior, (str, Path)) and str(prior) != "default":
+        prior = load_prior(prior)
+    # Stage both outputs before the fit (minutes): an unwritable output or
+    # report fails now, and the mesh and its report land together.
+    with staged_files() as staged:
+        tmp_out = staged.add(output) if output is not None else None
+        tmp_report = staged.add(report) if report is not None else None
+        res = fit_scan(s.points, mk, s.normals, template=template, truth=tv, notes=s.notes,
+                       progress=progress, prior=prior, schedule=schedule)
+        res.report.update({"scan": str(scan), "markers": str(markers),
+                           "truth_file": None if truth is None else str(truth),
+                           "output": None, "frame": frame})
+        if tmp_out is not None:
+            if res.converged:
+                write_mesh(tmp_out, res.vertices if frame == "body" else res.scan_vertices,
+                           template.faces, fmt=out_fmt, dtype=np.float64)
+                res.report["output"] = str(output)
+            else:
+                staged.drop(tmp_out)
+        if tmp_report is not None:
+            tmp_report.write_text(fit_report_text(res.report), encoding="utf-8")
+    if not res.converged:
+        raise BodyShapeError(f"{scan}: the fit did not converge "
+                             f"({'; '.join(res.report['not_converged_because'])}); "
+                             "nothing written" + (f", see {report}" if report else ""))
+    return res

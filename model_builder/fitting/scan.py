@@ -1,0 +1,178 @@
+"""Scan files: read a scan, and read and write its markers CSV and PLY point cloud.
+
+The one home of the two input formats a fit reads: the scan (a PLY/OBJ/STL
+point cloud or range mesh, any units) and its landmark markers (a CSV
+``name,x,y,z`` in the scan's frame and units).  The scanner simulation
+writes both through here.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from bodyshape_app.atomic import atomic_path
+from bodyshape_app.errors import BodyShapeError
+from bodyshape_app.geometry import unique_edges, vertex_normals
+from bodyshape_app.readers import MiB, parse_number, read_csv_rows
+
+#: Fewer points than this cannot be a whole-body scan.
+MIN_POINTS = 1000
+#: A marker file lists ~74 landmarks; a megabyte is thousands of them.
+MARKER_FILE_LIMIT = 1 * MiB
+
+
+@dataclass
+class Scan:
+    """Scan points (any units, any frame) with normals where the file had them.
+
+    Attributes
+    ----------
+    points : (N, 3) float64
+    normals : (N, 3) float64 or None
+        Unit normals; None when the file has neither faces nor normals.
+    notes : list of str
+        Automatic handling applied on reading (for the report).
+    """
+
+    points: np.ndarray
+    normals: np.ndarray | None
+    notes: list = field(default_factory=list)
+
+
+def as_scan_points(points: np.ndarray, what: str = "the scan") -> np.ndarray:
+    """Return ``points`` as (N, 3) float64, or raise if too few for a whole body."""
+    pts = np.asarray(points, float)
+    if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < MIN_POINTS:
+        raise BodyShapeError(f"{what} has {len(pts)} points; a whole-body scan needs at least "
+                             f"{MIN_POINTS}")
+    return pts
+
+
+def read_scan(path: str | Path) -> Scan:
+    """Read a scan: a PLY/OBJ/STL point cloud or triangle mesh.
+
+    A mesh's triangles give area-weighted vertex normals; nothing else of its
+    connectivity is used, so a non-manifold or multi-piece range mesh is
+    accepted (stated in ``notes``).  A PLY point cloud's ``nx ny nz`` are
+    used when present.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise BodyShapeError(f"{path}: no such scan file")
+    try:
+        loaded = trimesh.load(str(path), process=False)
+    except Exception as exc:
+        raise BodyShapeError(f"{path}: not a readable scan ({exc})") from None
+    if isinstance(loaded, trimesh.Scene):
+        geoms = list(loaded.geometry.values())
+        if not geoms:
+            raise BodyShapeError(f"{path}: the scan is empty")
+        loaded = trimesh.util.concatenate(geoms) if len(geoms) > 1 else geoms[0]
+    pts = np.asarray(getattr(loaded, "vertices", np.empty((0, 3))), dtype=np.float64)
+    notes: list[str] = []
+    normals = None
+    faces = np.asarray(getattr(loaded, "faces", np.empty((0, 3))))
+    if len(pts) == 0:
+        raise BodyShapeError(f"{path}: the scan has no points")
+    if len(faces):
+        normals = vertex_normals(pts, faces)
+        used = np.linalg.norm(normals, axis=1) > 0
+        if (~used).any():
+            notes.append(f"{int((~used).sum())} scan vertices in no triangle were dropped")
+            pts, normals = pts[used], normals[used]
+        face_edges = unique_edges(faces)[1]
+        nonmanifold = int((np.bincount(face_edges.ravel()) > 2).sum())
+        if nonmanifold:
+            notes.append(f"the scan mesh has {nonmanifold} non-manifold edges: it is used as "
+                         "points with normals, its connectivity ignored")
+    else:
+        raw = getattr(loaded, "metadata", {}).get("_ply_raw", {}).get("vertex", {}).get("data")
+        if raw is not None and raw.dtype.names and {"nx", "ny", "nz"} <= set(raw.dtype.names):
+            normals = np.stack([raw["nx"], raw["ny"], raw["nz"]], axis=1).astype(np.float64)
+            ln = np.linalg.norm(normals, axis=1, keepdims=True)
+            normals = normals / np.where(ln > 0, ln, 1)
+    if not np.isfinite(pts).all():
+        bad = ~np.isfinite(pts).all(axis=1)
+        notes.append(f"{int(bad.sum())} scan points with NaN/inf coordinates were dropped")
+        pts = pts[~bad]
+        normals = None if normals is None else normals[~bad]
+    if len(pts) < MIN_POINTS:
+        raise BodyShapeError(f"{path}: the scan has {len(pts)} points; a whole-body scan "
+                             f"needs at least {MIN_POINTS}")
+    return Scan(pts, normals, notes)
+
+
+def write_point_cloud(path: str | Path, points: np.ndarray, normals: np.ndarray | None = None
+                      ) -> Path:
+    """Write a binary PLY point cloud (float32 ``x y z`` and, if given, ``nx ny nz``).
+
+    Parameters
+    ----------
+    path : str or Path
+    points : (N, 3) float
+    normals : (N, 3) float, optional
+    """
+    p = np.asarray(points, np.float32)
+    cols = ["x", "y", "z"]
+    data = p
+    if normals is not None:
+        cols += ["nx", "ny", "nz"]
+        data = np.hstack([p, np.asarray(normals, np.float32)])
+    header = ("ply\nformat binary_little_endian 1.0\n"
+              f"element vertex {len(p)}\n"
+              + "".join(f"property float {c}\n" for c in cols) + "end_header\n")
+    buf = io.BytesIO()
+    buf.write(header.encode("ascii"))
+    buf.write(np.ascontiguousarray(data, dtype="<f4").tobytes())
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(buf.getvalue())
+    return Path(path)
+
+
+def write_markers(path: str | Path, markers: dict) -> Path:
+    """Write markers as CSV ``name,x,y,z`` (a dict of name to (3,) float)."""
+    out = io.StringIO()
+    w = csv.writer(out, lineterminator="\n")
+    w.writerow(["name", "x", "y", "z"])
+    for name, p in markers.items():
+        w.writerow([name, *(f"{float(c):.6g}" for c in p)])
+    with atomic_path(path) as tmp:
+        tmp.write_text(out.getvalue(), encoding="utf-8")
+    return Path(path)
+
+
+def read_markers(path: str | Path) -> dict[str, np.ndarray]:
+    """Read a marker CSV (``name,x,y,z``, header optional).
+
+    Returns
+    -------
+    dict of str to (3,) float64
+
+    Raises
+    ------
+    BodyShapeError
+        Missing file, a malformed row, a repeated name or a non-finite value.
+    """
+    path = Path(path)
+    table = read_csv_rows(path, "marker file", limit=MARKER_FILE_LIMIT, header=False,
+                          comments=True)
+    out: dict[str, np.ndarray] = {}
+    for k, (line, row) in enumerate(table.rows):
+        if k == 0 and row[0].lower() == "name":
+            continue
+        if len(row) != 4:
+            raise BodyShapeError(f"{path}, line {line}: expected name,x,y,z, got {len(row)} fields")
+        name = row[0]
+        if not name:
+            raise BodyShapeError(f"{path}, line {line}: the marker has no name")
+        p = np.array([parse_number(c, f"{path}, line {line}") for c in row[1:]])
+        if name in out:
+            raise BodyShapeError(f"{path}: marker {name!r} is listed twice")
+        out[name] = p
+    return out
