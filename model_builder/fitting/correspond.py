@@ -26,6 +26,9 @@ OCCLUDED_TOL = 0.002
 SHEET_TOL = 0.004
 #: Nearest scan points considered per vertex for that average.
 NEIGHBOURS = 5
+#: Tangential offset (metres) of a match accepted at least: over a hole the
+#: nearest point is on its edge, off to the side of the vertex.
+TANGENT_TOL = 0.006
 
 
 def estimate_normals(points: np.ndarray, tree: cKDTree, k: int = 12) -> np.ndarray:
@@ -126,7 +129,7 @@ class Matches(NamedTuple):
 
 
 def match_scan(x: np.ndarray, x_normals: np.ndarray, scan: ScanTarget, max_dist: float,
-               tangent_tol: float) -> Matches:
+               tangent_tol: float = TANGENT_TOL) -> Matches:
     """Match body vertices to the scan: point-to-plane targets and which to trust.
 
     The target is the projection of ``x`` onto the tangent plane of the scan

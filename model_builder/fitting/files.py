@@ -1,4 +1,4 @@
-"""Fit from files to files: read the scan and markers, fit, write the mesh and its report together."""
+"""Fit from files to files: read scan and markers, fit, write the mesh and its report together."""
 
 from __future__ import annotations
 

@@ -14,7 +14,7 @@ import numpy as np
 
 from bodyshape_app.template import Template, load_template
 from model_builder.fitting.align import align, check_markers
-from model_builder.fitting.correspond import ScanTarget
+from model_builder.fitting.correspond import TANGENT_TOL, ScanTarget
 from model_builder.fitting.prior import ShapePrior, load_prior, start_label, start_shape
 from model_builder.fitting.register import DEFAULT_SCHEDULE, register
 from model_builder.fitting.report import FitResult, fit_report
@@ -25,7 +25,7 @@ def fit_scan(points: np.ndarray, markers: dict, normals: np.ndarray | None = Non
              template: Template | None = None, truth: np.ndarray | None = None,
              schedule=DEFAULT_SCHEDULE, notes: list | None = None,
              progress=None, check_points: int = 20_000, seed: int = 0,
-             tangent_tol: float = 0.006, warp: bool = True, prior="default") -> FitResult:
+             tangent_tol: float = TANGENT_TOL, warp: bool = True, prior="default") -> FitResult:
     """Fit the template to a scan.
 
     Parameters

@@ -27,7 +27,7 @@ import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
 from bodyshape_app.geometry import unique_edges, vertex_face_incidence, vertex_normals
-from model_builder.fitting.correspond import ScanTarget, match_scan
+from model_builder.fitting.correspond import TANGENT_TOL, ScanTarget, match_scan
 
 
 @dataclass(frozen=True)
@@ -166,7 +166,7 @@ class Registration:
 
 
 def register(rest: np.ndarray, faces: np.ndarray, lm_idx: np.ndarray, markers: np.ndarray,
-             scan: ScanTarget, schedule=DEFAULT_SCHEDULE, tangent_tol: float = 0.006,
+             scan: ScanTarget, schedule=DEFAULT_SCHEDULE, tangent_tol: float = TANGENT_TOL,
              progress=None) -> Registration:
     """Deform ``rest`` onto the scan by per-vertex affine transforms, stage by stage.
 
@@ -210,10 +210,10 @@ def register(rest: np.ndarray, faces: np.ndarray, lm_idx: np.ndarray, markers: n
                 terms.append(system.point_term(idx, np.full(len(idx), stage.alpha),
                                                target[idx]))
                 # What the data term sees: the RMS distance of accepted matches.
+                rms = float(np.sqrt(np.mean(d[accepted] ** 2))) if accepted.any() else np.nan
                 history.append({"alpha": stage.alpha, "beta": stage.beta,
                                 "gamma": stage.gamma, "accepted": int(accepted.sum()),
-                                "data_rms_mm": round(1000 * float(np.sqrt(np.mean(d[accepted] ** 2)))
-                                                     if accepted.any() else float("nan"), 3)})
+                                "data_rms_mm": round(1000 * rms, 3)})
             T = system.solve(terms, stage.beta, prior=T)
             x_new = system.apply(T)
             # The 99th percentile: a few fingertips may flip between fingers.
