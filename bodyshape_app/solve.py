@@ -49,11 +49,8 @@ from functools import lru_cache
 import numpy as np
 
 from .errors import BodyShapeError
+from .vocabulary import BY_NAME
 
-# Residual scale per unit: requests are met to a fraction of these.
-TOLERANCE = {"m": 1e-4, "kg": 0.01}
-# What counts as met in the result: 1 mm and 0.1 kg.
-MET = {"m": 1e-3, "kg": 0.1}
 WALL_QUANTILE = 0.999
 # ... and no single component beyond this many standard deviations: the
 # chi-square ball alone would allow 8 SD along one axis (a 2.3 m man).
@@ -163,9 +160,8 @@ def solve_exact(model, targets: dict[str, float], start: np.ndarray,
         return SolveResult(w, v, {})
     t = np.array([targets[n] for n in names])
     held = np.array([n in hold for n in names])
-    units = [model.attribute(n).unit for n in names]
-    tol = np.array([TOLERANCE[u] for u in units])
-    met = np.array([MET[u] for u in units])
+    tol = np.array([BY_NAME[n].tolerance.exact for n in names])   # residual scales
+    met = np.array([BY_NAME[n].tolerance.met for n in names])
     comps_t = (model.components * sigma[:, None]).T  # d vertices / d z, (3V, k)
     # The wall, widened to include the origin.
     radius = max(wall_radius(model.n_components), float(np.linalg.norm(zo - zr)))

@@ -10,6 +10,39 @@ from dataclasses import dataclass
 
 
 @dataclass(frozen=True)
+class Tolerance:
+    """How closely the two measurement solvers meet a kind of measurement (SI units).
+
+    Attributes
+    ----------
+    exact : float
+        Residual scale of the runtime exact solver (:mod:`bodyshape_app.solve`):
+        a user's request is met to a fraction of it.
+    met : float
+        What the exact solver reports as met.
+    corpus : float
+        Residual scale of the corpus generator's modifier solver
+        (:mod:`model_builder.corpus.generate`).
+    """
+
+    exact: float
+    met: float
+    corpus: float
+
+
+#: Per measurement kind: the exact solver works to 0.1 mm and 10 g, so that
+#: a request is met well within what it reports as met (1 mm, 0.1 kg); the
+#: corpus solver weighs a 1 mm miss of a length or breadth, 2 mm of a girth
+#: and 0.2 kg of weight alike.
+TOLERANCE: dict[str, Tolerance] = {
+    "length": Tolerance(exact=1e-4, met=1e-3, corpus=1e-3),
+    "breadth": Tolerance(exact=1e-4, met=1e-3, corpus=1e-3),
+    "girth": Tolerance(exact=1e-4, met=1e-3, corpus=2e-3),
+    "mass": Tolerance(exact=0.01, met=0.1, corpus=0.2),
+}
+
+
+@dataclass(frozen=True)
 class MeasurementInfo:
     """What a measurement is, independent of how it is computed.
 
@@ -37,6 +70,11 @@ class MeasurementInfo:
     definition: str
     ansur: tuple[str, ...]
     ansur_scale: float = 1e-3
+
+    @property
+    def tolerance(self) -> Tolerance:
+        """The solvers' residual scales for this measurement's kind."""
+        return TOLERANCE[self.kind]
 
 
 MEASUREMENTS: tuple[MeasurementInfo, ...] = (

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import datetime as _dt
-import hashlib
 import logging
 import os
 from dataclasses import dataclass
@@ -13,12 +12,10 @@ import numpy as np
 
 from bodyshape_app import __version__
 from bodyshape_app.errors import BodyShapeError
-from bodyshape_app.meshes import read_mesh
 from bodyshape_app.model import save_model
-from bodyshape_app.readers import MiB, read_bytes_capped
-from bodyshape_app.template import Template, load_template
 from bodyshape_app.vocabulary import BY_NAME, MEASUREMENT_NAMES
-from model_builder.corpus_report import ATTRIBUTES_LIMIT, read_attributes
+# load_corpus: re-exported, the builder's input (model_builder.build.load_corpus).
+from model_builder.corpus.schema import Corpus, load_corpus
 from model_builder.pca import PCA
 
 log = logging.getLogger(__name__)
@@ -26,69 +23,60 @@ log = logging.getLogger(__name__)
 PERCENTILES = ("1", "5", "10", "25", "50", "75", "90", "95", "99")
 DEFAULT_COMPONENTS = 40
 
-#: A body mesh in template topology is ~1 MB as binary PLY; ASCII at fine
-#: resolution a few tens of MB.
-MESH_LIMIT = 512 * MiB
-
 # Non-measurement attributes a model can regress on, with their description.
 DEMOGRAPHIC = {
     "sex": ("1", "Sex: 0 female, 1 male (the combined model's attribute)."),
     "age": ("year", "Age in years."),
 }
 
+__all__ = ["BuiltModel", "Corpus", "attribute_matrix", "build_model", "default_attributes",
+           "load_corpus", "select_attributes", "write_model"]
 
-@dataclass
-class Corpus:
-    """Bodies in correspondence and their attribute table.
+
+@dataclass(frozen=True)
+class BuiltModel:
+    """A shape model as built, before it is written: the model file's contents.
 
     Attributes
     ----------
-    ids : (n,) str
-    sex : (n,) str
-    vertices : (n, V, 3) float64
-    table : dict of str to (n,) array
-        Every column of ``attributes.csv``.
-    sha256 : str
-        Hash of ``attributes.csv`` and every mesh, in id order.
-    template : Template
+    mean : (3V,) float64
+        The mean body's coordinates.
+    components : (k, 3V) float64
+        Orthonormal principal components, by decreasing variance.
+    stdev : (k,) float64
+        Standard deviation of the training bodies along each component.
+    faces : (F, 3) int
+        The template's triangles.
+    train_weights : (n, k) float64
+        The training bodies' coordinates in the components.
+    train_attributes : (n, p) float64
+        Their regression attributes, in ``metadata["attributes"]`` order.
+    metadata : dict
+        The model file's metadata (attributes, provenance, variance shares...).
+    explained_variance_ratio : (k,) float64
+        Share of the corpus's variance each kept component explains.
     """
 
-    ids: np.ndarray
-    sex: np.ndarray
-    vertices: np.ndarray
-    table: dict
-    sha256: str
-    template: Template
-    path: Path
+    mean: np.ndarray
+    components: np.ndarray
+    stdev: np.ndarray
+    faces: np.ndarray
+    train_weights: np.ndarray
+    train_attributes: np.ndarray
+    metadata: dict
+    explained_variance_ratio: np.ndarray
 
+    @property
+    def n_components(self) -> int:
+        """k, the components kept."""
+        return int(self.components.shape[0])
 
-def load_corpus(folder: str | Path, template: Template | None = None,
-                progress=None) -> Corpus:
-    """Read a corpus folder: ``attributes.csv`` plus ``<id>.ply`` per subject."""
-    folder = Path(folder)
-    if not folder.is_dir():
-        raise BodyShapeError(f"{folder}: not a corpus folder")
-    table = read_attributes(folder)
-    template = template or load_template()
-    # read_attributes has checked the ids: distinct, and safe file names (no
-    # separators, no leading dot), so every <id>.ply is inside the folder.
-    ids = table["id"]
-    h = hashlib.sha256(read_bytes_capped(folder / "attributes.csv", ATTRIBUTES_LIMIT,
-                                         "corpus attributes.csv"))
-    verts = np.empty((len(ids), template.n_vertices, 3))
-    for i, sid in enumerate(ids):
-        path = folder / f"{sid}.ply"
-        v, f = read_mesh(path)
-        template.check_vertices(v, str(path))
-        verts[i] = v
-        h.update(read_bytes_capped(path, MESH_LIMIT, "corpus mesh"))
-        if progress:
-            progress(i + 1, len(ids))
-    sex = np.asarray(table["sex"]).astype(str)
-    unknown = sorted(set(sex) - {"male", "female"})
-    if unknown:
-        raise BodyShapeError(f"{folder}/attributes.csv: unknown sex value(s) {unknown}")
-    return Corpus(np.asarray(ids).astype(str), sex, verts, table, h.hexdigest(), template, folder)
+    def arrays(self) -> dict:
+        """Keyword arguments of :func:`bodyshape_app.model.save_model` (and
+        :meth:`ShapeModel.from_arrays <bodyshape_app.model.ShapeModel.from_arrays>`)."""
+        return {"mean": self.mean, "components": self.components, "stdev": self.stdev,
+                "faces": self.faces, "train_weights": self.train_weights,
+                "train_attributes": self.train_attributes, "metadata": self.metadata}
 
 
 # Default attributes a corpus may lack for some subjects (age, from a scan
@@ -237,7 +225,7 @@ def _build_date() -> str:
 def build_model(corpus: Corpus, sex: str = "all", n_components: int | None = None,
                 variance: float | None = None, attributes: list[str] | None = None,
                 rows: np.ndarray | None = None, population=None, name: str | None = None
-                ) -> dict:
+                ) -> BuiltModel:
     """PCA + attribute table of a corpus's subjects, ready for :func:`save_model`.
 
     Parameters
@@ -258,9 +246,7 @@ def build_model(corpus: Corpus, sex: str = "all", n_components: int | None = Non
 
     Returns
     -------
-    dict
-        Keyword arguments of :func:`bodyshape_app.model.save_model`, plus
-        ``pca`` (the fitted PCA).
+    BuiltModel
     """
     if sex not in ("male", "female", "all"):
         raise BodyShapeError(f"--sex must be male, female or all, not {sex!r}")
@@ -296,13 +282,11 @@ def build_model(corpus: Corpus, sex: str = "all", n_components: int | None = Non
             "population": getattr(population, "source", None),
         },
     }
-    return {"mean": pca.mean_, "components": pca.components_,
-            "stdev": np.sqrt(pca.explained_variance_), "faces": corpus.template.faces,
-            "train_weights": pca.weights_, "train_attributes": A, "metadata": meta,
-            "pca": pca}
+    return BuiltModel(pca.mean_, pca.components_, np.sqrt(pca.explained_variance_),
+                      corpus.template.faces, pca.weights_, A, meta,
+                      pca.explained_variance_ratio_)
 
 
-def write_model(path: str | Path, built: dict) -> Path:
-    """Save the result of :func:`build_model`."""
-    args = {k: v for k, v in built.items() if k != "pca"}
-    return save_model(path, **args)
+def write_model(path: str | Path, built: BuiltModel) -> Path:
+    """Save the result of :func:`build_model` as a model file."""
+    return save_model(path, **built.arrays())

@@ -82,7 +82,7 @@ def cmd_corpus(args) -> int:
 
 
 def cmd_corpus_report(args) -> int:
-    from model_builder.corpus_report import report
+    from model_builder.corpus.report import report
 
     print(report(args.corpus), end="")
     return 0
@@ -94,7 +94,8 @@ def _attribute_list(text: str) -> list[str]:
 
 def cmd_model(args) -> int:
     from bodyshape_app.atomic import check_writable
-    from model_builder.build import build_model, load_corpus, write_model
+    from model_builder.build import build_model, write_model
+    from model_builder.corpus import load_corpus
     from model_builder.population import load_population
 
     check_writable(args.output)   # before reading the corpus and building
@@ -105,11 +106,10 @@ def cmd_model(args) -> int:
                         variance=args.variance, attributes=args.attributes,
                         population=population)
     write_model(args.output, built)
-    pca = built["pca"]
     log.info("wrote %s: %s model of %d subjects, %d components (%.4f of the variance), "
-             "%d attributes, in %.1f s", args.output, args.sex, built["metadata"]["n_subjects"],
-             pca.components_.shape[0], pca.explained_variance_ratio_.sum(),
-             len(built["metadata"]["attributes"]), time.monotonic() - t0)
+             "%d attributes, in %.1f s", args.output, args.sex, built.metadata["n_subjects"],
+             built.n_components, built.explained_variance_ratio.sum(),
+             len(built.metadata["attributes"]), time.monotonic() - t0)
     return 0
 
 
@@ -117,8 +117,8 @@ def cmd_default_models(args) -> int:
     import tempfile
 
     from bodyshape_app.atomic import check_writable
-    from model_builder.build import build_model, load_corpus, write_model
-    from model_builder.corpus import generate_corpus
+    from model_builder.build import build_model, write_model
+    from model_builder.corpus import generate_corpus, load_corpus
     from model_builder.population import load_population
 
     check_writable(Path(args.output) / "all.npz")   # before minutes of corpus and PCA
@@ -138,7 +138,7 @@ def cmd_default_models(args) -> int:
                                 population=population if sex != "all" else None)
             write_model(out / f"{sex}.npz", built)
             log.info("wrote %s (%d subjects, %d components)", out / f"{sex}.npz",
-                     built["metadata"]["n_subjects"], built["pca"].components_.shape[0])
+                     built.metadata["n_subjects"], built.n_components)
     log.info("models built in %.1f s (%.1f s in all, corpus included)",
              time.monotonic() - t1, time.monotonic() - t0)
     return 0

@@ -6,7 +6,7 @@ dask.distributed cluster (a local cluster of worker processes, or an existing
 one given by its scheduler address), writes each fitted body into a work
 folder as it arrives, skips and reports scans that fail, and on a rerun fits
 only what is not there yet.  The fitted bodies are then measured and written
-as a corpus folder (``<name>.ply`` + ``attributes.csv``) for the ordinary
+as a corpus folder (:mod:`model_builder.corpus.schema`) for the ordinary
 builder.
 
 Sex and age come from ``SCAN_DIR/subjects.csv`` (``id,sex[,age]``).  It is
@@ -18,18 +18,26 @@ note, when some subject has none.
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import logging
+import os
+import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from bodyshape_app.atomic import write_text
+from bodyshape_app import __version__
+from bodyshape_app.atomic import atomic_dir, write_text
 from bodyshape_app.errors import BodyShapeError
+from bodyshape_app.measure import measure
+from bodyshape_app.meshes import read_mesh, write_mesh
 from bodyshape_app.readers import MiB, parse_number, read_csv_rows
+from bodyshape_app.template import load_template
+from bodyshape_app.vocabulary import MEASUREMENT_NAMES
+from model_builder.build import select_attributes
+from model_builder.corpus.schema import (ATTRIBUTES, FORMAT_VERSION, MANIFEST, CorpusRow,
+                                         measurement_record, write_corpus)
 
 log = logging.getLogger(__name__)
 
@@ -193,9 +201,6 @@ def check_subjects(scan_dir: str | Path, work: str | Path | None = None, sex: st
         attribute that is neither a measurement nor sex nor age, or one asked
         for that some subject lacks: the message names them.
     """
-    from bodyshape_app.vocabulary import MEASUREMENT_NAMES
-    from model_builder.build import select_attributes
-
     scan_dir = Path(scan_dir)
     work = Path(work) if work else scan_dir / "fits"
     names = _to_fit(find_scans(scan_dir), work)
@@ -220,29 +225,43 @@ def check_subjects(scan_dir: str | Path, work: str | Path | None = None, sex: st
                              pending=MEASUREMENT_NAMES, source=path.name)
 
 
-def write_corpus(work: Path, names: list[str], subjects: dict, out: Path) -> Path:
-    """Measure the fitted bodies and write ``out/attributes.csv`` (+ links to the meshes)."""
-    import shutil
+def write_fitted_corpus(work: Path, names: list[str], subjects: dict, out: Path,
+                        scan_dir: Path | None = None, failed: dict | None = None) -> Path:
+    """Measure the fitted bodies of ``work`` and write them as the corpus folder ``out``.
 
-    from bodyshape_app.measure import measure
-    from bodyshape_app.meshes import read_mesh
-    from bodyshape_app.vocabulary import MEASUREMENT_NAMES
+    The corpus has the one schema (:mod:`model_builder.corpus.schema`): the
+    requested values are blank, as is the age of a subject without one;
+    ``corpus.json`` names the scans, the fits and the scans left out.  An
+    earlier corpus in ``out`` is replaced once the new one is complete.
 
-    out.mkdir(parents=True, exist_ok=True)
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["id", "sex", "age", *MEASUREMENT_NAMES])
-    for name in names:
-        v, _ = read_mesh(work / f"{name}.ply")
-        m = measure(v)
-        info = subjects.get(name, {})
-        sex = (info.get("sex") or "unknown").strip().lower()
-        age = (info.get("age") or "nan").strip()
-        w.writerow([name, sex, age, *(f"{m[k]:.6g}" for k in MEASUREMENT_NAMES)])
-        dst = out / f"{name}.ply"
-        if not dst.exists():
-            shutil.copyfile(work / f"{name}.ply", dst)
-    write_text(out / "attributes.csv", buf.getvalue())
+    Parameters
+    ----------
+    work : Path
+        The work folder holding ``<name>.ply`` per fitted body.
+    names : list of str
+        The subjects, in corpus order.
+    subjects : dict
+        :func:`read_subjects`' rows: sex and age.
+    out : Path
+    scan_dir : Path, optional
+    failed : dict of str to str, optional
+        Scans left out, and why.
+    """
+    ages = _ages(names, subjects, (scan_dir or work) / "subjects.csv")
+    rows = [CorpusRow(name, (subjects.get(name, {}).get("sex") or "unknown").strip().lower(),
+                      float(age), measure(read_mesh(work / f"{name}.ply")[0]))
+            for name, age in zip(names, ages)]
+    manifest = {"format_version": FORMAT_VERSION,
+                "generator": f"bodyshape-build model --from-scans {__version__}",
+                "scans": str(scan_dir) if scan_dir else None, "fits": str(work),
+                "subjects": list(names), "failed": dict(failed or {}),
+                **measurement_record()}
+    # An earlier corpus here holds these files only (fitted bodies come and go).
+    known = [ATTRIBUTES, MANIFEST, *(p.name for p in work.glob("*.ply"))]
+    with atomic_dir(out, force=True, known=known) as tmp:
+        for name in names:
+            shutil.copyfile(work / f"{name}.ply", tmp / f"{name}.ply")
+        write_corpus(tmp, rows, manifest)
     return out
 
 
@@ -273,9 +292,6 @@ def fit_folder(scan_dir: str | Path, work: str | Path | None = None,
         Before any fit: no scans, or a subject without a sex in
         ``subjects.csv``; after the fits: none could be fitted.
     """
-    from bodyshape_app.meshes import write_mesh
-    from bodyshape_app.template import load_template
-
     scan_dir = Path(scan_dir)
     work = Path(work) if work else scan_dir / "fits"
     scans = find_scans(scan_dir)
@@ -301,14 +317,14 @@ def fit_folder(scan_dir: str | Path, work: str | Path | None = None,
     if progress:
         progress(0, max(len(todo), 1))
     if todo:
+        # dask is imported only when there is something to fit: it is slow to
+        # import, and a rerun with every scan fitted needs no cluster.
         from dask.distributed import Client, LocalCluster, as_completed
 
         cluster = None
         if scheduler:
             client = Client(scheduler)
         else:
-            import os
-
             n = workers or max(1, min(len(todo), os.cpu_count() or 1))
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                    dashboard_address=None)
@@ -344,7 +360,8 @@ def fit_folder(scan_dir: str | Path, work: str | Path | None = None,
                     ", ".join(sorted(result.failed)))
     if len(result.fitted) == 0:
         raise BodyShapeError(f"{scan_dir}: no scan could be fitted")
-    result.corpus = write_corpus(work, result.fitted, subjects, work / "corpus")
+    result.corpus = write_fitted_corpus(work, result.fitted, subjects, work / "corpus",
+                                        scan_dir=scan_dir, failed=result.failed)
     write_text(work / "summary.json", json.dumps(
         {"fitted": result.fitted, "resumed": result.resumed, "failed": result.failed},
         indent=1) + "\n")

@@ -14,8 +14,8 @@ from bodyshape_app.meshes import read_mesh
 from bodyshape_app.template import load_template
 from bodyshape_app.vocabulary import MEASUREMENT_NAMES
 from model_builder.cli import main as build_main
-from model_builder.corpus import age_modifier, draw_request, generate_corpus
-from model_builder.corpus_report import read_attributes, report
+from model_builder.corpus import age_modifier, draw_request, generate_corpus, read_attributes
+from model_builder.corpus.report import report
 from model_builder.population import load_population
 
 
@@ -154,7 +154,7 @@ def test_existing_output_is_kept(tmp_path, capsys):
 
 
 def test_failure_midway_leaves_nothing(tmp_path, monkeypatch):
-    import model_builder.corpus as corpus_mod
+    import model_builder.corpus.generate as corpus_mod
 
     calls = {"n": 0}
     real = corpus_mod.write_mesh

@@ -1,5 +1,6 @@
 """``bodyshape-build evaluate``: the report, its statistics, its errors."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -8,8 +9,9 @@ import pytest
 from bodyshape_app.errors import BodyShapeError
 from bodyshape_app.vocabulary import MEASUREMENT_NAMES
 from model_builder import evaluate as ev
-from model_builder.build import build_model, load_corpus, write_model
+from model_builder.build import build_model, write_model
 from model_builder.cli import main as build_main
+from model_builder.corpus import load_corpus
 from model_builder.pca import PCA
 
 K = 4  # components of the tiny model
@@ -132,8 +134,8 @@ def test_all_attribute_errors_are_sane(tiny, tmp_path):
 def test_pc1_against_stature(tiny):
     pc = tiny["report"]["pc1_stature"]
     assert pc["n"] == 8 and 0 <= pc["r2"] <= 1
-    w1 = tiny["built"]["train_weights"][:, 0]
-    s = tiny["built"]["train_attributes"][:, 0]
+    w1 = tiny["built"].train_weights[:, 0]
+    s = tiny["built"].train_attributes[:, 0]
     assert pc["r2"] == pytest.approx(np.corrcoef(s, w1)[0, 1] ** 2)
 
 
@@ -147,9 +149,9 @@ def test_missing_model_exits_2(tiny, tmp_path, capsys):
 
 
 def test_too_few_subjects_of_the_models_sex(tiny, tmp_path, capsys):
-    args = {k: v for k, v in tiny["built"].items() if k != "pca"}
-    args["metadata"] = dict(args["metadata"], sex="female")
-    path = write_model(tmp_path / "female.npz", args)
+    built = tiny["built"]
+    path = write_model(tmp_path / "female.npz",
+                       dataclasses.replace(built, metadata=dict(built.metadata, sex="female")))
     rc = build_main(["evaluate", str(path), str(tiny["corpus_dir"]), "-o", str(tmp_path / "r")])
     assert rc == 2
     assert "0 female subject(s)" in capsys.readouterr().err
@@ -174,7 +176,7 @@ def test_a_failure_leaves_the_old_report(tiny, tmp_path, monkeypatch):
     def boom(*a, **k):
         raise RuntimeError("disk full")
 
-    monkeypatch.setattr(ev, "_plot_pc1", boom)
+    monkeypatch.setattr(ev.metrics, "_plot_pc1", boom)
     with pytest.raises(RuntimeError):
         ev.evaluate(tiny["model"], tiny["corpus_dir"], out, n_samples=2)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["r"]

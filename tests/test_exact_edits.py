@@ -16,9 +16,10 @@ from bodyshape_app.cli import main
 from bodyshape_app.measure import measure
 from bodyshape_app.meshes import read_mesh, write_mesh
 from bodyshape_app.model import ShapeModel
-from bodyshape_app.solve import COMPONENT_LIMIT, TOLERANCE, solve_exact, wall_radius
+from bodyshape_app.solve import COMPONENT_LIMIT, solve_exact, wall_radius
 from bodyshape_app.state import AppState
 from bodyshape_app.synth import edit_body, synthesize
+from bodyshape_app.vocabulary import BY_NAME
 
 
 @pytest.fixture(scope="module")
@@ -167,7 +168,7 @@ def test_cli_synth_beyond_the_wall_undershoots(tmp_path, capsys):
 
 def _miss(model, achieved, targets, hold=()):
     """Total scaled miss of the requests (0.1 mm or 0.01 kg = 1)."""
-    return float(np.sqrt(sum(((achieved[n] - t) / TOLERANCE[model.attribute(n).unit]) ** 2
+    return float(np.sqrt(sum(((achieved[n] - t) / BY_NAME[n].tolerance.exact) ** 2
                               for n, t in targets.items() if n not in hold)))
 
 

@@ -226,7 +226,7 @@ def test_a_fit_that_does_not_converge_is_flagged_and_not_written(scanned, tmp_pa
 def test_from_scans_resumes_skips_failures_and_writes_a_corpus(scanned, tmp_path):
     import shutil
 
-    from model_builder.corpus_report import read_attributes
+    from model_builder.corpus import read_attributes
     from model_builder.from_scans import fit_folder
 
     d, _ = scanned

@@ -31,7 +31,7 @@ from bodyshape_app.state import AppState
 from bodyshape_app.synth import read_requests
 from hostile import (REPO, ansur_csv, attributes_csv, limit_memory, markers_csv, run_cli,
                      tiny_model)
-from model_builder.corpus_report import read_attributes
+from model_builder.corpus import read_attributes
 from model_builder.from_scans import read_subjects
 from model_builder.population import default_population_path, load_population, read_ansur_table
 from model_builder.scans import read_markers

@@ -18,9 +18,8 @@ from bodyshape_app.state import AppState
 from bodyshape_app.synth import read_requests
 from hostile import (ansur_csv, assert_clean_exit, attributes_csv, markers_csv, members,
                      npy_bytes, npy_of, patch_member, run_cli, tiny_model, write_zip)
-from model_builder.build import load_corpus
 from model_builder.cli import main as build_main
-from model_builder.corpus_report import read_attributes
+from model_builder.corpus import load_corpus, read_attributes
 from model_builder.from_scans import read_subjects
 from model_builder.population import load_population, read_ansur_table
 from model_builder.scans import read_markers

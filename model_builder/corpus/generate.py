@@ -12,10 +12,8 @@ template topology, feet on the floor.
 
 from __future__ import annotations
 
-import csv
-import io
-import json
 import logging
+import multiprocessing as mp
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,11 +23,17 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from bodyshape_app import __version__
+from bodyshape_app.assets_path import asset_path
 from bodyshape_app.atomic import atomic_dir
 from bodyshape_app.errors import BodyShapeError
 from bodyshape_app.measure import Measurer
 from bodyshape_app.meshes import write_mesh
+from bodyshape_app.template import load_template
 from bodyshape_app.vocabulary import BY_NAME, MEASUREMENT_NAMES
+from model_builder.corpus.schema import (FORMAT_VERSION, CorpusRow, measurement_record,
+                                         write_corpus)
+from model_builder.makehuman import MACRO_DEFAULTS, MakeHumanBody, default_asset_path
+from model_builder.population import default_population_path, file_sha256, load_population
 
 log = logging.getLogger(__name__)
 
@@ -118,9 +122,6 @@ FEMALE_FREE = (Control("firmness", macro="firmness", bounds=(0.0, 1.0), spread=0
                Control("breast-point", local=(_pair("breast-point"),), spread=0.3),
                Control("breast-dist", local=(_pair("breast-dist"),), spread=0.3))
 
-# Residual scale per measurement kind: 1 mm for lengths and breadths, 2 mm
-# for girths, 0.2 kg for weight.
-TOLERANCE = {"length": 1e-3, "breadth": 1e-3, "girth": 2e-3, "mass": 0.2}
 # Weight of the pull towards the random start, relative to the measurements.
 PRIOR_WEIGHT = 4.0
 
@@ -160,7 +161,7 @@ class BodySolver:
     def __init__(self, body, measurer: Measurer):
         self.body = body
         self.measurer = measurer
-        self.tol = np.array([TOLERANCE[BY_NAME[n].kind] for n in MEASUREMENT_NAMES])
+        self.tol = np.array([BY_NAME[n].tolerance.corpus for n in MEASUREMENT_NAMES])
 
     def _apply(self, controls, x, macro, local):
         macro, local = dict(macro), dict(local)
@@ -319,10 +320,6 @@ _WORKER: dict = {}
 
 
 def _worker_init(body_path, population_path):
-    from bodyshape_app.template import load_template
-    from model_builder.makehuman import MakeHumanBody
-    from model_builder.population import load_population
-
     body = MakeHumanBody(body_path)
     _WORKER["solver"] = BodySolver(body, Measurer(load_template()))
     _WORKER["population"] = load_population(population_path)
@@ -339,27 +336,15 @@ def _worker_run(job):
 
 def modifier_columns(body) -> list[str]:
     """Every modifier column of ``attributes.csv`` (prefixed ``mh_``)."""
-    from model_builder.makehuman import MACRO_DEFAULTS
-
     return [f"mh_{k}" for k in MACRO_DEFAULTS] + [f"mh_{m}" for m in body.local_modifiers]
 
 
-def _csv_text(subjects: list[Subject], mod_cols: list[str]) -> str:
-    from model_builder.makehuman import MACRO_DEFAULTS
-
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    header = (["id", "sex", "age"] + list(MEASUREMENT_NAMES)
-              + [f"requested_{n}" for n in MEASUREMENT_NAMES] + mod_cols)
-    w.writerow(header)
-    for s in subjects:
-        mods = {f"mh_{k}": s.macro.get(k, v) for k, v in MACRO_DEFAULTS.items()}
-        mods.update({f"mh_{k}": v for k, v in s.local.items()})
-        w.writerow([s.id, s.sex, f"{s.age:.1f}"]
-                   + [f"{s.achieved[n]:.6g}" for n in MEASUREMENT_NAMES]
-                   + [f"{s.requested[n]:.6g}" for n in MEASUREMENT_NAMES]
-                   + [f"{mods.get(c, 0.0):.6g}" for c in mod_cols])
-    return buf.getvalue()
+def corpus_row(subject: Subject, mod_cols: list[str]) -> CorpusRow:
+    """A subject's row of ``attributes.csv``: measured, requested, every modifier."""
+    mods = {f"mh_{k}": subject.macro.get(k, v) for k, v in MACRO_DEFAULTS.items()}
+    mods.update({f"mh_{k}": v for k, v in subject.local.items()})
+    return CorpusRow(subject.id, subject.sex, subject.age, subject.achieved, subject.requested,
+                     {c: mods.get(c, 0.0) for c in mod_cols})
 
 
 def generate_corpus(out_dir: str | Path, n_male: int = 125, n_female: int = 125, seed: int = 0,
@@ -386,16 +371,11 @@ def generate_corpus(out_dir: str | Path, n_male: int = 125, n_female: int = 125,
         Worker processes (default: the machine's cores).
     progress : callable(done, total), optional
     """
-    from bodyshape_app.assets_path import asset_path
-    from bodyshape_app.template import load_template
-    from model_builder.makehuman import MakeHumanBody, default_asset_path
-    from model_builder.population import default_population_path, file_sha256
-
-    for label, n in (("--n-male", n_male), ("--n-female", n_female)):
+    for label, n in (("n_male", n_male), ("n_female", n_female)):
         if not isinstance(n, (int, np.integer)) or n < 0:
             raise BodyShapeError(f"{label} must be a whole number >= 0, got {n}")
     if n_male + n_female == 0:
-        raise BodyShapeError("the corpus needs at least one subject (--n-male/--n-female)")
+        raise BodyShapeError("the corpus needs at least one subject (n_male/n_female)")
     body_path = Path(body_path) if body_path else default_asset_path()
     population_path = Path(population_path) if population_path else default_population_path()
     for p in (body_path, population_path):
@@ -411,8 +391,6 @@ def generate_corpus(out_dir: str | Path, n_male: int = 125, n_female: int = 125,
     with atomic_dir(out_dir, force=force) as tmp:
         template = load_template()
         body = MakeHumanBody(body_path)
-        import multiprocessing as mp
-
         # One BLAS thread per worker: the processes already fill the cores,
         # and single-threaded sums keep results identical for any job count.
         saved = {k: os.environ.get(k) for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS",
@@ -437,18 +415,16 @@ def generate_corpus(out_dir: str | Path, n_male: int = 125, n_female: int = 125,
                 if progress:
                     progress(len(subjects), len(jobs_list))
         mod_cols = modifier_columns(body)
-        (tmp / "attributes.csv").write_text(_csv_text(subjects, mod_cols), encoding="utf-8")
         manifest = {
-            "format_version": 1,
+            "format_version": FORMAT_VERSION,
             "generator": f"bodyshape-build corpus {__version__}",
             "seed": seed, "n_male": n_male, "n_female": n_female,
             "template_sha256": file_sha256(body_path),
             "landmarks_sha256": file_sha256(asset_path("landmarks.json")),
             "population_sha256": file_sha256(population_path),
-            "measurements": list(MEASUREMENT_NAMES),
-            "units": {n: BY_NAME[n].unit for n in MEASUREMENT_NAMES},
+            **measurement_record(),
             "solved_controls": [c.name for c in SOLVED] + [c.name for c in FEMALE_ONLY],
             "arm_length_target_limit": ARM_LIMIT,
         }
-        (tmp / "corpus.json").write_text(json.dumps(manifest, indent=1) + "\n", encoding="utf-8")
+        write_corpus(tmp, [corpus_row(s, mod_cols) for s in subjects], manifest, mod_cols)
     return subjects

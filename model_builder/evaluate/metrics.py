@@ -199,7 +199,7 @@ def measurement_control(corpus, sex: str, k: int, names: list[str], train: np.nd
     from model_builder.build import attribute_matrix, build_model
 
     built = build_model(corpus, sex, n_components=k, attributes=names, rows=train)
-    model = ShapeModel.from_arrays(**built)
+    model = ShapeModel.from_arrays(**built.arrays())
     truth = attribute_matrix(corpus, names, test)
     measured = [a.name for a in model.attributes if a.measured]
     unknown = [n for n in measured if n not in model.measurer.names]
@@ -492,7 +492,7 @@ def evaluate(model_path, corpus_dir, out_dir, holdout: float = 0.2, seed: int = 
         topology or with too few subjects of the model's sex, a bad holdout.
     """
     from bodyshape_app.model import ShapeModel
-    from model_builder.build import load_corpus
+    from model_builder.corpus import load_corpus
 
     t0 = time.monotonic()
     if not (isinstance(holdout, (int, float)) and 0.0 < holdout < 1.0):

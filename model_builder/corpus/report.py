@@ -1,0 +1,68 @@
+"""How well a corpus reproduces what it was asked for, and its population.
+
+``bodyshape-build corpus-report DIR`` reads ``DIR/attributes.csv`` and prints
+
+- requested vs achieved, per measurement (median, 95th percentile and
+  largest absolute error);
+- per sex, the corpus's means and standard deviations beside the
+  population's, with the difference in standard errors (|z| < 2 is within
+  sampling error), and the correlations with stature.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from bodyshape_app.units import UNITS
+from bodyshape_app.vocabulary import BY_NAME, MEASUREMENT_NAMES
+from model_builder.corpus.schema import read_attributes
+from model_builder.population import load_population
+
+
+def _scale(name: str) -> tuple[float, str]:
+    unit = UNITS["kg"] if BY_NAME[name].unit == "kg" else UNITS["mm"]
+    return unit.scale, unit.label
+
+
+def report(corpus_dir: str | Path, population=None) -> str:
+    """The report as Markdown text (requested vs achieved only where a value was requested)."""
+    a = read_attributes(corpus_dir)
+    pop = population or load_population()
+    lines = ["## Requested vs achieved (all subjects)", "",
+             "| measurement | median abs error | 95th pct | max |", "|---|---|---|---|"]
+    for n in MEASUREMENT_NAMES:
+        asked = a.get(f"requested_{n}")
+        if asked is None or not np.isfinite(asked).any():
+            continue   # a fitted or hand-made corpus: nothing was requested
+        k, unit = _scale(n)
+        e = (np.abs(a[n] - asked) * k)[np.isfinite(asked)]
+        lines.append(f"| {n} | {np.median(e):.2f} {unit} | {np.percentile(e, 95):.2f} {unit} "
+                     f"| {e.max():.2f} {unit} |")
+    var = list(pop.variables)
+    for sex in ("male", "female"):
+        m = a["sex"] == sex
+        if m.sum() < 3:
+            continue
+        n_s = int(m.sum())
+        lines += ["", f"## {sex}: corpus (n={n_s}) vs population (n={pop.n(sex)})", "",
+                  "| variable | corpus mean | population mean | z | corpus sd | population sd | "
+                  "sd ratio | r(stature) corpus | r(stature) population |",
+                  "|---|---|---|---|---|---|---|---|---|"]
+        mean, std, corr = pop.mean(sex), pop.std(sex), pop.correlation(sex)
+        st = a["stature"][m]
+        for name in [*MEASUREMENT_NAMES, "age"]:
+            i = var.index(name)
+            x = a[name][m]
+            z = (x.mean() - mean[i]) / (std[i] / np.sqrt(n_s))
+            r = np.corrcoef(st, x)[0, 1] if name != "stature" else 1.0
+            lines.append(
+                f"| {name} | {x.mean():.4g} | {mean[i]:.4g} | {z:+.2f} | {x.std(ddof=1):.3g} | "
+                f"{std[i]:.3g} | {x.std(ddof=1) / std[i]:.2f} | {r:.2f} | "
+                f"{corr[var.index('stature'), i]:.2f} |")
+    lines.append("")
+    lines.append("z: difference of means in standard errors of the corpus mean; |z| < 2 is "
+                 "within sampling error. The sd ratio's sampling spread is about "
+                 "1 +- 1.4/sqrt(2(n-1)) at 95 %.")
+    return "\n".join(lines) + "\n"
