@@ -51,6 +51,10 @@ import numpy as np
 from .errors import BodyShapeError
 from .vocabulary import BY_NAME
 
+# What counts as met, by unit (1 mm, 0.1 kg), for callers holding a unit
+# (the app state's held values): the vocabulary's table, whose kinds of one
+# unit share it.
+MET = {info.unit: info.tolerance.met for info in BY_NAME.values()}
 WALL_QUANTILE = 0.999
 # ... and no single component beyond this many standard deviations: the
 # chi-square ball alone would allow 8 SD along one axis (a 2.3 m man).

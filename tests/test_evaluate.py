@@ -12,6 +12,8 @@ from model_builder import evaluate as ev
 from model_builder.build import build_model, write_model
 from model_builder.cli import main as build_main
 from model_builder.corpus import load_corpus
+from model_builder.evaluate import plots
+from model_builder.evaluate.report import json_default
 from model_builder.pca import PCA
 
 K = 4  # components of the tiny model
@@ -35,7 +37,7 @@ def test_report_files_exist_and_agree(tiny):
     out, report = tiny["out"], tiny["report"]
     assert (out / "report.md").is_file() and (out / "report.json").is_file()
     assert json.loads((out / "report.json").read_text()) == json.loads(
-        json.dumps(report, default=ev._json_default))
+        json.dumps(report, default=json_default))
     md = (out / "report.md").read_text()
     for name in report["plots"].values():
         png = out / name
@@ -79,10 +81,10 @@ def test_gram_shortcut_matches_a_brute_force_refit(tiny):
             pca = PCA(n_components=k).fit(rest)
             w = pca.transform(flat[i:i + 1])
             dist = np.linalg.norm((pca.inverse_transform(w) - flat[i]).reshape(-1, 3), axis=1)
-            assert loo["mean"][i, j] == pytest.approx(dist.mean(), rel=1e-6, abs=1e-9)
-            assert loo["p95"][i, j] == pytest.approx(np.percentile(dist, 95), rel=1e-6)
+            assert loo.mean[i, j] == pytest.approx(dist.mean(), rel=1e-6, abs=1e-9)
+            assert loo.p95[i, j] == pytest.approx(np.percentile(dist, 95), rel=1e-6)
             # Same coefficients up to each component's sign.
-            np.testing.assert_allclose(np.abs(loo["coefficients"][i][:k]), np.abs(w[0]),
+            np.testing.assert_allclose(np.abs(loo.coefficients[i][:k]), np.abs(w[0]),
                                        rtol=1e-6, atol=1e-9)
 
 
@@ -176,7 +178,7 @@ def test_a_failure_leaves_the_old_report(tiny, tmp_path, monkeypatch):
     def boom(*a, **k):
         raise RuntimeError("disk full")
 
-    monkeypatch.setattr(ev.metrics, "_plot_pc1", boom)
+    monkeypatch.setattr(plots, "plot_pc1", boom)
     with pytest.raises(RuntimeError):
         ev.evaluate(tiny["model"], tiny["corpus_dir"], out, n_samples=2)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["r"]
