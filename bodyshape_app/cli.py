@@ -5,22 +5,27 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import sys
+from pathlib import Path
 
 import numpy as np
 
 from . import __version__
 from .errors import BodyShapeError, run_command
+from .explore import trend_bodies
+from .measure import Measurer
+from .meshes import mesh_format, read_body, write_mesh
+from .model import ShapeModel
+from .render import MAX_TREND_BODIES, parse_size, render_png, render_strip
+from .synth import edit_body, parse_assignments, read_requests, synthesize, synthesize_batch, to_si
 from .units import LENGTH_UNITS, fmt, fmt_range, system_of
+from .vocabulary import BY_NAME
 
 log = logging.getLogger(__name__)
 
 
 def cmd_measure(args) -> int:
-    from .measure import Measurer
-    from .meshes import read_body
-    from .vocabulary import BY_NAME
-
     measurer = Measurer()
     vertices = read_body(args.mesh, measurer.template)
     values = measurer(vertices)
@@ -68,14 +73,14 @@ def _warn_outside(model, values: dict, units: str = "m") -> None:
 
 
 def cmd_gui(args) -> int:
+    # Deferred on purpose: Qt loads only for the window, never for the
+    # headless commands (and qt.app first checks the system libraries).
     from .qt.app import run
 
     return run(args.model, args.individual)
 
 
 def cmd_info(args) -> int:
-    from .model import ShapeModel
-
     m = ShapeModel.load(args.model)
     meta = m.metadata
     ev = meta.get("explained_variance_ratio", [])
@@ -96,24 +101,17 @@ def cmd_info(args) -> int:
 
 def _check_output(args) -> None:
     """Refuse an output the command cannot write before any work is done."""
-    from .meshes import mesh_format
-
     if getattr(args, "batch", None):
         return  # a folder; its meshes' format is --format's, checked by argparse
     mesh_format(args.output, args.format)
 
 
 def _write_body(args, model, vertices) -> None:
-    from .meshes import write_mesh
-
     write_mesh(args.output, vertices, model.faces, fmt=args.format, resolution=args.resolution)
     print(f"wrote {args.output}", file=sys.stderr)
 
 
 def cmd_synth(args) -> int:
-    from .model import ShapeModel
-    from .synth import parse_assignments, read_requests, synthesize, synthesize_batch, to_si
-
     if args.batch and args.set:
         raise BodyShapeError("--batch and --set do not mix: put the values in the CSV")
     _check_output(args)
@@ -142,10 +140,6 @@ def cmd_synth(args) -> int:
 
 
 def cmd_edit(args) -> int:
-    from .meshes import read_body
-    from .model import ShapeModel
-    from .synth import edit_body, parse_assignments, to_si
-
     _check_output(args)
     model = ShapeModel.load(args.model)
     vertices = read_body(args.individual, model.template)
@@ -164,12 +158,7 @@ def cmd_edit(args) -> int:
 
 
 def cmd_render(args) -> int:
-    from pathlib import Path
 
-    from .meshes import read_body
-    from .model import ShapeModel
-    from .render import parse_size, render_png
-    from .synth import parse_assignments, synthesize, to_si
 
     if Path(args.output).suffix.lower() != ".png":
         raise BodyShapeError(f"{args.output}: the render is a PNG; name it .png")
@@ -198,12 +187,7 @@ def _hold_values(model, hold_text: str | None, values: dict) -> dict:
 
 
 def cmd_trend(args) -> int:
-    from pathlib import Path
 
-    from .explore import trend_bodies
-    from .model import ShapeModel
-    from .render import MAX_TREND_BODIES, render_strip
-    from .synth import parse_assignments, to_si
 
     if Path(args.output).suffix.lower() != ".png":
         raise BodyShapeError(f"{args.output}: the strip is a PNG; name it .png")
@@ -415,8 +399,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    import os
-
     # Without a display, VTK renders through EGL; saying so up front skips a
     # harmless "bad X server connection" warning.
     if not os.environ.get("DISPLAY"):

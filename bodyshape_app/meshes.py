@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
+import json
 import logging
+import struct
 from pathlib import Path
 
 import numpy as np
+import trimesh
 
 from .atomic import atomic_path
 from .errors import BodyShapeError
-from .resolution import RESOLUTIONS, at_resolution
+from .resolution import RESOLUTIONS, at_resolution, fine_operator
+from .template import load_template
 
 log = logging.getLogger(__name__)
 
@@ -55,8 +59,6 @@ def write_mesh(path: str | Path, vertices: np.ndarray, faces: np.ndarray,
     -------
     Path
     """
-    import trimesh
-
     fmt = mesh_format(path, fmt)
     if resolution not in RESOLUTIONS:
         raise BodyShapeError(
@@ -98,9 +100,6 @@ def _glb_with_targets(data: bytes) -> bytes:
     (ELEMENT_ARRAY_BUFFER). Only the JSON chunk changes; the binary chunk
     is copied as it is.
     """
-    import json
-    import struct
-
     magic, version, _ = struct.unpack_from("<4sII", data, 0)
     json_len, json_type = struct.unpack_from("<II", data, 12)
     if magic != b"glTF" or json_type != 0x4E4F534A:
@@ -137,8 +136,6 @@ def read_mesh(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     vertices : (V, 3) float64
     faces : (F, 3) int64
     """
-    import trimesh
-
     path = Path(path)
     if not path.is_file():
         raise BodyShapeError(f"{path}: no such file")
@@ -181,9 +178,6 @@ def read_body(path: str | Path, template=None) -> np.ndarray:
     BodyShapeError
         Unreadable file, or a mesh that is none of the above.
     """
-    from .resolution import fine_operator
-    from .template import load_template
-
     template = template or load_template()
     v, f = read_mesh(path)
     V, F = template.n_vertices, len(template.faces)

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .atomic import atomic_path
+from .errors import BodyShapeError
 from .geometry import vertex_face_incidence, vertex_normals
 
 #: Camera presets: direction from the body towards the camera (+Z is the
@@ -44,8 +46,6 @@ def parse_size(text: str) -> tuple[int, int]:
         Not ``WIDTHxHEIGHT`` in whole pixels, or a side outside
         ``MIN_RENDER_SIDE..MAX_RENDER_SIDE``.
     """
-    from .errors import BodyShapeError
-
     try:
         width, height = (int(x) for x in str(text).lower().split("x"))
     except ValueError:
@@ -75,6 +75,8 @@ class BodyScene:
     """
 
     def __init__(self, plotter, vertices: np.ndarray, faces: np.ndarray, ruler: bool = True):
+        # pyvista (VTK) is deferred on purpose here and below: it costs about
+        # a second to import, and only drawing needs it.
         import pyvista as pv
 
         self.plotter = plotter
@@ -205,8 +207,6 @@ def render_png(vertices: np.ndarray, faces: np.ndarray, path, view: str = "front
     """
     import pyvista as pv
 
-    from .atomic import atomic_path
-
     size = parse_size(f"{int(size[0])}x{int(size[1])}")
 
     plotter = pv.Plotter(off_screen=True, window_size=list(size))
@@ -231,8 +231,6 @@ def render_strip(bodies: list[tuple[str, np.ndarray]], faces: np.ndarray, path,
         off-screen one; ``path`` None then skips the file.
     """
     import pyvista as pv
-
-    from .atomic import atomic_path
 
     d = np.asarray(VIEWS[view])
     right = np.cross([0.0, 1.0, 0.0], d)

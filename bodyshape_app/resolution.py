@@ -26,8 +26,11 @@ from functools import cached_property
 
 import numpy as np
 import scipy.sparse as sp
+import trimesh
+from scipy.sparse.linalg import splu
 
 from .errors import BodyShapeError
+from .template import load_template
 
 RESOLUTIONS = ("base", "fine")
 
@@ -97,8 +100,6 @@ def loop_subdivision(faces: np.ndarray, n_vertices: int,
         If faces index outside ``range(n_vertices)`` or an edge has more than
         two faces.
     """
-    import trimesh
-
     f = np.asarray(faces, dtype=np.int64)
     V = int(n_vertices)
     if f.ndim != 2 or f.shape[1] != 3:
@@ -231,8 +232,6 @@ class FineOperator:
         # diagonally dominant V x V block), so SᵀS is sparse, symmetric
         # positive definite and banded like the 2-ring; one LU per topology
         # (~0.1 s) makes every later fine -> base a pair of triangular solves.
-        from scipy.sparse.linalg import splu
-
         S = self.matrix
         return splu((S.T @ S).tocsc())
 
@@ -331,7 +330,6 @@ def fine_operator(template=None) -> FineOperator:
     FineOperator
     """
     if template is None:
-        from .template import load_template
         template = load_template()
     return _operator(template.faces, len(template.vertices))
 

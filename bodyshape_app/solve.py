@@ -47,6 +47,7 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
+from scipy.optimize import minimize
 
 from .errors import BodyShapeError
 
@@ -105,6 +106,8 @@ class SolveResult:
 @lru_cache(maxsize=8)
 def wall_radius(n_components: int) -> float:
     """Mahalanobis radius of the population's 99.9 % ellipsoid (chi-square)."""
+    # Deferred on purpose: scipy.stats costs ~0.9 s to import, and only the
+    # first exact solve needs it (once per component count).
     from scipy.stats import chi2
 
     return float(np.sqrt(chi2.ppf(WALL_QUANTILE, df=n_components)))
@@ -296,8 +299,6 @@ def _refine(z, v, vals, t, tol, met, held, lo, hi, evaluate, beyond, zr, radius,
 
     Returns (z, vertices, values, steps).
     """
-    from scipy.optimize import minimize
-
     req = ~held
     slack = 0.05 * met  # overshoot allowed in a result: well inside "met"
     # The programme's wall lies a little inside the real one, so the

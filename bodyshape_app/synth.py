@@ -20,7 +20,7 @@ from .model import ShapeModel
 from .readers import CSV_LIMIT, SAFE_ID, iter_csv, parse_number, read_text
 from .resolution import at_resolution
 from .solve import solve_exact
-from .units import LENGTH_UNITS, values_to_si  # noqa: F401 (LENGTH_UNITS: old name)
+from .units import values_to_si
 
 
 def to_si(model: ShapeModel, values: dict[str, float], units: str = "m") -> dict[str, float]:
