@@ -7,12 +7,14 @@ rough approximation of these relationships.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from .errors import BodyShapeError
 from .model import ShapeModel
+# Fit, line_fit and gaussian_conditional are re-exported: they lived here
+# before they moved beside the model's other statistics.
+from .regression import Fit, gaussian_conditional, line_fit  # noqa: F401
+from .synth import synthesize
 
 
 def attribute_table(model: ShapeModel) -> np.ndarray:
@@ -23,28 +25,6 @@ def attribute_table(model: ShapeModel) -> np.ndarray:
 def correlation_matrix(model: ShapeModel) -> np.ndarray:
     """(p, p) Pearson correlations between the model's attributes."""
     return np.corrcoef(model.train_attributes, rowvar=False)
-
-
-@dataclass(frozen=True)
-class Fit:
-    """A least-squares line ``y = slope * x + intercept`` and its R^2."""
-
-    slope: float
-    intercept: float
-    r2: float
-
-    def __call__(self, x):
-        return self.slope * np.asarray(x) + self.intercept
-
-
-def line_fit(x: np.ndarray, y: np.ndarray) -> Fit:
-    """Least-squares line through points (x, y), with its R^2."""
-    x, y = np.asarray(x, float), np.asarray(y, float)
-    slope, intercept = np.polyfit(x, y, 1)
-    resid = y - (slope * x + intercept)
-    ss = np.sum((y - y.mean()) ** 2)
-    r2 = 1.0 - float(resid @ resid) / ss if ss > 0 else 0.0
-    return Fit(float(slope), float(intercept), r2)
 
 
 def column(model: ShapeModel, name: str) -> np.ndarray:
@@ -81,47 +61,6 @@ def shape_variance_explained(model: ShapeModel, name: str) -> float:
     resid = W - X @ coef
     total = np.sum((W - W.mean(axis=0)) ** 2)
     return float(1.0 - np.sum(resid ** 2) / total) if total > 0 else 0.0
-
-
-def gaussian_conditional(mean: np.ndarray, cov: np.ndarray, given: dict[int, float]
-                         ) -> tuple[np.ndarray, np.ndarray]:
-    """The normal distribution N(mean, cov) conditioned on some coordinates.
-
-    Parameters
-    ----------
-    mean : (p,) float
-    cov : (p, p) float
-    given : dict of int to float
-        Index -> known value.
-
-    Returns
-    -------
-    mean : (p,) float64
-        ``mu_a + S_ab S_bb^-1 (x_b - mu_b)`` for the free coordinates ``a``;
-        the given ones hold their values.
-    cov : (p, p) float64
-        ``S_aa - S_ab S_bb^-1 S_ba``, zero in the given rows and columns.
-    """
-    mu = np.asarray(mean, np.float64)
-    cov = np.asarray(cov, np.float64)
-    p = len(mu)
-    b = np.array(sorted(given), dtype=int)
-    if len(b) == 0:
-        return mu.copy(), cov.copy()
-    a = np.array([i for i in range(p) if i not in given], dtype=int)
-    xb = np.array([given[i] for i in b], dtype=np.float64)
-    s_bb, s_ab = cov[np.ix_(b, b)], cov[np.ix_(a, b)]
-    try:
-        gain = np.linalg.solve(s_bb, s_ab.T).T
-    except np.linalg.LinAlgError:  # a singular given block: least squares
-        gain = s_ab @ np.linalg.pinv(s_bb)
-    out_mean = np.empty(p)
-    out_mean[b] = xb
-    out_mean[a] = mu[a] + gain @ (xb - mu[b])
-    out_cov = np.zeros((p, p))
-    cond = cov[np.ix_(a, a)] - gain @ s_ab.T
-    out_cov[np.ix_(a, a)] = 0.5 * (cond + cond.T)
-    return out_mean, out_cov
 
 
 def conditional(model: ShapeModel, given: dict[str, float]) -> tuple[dict, dict]:
@@ -169,8 +108,6 @@ def trend_bodies(model: ShapeModel, name: str, n: int = 5, hold: dict | None = N
     -------
     list of (value, (V, 3) vertices)
     """
-    from .synth import synthesize
-
     hold = dict(hold or {})
     if name in hold:
         raise BodyShapeError(f"{name} cannot be both varied and held")

@@ -1,0 +1,430 @@
+"""The model file (``.npz``, no pickles): read, validate, write -- the builder-app contract.
+
+Layout (``format_version`` 1), one ``.npy`` member per key:
+
+- ``format_version`` () int64, at most :data:`FORMAT_VERSION`;
+- ``metadata`` () text: JSON with ``name``, ``sex``, ``attributes`` (one
+  object per regression attribute: the fields of :data:`ATTRIBUTE_KEYS`),
+  ``landmarks`` (name -> vertex index), ``n_subjects`` and ``provenance``;
+  optionally ``n_components``, ``explained_variance_ratio``, ``subject_ids``,
+  ``units`` and ``description``;
+- ``mean`` (3V,), ``components`` (k, 3V), ``stdev`` (k,) float: the PCA;
+- ``faces`` (F, 3) integer: the template's triangles;
+- ``train_weights`` (n, k) and ``train_attributes`` (n, p) float: the
+  training bodies, from which the app takes the regression on any subset.
+
+The builder writes through :func:`save_model`; the app reads through
+:func:`read_model`.  Both run the same checks (:func:`validate_model`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import zipfile
+from pathlib import Path
+
+import numpy as np
+from numpy.lib import format as npformat
+
+from .atomic import atomic_path
+from .errors import BodyShapeError
+from .readers import is_number, loads_json, open_regular
+from .vocabulary import BY_NAME
+
+#: Version of the layout written by :func:`save_model`; readers accept up to it.
+FORMAT_VERSION = 1
+
+#: The arrays of a model file: key -> (dtype kind(s), number of dimensions).
+ARRAYS = {
+    "mean": ("f", 1),
+    "components": ("f", 2),
+    "stdev": ("f", 1),
+    "faces": ("iu", 2),
+    "train_weights": ("f", 2),
+    "train_attributes": ("f", 2),
+}
+#: Largest model file and largest sum of its members, uncompressed: the
+#: bundled models are 7 MB; 100k vertices x 400 components of float32 is 0.5 GB.
+MAX_MODEL_BYTES = 1 << 30
+#: The bundled metadata is ~10 kB; 64 MiB leaves room for huge subject lists.
+MAX_METADATA_BYTES = 64 << 20
+#: Caps far above any scanned template (~10^5 vertices) and any useful PCA.
+MAX_VERTICES = 2_000_000
+MAX_COMPONENTS = 10_000
+# Deflated float data barely shrinks; a bomb of zeros shrinks ~1000:1.
+# Small members (metadata of repeated keys) may compress well and cost little.
+_MAX_RATIO = 50
+_RATIO_FLOOR = 1 << 20
+_COMPRESSIONS = (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED)
+# Traditional encryption, strong encryption, masked local headers.
+_ENCRYPTED_FLAGS = 0x1 | 0x40 | 0x2000
+# The metadata nests four deep; a deeper document is hostile.
+_META_DEPTH = 16
+_KIND_WORDS = {"f": "float", "iu": "integer", "U": "text"}
+_ATTR_NAME = re.compile(r"[a-z_][a-z0-9_]*")
+#: Units an attribute may have: metres, kilograms, years, dimensionless.
+UNITS = ("m", "kg", "year", "1", "")
+#: Kinds of attribute: measured on the mesh, or predicted from the shape (demographic).
+KINDS = ("length", "breadth", "girth", "mass", "demographic")
+# The percentile levels the app reads (sliders, warnings, ranges).
+_NEEDED_PERCENTILES = ("1", "5", "50", "95", "99")
+# The metadata keys every model has (the others are optional).
+_META_KEYS = ("name", "sex", "attributes", "landmarks", "n_subjects", "provenance")
+#: The fields of each entry of the metadata's ``attributes`` list.
+ATTRIBUTE_KEYS = ("name", "unit", "kind", "definition", "mean", "std", "min", "max", "percentiles")
+
+
+# ----------------------------------------------------------------------
+# Reading the file.  Nothing is handed to numpy's own npz reader: the zip
+# structure, each member's .npy header and the metadata are checked first, so
+# a damaged or hostile file costs at most about its declared sizes, which are
+# capped and tied to the shapes the metadata implies.
+
+def read_model(path: Path) -> tuple[dict, dict]:
+    """The arrays and metadata of a model file, every field checked.
+
+    Parameters
+    ----------
+    path : Path
+
+    Returns
+    -------
+    arrays : dict
+        The keys of :data:`ARRAYS`, as stored (float32 shape data, float64
+        attributes when written by :func:`save_model`).
+    metadata : dict
+        The parsed JSON metadata.
+
+    Raises
+    ------
+    BodyShapeError
+        Naming the first problem: a missing or truncated file, a missing
+        key, a wrong dtype or shape, non-finite values, inconsistent
+        metadata, or a format version newer than this reader's.
+    """
+    try:
+        exists = path.exists()
+    except (OSError, ValueError):  # a NUL byte or an over-long name
+        exists = False
+    if not exists:
+        hint = " (bundled models: male, female, all)" if not path.suffix else ""
+        raise BodyShapeError(f"{path}: no such model file{hint}")
+    arrays, metadata = _read_model_file(path)
+    validate_model(path, arrays, metadata)
+    return arrays, metadata
+
+
+def _read_model_file(path: Path) -> tuple[dict, dict]:
+    """The arrays and metadata of a model file, structurally checked."""
+    def bad(msg):
+        raise BodyShapeError(f"{path}: {msg}")
+
+    with open_regular(path, MAX_MODEL_BYTES, "model file") as fh:
+        file_size = os.fstat(fh.fileno()).st_size
+        try:
+            zf = zipfile.ZipFile(fh)
+        except Exception as exc:  # zipfile raises many types on damaged input
+            bad(f"not a readable model file, truncated or damaged ({_why(exc)})")
+        with zf:
+            try:
+                members = _members(path, zf, file_size)
+                for key in ("format_version", "metadata", *ARRAYS):
+                    if key not in members:
+                        bad(f"not a BodyShape model: missing '{key}'")
+                version = _read_member(path, zf, members["format_version"], "iu", ())
+                version = int(version)
+                if version > FORMAT_VERSION:
+                    bad(f"model format {version} is newer than this BodyShape reads "
+                        f"(up to {FORMAT_VERSION}); upgrade BodyShape to open it")
+                if version < 1:
+                    bad(f"invalid format_version {version}")
+                meta_raw = _read_member(path, zf, members["metadata"], "U", ())
+                metadata = loads_json(str(meta_raw[()]), str(path), "model metadata",
+                                      max_depth=_META_DEPTH)
+                _check_metadata(path, metadata)
+                # Headers first: every shape is checked against the others
+                # before any array data is read.
+                headers = {k: _header(path, zf, members[k]) for k in ARRAYS}
+                _check_shapes(path, {k: h[:2] for k, h in headers.items()},
+                              len(metadata["attributes"]))
+                arrays = {k: _read_member(path, zf, members[k], None, None, headers[k])
+                          for k in ARRAYS}
+            except BodyShapeError:
+                raise
+            except Exception as exc:
+                bad(f"not a readable model file, truncated or damaged ({_why(exc)})")
+    return arrays, metadata
+
+
+def _why(exc: BaseException) -> str:
+    return f"{type(exc).__name__}: {str(exc)[:120]}"
+
+
+def short_repr(x, n: int = 40) -> str:
+    """``repr(x)``, cut to about ``n`` characters (a hostile value may be huge)."""
+    s = repr(x)
+    return s if len(s) <= n else s[:n] + "..."
+
+
+def _members(path: Path, zf: zipfile.ZipFile, file_size: int) -> dict:
+    """``key -> ZipInfo`` of the archive's ``<key>.npy`` members, each checked."""
+    out = {}
+    total = 0
+    for info in zf.infolist():
+        name = info.filename
+        if info.flag_bits & _ENCRYPTED_FLAGS:
+            raise BodyShapeError(f"{path}: member {name!r} is encrypted; model files are not")
+        if info.compress_type not in _COMPRESSIONS:
+            raise BodyShapeError(f"{path}: member {name!r} uses zip compression method "
+                                 f"{info.compress_type}; model files are stored or deflated")
+        if info.header_offset + info.compress_size > file_size:
+            raise BodyShapeError(f"{path}: member {name!r} runs past the end of the file "
+                                 "(truncated or damaged)")
+        if info.compress_type == zipfile.ZIP_STORED and info.file_size != info.compress_size:
+            raise BodyShapeError(f"{path}: member {name!r} has inconsistent sizes (damaged)")
+        if (info.file_size > _RATIO_FLOOR
+                and info.file_size > _MAX_RATIO * max(info.compress_size, 1)):
+            raise BodyShapeError(
+                f"{path}: member {name!r} would expand {info.compress_size} bytes to "
+                f"{info.file_size}; refusing a likely zip bomb")
+        total += info.file_size
+        if total > MAX_MODEL_BYTES:
+            raise BodyShapeError(f"{path}: the archive's members add up to more than "
+                                 f"{MAX_MODEL_BYTES >> 20} MiB")
+        key = name[:-4] if name.endswith(".npy") else name
+        if key in out:
+            raise BodyShapeError(f"{path}: member {name!r} appears twice")
+        out[key] = info
+    return out
+
+
+def _header(path: Path, zf: zipfile.ZipFile, info: zipfile.ZipInfo):
+    """``(dtype, shape, fortran_order, header_length)`` of a ``.npy`` member."""
+    key = info.filename[:-4]
+    with zf.open(info) as fp:
+        try:
+            major, minor = npformat.read_magic(fp)
+            if (major, minor) == (1, 0):
+                shape, fortran, dtype = npformat.read_array_header_1_0(fp)
+            elif (major, minor) == (2, 0):
+                shape, fortran, dtype = npformat.read_array_header_2_0(fp)
+            else:
+                raise ValueError(f"unsupported .npy version {major}.{minor}")
+        except Exception as exc:  # TokenError, SyntaxError, ValueError, ...
+            raise BodyShapeError(f"{path}: '{key}' is not a readable array "
+                                 f"({_why(exc)})") from None
+        header_len = fp.tell()
+    if dtype.hasobject or dtype.fields is not None or dtype.subdtype is not None:
+        raise BodyShapeError(f"{path}: '{key}' has dtype {dtype}; model files hold plain "
+                             "numbers and text")
+    count = math.prod(shape)
+    if header_len + count * dtype.itemsize != info.file_size:
+        raise BodyShapeError(f"{path}: '{key}' declares shape {shape} of {dtype} but holds "
+                             f"{info.file_size - header_len} bytes (truncated or damaged)")
+    return dtype, shape, fortran, header_len
+
+
+def _read_member(path: Path, zf: zipfile.ZipFile, info: zipfile.ZipInfo, kinds, shape,
+                 header=None) -> np.ndarray:
+    """The array of a ``.npy`` member whose dtype kind is in ``kinds`` and shape ``shape``."""
+    key = info.filename[:-4]
+    dtype, got, fortran, header_len = header or _header(path, zf, info)
+    if kinds is not None and dtype.kind not in kinds:
+        raise BodyShapeError(f"{path}: '{key}' has dtype {dtype}, expected "
+                             f"{_KIND_WORDS.get(kinds, kinds)}")
+    if shape is not None and got != shape:
+        raise BodyShapeError(f"{path}: '{key}' has shape {got}, expected {shape}")
+    if key == "metadata" and dtype.itemsize > MAX_METADATA_BYTES:
+        raise BodyShapeError(f"{path}: metadata is larger than {MAX_METADATA_BYTES >> 20} MiB")
+    nbytes = math.prod(got) * dtype.itemsize
+    with zf.open(info) as fp:
+        fp.read(header_len)
+        data = fp.read(nbytes)
+        # Reading on to the end makes zipfile check the member's CRC.
+        if len(data) != nbytes or fp.read(1):
+            raise BodyShapeError(f"{path}: '{key}' is truncated or damaged")
+    a = np.frombuffer(data, dtype=dtype).reshape(got, order="F" if fortran else "C")
+    return a
+
+
+def _check_shapes(path: Path, shapes: dict, p: int) -> None:
+    """Each array's dtype kind, dimensions and agreement with the others and the caps.
+
+    ``shapes`` maps each key of ``ARRAYS`` to ``(dtype, shape)``; ``p`` is the
+    number of attributes in the metadata.
+    """
+    def bad(msg):
+        raise BodyShapeError(f"{path}: {msg}")
+
+    for key, (kinds, ndim) in ARRAYS.items():
+        dtype, shape = shapes[key]
+        if dtype.kind not in kinds or dtype.itemsize > 8:
+            bad(f"'{key}' has dtype {dtype}, expected {_KIND_WORDS[kinds]}")
+        if len(shape) != ndim:
+            bad(f"'{key}' has shape {shape}, expected {ndim} dimensions")
+    d = shapes["mean"][1][0]
+    k = shapes["components"][1][0]
+    if d % 3 or d == 0:
+        bad(f"'mean' has {d} entries, not a positive multiple of 3")
+    if d // 3 > MAX_VERTICES:
+        bad(f"'mean' has {d // 3} vertices; this BodyShape reads up to {MAX_VERTICES}")
+    if not 1 <= k <= MAX_COMPONENTS:
+        bad(f"'components' has {k} rows; expected 1 to {MAX_COMPONENTS} components")
+    if shapes["components"][1][1] != d:
+        bad(f"'components' has shape {shapes['components'][1]}, expected ({k}, {d})")
+    if shapes["stdev"][1] != (k,):
+        bad(f"'stdev' has shape {shapes['stdev'][1]}, expected ({k},)")
+    f = shapes["faces"][1]
+    if f[1] != 3 or f[0] == 0:
+        bad(f"'faces' has shape {f}; expected (F, 3) indices below {d // 3}")
+    n = shapes["train_weights"][1][0]
+    if n < 1 or shapes["train_weights"][1] != (n, k):
+        bad(f"'train_weights' has shape {shapes['train_weights'][1]}, expected (n, {k})")
+    if shapes["train_attributes"][1] != (n, p):
+        bad(f"'train_attributes' has shape {shapes['train_attributes'][1]}, "
+            f"expected ({n}, {p}) for {p} attributes")
+
+
+def _check_metadata(path: Path, meta) -> None:
+    """Every metadata field's type and range (what :func:`save_model` writes)."""
+    def bad(msg):
+        raise BodyShapeError(f"{path}: {msg}")
+
+    if not isinstance(meta, dict):
+        bad("metadata must be a JSON object")
+    for key in _META_KEYS:
+        if key not in meta:
+            bad(f"metadata lacks '{key}'")
+    for key in ("name", "sex"):
+        if not isinstance(meta[key], str) or not meta[key]:
+            bad(f"metadata '{key}' must be a non-empty string")
+    n = meta["n_subjects"]
+    if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+        bad("metadata 'n_subjects' must be a positive integer")
+    attrs = meta["attributes"]
+    if not isinstance(attrs, list) or not attrs:
+        bad("metadata 'attributes' must be a non-empty list")
+    seen = set()
+    for i, a in enumerate(attrs):
+        _check_attribute(bad, i, a)
+        if a["name"] in seen:
+            bad(f"attribute {a['name']!r} is listed twice")
+        seen.add(a["name"])
+    lm = meta["landmarks"]
+    if not isinstance(lm, dict) or any(not isinstance(v, int) or isinstance(v, bool) or v < 0
+                                       for v in lm.values()):
+        bad("metadata 'landmarks' must map names to vertex indices")
+    prov = meta["provenance"]
+    if not isinstance(prov, dict) or any(
+            not (v is None or isinstance(v, str) or is_number(v)) for v in prov.values()):
+        bad("metadata 'provenance' must be an object of strings (corpus, builder, date, ...)")
+    if "n_components" in meta and (not isinstance(meta["n_components"], int)
+                                   or isinstance(meta["n_components"], bool)):
+        bad("metadata 'n_components' must be an integer")
+    ev = meta.get("explained_variance_ratio", [])
+    # The last ratios of a rank-deficient PCA are zero give or take rounding.
+    if not isinstance(ev, list) or any(not is_number(x) or not -1e-9 <= x <= 1 + 1e-9
+                                       for x in ev):
+        bad("metadata 'explained_variance_ratio' must be a list of fractions")
+    ids = meta.get("subject_ids", [])
+    if not isinstance(ids, list) or any(not isinstance(x, str) for x in ids):
+        bad("metadata 'subject_ids' must be a list of strings")
+    for key in ("units", "description"):
+        if key in meta and not isinstance(meta[key], str):
+            bad(f"metadata '{key}' must be a string")
+
+
+def _check_attribute(bad, i: int, a) -> None:
+    """One entry of the metadata's ``attributes`` list."""
+    if not isinstance(a, dict):
+        bad(f"attribute entry {i + 1} must be an object, not {short_repr(a)}")
+    missing = [x for x in ATTRIBUTE_KEYS if x not in a]
+    name = a.get("name", f"entry {i + 1}")
+    if missing:
+        bad(f"attribute {short_repr(name)} lacks {', '.join(missing)}")
+    if not isinstance(name, str) or not _ATTR_NAME.fullmatch(name):
+        bad(f"attribute entry {i + 1}: name {short_repr(name)} is not a snake_case identifier")
+    unit, kind = a["unit"], a["kind"]
+    if not isinstance(unit, str) or unit not in UNITS:
+        bad(f"attribute {name!r}: unknown unit {short_repr(unit)}; "
+            f"known: {', '.join(repr(u) for u in UNITS)}")
+    if kind not in KINDS:
+        bad(f"attribute {name!r}: unknown kind {short_repr(kind)}; known: {', '.join(KINDS)}")
+    if kind != "demographic":
+        info = BY_NAME.get(name)
+        if info is None:
+            bad(f"attribute {name!r} is of kind {kind!r} but is not a measurement BodyShape "
+                "knows; other attributes are 'demographic'")
+        if (info.unit, info.kind) != (unit, kind):
+            bad(f"attribute {name!r} must be a {info.kind} in {info.unit}, not a {kind} "
+                f"in {unit}")
+    if not isinstance(a["definition"], str):
+        bad(f"attribute {name!r}: definition must be a string")
+    for key in ("mean", "std", "min", "max"):
+        if not is_number(a[key]):
+            bad(f"attribute {name!r}: {key} must be a finite number, not {short_repr(a[key])}")
+    if a["std"] < 0 or not a["min"] <= a["max"]:
+        bad(f"attribute {name!r}: std must be >= 0 and min <= max")
+    pct = a["percentiles"]
+    if not isinstance(pct, dict) or any(q not in pct for q in _NEEDED_PERCENTILES):
+        bad(f"attribute {name!r}: percentiles must map at least "
+            f"{', '.join(_NEEDED_PERCENTILES)} to values")
+    levels = []
+    for q, v in pct.items():
+        try:
+            level = float(q)
+        except ValueError:
+            level = math.nan
+        if not 0 <= level <= 100 or not is_number(v):
+            bad(f"attribute {name!r}: percentile {short_repr(q)}: {short_repr(v)} is not a level "
+                "0-100 with a finite value")
+        levels.append((level, v))
+    values = [v for _, v in sorted(levels)]
+    if any(b < a_ for a_, b in zip(values, values[1:])):
+        bad(f"attribute {name!r}: percentiles decrease")
+    if "percentiles_source" in a and not isinstance(a["percentiles_source"], str):
+        bad(f"attribute {name!r}: percentiles_source must be a string")
+
+
+def validate_model(path: Path, arrays: dict, meta: dict) -> None:
+    """Raise BodyShapeError naming the first inconsistency of a model's content."""
+    def bad(msg):
+        raise BodyShapeError(f"{path}: {msg}")
+
+    _check_metadata(path, meta)
+    _check_shapes(path, {k: (a.dtype, a.shape) for k, a in arrays.items() if k in ARRAYS},
+                  len(meta["attributes"]))
+    for key, (kinds, _) in ARRAYS.items():
+        if kinds == "f" and not np.isfinite(arrays[key]).all():
+            bad(f"'{key}' contains NaN or infinity")
+    if np.any(arrays["stdev"] <= 0):
+        bad("'stdev' must be positive")
+    n_vertices = arrays["mean"].shape[0] // 3
+    f = arrays["faces"]
+    if f.min() < 0 or f.max() >= n_vertices:
+        bad(f"'faces' must be (F, 3) indices below {n_vertices}")
+    if any(v >= n_vertices for v in meta["landmarks"].values()):
+        bad("metadata 'landmarks' must map names to vertex indices")
+
+
+def save_model(path: str | Path, *, mean, components, stdev, faces, train_weights,
+               train_attributes, metadata: dict) -> Path:
+    """Write a model file atomically (float32 shape data, float64 attributes)."""
+    arrays = {
+        "mean": np.asarray(mean, np.float32),
+        "components": np.asarray(components, np.float32),
+        "stdev": np.asarray(stdev, np.float32),
+        "faces": np.asarray(faces, np.int32),
+        "train_weights": np.asarray(train_weights, np.float32),
+        "train_attributes": np.asarray(train_attributes, np.float64),
+    }
+    meta = dict(metadata, format_version=FORMAT_VERSION)
+    validate_model(Path(path), arrays, meta)
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez(fh, format_version=np.array(FORMAT_VERSION, dtype=np.int64),
+                     metadata=np.array(json.dumps(meta, indent=None)), **arrays)
+    return Path(path)

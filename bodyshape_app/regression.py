@@ -1,0 +1,191 @@
+"""The model's linear statistics as pure functions: M = W A+, its inverse, Gaussian conditionals.
+
+The paper's regression maps attributes ``a = [x_1 ... x_q 1]`` to shape
+weights ``w = M a`` with ``M = W A+`` over the training bodies; it can be
+taken on any subset of the attributes.  The rest are the small pieces of
+statistics the model, the explorer and the population statistics share: the
+conditional of a multivariate normal, a least-squares line, Mahalanobis
+distances and the chi-square share of the population nearer the mean.
+
+:class:`~bodyshape_app.model.ShapeModel` is a thin class over these (it
+caches what they return); nothing here knows about model files.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+# chdtr(k, x) is scipy.stats.chi2.cdf(x, df=k), bit for bit, without
+# importing all of scipy.stats (over a second at start-up).
+from scipy.special import chdtr
+
+#: Smallest column scale when standardising attributes: a constant column
+#: (sex in a one-sex subset) must not divide by zero.
+_MIN_SCALE = 1e-12
+
+
+def regression_matrix(weights: np.ndarray, attributes: np.ndarray) -> np.ndarray:
+    """The paper's ``M = W A+``: shape weights as a linear function of attributes.
+
+    Parameters
+    ----------
+    weights : (n, k) float
+        The training bodies' PCA weights W.
+    attributes : (n, q) float
+        Their values of the ``q`` attributes regressed on (``q`` may be 0:
+        then ``M`` is the mean weight vector).
+
+    Returns
+    -------
+    (k, q + 1) float64
+        ``M`` with ``w = M @ [x_1 ... x_q 1]``: the least-squares solution,
+        computed on standardised columns so that it is well conditioned
+        whatever the units (kilograms next to metres).
+    """
+    W = np.asarray(weights, np.float64)
+    X = np.asarray(attributes, np.float64)
+    A = np.column_stack([X, np.ones(len(W))])
+    scale = np.ones(A.shape[1])
+    if X.shape[1]:
+        scale[:-1] = np.maximum(X.std(axis=0), _MIN_SCALE)
+    coef, *_ = np.linalg.lstsq(A / scale, W, rcond=None)
+    return (coef / scale[:, None]).T
+
+
+def inverse_regression(weights: np.ndarray, attributes: np.ndarray) -> np.ndarray:
+    """The inverse regression ``A ~ W``: attributes as a linear function of the shape.
+
+    Parameters
+    ----------
+    weights : (n, k) float
+    attributes : (n, p) float
+
+    Returns
+    -------
+    (k + 1, p) float64
+        ``C`` with predicted attributes ``[w_1 ... w_k 1] @ C`` (see
+        :func:`predict_attributes`).
+    """
+    W = np.asarray(weights, np.float64)
+    Wa = np.column_stack([W, np.ones(len(W))])
+    coef, *_ = np.linalg.lstsq(Wa, np.asarray(attributes, np.float64), rcond=None)
+    return coef
+
+
+def predict_attributes(coef: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Attributes (p,) of the body of weights (k,) under :func:`inverse_regression`'s ``coef``."""
+    return np.append(np.asarray(weights, float), 1.0) @ coef
+
+
+def gaussian_conditional(mean: np.ndarray, cov: np.ndarray, given: dict[int, float]
+                         ) -> tuple[np.ndarray, np.ndarray]:
+    """The normal distribution N(mean, cov) conditioned on some coordinates.
+
+    Parameters
+    ----------
+    mean : (p,) float
+    cov : (p, p) float
+    given : dict of int to float
+        Index -> known value.
+
+    Returns
+    -------
+    mean : (p,) float64
+        ``mu_a + S_ab S_bb^-1 (x_b - mu_b)`` for the free coordinates ``a``;
+        the given ones hold their values.
+    cov : (p, p) float64
+        ``S_aa - S_ab S_bb^-1 S_ba``, zero in the given rows and columns.
+    """
+    mu = np.asarray(mean, np.float64)
+    cov = np.asarray(cov, np.float64)
+    p = len(mu)
+    b = np.array(sorted(given), dtype=int)
+    if len(b) == 0:
+        return mu.copy(), cov.copy()
+    a = np.array([i for i in range(p) if i not in given], dtype=int)
+    xb = np.array([given[i] for i in b], dtype=np.float64)
+    s_bb, s_ab = cov[np.ix_(b, b)], cov[np.ix_(a, b)]
+    try:
+        gain = np.linalg.solve(s_bb, s_ab.T).T
+    except np.linalg.LinAlgError:  # a singular given block: least squares
+        gain = s_ab @ np.linalg.pinv(s_bb)
+    out_mean = np.empty(p)
+    out_mean[b] = xb
+    out_mean[a] = mu[a] + gain @ (xb - mu[b])
+    out_cov = np.zeros((p, p))
+    cond = cov[np.ix_(a, a)] - gain @ s_ab.T
+    out_cov[np.ix_(a, a)] = 0.5 * (cond + cond.T)
+    return out_mean, out_cov
+
+
+@dataclass(frozen=True)
+class Fit:
+    """A least-squares line ``y = slope * x + intercept``, its R^2 and its number of points."""
+
+    slope: float
+    intercept: float
+    r2: float
+    n: int = 0
+
+    def __call__(self, x):
+        return self.slope * np.asarray(x) + self.intercept
+
+
+def line_fit(x: np.ndarray, y: np.ndarray) -> Fit:
+    """Least-squares line through the points (x, y), with its R^2.
+
+    Parameters
+    ----------
+    x, y : (n,) float
+
+    Returns
+    -------
+    Fit
+        ``r2`` is ``1 - SS_res / SS_tot``; it is NaN when ``y`` is constant
+        (``SS_tot = 0``): there is no variance to explain, so the share
+        explained is undefined, however exact the (flat) line is.
+    """
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    slope, intercept = np.polyfit(x, y, 1)
+    resid = y - (slope * x + intercept)
+    ss_res = float(resid @ resid)
+    ss_tot = float(np.sum((y - y.mean()) ** 2))
+    r2 = 1.0 - ss_res / ss_tot if ss_tot > 0 else float("nan")
+    return Fit(float(slope), float(intercept), r2, int(len(x)))
+
+
+def mahalanobis(weights: np.ndarray, stdev: np.ndarray) -> float:
+    """Distance of weights (k,) from the mean of independent components of stdev (k,), in sds."""
+    return float(np.sqrt(np.sum((np.asarray(weights) / stdev) ** 2)))
+
+
+def chi2_share(d2: float, df: int) -> float:
+    """Share (0-1) of a ``df``-dimensional standard normal nearer the mean than squared distance ``d2``."""
+    return float(chdtr(df, d2))
+
+
+def typicality(weights: np.ndarray, stdev: np.ndarray) -> float:
+    """Share (0-1) of the population nearer the mean than weights (k,) of component sds stdev (k,).
+
+    Under the Gaussian shape model the squared Mahalanobis distance is
+    chi-square with k degrees of freedom.
+    """
+    return chi2_share(mahalanobis(weights, stdev) ** 2, len(stdev))
+
+
+def attribute_moments(attributes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Mean (q,) and precision (q, q) (pseudo-inverse covariance) of attributes (n, q)."""
+    A = np.asarray(attributes, np.float64)
+    cov = np.atleast_2d(np.cov(A, rowvar=False))
+    return A.mean(axis=0), np.linalg.pinv(cov)
+
+
+def attribute_typicality(values: np.ndarray, mean: np.ndarray, precision: np.ndarray) -> float:
+    """Share (0-1) of the population whose attributes (q,) are nearer the mean than ``values``.
+
+    ``mean`` and ``precision`` are :func:`attribute_moments`'; the squared
+    Mahalanobis distance is taken as chi-square with q degrees of freedom.
+    """
+    d = np.asarray(values, np.float64) - mean
+    return chi2_share(float(d @ precision @ d), len(d))
