@@ -21,7 +21,7 @@ import numpy as np
 
 from bodyshape_app.model import ShapeModel
 from bodyshape_app.solve import solve_exact
-from model_builder.population import load_population
+from bodyshape_app.population import load_population
 
 
 def stats(ms):

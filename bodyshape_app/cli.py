@@ -238,7 +238,7 @@ def cmd_predict(args) -> int:
     mean, sd = conditional(model, given)
     pop = None
     if args.population:
-        from model_builder.population import load_population  # noqa: PLC0415
+        from .population import load_population
 
         sex = model.metadata["sex"]
         if sex not in ("male", "female"):

@@ -64,9 +64,10 @@ def cmd_import_makehuman(args) -> int:
 
 
 def cmd_population(args) -> int:
-    from model_builder.population import main_population
+    from model_builder.population import build_population
 
-    return main_population(args)
+    build_population(args.male_csv, args.female_csv, args.output)
+    return 0
 
 
 def cmd_corpus(args) -> int:
@@ -95,7 +96,7 @@ def _attribute_list(text: str) -> list[str]:
 def cmd_model(args) -> int:
     from bodyshape_app.atomic import check_writable
     from model_builder.build import build_model, load_corpus, write_model
-    from model_builder.population import load_population
+    from bodyshape_app.population import load_population
 
     check_writable(args.output)   # before reading the corpus and building
     t0 = time.monotonic()
@@ -119,7 +120,7 @@ def cmd_default_models(args) -> int:
     from bodyshape_app.atomic import check_writable
     from model_builder.build import build_model, load_corpus, write_model
     from model_builder.corpus import generate_corpus
-    from model_builder.population import load_population
+    from bodyshape_app.population import load_population
 
     check_writable(Path(args.output) / "all.npz")   # before minutes of corpus and PCA
     t0 = time.monotonic()
@@ -246,8 +247,6 @@ DESCRIPTIONS = {
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from model_builder.population import add_population_arguments
-
     p = argparse.ArgumentParser(
         prog="bodyshape-build",
         description="Offline builder: MakeHuman import, population statistics, corpus, "
@@ -267,7 +266,13 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_import_makehuman)
 
     s = sub.add_parser("population", help="population statistics from ANSUR-II-style tables")
-    add_population_arguments(s)
+    s.add_argument("male_csv", type=Path, metavar="MALE_CSV",
+                   help="ANSUR II male table (CSV, mm and 0.1 kg)")
+    s.add_argument("female_csv", type=Path, metavar="FEMALE_CSV",
+                   help="ANSUR II female table (CSV, mm and 0.1 kg)")
+    s.add_argument("-o", "--output", type=Path, required=True, metavar="OUT.json",
+                   help="population statistics to write (JSON), e.g. "
+                        "assets/population/ansur2.json")
     s.set_defaults(func=cmd_population)
 
     s = sub.add_parser("corpus", help="generate a synthetic corpus of bodies in correspondence")

@@ -321,7 +321,7 @@ _WORKER: dict = {}
 def _worker_init(body_path, population_path):
     from bodyshape_app.template import load_template
     from model_builder.makehuman import MakeHumanBody
-    from model_builder.population import load_population
+    from bodyshape_app.population import load_population
 
     body = MakeHumanBody(body_path)
     _WORKER["solver"] = BodySolver(body, Measurer(load_template()))
@@ -389,7 +389,8 @@ def generate_corpus(out_dir: str | Path, n_male: int = 125, n_female: int = 125,
     from bodyshape_app.assets_path import asset_path
     from bodyshape_app.template import load_template
     from model_builder.makehuman import MakeHumanBody, default_asset_path
-    from model_builder.population import default_population_path, file_sha256
+    from bodyshape_app.population import default_population_path
+    from model_builder.population import file_sha256
 
     for label, n in (("--n-male", n_male), ("--n-female", n_female)):
         if not isinstance(n, (int, np.integer)) or n < 0:

@@ -104,7 +104,7 @@ def _scale(name: str) -> tuple[float, str]:
 
 def report(corpus_dir: str | Path, population=None) -> str:
     """The report as Markdown text."""
-    from model_builder.population import load_population
+    from bodyshape_app.population import load_population
 
     a = read_attributes(corpus_dir)
     pop = population or load_population()

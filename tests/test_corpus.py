@@ -11,12 +11,12 @@ from bodyshape_app.atomic import MANIFEST
 from bodyshape_app.errors import BodyShapeError
 from bodyshape_app.measure import Measurer
 from bodyshape_app.meshes import read_mesh
+from bodyshape_app.population import load_population
 from bodyshape_app.template import load_template
 from bodyshape_app.vocabulary import MEASUREMENT_NAMES
 from model_builder.cli import main as build_main
 from model_builder.corpus import age_modifier, draw_request, generate_corpus
 from model_builder.corpus_report import read_attributes, report
-from model_builder.population import load_population
 
 
 @pytest.fixture(scope="module")

@@ -17,7 +17,7 @@ def male():
 
 
 def test_conditional_matches_the_survey_within_sampling_error(male):
-    from model_builder.population import load_population
+    from bodyshape_app.population import load_population
 
     pop = load_population()
     for given in ({"stature": 1.80, "weight": 80.0}, {"stature": 1.65},

@@ -27,13 +27,14 @@ from bodyshape_app.cli import main as app_main
 from bodyshape_app.errors import BodyShapeError
 from bodyshape_app.meshes import write_mesh
 from bodyshape_app.model import ShapeModel
+from bodyshape_app.population import default_population_path, load_population
 from bodyshape_app.state import AppState
 from bodyshape_app.synth import read_requests
 from hostile import (REPO, ansur_csv, attributes_csv, limit_memory, markers_csv, run_cli,
                      tiny_model)
 from model_builder.corpus_report import read_attributes
 from model_builder.from_scans import read_subjects
-from model_builder.population import default_population_path, load_population, read_ansur_table
+from model_builder.population import read_ansur_table
 from model_builder.scans import read_markers
 
 EXAMPLES = int(os.environ.get("BODYSHAPE_FUZZ_EXAMPLES", "25"))

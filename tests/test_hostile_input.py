@@ -13,6 +13,7 @@ import pytest
 
 from bodyshape_app.errors import BodyShapeError
 from bodyshape_app.model import ShapeModel
+from bodyshape_app.population import load_population
 from bodyshape_app.readers import read_csv_rows
 from bodyshape_app.state import AppState
 from bodyshape_app.synth import read_requests
@@ -22,7 +23,7 @@ from model_builder.build import load_corpus
 from model_builder.cli import main as build_main
 from model_builder.corpus_report import read_attributes
 from model_builder.from_scans import read_subjects
-from model_builder.population import load_population, read_ansur_table
+from model_builder.population import read_ansur_table
 from model_builder.scans import read_markers
 
 

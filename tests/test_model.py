@@ -128,7 +128,7 @@ def test_truncated_and_foreign_files(male, tmp_path):
 # --- Synthesis, regression, editing ------------------------------------------
 
 def test_synthesis_meets_the_six_attributes_and_weight(male):
-    from model_builder.population import load_population
+    from bodyshape_app.population import load_population
 
     pop = load_population()
     rng = np.random.default_rng(3)

@@ -1,4 +1,5 @@
-"""Tests of model_builder.population on synthetic ANSUR-style tables.
+"""Tests of the population statistics (model_builder.population builds them,
+bodyshape_app.population reads them) on synthetic ANSUR-style tables.
 
 No real survey data is read: every CSV is generated here, in ``tmp_path``,
 from a known multivariate normal with a fixed seed.
@@ -15,8 +16,10 @@ import numpy as np
 import pytest
 
 from bodyshape_app.errors import BodyShapeError
+from bodyshape_app.population import default_population_path, load_population
 from bodyshape_app.vocabulary import BY_NAME, MEASUREMENT_NAMES, MEASUREMENTS
 from model_builder import population as pop
+from model_builder.cli import build_parser, cmd_population
 
 # ANSUR columns (survey units: mm, weightkg in 0.1 kg, Age in years) with the
 # mean, standard deviation and loadings on a "size" and a "girth" factor of
@@ -120,7 +123,7 @@ def stats(survey):
 def population(stats, tmp_path_factory):
     path = tmp_path_factory.mktemp("pop") / "population.json"
     pop.write_population(stats, path)
-    return pop.load_population(path)
+    return load_population(path)
 
 
 # --------------------------------------------------------------------------
@@ -266,7 +269,7 @@ def test_json_roundtrip(stats, population, tmp_path):
     assert path.read_bytes() == first  # deterministic
     assert path.stat().st_size < 40_000
 
-    loaded = pop.load_population(path)
+    loaded = load_population(path)
     assert loaded.variables == tuple(stats["variables"])
     assert loaded.sexes == ("male", "female")
     assert loaded.units["age"] == "year"
@@ -405,17 +408,17 @@ def _corrupt(stats, tmp_path, edit) -> Path:
 def test_load_rejects_bad_json(stats, tmp_path, edit, message):
     path = _corrupt(stats, tmp_path, edit)
     with pytest.raises(BodyShapeError, match=message) as info:
-        pop.load_population(path)
+        load_population(path)
     assert str(path) in str(info.value)
 
 
 def test_load_missing_and_invalid(tmp_path):
     with pytest.raises(BodyShapeError, match="not found"):
-        pop.load_population(tmp_path / "nope.json")
+        load_population(tmp_path / "nope.json")
     bad = tmp_path / "bad.json"
     bad.write_text("{not json")
     with pytest.raises(BodyShapeError, match="not valid JSON"):
-        pop.load_population(bad)
+        load_population(bad)
 
 
 def test_write_rejects_invalid_stats(stats, tmp_path):
@@ -445,7 +448,7 @@ def test_write_failure_keeps_existing_file(stats, tmp_path, monkeypatch):
 
 def test_shipped_asset_is_plausible():
     # The shipped, derived statistics (not the survey files).
-    p = pop.load_population(pop.default_population_path())
+    p = load_population(default_population_path())
     assert p.variables == pop.VARIABLES
     i_st, i_w = p.index("stature"), p.index("weight")
     assert 1.70 < p.mean("male")[i_st] < 1.80
@@ -465,8 +468,8 @@ def _args(male, female, output):
 def test_main_population_writes_and_logs(survey, tmp_path, caplog):
     out = tmp_path / "assets" / "ansur2.json"
     with caplog.at_level("INFO", logger="model_builder.population"):
-        assert pop.main_population(_args(survey["male_csv"], survey["female_csv"], out)) == 0
-    p = pop.load_population(out)
+        assert cmd_population(_args(survey["male_csv"], survey["female_csv"], out)) == 0
+    p = load_population(out)
     assert "MALE.csv (sha256 " in p.source and "FEMALE.csv (sha256 " in p.source
     assert str(survey["male_csv"].parent) not in p.source  # base names, not paths
     assert pop.file_sha256(survey["male_csv"]) in p.source
@@ -477,12 +480,12 @@ def test_main_population_writes_and_logs(survey, tmp_path, caplog):
 
 
 def test_add_population_arguments():
-    parser = pop.add_population_arguments(argparse.ArgumentParser())
-    ns = parser.parse_args(["M.csv", "F.csv", "-o", "out.json"])
+    parser = build_parser()
+    ns = parser.parse_args(["population", "M.csv", "F.csv", "-o", "out.json"])
     assert ns.male_csv == Path("M.csv") and ns.female_csv == Path("F.csv")
     assert ns.output == Path("out.json")
     with pytest.raises(SystemExit):
-        parser.parse_args(["M.csv", "F.csv"])  # -o is required
+        parser.parse_args(["population", "M.csv", "F.csv"])  # -o is required
 
 
 def _bad_missing_column(d, cols):
@@ -543,11 +546,11 @@ def test_bad_input_raises_and_keeps_output(survey, tmp_path, make_bad, which):
 
     out = tmp_path / "out" / "ansur2.json"
     out.parent.mkdir()
-    pop.main_population(_args(survey["male_csv"], survey["female_csv"], out))
+    cmd_population(_args(survey["male_csv"], survey["female_csv"], out))
     before = out.read_bytes()
     good = survey["female_csv"] if which == "male" else survey["male_csv"]
     args = _args(bad, good, out) if which == "male" else _args(good, bad, out)
     with pytest.raises(BodyShapeError, match="bad.csv"):
-        pop.main_population(args)
+        cmd_population(args)
     assert out.read_bytes() == before
     assert [p.name for p in out.parent.iterdir()] == ["ansur2.json"]

@@ -18,7 +18,7 @@ def female():
 
 def _requests(model, n, size, seed):
     """Requests inside the population's 5th-95th percentiles."""
-    from model_builder.population import load_population
+    from bodyshape_app.population import load_population
 
     pop = load_population()
     rng = np.random.default_rng(seed)
