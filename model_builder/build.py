@@ -167,7 +167,7 @@ def build_model(corpus: Corpus, sex: str = "all", n_components: int | None = Non
         ``pca`` (the fitted PCA).
     """
     if sex not in ("male", "female", "all"):
-        raise BodyShapeError(f"--sex must be male, female or all, not {sex!r}")
+        raise BodyShapeError(f"sex must be male, female or all, not {sex!r}")
     if n_components is None and variance is None:
         n_components = DEFAULT_COMPONENTS
     sel = np.arange(len(corpus.ids)) if rows is None else np.asarray(rows)

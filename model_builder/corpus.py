@@ -392,11 +392,11 @@ def generate_corpus(out_dir: str | Path, n_male: int = 125, n_female: int = 125,
     from bodyshape_app.population import default_population_path
     from model_builder.population import file_sha256
 
-    for label, n in (("--n-male", n_male), ("--n-female", n_female)):
+    for label, n in (("n_male", n_male), ("n_female", n_female)):
         if not isinstance(n, (int, np.integer)) or n < 0:
             raise BodyShapeError(f"{label} must be a whole number >= 0, got {n}")
     if n_male + n_female == 0:
-        raise BodyShapeError("the corpus needs at least one subject (--n-male/--n-female)")
+        raise BodyShapeError("the corpus needs at least one subject (n_male + n_female >= 1)")
     body_path = Path(body_path) if body_path else default_asset_path()
     population_path = Path(population_path) if population_path else default_population_path()
     for p in (body_path, population_path):

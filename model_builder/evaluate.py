@@ -496,7 +496,7 @@ def evaluate(model_path, corpus_dir, out_dir, holdout: float = 0.2, seed: int = 
 
     t0 = time.monotonic()
     if not (isinstance(holdout, (int, float)) and 0.0 < holdout < 1.0):
-        raise BodyShapeError(f"--holdout must be between 0 and 1 (exclusive), got {holdout}")
+        raise BodyShapeError(f"holdout must be between 0 and 1 (exclusive), got {holdout}")
     if n_samples < 1:
         raise BodyShapeError(f"need at least one specificity sample, got {n_samples}")
     out_dir = Path(out_dir)

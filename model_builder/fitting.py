@@ -754,7 +754,7 @@ def fit_files(scan: str | Path, markers: str | Path, output: str | Path | None =
 
     template = template or load_template()
     if frame not in ("body", "scan"):
-        raise BodyShapeError(f"--frame must be body or scan, not {frame!r}")
+        raise BodyShapeError(f"frame must be body or scan, not {frame!r}")
     out_fmt = mesh_format(output) if output is not None else None
     s = read_scan(scan)
     mk = read_markers(markers)

@@ -43,9 +43,9 @@ class PCA:
         if n_components is not None and variance is not None:
             raise BodyShapeError("give either a number of components or a variance, not both")
         if n_components is not None and n_components < 1:
-            raise BodyShapeError(f"--components must be >= 1, got {n_components}")
+            raise BodyShapeError(f"n_components must be >= 1, got {n_components}")
         if variance is not None and not 0.0 < variance <= 1.0:
-            raise BodyShapeError(f"--variance must be in (0, 1], got {variance}")
+            raise BodyShapeError(f"variance must be in (0, 1], got {variance}")
         self.n_components = n_components
         self.variance = variance
 

@@ -173,7 +173,7 @@ def simulate_scan(vertices: np.ndarray, faces: np.ndarray, landmarks: dict[str, 
     if unit not in UNITS:
         raise BodyShapeError(f"unknown unit {unit!r}; use one of {', '.join(UNITS)}")
     if n_points < 1000:
-        raise BodyShapeError(f"--points must be at least 1000, got {n_points}")
+        raise BodyShapeError(f"n_points must be at least 1000, got {n_points}")
     rng = np.random.default_rng(seed)
     v = np.asarray(vertices, float)
     mesh = trimesh.Trimesh(v, faces, process=False, validate=False)
