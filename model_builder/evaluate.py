@@ -40,6 +40,7 @@ import numpy as np
 
 from bodyshape_app.atomic import atomic_dir, check_writable
 from bodyshape_app.errors import BodyShapeError
+from bodyshape_app.regression import line_fit
 from bodyshape_app.units import UNITS
 
 log = logging.getLogger(__name__)
@@ -244,14 +245,10 @@ def measurement_control(corpus, sex: str, k: int, names: list[str], train: np.nd
 
 
 def fit_line(x: np.ndarray, y: np.ndarray) -> dict:
-    """Least-squares line y = slope x + intercept, and its R^2."""
-    x = np.asarray(x, float)
-    y = np.asarray(y, float)
-    slope, intercept = np.polyfit(x, y, 1)
-    ss_res = float(np.sum((y - (slope * x + intercept)) ** 2))
-    ss_tot = float(np.sum((y - y.mean()) ** 2))
-    return {"slope": float(slope), "intercept": float(intercept),
-            "r2": 1.0 - ss_res / ss_tot if ss_tot > 0 else float("nan"), "n": int(len(x))}
+    """:func:`bodyshape_app.regression.line_fit` as the report's JSON record
+    (``slope``, ``intercept``, ``r2`` (NaN for a constant y), ``n``)."""
+    f = line_fit(x, y)
+    return {"slope": f.slope, "intercept": f.intercept, "r2": f.r2, "n": f.n}
 
 
 # ----------------------------------------------------------------------
