@@ -390,7 +390,24 @@ def _check_attribute(bad, i: int, a) -> None:
 
 
 def validate_model(path: Path, arrays: dict, meta: dict) -> None:
-    """Raise BodyShapeError naming the first inconsistency of a model's content."""
+    """Check a model's content: every metadata field, every array's dtype, shape and values.
+
+    Parameters
+    ----------
+    path : Path
+        Named in the messages.
+    arrays : dict
+        The keys of :data:`ARRAYS`: ``mean`` (3V,), ``components`` (k, 3V),
+        ``stdev`` (k,), ``faces`` (F, 3), ``train_weights`` (n, k),
+        ``train_attributes`` (n, p).
+    meta : dict
+        The metadata (p attributes).
+
+    Raises
+    ------
+    BodyShapeError
+        Naming the first inconsistency.
+    """
     def bad(msg):
         raise BodyShapeError(f"{path}: {msg}")
 
@@ -412,7 +429,26 @@ def validate_model(path: Path, arrays: dict, meta: dict) -> None:
 
 def save_model(path: str | Path, *, mean, components, stdev, faces, train_weights,
                train_attributes, metadata: dict) -> Path:
-    """Write a model file atomically (float32 shape data, float64 attributes)."""
+    """Write a model file atomically (float32 shape data, float64 attributes).
+
+    Parameters
+    ----------
+    path : str or Path
+    mean : (3V,) float
+    components : (k, 3V) float
+    stdev : (k,) float
+    faces : (F, 3) int
+    train_weights : (n, k) float
+    train_attributes : (n, p) float
+    metadata : dict
+        As :func:`validate_model` checks it; ``format_version`` is added.
+
+    Returns
+    -------
+    Path
+        ``path``, once the file is in place (validated first: nothing is
+        written for an inconsistent model).
+    """
     arrays = {
         "mean": np.asarray(mean, np.float32),
         "components": np.asarray(components, np.float32),

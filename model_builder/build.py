@@ -14,7 +14,7 @@ import numpy as np
 from bodyshape_app import __version__
 from bodyshape_app.errors import BodyShapeError
 from bodyshape_app.meshes import read_mesh
-from bodyshape_app.model import save_model
+from bodyshape_app.model_file import save_model
 from bodyshape_app.readers import MiB, read_bytes_capped
 from bodyshape_app.template import Template, load_template
 from bodyshape_app.vocabulary import BY_NAME, MEASUREMENT_NAMES

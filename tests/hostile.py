@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bodyshape_app.model import save_model
+from bodyshape_app.model_file import save_model
 from bodyshape_app.vocabulary import MEASUREMENT_NAMES, MEASUREMENTS
 
 PERCENTILES = ("1", "5", "10", "25", "50", "75", "90", "95", "99")

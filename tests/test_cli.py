@@ -112,7 +112,8 @@ def test_console_scripts_run():
 
 
 def test_a_model_name_with_terminal_escapes_is_printed_escaped(tmp_path, capsys):
-    from bodyshape_app.model import ShapeModel, save_model
+    from bodyshape_app.model import ShapeModel
+    from bodyshape_app.model_file import save_model
 
     m = ShapeModel.load("male")
     evil = tmp_path / "evil.npz"

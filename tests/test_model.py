@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from bodyshape_app.errors import BodyShapeError
-from bodyshape_app.model import FORMAT_VERSION, ShapeModel, save_model
+from bodyshape_app.model import ShapeModel
+from bodyshape_app.model_file import FORMAT_VERSION, save_model
 from bodyshape_app.synth import edit_body, synthesize
 from model_builder.pca import PCA
 
