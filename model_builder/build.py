@@ -14,7 +14,7 @@ import numpy as np
 from bodyshape_app import __version__
 from bodyshape_app.errors import BodyShapeError
 from bodyshape_app.meshes import read_mesh
-from bodyshape_app.model import save_model
+from bodyshape_app.model_file import save_model
 from bodyshape_app.readers import MiB, read_bytes_capped
 from bodyshape_app.template import Template, load_template
 from bodyshape_app.vocabulary import BY_NAME, MEASUREMENT_NAMES
@@ -263,7 +263,7 @@ def build_model(corpus: Corpus, sex: str = "all", n_components: int | None = Non
         ``pca`` (the fitted PCA).
     """
     if sex not in ("male", "female", "all"):
-        raise BodyShapeError(f"--sex must be male, female or all, not {sex!r}")
+        raise BodyShapeError(f"sex must be male, female or all, not {sex!r}")
     if n_components is None and variance is None:
         n_components = DEFAULT_COMPONENTS
     sel = np.arange(len(corpus.ids)) if rows is None else np.asarray(rows)
