@@ -13,10 +13,11 @@ import numpy as np
 
 from . import __version__
 from .errors import BodyShapeError, run_command
-from .explore import trend_bodies
+from .explore import conditional, trend_bodies
 from .measure import Measurer
 from .meshes import mesh_format, read_body, write_mesh
 from .model import ShapeModel
+from .population import load_population
 from .render import MAX_TREND_BODIES, parse_size, render_png, render_strip
 from .synth import edit_body, parse_assignments, read_requests, synthesize, synthesize_batch, to_si
 from .units import LENGTH_UNITS, fmt, fmt_range, system_of
@@ -211,10 +212,6 @@ def cmd_trend(args) -> int:
 
 
 def cmd_predict(args) -> int:
-    from .explore import conditional
-    from .model import ShapeModel
-    from .synth import parse_assignments, to_si
-
     model = ShapeModel.load(args.model)
     given = model.check_values(to_si(model, parse_assignments(args.set), args.units))
     if not given:
@@ -222,8 +219,6 @@ def cmd_predict(args) -> int:
     mean, sd = conditional(model, given)
     pop = None
     if args.population:
-        from .population import load_population
-
         sex = model.metadata["sex"]
         if sex not in ("male", "female"):
             raise BodyShapeError("--population needs a per-sex model (male or female)")

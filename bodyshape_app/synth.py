@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from .atomic import atomic_dir
+from .output_dir import atomic_dir
 from .errors import BodyShapeError
 from .meshes import mesh_format, write_mesh
 from .model import ShapeModel

@@ -25,7 +25,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from bodyshape_app import __version__
-from bodyshape_app.atomic import atomic_dir
+from bodyshape_app.output_dir import atomic_dir
 from bodyshape_app.errors import BodyShapeError
 from bodyshape_app.measure import Measurer
 from bodyshape_app.meshes import write_mesh

@@ -38,7 +38,8 @@ from pathlib import Path
 
 import numpy as np
 
-from bodyshape_app.atomic import atomic_dir, check_writable
+from bodyshape_app.atomic import check_writable
+from bodyshape_app.output_dir import atomic_dir
 from bodyshape_app.errors import BodyShapeError
 from bodyshape_app.regression import line_fit
 from bodyshape_app.units import UNITS

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from bodyshape_app.atomic import MANIFEST
+from bodyshape_app.output_dir import MANIFEST
 from bodyshape_app.errors import BodyShapeError
 from bodyshape_app.measure import Measurer
 from bodyshape_app.meshes import read_mesh

@@ -6,7 +6,7 @@ import re
 import pytest
 
 from bodyshape_app.cli import main
-from bodyshape_app.atomic import MANIFEST
+from bodyshape_app.output_dir import MANIFEST
 from bodyshape_app.meshes import read_mesh
 from bodyshape_app.measure import measure
 
