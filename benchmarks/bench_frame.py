@@ -33,15 +33,21 @@ def run(win, app, resolution: str, exact: bool, steps: int = 40) -> dict:
     win.frame_times.clear()
     totals = []
     row = win.panel.rows["stature"]
-    row._dragging = True  # as between a slider's press and release
+    frames = []
+    win.frame_rendered.connect(lambda: frames.append(1))
+    row.slider.sliderPressed.emit()  # a drag: readouts deferred until the release
     for value in np.linspace(1.70, 1.85, steps):
         t = time.perf_counter()
+        frames.clear()
         win.request_value("stature", float(value))
-        while win._pending or win._apply_timer.isActive():
+        while not frames:
             app.processEvents()
         totals.append(time.perf_counter() - t)
-    row._dragging = False
-    parts = {k: 1e3 * float(np.median([f[k] for f in win.frame_times]))
+    row.slider.sliderReleased.emit()
+    while win.panel.dragging or len(win.frame_times) <= steps:
+        app.processEvents()  # the release's own frame, not timed
+    win.frame_rendered.disconnect()
+    parts = {k: 1e3 * float(np.median([f[k] for f in win.frame_times[:steps]]))
              for k in ("solve", "measure", "mesh", "render")}
     parts["frame"] = 1e3 * float(np.median(totals))
     parts["other"] = parts["frame"] - sum(parts[k] for k in ("solve", "measure", "mesh", "render"))

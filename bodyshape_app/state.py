@@ -1,7 +1,8 @@
-"""The application's state: one body being edited, without Qt.
+"""The evented application state: one body being edited, without Qt.
 
-Widgets bind to an :class:`AppState`: they call its methods and listen for
-its ``changed`` callbacks; everything here is testable without a display.
+Widgets bind to an :class:`AppState`: they call its methods and connect to
+the signals of the fields they show (``state.events.body``, ``.measured``,
+...: :data:`FIELDS`); everything here is testable without a display.
 
 Editing follows the paper (Fig. 3): the attribute being moved takes its new
 value, *held* attributes keep theirs, the others follow the population
@@ -12,28 +13,74 @@ the paper's linear ``w + M (a' - a)``.
 
 from __future__ import annotations
 
-import json
-from dataclasses import dataclass, field
+import time
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
 from .errors import BodyShapeError
+from .events import Events
+from .meshes import read_body, write_mesh
 from .model import ShapeModel
-from .readers import is_number, load_json
+from .session import Session, session_document, validate_session, write_session
+from .solve import MET, solve_exact
+from .units import SYSTEMS
 
-SESSION_FORMAT = 1
+#: The state's fields that signal their changes, with the value each emits:
+#: ``body`` (weights) the shape changed; ``measured`` (dict) the readouts;
+#: ``holds`` (frozenset); ``model`` (ShapeModel) a new population: widgets
+#: rebuild; ``units`` (str) the unit system shown; ``exact`` (bool);
+#: ``message`` (str) a solver warning, after every edit that warns and when
+#: it clears; ``source`` (str) where the body started; ``history``
+#: ((can_undo, can_redo)).
+FIELDS = ("body", "measured", "holds", "model", "units", "exact", "message", "source",
+          "history")
 
-#: A session holds ~40 weights and at most a body's offsets (~1 MB of JSON).
-SESSION_LIMIT = 256 << 20
-MAX_SESSION_WEIGHTS = 10_000
-#: Farther than this many standard deviations on any component (or from an
-#: attribute's mean) is no body the model was made from: a damaged file.
-MAX_SESSION_SD = 10.0
-#: A loaded individual's detail outside the model is millimetres to
-#: centimetres; metres are a damaged file.
-MAX_OFFSET_M = 1.0
+#: Undo steps kept: a long drag session, a few hundred KB of weights.
+UNDO_DEPTH = 200
+
+#: Below this share of people further from the average than the body, it is
+#: outside what the data (a few thousand people) can speak for.
+FAR_OUTSIDE_SHARE = 0.001
+#: Below this share, the body is unusual (the conventional 5 % tail).
+UNUSUAL_SHARE = 0.05
+
+
+@dataclass(frozen=True)
+class Plausibility:
+    """How typical the body's combination of measurements is.
+
+    Attributes
+    ----------
+    level : str
+        ``"typical"``, ``"unusual"`` or ``"far"`` (outside the data).
+    further : float
+        Share of the population at least as far from the average (0-1).
+    text : str
+        One line for the user.
+    """
+
+    level: str
+    further: float
+    text: str
+
+
+def plausibility_of(typicality: float) -> Plausibility:
+    """The :class:`Plausibility` of a body whose typicality is ``typicality``.
+
+    ``typicality`` is the share of people whose measurements are nearer the
+    average; ``1 - typicality`` are at least as far from it as the body.
+    """
+    further = 1.0 - typicality
+    if further < FAR_OUTSIDE_SHARE:
+        return Plausibility("far", further, "far outside the data: fewer than 0.1 % of "
+                            "people are this far from the average")
+    if further < UNUSUAL_SHARE:
+        return Plausibility("unusual", further, f"unusual: only {100 * further:.1f} % of "
+                            "people are this far from the average")
+    return Plausibility("typical", further, f"typical: {100 * further:.0f} % of people are "
+                        "further from the average")
 
 
 @dataclass
@@ -44,60 +91,118 @@ class Snapshot:
     requested: dict
     holds: frozenset
     offset: np.ndarray | None
+    reference: np.ndarray | None
 
 
-@dataclass
 class AppState:
     """The body being edited and how.
+
+    Change it through its methods (or the ``exact`` and ``units``
+    properties): each change emits the signals of the fields it changed,
+    after the whole state is consistent.
+
+    Parameters
+    ----------
+    model : ShapeModel
+    exact : bool
 
     Attributes
     ----------
     model : ShapeModel
+    events : Events
+        One :class:`~bodyshape_app.events.Signal` per name in :data:`FIELDS`.
     weights : (k,) float64
         The body's PCA weights.
     offset : (V, 3) float64 or None
         A loaded individual's detail outside the model (kept through edits).
+    reference : (k,) float64 or None
+        The loaded individual's weights: the centre of the exact solver's
+        plausibility wall while it is edited (None: the population's average).
     requested : dict
         Attribute -> value the user set (SI units).
     holds : set of str
         Attributes kept while others are edited.
-    exact : bool
     measured : dict
         Every attribute of the current body (measured on the mesh where
         measurable, predicted from the shape otherwise).
+    measured_stale : bool
+        Only the solved values of :attr:`measured` are current (a drag).
     message : str
         The last solver warning ('' when every request was met).
+    source : str
+        Where the body started: "average", a file name, "session".
+    timings : dict
+        Seconds the last edit spent finding the body ("solve", regression
+        and solver, synthesis included) and measuring it ("measure").
     """
 
-    model: ShapeModel
-    exact: bool = True
-    weights: np.ndarray = field(init=False)
-    offset: np.ndarray | None = field(init=False, default=None)
-    requested: dict = field(init=False, default_factory=dict)
-    holds: set = field(init=False, default_factory=set)
-    measured: dict = field(init=False, default_factory=dict)
-    message: str = field(init=False, default="")
-    measured_stale: bool = field(init=False, default=False)
-    source: str = field(init=False, default="average")
-
-    def __post_init__(self):
+    def __init__(self, model: ShapeModel, exact: bool = True):
+        self.events = Events(*FIELDS)
+        self.model = model
+        self._exact = bool(exact)
+        self._units = "metric"
+        self.offset: np.ndarray | None = None
+        self.reference: np.ndarray | None = None
+        self.requested: dict = {}
+        self.holds: set = set()
+        self.measured: dict = {}
+        self.measured_stale = False
+        self.message = ""
+        self.source = "average"
         self.timings = {"solve": 0.0, "measure": 0.0}
-        self._listeners: list[Callable[[str], None]] = []
         self._undo: list[Snapshot] = []
         self._redo: list[Snapshot] = []
         self.weights = self.model.predict_weights({})
         self._remeasure()
 
+    def _emit(self, *names: str) -> None:
+        """Emit the named fields' signals, in order, with their values."""
+        values = {"body": lambda: self.weights, "measured": lambda: self.measured,
+                  "holds": lambda: frozenset(self.holds), "model": lambda: self.model,
+                  "units": lambda: self._units, "exact": lambda: self._exact,
+                  "message": lambda: self.message, "source": lambda: self.source,
+                  "history": lambda: (self.can_undo, self.can_redo)}
+        for name in names:
+            getattr(self.events, name).emit(values[name]())
+
     # ------------------------------------------------------------------
-    def subscribe(self, callback: Callable[[str], None]) -> None:
-        """Call ``callback(what)`` after every change; ``what`` is ``"body"``,
-        ``"holds"``, ``"model"`` or ``"measured"`` (readouts only)."""
-        self._listeners.append(callback)
+    # Settings
+    @property
+    def exact(self) -> bool:
+        """Whether edits meet the requested values exactly (the solver) or
+        follow the paper's linear update."""
+        return self._exact
 
-    def _emit(self, what: str) -> None:
-        for cb in list(self._listeners):
-            cb(what)
+    @exact.setter
+    def exact(self, exact: bool) -> None:
+        self.set_exact(exact)
 
+    def set_exact(self, exact: bool) -> None:
+        exact = bool(exact)
+        if exact != self._exact:
+            self._exact = exact
+            self._emit("exact")
+
+    @property
+    def units(self) -> str:
+        """The unit system values are shown in: ``"metric"`` or ``"imperial"``."""
+        return self._units
+
+    @units.setter
+    def units(self, system: str) -> None:
+        self.set_units(system)
+
+    def set_units(self, system: str) -> None:
+        """Show values in ``system`` (a key of :data:`bodyshape_app.units.SYSTEMS`)."""
+        if system not in SYSTEMS:
+            raise BodyShapeError(f"unknown unit system {system!r}; use one of "
+                                 f"{', '.join(SYSTEMS)}")
+        if system != self._units:
+            self._units = system
+            self._emit("units")
+
+    # ------------------------------------------------------------------
+    # The body
     def vertices(self, resolution: str = "base") -> np.ndarray:
         """The current body's vertices (V, 3) (or the fine mesh's)."""
         v = self.model.vertices(self.weights)
@@ -108,6 +213,7 @@ class AppState:
         return v
 
     def faces(self, resolution: str = "base") -> np.ndarray:
+        """The triangles (F, 3) of the base or fine mesh."""
         return self.model.fine.faces if resolution == "fine" else self.model.faces
 
     @property
@@ -116,26 +222,41 @@ class AppState:
         than this body's (0-1): how unusual the combination is."""
         return self.model.attribute_typicality(self.measured)
 
+    @property
+    def plausibility(self) -> Plausibility:
+        """How typical the body is, as a level and a line for the user."""
+        return plausibility_of(self.typicality)
+
+    @property
+    def held_values(self) -> dict:
+        """Held attribute -> the value it is held at (asked for, else measured)."""
+        return {h: self.requested.get(h, self.measured[h]) for h in self.holds}
+
     def _remeasure(self) -> None:
         self.measured = self.model.attributes_of(self.weights, self.vertices())
         self.measured_stale = False
 
     # ------------------------------------------------------------------
+    # Undo
     def _snapshot(self) -> Snapshot:
         return Snapshot(self.weights.copy(), dict(self.requested), frozenset(self.holds),
-                        None if self.offset is None else self.offset.copy())
+                        None if self.offset is None else self.offset.copy(),
+                        None if self.reference is None else self.reference.copy())
 
     def _restore(self, s: Snapshot) -> None:
+        holds = set(self.holds)
         self.weights, self.requested = s.weights.copy(), dict(s.requested)
-        self.holds, self.offset = set(s.holds), s.offset
+        self.holds, self.offset, self.reference = set(s.holds), s.offset, s.reference
         self._remeasure()
-        self._emit("body")
+        self._emit("body", "measured", *(["holds"] if self.holds != holds else []),
+                   "history")
 
     def begin_edit(self) -> None:
         """Mark an undo point (a slider press, a typed value)."""
         self._undo.append(self._snapshot())
         self._redo.clear()
-        del self._undo[:-200]
+        del self._undo[:-UNDO_DEPTH]
+        self._emit("history")
 
     def undo(self) -> bool:
         if not self._undo:
@@ -159,7 +280,12 @@ class AppState:
     def can_redo(self) -> bool:
         return bool(self._redo)
 
+    def _clear_history(self) -> None:
+        self._undo.clear()
+        self._redo.clear()
+
     # ------------------------------------------------------------------
+    # Edits
     def set_value(self, name: str, value: float, undoable: bool = False,
                   remeasure: bool = True) -> None:
         """Give attribute ``name`` a new value; held ones stay, the others follow.
@@ -168,8 +294,6 @@ class AppState:
         readouts of :attr:`measured` to a later :meth:`remeasure`, except the
         values the solver measured anyway; :attr:`measured_stale` says so.
         """
-        import time
-
         if undoable:
             self.begin_edit()
         t0 = time.perf_counter()
@@ -180,10 +304,8 @@ class AppState:
         current = dict(self.measured)
         current.update({k: v for k, v in self.requested.items() if k in current})
         w = self.model.edit(self.weights, changes, current, hold=hold)
-        self.message = ""
+        old_message, self.message = self.message, ""
         if self.exact:
-            from .solve import MET, solve_exact
-
             # Held values are hard constraints: what was asked for where the
             # body meets it (no drift along a drag), else what it measures.
             held = {}
@@ -195,12 +317,14 @@ class AppState:
             targets = {k: v for k, v in {**held, **changes}.items()
                        if self.model.attribute(k).measured}
             # The change starts from the current body; the wall is the
-            # population's for a body made from measurements, centred on
-            # the individual for a loaded one.
+            # population's for a body made from measurements, centred on the
+            # loaded individual (as loaded, not as edited: asking again for
+            # what it could not reach goes no further) for one.
+            reference = (self.reference if self.reference is not None
+                         else np.zeros_like(self.weights))
             res = solve_exact(self.model, targets, w, offset=self.offset,
                               hold=[h for h in held if h in targets], origin=self.weights,
-                              reference=None if self.offset is not None
-                              else np.zeros_like(self.weights))
+                              reference=reference)
             w, self.message = res.weights, res.message
             solved = res.achieved
         else:
@@ -218,10 +342,9 @@ class AppState:
         else:
             self.measured.update(solved)
             self.measured_stale = True
-        #: Seconds spent finding the body (regression and solver, synthesis
-        #: included) and measuring it, for the frame benchmark.
         self.timings = {"solve": t1 - t0, "measure": time.perf_counter() - t1}
-        self._emit("body")
+        warned = self.message or self.message != old_message
+        self._emit("body", "measured", *(["message"] if warned else []))
 
     def remeasure(self) -> None:
         """Bring :attr:`measured` up to date (after edits with ``remeasure=False``)."""
@@ -230,6 +353,7 @@ class AppState:
             self._emit("measured")
 
     def set_hold(self, name: str, held: bool) -> None:
+        """Keep ``name`` at its value (asked for, else measured) while others change."""
         self.model.attribute(name)
         if held:
             self.holds.add(name)
@@ -238,20 +362,25 @@ class AppState:
             self.holds.discard(name)
         self._emit("holds")
 
-    def set_exact(self, exact: bool) -> None:
-        self.exact = bool(exact)
+    def release_holds(self) -> None:
+        """Let every attribute follow the trend again (one ``holds`` signal)."""
+        if self.holds:
+            self.holds.clear()
+            self._emit("holds")
 
     def reset(self) -> None:
         """Back to the population's average body (undoable)."""
         self.begin_edit()
+        holds = bool(self.holds)
         self.weights = self.model.predict_weights({})
-        self.offset = None
+        self.offset = self.reference = None
         self.requested.clear()
         self.holds.clear()
         self.source = "average"
-        self.message = ""
+        old_message, self.message = self.message, ""
         self._remeasure()
-        self._emit("body")
+        self._emit("body", "measured", *(["holds"] if holds else []),
+                   *(["message"] if old_message else []), "source")
 
     def set_model(self, model: ShapeModel) -> None:
         """Switch population: the body keeps its measured values where the new
@@ -260,165 +389,67 @@ class AppState:
                 if k in model.attribute_names and model.attribute(k).measured}
         old_holds = {h for h in self.holds if h in model.attribute_names}
         self.model = model
-        self.offset = None
+        self.offset = self.reference = None
         self.weights = model.predict_weights(keep)
         self.requested = {h: keep[h] for h in old_holds if h in keep}
         self.holds = old_holds
-        self._undo.clear()
-        self._redo.clear()
+        self._clear_history()
         self._remeasure()
-        self._emit("model")
+        # The model first: widgets rebuild for its attributes before the rest.
+        self._emit("model", "holds", "body", "measured", "source", "history")
 
     def load_individual(self, path: str | Path) -> None:
-        """Start from a mesh in template topology: project it, keep its detail."""
-        from .meshes import read_body
+        """Start from a mesh in template topology: project it, keep its detail.
 
+        Its projected weights become :attr:`reference`, the centre of the
+        exact solver's plausibility wall for every edit of it.
+        """
         v = read_body(path, self.model.template)   # any format, base or fine
         self.begin_edit()
         w = self.model.project(v)
         self.weights = w
+        self.reference = w.copy()
         self.offset = v - self.model.vertices(w)
         self.requested.clear()
         self.source = Path(path).name
         self._remeasure()
-        self._emit("body")
+        self._emit("body", "measured", "source")
 
     def export(self, path: str | Path, resolution: str = "base") -> Path:
-        from .meshes import write_mesh
-
+        """Write the current body (base or fine mesh) to ``path``."""
         return write_mesh(path, self.vertices(), self.model.faces, resolution=resolution)
 
     # ------------------------------------------------------------------
+    # Sessions (the format: bodyshape_app.session)
     def session(self) -> dict:
         """What :meth:`load_session` restores: model, body, requests, holds."""
-        from .model import BUNDLED, resolve_model_path
-
-        model = self.model.name
-        path = self.model.path
-        if path is not None and not (model in BUNDLED
-                                     and path.resolve() == resolve_model_path(model).resolve()):
-            model = str(path.resolve())  # a user's own model: by path
-        return {
-            "format": "bodyshape-session", "format_version": SESSION_FORMAT,
-            "model": model,
-            "exact": self.exact,
-            "weights": self.weights.tolist(),
-            "offset": None if self.offset is None else np.round(self.offset, 7).tolist(),
-            "requested": self.requested, "holds": sorted(self.holds), "source": self.source,
-        }
+        return session_document(self.model, self.weights, self.offset, self.reference,
+                                self.requested, self.holds, self.exact, self.source)
 
     def save_session(self, path: str | Path) -> None:
-        from .atomic import write_text
-
-        try:
-            text = json.dumps(self.session(), allow_nan=False)
-        except ValueError:
-            # Not reachable through the state's own methods, which refuse
-            # non-finite input; a file that could not be opened is worse.
-            raise BodyShapeError(f"{path}: the body has non-finite values; not saved") from None
-        write_text(path, text + "\n")
-
-    @staticmethod
-    def read_session(path: str | Path) -> dict:
-        """Read and check a session file (every field's type; values against
-        the model are checked by :meth:`load_session`).
-
-        Raises
-        ------
-        BodyShapeError
-            Missing, a folder or device, too large, not UTF-8 JSON, not a
-            session, from a newer BodyShape, or a field of the wrong type.
-        """
-        doc = load_json(path, SESSION_LIMIT, "session file", max_depth=8)
-        try:
-            _check_session_types(doc)
-        except BodyShapeError as exc:
-            raise BodyShapeError(f"{path}: {exc}") from None
-        return doc
+        write_session(path, self.session())
 
     def load_session(self, doc: dict, model: ShapeModel | None = None) -> None:
-        """Restore a session (its model already loaded, or this state's).
+        """Restore a session document (its model already loaded, or this state's).
 
-        Everything is checked, and the restored body measured, before any
-        state changes: a bad session leaves the body, its undo history and
-        the model as they were.
+        Everything is checked (:func:`bodyshape_app.session.validate_session`),
+        and the restored body measured, before any state changes: a bad
+        session leaves the body, its undo history and the model as they were.
         """
-        model = model or self.model
-        _check_session_types(doc)
-        w = np.asarray(doc["weights"], dtype=float)
-        if w.shape != (model.n_components,):
-            raise BodyShapeError(f"session has {w.size} weights; model {model.name} has "
-                                 f"{model.n_components}")
-        sd = np.abs(w) / model.stdev
-        if not np.isfinite(w).all() or sd.max() > MAX_SESSION_SD:
-            raise BodyShapeError(f"session's body is {sd.max():.3g} standard deviations from the "
-                                 f"average on a component; at most {MAX_SESSION_SD} is a body")
-        offset = doc.get("offset")
-        if offset is not None:
-            try:
-                offset = np.asarray(offset, dtype=float)
-            except (TypeError, ValueError):
-                raise BodyShapeError("session's individual is not an array of numbers") from None
-            if offset.shape != (model.n_vertices, 3):
-                raise BodyShapeError("session's individual does not match the model's topology")
-            if not np.isfinite(offset).all() or np.abs(offset).max() > MAX_OFFSET_M:
-                raise BodyShapeError("session's individual has non-finite or implausible "
-                                     f"offsets (over {MAX_OFFSET_M} m)")
-        requested = model.check_values(doc.get("requested", {}))
-        for name, x in requested.items():
-            a = model.attribute(name)
-            spread = MAX_SESSION_SD * max(a.std, a.max - a.min, 1e-9)
-            if not a.mean - spread <= x <= a.mean + spread:
-                raise BodyShapeError(f"session requests {name} = {x:g} {a.unit}, outside what "
-                                     f"model {model.name} can make")
-        holds = set(doc.get("holds", []))
-        for name in holds:
-            model.attribute(name)
-        vertices = model.vertices(w) + (0 if offset is None else offset)
-        measured = model.attributes_of(w, vertices)
-        # Validated: commit.
-        self.model, self.weights, self.offset = model, w, offset
-        self.requested, self.holds = requested, holds
-        self.exact = bool(doc.get("exact", True))
-        self.source = str(doc.get("source", "session"))
-        self._undo.clear()
-        self._redo.clear()
+        self.apply_session(validate_session(doc, model or self.model))
+
+    def apply_session(self, s: Session) -> None:
+        """Make the state the validated session ``s`` (a new start: no undo history)."""
+        vertices = s.model.vertices(s.weights) + (0 if s.offset is None else s.offset)
+        measured = s.model.attributes_of(s.weights, vertices)
+        # Measured: commit.
+        exact_changed = s.exact != self._exact
+        self.model, self.weights, self.offset, self.reference = (
+            s.model, s.weights, s.offset, s.reference)
+        self.requested, self.holds = dict(s.requested), set(s.holds)
+        self._exact = s.exact
+        self.source = s.source
+        self._clear_history()
         self.measured, self.measured_stale = measured, False
-        self._emit("model")
-
-
-def _check_session_types(doc) -> None:
-    """Raise BodyShapeError naming the first session field of the wrong type."""
-    if not isinstance(doc, dict) or doc.get("format") != "bodyshape-session":
-        raise BodyShapeError("not a BodyShape session file")
-    version = doc.get("format_version")
-    if not isinstance(version, int) or isinstance(version, bool) or version < 1:
-        raise BodyShapeError(f"session format_version must be a positive integer, "
-                             f"not {repr(version)[:20]}")
-    if version > SESSION_FORMAT:
-        raise BodyShapeError("session from a newer BodyShape; upgrade to open it")
-    model = doc.get("model")
-    if not isinstance(model, str) or not model:
-        raise BodyShapeError(f"session's model must be a name or a path, not "
-                             f"{repr(model)[:40]}")
-    w = doc.get("weights")
-    if not isinstance(w, list) or not all(is_number(x) for x in w):
-        raise BodyShapeError("session's weights must be a list of finite numbers")
-    if len(w) > MAX_SESSION_WEIGHTS:
-        raise BodyShapeError(f"session has {len(w)} weights; models have at most "
-                             f"{MAX_SESSION_WEIGHTS}")
-    offset = doc.get("offset")
-    if offset is not None and (not isinstance(offset, list) or not all(
-            isinstance(r, list) and len(r) == 3 and all(is_number(x) for x in r)
-            for r in offset)):
-        raise BodyShapeError("session's offset must be null or a list of [x, y, z] numbers")
-    requested = doc.get("requested", {})
-    if not isinstance(requested, dict) or not all(is_number(v) for v in requested.values()):
-        raise BodyShapeError("session's requested values must map attributes to finite numbers")
-    holds = doc.get("holds", [])
-    if not isinstance(holds, list) or not all(isinstance(h, str) for h in holds):
-        raise BodyShapeError("session's holds must be a list of attribute names")
-    if not isinstance(doc.get("exact", True), bool):
-        raise BodyShapeError("session's exact must be true or false")
-    if not isinstance(doc.get("source", ""), str):
-        raise BodyShapeError("session's source must be a string")
+        self._emit("model", "holds", "body", "measured", "source", "history",
+                   *(["exact"] if exact_changed else []))

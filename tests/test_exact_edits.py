@@ -14,6 +14,7 @@ from bodyshape_app.cli import main
 from bodyshape_app.measure import measure
 from bodyshape_app.meshes import read_mesh, write_mesh
 from bodyshape_app.model import ShapeModel
+from bodyshape_app.session import read_session
 from bodyshape_app.solve import solve_exact, wall_radius
 from bodyshape_app.state import AppState
 from bodyshape_app.synth import edit_body, synthesize
@@ -158,3 +159,32 @@ def test_cli_synth_beyond_the_wall_undershoots(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "could not meet" in err and "weight by -" in err
     assert measure(read_mesh(out)[0])["weight"] < 200
+
+
+def test_app_repeating_a_request_beyond_reach_on_a_loaded_individual_goes_no_further(
+        female, individuals, tmp_path):
+    # The wall is centred on the individual as loaded (the state remembers
+    # its weights), not on the body the last edit left: asking again for
+    # what could not be reached leaves the body where it stopped.
+    path = tmp_path / "scan.ply"
+    write_mesh(path, individuals["5th, at the wall"], female.faces)
+    state = AppState(female)
+    state.load_individual(path)
+    np.testing.assert_allclose(state.reference, state.weights)
+    target = state.measured["weight"] + 80.0
+    state.set_value("weight", target, undoable=True)
+    assert state.message and "weight by -" in state.message
+    first, weights = state.measured["weight"], state.weights.copy()
+    assert first < target
+    for _ in range(2):
+        state.set_value("weight", target, undoable=True)
+        assert state.message
+        assert state.measured["weight"] == pytest.approx(first, abs=0.1)
+    np.testing.assert_allclose(state.weights / female.stdev, weights / female.stdev, atol=0.02)
+    # The session keeps the reference: a restored edit goes no further either.
+    state.save_session(tmp_path / "s.json")
+    other = AppState(female)
+    other.load_session(read_session(tmp_path / "s.json"))
+    np.testing.assert_allclose(other.reference, state.reference)
+    other.set_value("weight", target)
+    assert other.measured["weight"] == pytest.approx(first, abs=0.1)

@@ -27,6 +27,7 @@ from bodyshape_app.cli import main as app_main
 from bodyshape_app.errors import BodyShapeError
 from bodyshape_app.meshes import write_mesh
 from bodyshape_app.model import ShapeModel
+from bodyshape_app.session import read_session
 from bodyshape_app.state import AppState
 from bodyshape_app.synth import read_requests
 from hostile import (REPO, ansur_csv, attributes_csv, limit_memory, markers_csv, run_cli,
@@ -220,7 +221,7 @@ def test_session_json(base, male, data):
 
     def read():
         try:
-            state.load_session(AppState.read_session(path), male)
+            state.load_session(read_session(path), male)
         except BodyShapeError:
             # Refused: nothing changed.
             np.testing.assert_array_equal(state.weights, w)

@@ -30,12 +30,13 @@ def drag(qtbot, win, name, value):
     """Move a slider as a user would: press, move, release; wait for the frame."""
     row = win.panel.rows[name]
     before = len(win.frame_times)
-    row.slider.sliderPressed.emit()
-    row._dragging = True
-    row.slider.setValue(row._to_slider(value))
-    row._dragging = False
-    row.slider.sliderReleased.emit()
-    qtbot.waitUntil(lambda: len(win.frame_times) > before and not win._pending, timeout=5000)
+    with qtbot.waitSignal(win.frame_rendered, timeout=5000):
+        row.slider.sliderPressed.emit()
+        assert row.dragging and win.panel.dragging
+        row.slider.setValue(row._to_slider(value))
+        row.slider.sliderReleased.emit()
+        assert not row.dragging
+    assert len(win.frame_times) > before and not win._pending
 
 
 def test_slider_reshapes_the_body_and_the_readout(qtbot, window):
@@ -198,7 +199,9 @@ def test_trend_strip_window(qtbot, window, tmp_path):
     window.panel.rows["weight"].hold.setChecked(True)
     dialog = window.open_trend()
     qtbot.addWidget(dialog)
-    qtbot.waitUntil(lambda: len(dialog.bodies) == 5, timeout=10000)
+    with qtbot.waitSignal(dialog.drawn, timeout=10000):
+        pass  # the first strip is drawn once the dialog has its size
+    assert len(dialog.bodies) == 5
     weights = [window.state.model.measurer(v)["weight"] for _, v in dialog.bodies]
     assert max(weights) - min(weights) < 1.0  # weight held along the strip
     out = tmp_path / "strip.png"
@@ -256,7 +259,9 @@ def test_imperial_units_reach_the_explore_panel_and_the_trend_strip(qtbot, windo
     window.set_units("imperial")
     dialog = window.open_trend()
     qtbot.addWidget(dialog)
-    qtbot.waitUntil(lambda: len(dialog.bodies) == 5, timeout=10000)
+    with qtbot.waitSignal(dialog.drawn, timeout=10000):
+        pass  # the first strip is drawn once the dialog has its size
+    assert len(dialog.bodies) == 5
     assert all(label.endswith(" in") for label, _ in dialog.bodies
                if label.startswith("stature"))
     assert all(" cm" not in label for label, _ in dialog.bodies)

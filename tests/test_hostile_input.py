@@ -14,6 +14,7 @@ import pytest
 from bodyshape_app.errors import BodyShapeError
 from bodyshape_app.model import ShapeModel
 from bodyshape_app.readers import read_csv_rows
+from bodyshape_app.session import read_session
 from bodyshape_app.state import AppState
 from bodyshape_app.synth import read_requests
 from hostile import (ansur_csv, assert_clean_exit, attributes_csv, markers_csv, members,
@@ -227,7 +228,7 @@ def test_dev_zero_is_not_read(tmp_path, male):
     zero = "/dev/zero"
     for read in (lambda: read_requests(zero, male), lambda: read_markers(zero),
                  lambda: read_ansur_table(zero), lambda: load_population(zero),
-                 lambda: AppState.read_session(zero), lambda: ShapeModel.load(zero)):
+                 lambda: read_session(zero), lambda: ShapeModel.load(zero)):
         with pytest.raises(BodyShapeError, match="not a regular file"):
             read()
     # Behind a file name a folder is expected to hold.
@@ -348,7 +349,7 @@ def test_session_fields_of_the_wrong_type(edited, tmp_path, edit, message):
     path = tmp_path / "bad.json"
     path.write_text(json.dumps(doc))
     with pytest.raises(BodyShapeError, match=message):
-        AppState.read_session(path)
+        read_session(path)
     with pytest.raises(BodyShapeError, match=message.split()[0]):
         state.load_session(doc)
     _unchanged(state, before)
@@ -356,7 +357,7 @@ def test_session_fields_of_the_wrong_type(edited, tmp_path, edit, message):
 
 def test_session_that_is_a_directory(tmp_path):
     with pytest.raises(BodyShapeError, match="is a folder"):
-        AppState.read_session(tmp_path)
+        read_session(tmp_path)
 
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf, 1e300])
@@ -371,7 +372,7 @@ def test_non_finite_or_huge_weights_change_nothing(edited, tmp_path, bad):
     path = tmp_path / "bad.json"
     path.write_text(json.dumps(doc))
     with pytest.raises(BodyShapeError):
-        state.load_session(AppState.read_session(path))
+        state.load_session(read_session(path))
     _unchanged(state, before)
     assert state.undo()  # the history survived
 
@@ -404,6 +405,6 @@ def test_a_session_naming_a_folder_as_its_model(tmp_path):
     path = tmp_path / "s.json"
     path.write_text(json.dumps({"format": "bodyshape-session", "format_version": 1,
                                 "model": str(tmp_path), "weights": [0.0] * 40}))
-    doc = AppState.read_session(path)
+    doc = read_session(path)
     with pytest.raises(BodyShapeError, match="is a folder"):
         ShapeModel.load(doc["model"])

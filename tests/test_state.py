@@ -6,6 +6,7 @@ import pytest
 from bodyshape_app.errors import BodyShapeError
 from bodyshape_app.meshes import write_mesh
 from bodyshape_app.model import ShapeModel
+from bodyshape_app.session import read_session
 from bodyshape_app.state import AppState
 
 
@@ -16,7 +17,7 @@ def state():
 
 def test_follow_hold_and_exact(state):
     events = []
-    state.subscribe(events.append)
+    state.events.body.connect(lambda _weights: events.append("body"))
     st0 = state.measured["stature"]
     state.set_value("weight", 100.0)
     assert events[-1] == "body"
@@ -60,7 +61,7 @@ def test_individual_keeps_its_detail_and_session_roundtrip(state, tmp_path):
         pytest.approx(0.01, abs=1e-3)
     state.save_session(tmp_path / "s.json")
     other = AppState(ShapeModel.load("male"))
-    other.load_session(AppState.read_session(tmp_path / "s.json"))
+    other.load_session(read_session(tmp_path / "s.json"))
     np.testing.assert_allclose(other.vertices(), state.vertices(), atol=1e-6)
 
 
@@ -70,7 +71,7 @@ def test_bad_input_changes_nothing(state, tmp_path):
         state.set_value("stature", float("nan"))
     (tmp_path / "bad.json").write_text("{}")
     with pytest.raises(BodyShapeError, match="not a BodyShape session"):
-        AppState.read_session(tmp_path / "bad.json")
+        read_session(tmp_path / "bad.json")
     np.testing.assert_allclose(state.weights, w)
 
 
@@ -79,3 +80,66 @@ def test_switch_population_keeps_measurements(state):
     state.set_model(ShapeModel.load("female"))
     assert state.model.name == "female"
     assert state.measured["stature"] == pytest.approx(1.70, abs=0.01)
+
+
+def test_each_field_has_its_own_signal(state):
+    seen = []
+    for signal in state.events:
+        signal.connect(lambda value, n=signal.name: seen.append(n))
+    state.set_exact(False)
+    assert seen == ["exact"]
+    state.set_exact(False)  # no change, no signal
+    state.units = "imperial"
+    assert seen == ["exact", "units"]
+    with pytest.raises(BodyShapeError, match="unknown unit system"):
+        state.set_units("cubits")
+    seen.clear()
+    state.set_hold("stature", True)
+    state.set_value("weight", 80.0, undoable=True)
+    assert seen == ["holds", "history", "body", "measured"]
+    seen.clear()
+    state.undo()
+    assert seen == ["body", "measured", "history"]
+    seen.clear()
+    state.set_model(ShapeModel.load("female"))
+    assert seen[0] == "model" and "body" in seen and "measured" in seen
+
+
+def test_disconnect_and_block(state):
+    got = []
+    state.events.body.connect(got.append)
+    state.set_value("weight", 80.0)
+    assert len(got) == 1 and got[0] is state.weights
+    with state.events.body.blocked():
+        state.set_value("weight", 82.0)
+    assert len(got) == 1
+    state.events.body.disconnect(got.append)
+    state.events.body.disconnect(got.append)  # not connected: nothing happens
+    state.set_value("weight", 84.0)
+    assert len(got) == 1
+
+
+def test_plausibility_comes_from_the_state(state):
+    p = state.plausibility
+    assert p.level == "typical" and p.text.startswith("typical: ")
+    assert p.further == pytest.approx(1 - state.typicality)
+    state.set_exact(False)
+    for name, value in (("stature", 1.95), ("hip_breadth", 0.24), ("waist_circumference", 1.25)):
+        state.set_hold(name, True)
+        state.set_value(name, value)
+    assert state.plausibility.level == "far"
+    assert state.plausibility.text.startswith("far outside the data")
+
+
+def test_a_writer_blocks_only_its_own_handler(state):
+    mine, theirs = [], []
+    state.events.exact.connect(mine.append)
+    state.events.exact.connect(theirs.append)
+    with state.events.exact.blocked(mine.append):
+        state.set_exact(False)
+    assert mine == [] and theirs == [False]
+    state.set_exact(True)
+    assert mine == [True] and theirs == [False, True]
+    state.events.disconnect(mine.append)
+    state.set_exact(False)
+    assert mine == [True]

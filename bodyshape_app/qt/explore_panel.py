@@ -11,6 +11,7 @@ from .. import explore
 from ..state import AppState
 from ..units import axis_label, display_unit
 
+#: The training bodies, muted; the current body, the one thing in red.
 TRAIN_COLOUR = "#7a8fa6"
 BODY_COLOUR = "#c0392b"
 
@@ -25,13 +26,11 @@ def _shown(model, name: str, values, system: str):
 
 
 class _Plot(QtWidgets.QWidget):
-    """A matplotlib canvas with a row of controls above it."""
+    """A matplotlib canvas with a row of controls above it, showing ``state``."""
 
-    #: The unit system of the axes; :meth:`ExplorePanel.set_units` sets it.
-    system = "metric"
-
-    def __init__(self, parent=None):
+    def __init__(self, state: AppState, parent=None):
         super().__init__(parent)
+        self.state = state
         self.figure = Figure(figsize=(4.2, 3.4), dpi=90, layout="constrained")
         self.canvas = FigureCanvasQTAgg(self.figure)
         self.ax = self.figure.add_subplot(111)
@@ -40,6 +39,11 @@ class _Plot(QtWidgets.QWidget):
         lay.setContentsMargins(2, 2, 2, 2)
         lay.addLayout(self.controls)
         lay.addWidget(self.canvas, 1)
+
+    @property
+    def system(self) -> str:
+        """The unit system of the axes: the state's (View > Units)."""
+        return self.state.units
 
     def draw(self) -> None:
         """Redraw on the next pass of the event loop, if the plot can be seen
@@ -56,8 +60,7 @@ class ScatterTab(_Plot):
     """Any two attributes over the training bodies, their line, the current body."""
 
     def __init__(self, state: AppState, parent=None):
-        super().__init__(parent)
-        self.state = state
+        super().__init__(state, parent)
         self.x_box, self.y_box = QtWidgets.QComboBox(), QtWidgets.QComboBox()
         self.x_box.setObjectName("scatter_x")
         self.y_box.setObjectName("scatter_y")
@@ -120,8 +123,7 @@ class ComponentTab(_Plot):
     """The paper's Fig. 2: a principal component's weight against an attribute."""
 
     def __init__(self, state: AppState, parent=None):
-        super().__init__(parent)
-        self.state = state
+        super().__init__(state, parent)
         self.pc = QtWidgets.QSpinBox()
         self.pc.setObjectName("component")
         self.attr = QtWidgets.QComboBox()
@@ -183,8 +185,7 @@ class CorrelationTab(_Plot):
     """The correlation matrix of the model's attributes."""
 
     def __init__(self, state: AppState, parent=None):
-        super().__init__(parent)
-        self.state = state
+        super().__init__(state, parent)
         self.controls.addWidget(QtWidgets.QLabel("Pearson correlation over the training bodies"))
         self.set_model()
 
@@ -213,8 +214,6 @@ class CorrelationTab(_Plot):
 class TypicalTab(QtWidgets.QWidget):
     """Expected value and spread of every attribute given the held ones."""
 
-    system = "metric"
-
     def __init__(self, state: AppState, parent=None):
         super().__init__(parent)
         self.state = state
@@ -236,13 +235,9 @@ class TypicalTab(QtWidgets.QWidget):
         self._explains = {n: explore.shape_variance_explained(m, n) for n in m.attribute_names}
         self.update_marker()
 
-    def given(self) -> dict:
-        st = self.state
-        return {h: st.requested.get(h, st.measured[h]) for h in st.holds}
-
     def update_marker(self) -> None:
         m = self.state.model
-        given = self.given()
+        given = self.state.held_values
         mean, sd = explore.conditional(m, given)
         self.note.setText(
             "Typical values given the held attributes (" + (", ".join(given) or "none held")
@@ -250,7 +245,7 @@ class TypicalTab(QtWidgets.QWidget):
             "A linear model: a rough approximation of the population.")
         self.table.setRowCount(len(m.attribute_names))
         for i, a in enumerate(m.attributes):
-            unit = display_unit(a.unit, self.system)
+            unit = display_unit(a.unit, self.state.units)
             cells = [a.name + (" (demographic)" if not a.measured else ""),
                      unit.format(mean[a.name]),
                      "given" if a.name in given else unit.number(sd[a.name]),
@@ -261,9 +256,12 @@ class TypicalTab(QtWidgets.QWidget):
 
 
 class ExplorePanel(QtWidgets.QDockWidget):
-    """Scatter, Fig. 2, correlations and typical values, following the sliders."""
+    """Scatter, Fig. 2, correlations and typical values, bound to the state.
 
-    def __init__(self, state: AppState, parent=None, system: str = "metric"):
+    While hidden it does not follow the state; it catches up when shown.
+    """
+
+    def __init__(self, state: AppState, parent=None):
         super().__init__("Explore", parent)
         self.setObjectName("explore_panel")
         self.state = state
@@ -277,23 +275,32 @@ class ExplorePanel(QtWidgets.QDockWidget):
         self.tabs.addTab(self.correlation, "Correlations")
         self.tabs.addTab(self.typical, "Typical")
         self.setWidget(self.tabs)
-        self.set_units(system)
-        state.subscribe(self._on_state)
+        ev = state.events
+        ev.model.connect(self._on_model)
+        ev.measured.connect(self._on_values)
+        ev.holds.connect(self._on_values)
+        ev.units.connect(self._on_units)
 
-    def set_units(self, system: str) -> None:
-        """Show lengths and masses in ``system`` (View > Units): cm/kg or in/lb."""
-        for tab in (self.scatter, self.component, self.correlation, self.typical):
-            tab.system = system
-        if self.isVisible():  # a hidden panel is redrawn when it is shown
+    def unbind(self) -> None:
+        """Stop following the state (the window is closing)."""
+        for handler in (self._on_model, self._on_values, self._on_units):
+            self.state.events.disconnect(handler)
+
+    def _on_model(self, _model) -> None:
+        if self.isVisible():  # a hidden panel is rebuilt when it is shown
+            self.refresh(rebuild=True)
+
+    def _on_values(self, _value) -> None:
+        if self.isVisible():
+            self.refresh()
+
+    def _on_units(self, _system: str) -> None:
+        """Lengths and masses in the state's unit system: cm/kg or in/lb."""
+        if self.isVisible():
             # Redrawn in place: the chosen axes and component stay.
             self.scatter.rebuild()
             self.component.rebuild()
             self.typical.update_marker()
-
-    def _on_state(self, what: str) -> None:
-        if not self.isVisible():
-            return
-        self.refresh(rebuild=(what == "model"))
 
     def refresh(self, rebuild: bool = False) -> None:
         for tab in (self.scatter, self.component, self.correlation, self.typical):

@@ -6,37 +6,54 @@ import time
 from pathlib import Path
 
 from PySide6 import QtCore, QtGui, QtWidgets
+from pyvistaqt import QtInteractor
 
+from ..atomic import atomic_path
 from ..errors import BodyShapeError
 from ..model import BUNDLED, ShapeModel
 from ..render import VIEWS, BodyScene
+from ..session import read_session
 from ..state import AppState
+from .explore_panel import ExplorePanel
 from .sliders import SliderPanel
+from .trend_dialog import TrendDialog
 
 MESH_FILTER = "Meshes (*.ply *.obj *.glb *.stl);;All files (*)"
+
+#: The plausibility label's colour for each level of :class:`bodyshape_app.state.Plausibility`.
+PLAUSIBILITY_COLOURS = {"typical": "#070", "unusual": "#b60", "far": "#b00"}
+
+#: The View > Units entries: unit system -> menu text.
+UNIT_SYSTEMS = {"metric": "Metric (cm, kg)", "imperial": "Imperial (in, lb)"}
 
 
 class MainWindow(QtWidgets.QMainWindow):
     """BodyShape's window.
 
-    Slider events are coalesced: the latest requested value is applied by a
-    zero-delay timer, so however fast events arrive, at most one solve and
-    one render happen per pass of the event loop.
+    Its widgets are bound to :attr:`state` (an :class:`AppState`): they
+    connect to its fields' signals when made and disconnect when the window
+    closes.  Slider events are coalesced: the latest requested value is
+    applied by a zero-delay timer, so however fast events arrive, at most
+    one solve and one render happen per pass of the event loop.
 
     Parameters
     ----------
     model : ShapeModel, optional
         The bundled combined model by default.
+
+    Signals
+    -------
+    frame_rendered()
+        After each render of the 3D view.
     """
+
+    frame_rendered = QtCore.Signal()
 
     def __init__(self, model: ShapeModel | None = None, parent=None):
         super().__init__(parent)
-        from pyvistaqt import QtInteractor
-
         self.setWindowTitle("BodyShape")
         self.resize(1280, 860)
         self.state = AppState(model or ShapeModel.load("all"))
-        self.system = "metric"
         self.resolution = "base"
         self.frame_times: list[dict] = []  # per-frame costs, for the benchmark
         self._pending: dict[str, float] = {}
@@ -49,7 +66,9 @@ class MainWindow(QtWidgets.QMainWindow):
         self._measure_timer = QtCore.QTimer(self)
         self._measure_timer.setSingleShot(True)
         self._measure_timer.setInterval(120)
-        self._measure_timer.timeout.connect(self.state_remeasure)
+        self._measure_timer.timeout.connect(self.state.remeasure)
+        self._applying = False
+        self._plausibility_colour = None
 
         central = QtWidgets.QWidget()
         lay = QtWidgets.QHBoxLayout(central)
@@ -58,7 +77,8 @@ class MainWindow(QtWidgets.QMainWindow):
         # renders' worth per frame on a software renderer (STACK-NOTES).
         self.plotter = QtInteractor(central, multi_samples=0, auto_update=False)
         lay.addWidget(self.plotter.interactor, 1)
-        self.panel = SliderPanel()
+        self.panel = SliderPanel(self.state)
+        self.panel.value_requested.connect(self.request_value)
         lay.addWidget(self.panel)
         self.setCentralWidget(central)
 
@@ -69,10 +89,8 @@ class MainWindow(QtWidgets.QMainWindow):
         self.trend_dialog = None
         self._build_actions()
         self._build_toolbar()
-        self._build_panel()
-        self.state.subscribe(self._on_state)
-        self._refresh_widgets()
-        self.plotter.render()
+        self._bind()
+        self._render()
 
     # ------------------------------------------------------------------
     # Construction
@@ -130,11 +148,13 @@ class MainWindow(QtWidgets.QMainWindow):
         v.addAction(self.act_ruler)
         units = v.addMenu("&Units")
         group = QtGui.QActionGroup(self)
-        for system, label in (("metric", "Metric (cm, kg)"), ("imperial", "Imperial (in, lb)")):
+        self.unit_actions: dict[str, QtGui.QAction] = {}
+        for system, label in UNIT_SYSTEMS.items():
             act = self._action(label, lambda on, s=system: on and self.set_units(s),
-                               checkable=True, checked=(system == "metric"))
+                               checkable=True, checked=(system == self.state.units))
             group.addAction(act)
             units.addAction(act)
+            self.unit_actions[system] = act
 
     def _build_toolbar(self) -> None:
         tb = self.addToolBar("Main")
@@ -155,7 +175,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.exact_box.setChecked(self.state.exact)
         self.exact_box.setToolTip("Make the measured values exactly the requested and held "
                                   "ones (off: the paper's linear regression)")
-        self.exact_box.toggled.connect(self.state.set_exact)
+        self.exact_box.toggled.connect(self._exact_toggled)
         tb.addWidget(self.exact_box)
         tb.addSeparator()
         tb.addWidget(QtWidgets.QLabel(" Export: "))
@@ -177,12 +197,26 @@ class MainWindow(QtWidgets.QMainWindow):
         self.source_label = QtWidgets.QLabel()
         self.statusBar().addPermanentWidget(self.source_label)
 
-    def _build_panel(self) -> None:
-        self.panel.build(self.state.model.attributes, self.system)
-        for row in self.panel.rows.values():
-            row.edit_started.connect(lambda _n: self.state.begin_edit())
-            row.value_requested.connect(self.request_value)
-            row.hold_toggled.connect(self.state.set_hold)
+    def _bind(self) -> None:
+        """Follow the state: each widget is updated from the field it shows."""
+        ev = self.state.events
+        ev.body.connect(self._on_body)
+        ev.measured.connect(self._show_plausibility)
+        ev.model.connect(self._show_model)
+        ev.source.connect(self._show_source)
+        ev.exact.connect(self._show_exact)
+        ev.units.connect(self._show_units)
+        ev.message.connect(self._show_message)
+        ev.history.connect(self._show_history)
+        self._show_plausibility(self.state.measured)
+        self._show_source(self.state.source)
+        self._show_history((self.state.can_undo, self.state.can_redo))
+
+    def _unbind(self) -> None:
+        for handler in (self._on_body, self._show_plausibility, self._show_model,
+                        self._show_source, self._show_exact, self._show_units,
+                        self._show_message, self._show_history):
+            self.state.events.disconnect(handler)
 
     # ------------------------------------------------------------------
     # Editing
@@ -195,7 +229,7 @@ class MainWindow(QtWidgets.QMainWindow):
     def _apply_pending(self) -> None:
         pending, self._pending = self._pending, {}
         self._applying = True
-        dragging = any(r._dragging for r in self.panel.rows.values())
+        dragging = self.panel.dragging
         try:
             for name, value in pending.items():
                 self.state.set_value(name, value, remeasure=not dragging)
@@ -205,26 +239,65 @@ class MainWindow(QtWidgets.QMainWindow):
             self._applying = False
         # One redraw for the whole batch of coalesced events.
         self._redraw(timed=True)
-        self._refresh_widgets()
         if self.state.measured_stale and not self._measure_timer.isActive():
             self._measure_timer.start()
 
-    def state_remeasure(self) -> None:
-        """Update the readouts after a drag's deferred measurements."""
-        self.state.remeasure()
+    def _exact_toggled(self, on: bool) -> None:
+        # The box already shows it: only the state's other listeners hear it.
+        with self.state.events.exact.blocked(self._show_exact):
+            self.state.set_exact(on)
 
-    def _on_state(self, what: str) -> None:
-        if what == "model":
-            self._build_panel()
-            # The camera stays where the user left it (presets re-frame).
-            self.scene.update(self.state.vertices(self.resolution), self.state.faces(self.resolution))
-        if getattr(self, "_applying", False):
-            return  # _apply_pending redraws once for the whole batch
-        if what != "measured":
+    # ------------------------------------------------------------------
+    # Following the state
+    def _on_body(self, _weights) -> None:
+        if not self._applying:  # else _apply_pending redraws once for the batch
             self._redraw()
-        self._refresh_widgets()
+
+    def _show_plausibility(self, _measured) -> None:
+        p = self.state.plausibility
+        self.plausibility.setText(f" Plausibility: {p.text} ")
+        colour = PLAUSIBILITY_COLOURS[p.level]
+        if colour != self._plausibility_colour:
+            # Style sheets re-polish the widget: only when the colour changes.
+            self.plausibility.setStyleSheet(f"color: {colour};")
+            self._plausibility_colour = colour
+
+    def _show_model(self, model: ShapeModel) -> None:
+        with QtCore.QSignalBlocker(self.population):
+            self.population.setCurrentText(model.name if model.name in BUNDLED else "all")
+        self._show_source(self.state.source)
+
+    def _show_source(self, source: str) -> None:
+        self.source_label.setText(f"{self.state.model.name} model · start: {source}")
+
+    def _show_exact(self, exact: bool) -> None:
+        with QtCore.QSignalBlocker(self.exact_box):
+            self.exact_box.setChecked(exact)
+
+    def _show_units(self, system: str) -> None:
+        act = self.unit_actions[system]
+        with QtCore.QSignalBlocker(act):
+            act.setChecked(True)
+
+    def _show_message(self, message: str) -> None:
+        if message:
+            self.statusBar().showMessage(message, 8000)
+        else:
+            self.statusBar().clearMessage()
+
+    def _show_history(self, history: tuple[bool, bool]) -> None:
+        can_undo, can_redo = history
+        self.act_undo.setEnabled(can_undo)
+        self.act_redo.setEnabled(can_redo)
+
+    # ------------------------------------------------------------------
+    # Rendering
+    def _render(self) -> None:
+        self.plotter.render()
+        self.frame_rendered.emit()
 
     def _redraw(self, timed: bool = False) -> None:
+        """Show the state's body (the camera stays where the user left it)."""
         t0 = time.perf_counter()
         v = self.state.vertices(self.resolution)
         self.scene.update(v, self.state.faces(self.resolution))
@@ -234,33 +307,7 @@ class MainWindow(QtWidgets.QMainWindow):
         if timed:
             self.frame_times.append(dict(self.state.timings, mesh=t1 - t0, render=t2 - t1))
             del self.frame_times[:-500]
-
-    def _refresh_widgets(self) -> None:
-        st = self.state
-        for name, row in self.panel.rows.items():
-            row.show_value(st.requested.get(name), st.measured[name], name in st.holds)
-        # typicality p: the share of people whose measurements are nearer the
-        # average; 1 - p are at least as far from it as this body.
-        further = 1.0 - st.typicality
-        if further < 0.001:
-            text, colour = ("far outside the data: fewer than 0.1 % of people are this far "
-                            "from the average"), "#b00"
-        elif further < 0.05:
-            text, colour = (f"unusual: only {100 * further:.1f} % of people are this far "
-                            "from the average"), "#b60"
-        else:
-            text, colour = (f"typical: {100 * further:.0f} % of people are further from the "
-                            "average"), "#070"
-        self.plausibility.setText(f" Plausibility: {text} ")
-        if colour != getattr(self, "_plausibility_colour", None):
-            # Style sheets re-polish the widget: only when the colour changes.
-            self.plausibility.setStyleSheet(f"color: {colour};")
-            self._plausibility_colour = colour
-        self.source_label.setText(f"{st.model.name} model · start: {st.source}")
-        self.act_undo.setEnabled(st.can_undo)
-        self.act_redo.setEnabled(st.can_redo)
-        if st.message:
-            self.statusBar().showMessage(st.message, 8000)
+        self.frame_rendered.emit()
 
     def undo(self) -> None:
         self.state.undo()
@@ -272,18 +319,14 @@ class MainWindow(QtWidgets.QMainWindow):
         self.state.reset()
 
     def release_holds(self) -> None:
-        for h in list(self.state.holds):
-            self.state.set_hold(h, False)
-        self._refresh_widgets()
+        self.state.release_holds()
 
     # ------------------------------------------------------------------
     # View
     def show_explore(self, on: bool = True) -> None:
         """Show (creating it the first time) or hide the Explore panel."""
         if on and self.explore is None:
-            from .explore_panel import ExplorePanel
-
-            self.explore = ExplorePanel(self.state, self, system=self.system)
+            self.explore = ExplorePanel(self.state, self)
             self.addDockWidget(QtCore.Qt.DockWidgetArea.BottomDockWidgetArea, self.explore)
             # Closing the dock with its own button unticks the menu entry.
             self.explore.visibilityChanged.connect(
@@ -292,29 +335,21 @@ class MainWindow(QtWidgets.QMainWindow):
             self.explore.setVisible(on)
 
     def open_trend(self):
-        from .trend_dialog import TrendDialog
-
-        self.trend_dialog = TrendDialog(self.state, self, system=self.system)
+        self.trend_dialog = TrendDialog(self.state, self)
         self.trend_dialog.show()
         return self.trend_dialog
 
     def set_view(self, view: str) -> None:
         self.scene.set_view(view)
-        self.plotter.render()
+        self._render()
 
     def scene_show_ruler(self, on: bool) -> None:
         self.scene.show_ruler(on)
-        self.plotter.render()
+        self._render()
 
     def set_units(self, system: str) -> None:
-        self.system = system
-        for row in self.panel.rows.values():
-            row.set_units(system)
-        if self.explore is not None:
-            self.explore.set_units(system)
-        if self.trend_dialog is not None and self.trend_dialog.isVisible():
-            self.trend_dialog.set_units(system)
-        self._refresh_widgets()
+        """Show values in ``system`` ("metric" or "imperial") everywhere."""
+        self.state.set_units(system)
 
     def set_resolution(self, resolution: str) -> None:
         self.resolution = resolution
@@ -372,9 +407,7 @@ class MainWindow(QtWidgets.QMainWindow):
         except BodyShapeError as exc:
             self.show_error("Cannot open the model", str(exc))
             return False
-        self.state.set_model(model)
-        with QtCore.QSignalBlocker(self.population):
-            self.population.setCurrentText(model.name if model.name in BUNDLED else "all")
+        self.state.set_model(model)  # the population box follows the model
         return True
 
     def export_dialog(self) -> None:
@@ -412,13 +445,12 @@ class MainWindow(QtWidgets.QMainWindow):
 
     def open_session(self, path: str | Path) -> bool:
         try:
-            doc = AppState.read_session(path)
+            doc = read_session(path)
             model = ShapeModel.load(doc.get("model"))
             self.state.load_session(doc, model)
         except BodyShapeError as exc:
             self.show_error("Cannot open the session", str(exc))
             return False
-        self.exact_box.setChecked(self.state.exact)
         return True
 
     def screenshot_dialog(self) -> None:
@@ -427,8 +459,6 @@ class MainWindow(QtWidgets.QMainWindow):
             self.screenshot(path)
 
     def screenshot(self, path: str | Path) -> bool:
-        from ..atomic import atomic_path
-
         try:
             with atomic_path(path, suffix=".png") as tmp:
                 if not self.grab().save(str(tmp), "PNG"):
@@ -439,5 +469,13 @@ class MainWindow(QtWidgets.QMainWindow):
         return True
 
     def closeEvent(self, event) -> None:  # noqa: N802 (Qt's name)
+        self._apply_timer.stop()
+        self._measure_timer.stop()
+        self._unbind()
+        self.panel.unbind()
+        if self.explore is not None:
+            self.explore.unbind()
+        if self.trend_dialog is not None:
+            self.trend_dialog.close()
         self.plotter.close()
         super().closeEvent(event)

@@ -5,9 +5,12 @@ from __future__ import annotations
 from PySide6 import QtCore, QtWidgets
 
 from ..model import Attribute
+from ..state import AppState
 from ..units import display_unit, fmt_range
 
+#: Slider positions over an attribute's range: about 0.5 mm of stature a step.
 STEPS = 1000
+
 
 class AttributeRow(QtWidgets.QWidget):
     """Slider, spin box, unit, range, measured value and hold toggle of one attribute.
@@ -79,6 +82,11 @@ class AttributeRow(QtWidgets.QWidget):
         self.hold.toggled.connect(lambda on: self.hold_toggled.emit(self.name, on))
         self.set_units(system)
 
+    @property
+    def dragging(self) -> bool:
+        """Whether the user holds the slider (between its press and release)."""
+        return self._dragging
+
     # --- value <-> widgets -------------------------------------------------
     def _to_slider(self, value: float) -> int:
         t = (value - self.lo) / (self.hi - self.lo)
@@ -140,19 +148,52 @@ class AttributeRow(QtWidgets.QWidget):
 
 
 class SliderPanel(QtWidgets.QScrollArea):
-    """The column of :class:`AttributeRow` widgets for a model."""
+    """The column of :class:`AttributeRow` widgets, bound to an :class:`AppState`.
 
-    def __init__(self, parent=None):
+    The rows follow the state's model, readouts, holds and units; a press
+    or a typed value marks an undo point and a hold toggle holds, directly
+    on the state.  Requested values go out through :attr:`value_requested`
+    (the window coalesces them: one solve per pass of the event loop).
+
+    Signals
+    -------
+    value_requested(name, value)
+        A new value in SI units (continuously while a slider is dragged).
+    """
+
+    value_requested = QtCore.Signal(str, float)
+
+    def __init__(self, state: AppState, parent=None):
         super().__init__(parent)
+        self.state = state
         self.setWidgetResizable(True)
         self.setMinimumWidth(380)
         self.rows: dict[str, AttributeRow] = {}
+        self.build()
+        ev = state.events
+        ev.model.connect(self._on_model)
+        ev.measured.connect(self._on_values)
+        ev.holds.connect(self._on_values)
+        ev.units.connect(self._on_units)
 
-    def build(self, attributes, system: str) -> None:
+    def unbind(self) -> None:
+        """Stop following the state (the window is closing)."""
+        self.state.events.disconnect(self._on_model)
+        self.state.events.disconnect(self._on_values)
+        self.state.events.disconnect(self._on_units)
+
+    @property
+    def dragging(self) -> bool:
+        """Whether the user is dragging any of the sliders."""
+        return any(row.dragging for row in self.rows.values())
+
+    def build(self) -> None:
+        """One row per attribute of the state's model, in its unit system."""
         inner = QtWidgets.QWidget()
         lay = QtWidgets.QVBoxLayout(inner)
         lay.setSpacing(2)
         self.rows = {}
+        attributes = self.state.model.attributes
         measured = [a for a in attributes if a.measured]
         demographic = [a for a in attributes if not a.measured]
         for title, group in (("Measurements", measured), ("Demographics", demographic)):
@@ -161,8 +202,29 @@ class SliderPanel(QtWidgets.QScrollArea):
             head = QtWidgets.QLabel(f"<b>{title}</b>")
             lay.addWidget(head)
             for a in group:
-                row = AttributeRow(a, system)
+                row = AttributeRow(a, self.state.units)
+                row.edit_started.connect(lambda _n: self.state.begin_edit())
+                row.value_requested.connect(self.value_requested)
+                row.hold_toggled.connect(self.state.set_hold)
                 self.rows[a.name] = row
                 lay.addWidget(row)
         lay.addStretch(1)
         self.setWidget(inner)
+        self.show_values()
+
+    def show_values(self) -> None:
+        """Show the state's requested or measured values and holds (emits nothing)."""
+        st = self.state
+        for name, row in self.rows.items():
+            row.show_value(st.requested.get(name), st.measured[name], name in st.holds)
+
+    def _on_model(self, _model) -> None:
+        self.build()
+
+    def _on_values(self, _value) -> None:
+        self.show_values()
+
+    def _on_units(self, system: str) -> None:
+        for row in self.rows.values():
+            row.set_units(system)
+        self.show_values()

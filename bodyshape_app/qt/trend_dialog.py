@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from PySide6 import QtWidgets
+from PySide6 import QtCore, QtWidgets
+from pyvistaqt import QtInteractor
 
 from .. import explore
 from ..errors import BodyShapeError
@@ -15,17 +16,18 @@ class TrendDialog(QtWidgets.QDialog):
     """Bodies from an attribute's 5th to 95th percentile, the held ones fixed.
 
     The held attributes are the main window's holds, at their current values;
-    the others follow the population trend.
+    the others follow the population trend.  The labels follow the state's
+    unit system (connected while the dialog is open).
     """
 
-    def __init__(self, state: AppState, parent=None, system: str = "metric"):
-        from pyvistaqt import QtInteractor
+    #: After each strip is drawn.
+    drawn = QtCore.Signal()
 
+    def __init__(self, state: AppState, parent=None):
         super().__init__(parent)
         self.setWindowTitle("Trend strip")
         self.resize(1200, 620)
         self.state = state
-        self.system = system  # the main window's View > Units
         self.attr = QtWidgets.QComboBox()
         self.attr.setObjectName("trend_attribute")
         self.attr.addItems([n for n in state.model.attribute_names if n not in state.holds])
@@ -47,18 +49,13 @@ class TrendDialog(QtWidgets.QDialog):
         draw.clicked.connect(self.draw)
         save.clicked.connect(self.save_dialog)
         self.bodies = []
+        state.events.units.connect(self._on_units)
         # Draw once the dialog has its size: the camera framing depends on it.
-        from PySide6 import QtCore
-
         QtCore.QTimer.singleShot(0, self.draw)
-
-    def hold_values(self) -> dict:
-        st = self.state
-        return {h: st.requested.get(h, st.measured[h]) for h in st.holds}
 
     def draw(self) -> None:
         name = self.attr.currentText()
-        hold = self.hold_values()
+        hold = self.state.held_values
         self.held.setText("held: " + (", ".join(hold) or "none (the others follow the trend)"))
         try:
             bodies = explore.trend_bodies(self.state.model, name, n=self.count.value(),
@@ -67,15 +64,17 @@ class TrendDialog(QtWidgets.QDialog):
             QtWidgets.QMessageBox.critical(self, "Cannot draw the strip", str(exc))
             return
         unit = self.state.model.attribute(name).unit
-        self.bodies = [(f"{name}\n{fmt(v, unit, self.system)}", verts) for v, verts in bodies]
+        self.bodies = [(f"{name}\n{fmt(v, unit, self.state.units)}", verts)
+                       for v, verts in bodies]
         self.plotter.clear_actors()  # clear() would also drop the lights
         render_strip(self.bodies, self.state.model.faces, None, plotter=self.plotter)
         self.plotter.render()
+        self.drawn.emit()
 
-    def set_units(self, system: str) -> None:
-        """Label the strip in another unit system (redraws it)."""
-        self.system = system
-        self.draw()
+    def _on_units(self, _system: str) -> None:
+        """Label the strip in the state's new unit system (redraws it)."""
+        if self.isVisible():
+            self.draw()
 
     def save(self, path) -> None:
         render_strip(self.bodies, self.state.model.faces, path)
@@ -89,6 +88,7 @@ class TrendDialog(QtWidgets.QDialog):
             except (OSError, BodyShapeError) as exc:
                 QtWidgets.QMessageBox.critical(self, "Cannot save the strip", str(exc))
 
-    def closeEvent(self, event) -> None:  # noqa: N802
+    def closeEvent(self, event) -> None:  # noqa: N802 (Qt's name)
+        self.state.events.units.disconnect(self._on_units)
         self.plotter.close()
         super().closeEvent(event)
