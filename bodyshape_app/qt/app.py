@@ -7,6 +7,7 @@ import os
 import sys
 
 from ..errors import BodyShapeError
+from ..model import ShapeModel
 
 #: System libraries Qt's window needs on Linux, as (soname, Debian package).
 #: PySide6 loads them lazily: a missing one aborts the process later, with a
@@ -84,14 +85,14 @@ def run(model: str | None = None, individual: str | None = None) -> int:
         raise BodyShapeError("no display to open the window on (run it on a desktop, or "
                              "under xvfb-run); the headless commands are listed by "
                              "'bodyshape --help'")
+    # Deferred on purpose: importing PySide6 without its system libraries
+    # aborts the process, so it waits for the checks above.
     from PySide6 import QtWidgets
-
-    from ..model import ShapeModel
 
     app = QtWidgets.QApplication.instance() or QtWidgets.QApplication(sys.argv[:1])
     app.setApplicationName("BodyShape")
     loaded = ShapeModel.load(model)
-    from .main_window import MainWindow
+    from .main_window import MainWindow  # PySide6 and pyvistaqt: as above
 
     win = MainWindow(loaded)
     if individual:
