@@ -408,3 +408,22 @@ def test_a_session_naming_a_folder_as_its_model(tmp_path):
     doc = read_session(path)
     with pytest.raises(BodyShapeError, match="is a folder"):
         ShapeModel.load(doc["model"])
+
+
+def test_session_reference_is_checked_like_the_weights(edited):
+    state, doc = edited
+    before = (state.weights.copy(), state.vertices().copy(), state.can_undo)
+    with pytest.raises(BodyShapeError, match="reference must be a list of finite"):
+        state.load_session(dict(doc, reference="x"))
+    with pytest.raises(BodyShapeError, match="reference belongs to a loaded individual"):
+        state.load_session(dict(doc, reference=doc["weights"]))
+    offset = np.zeros((state.model.n_vertices, 3)).tolist()
+    with pytest.raises(BodyShapeError, match="reference is .* standard deviations"):
+        state.load_session(dict(doc, offset=offset, reference=[1e6] * len(doc["weights"])))
+    with pytest.raises(BodyShapeError, match="session has 3 reference weights"):
+        state.load_session(dict(doc, offset=offset, reference=[0.0] * 3))
+    _unchanged(state, before)
+    # An individual's session from before the reference was kept: the body
+    # as saved stands in for it.
+    state.load_session(dict(doc, offset=offset))
+    np.testing.assert_array_equal(state.reference, state.weights)
