@@ -15,6 +15,7 @@ from bodyshape_app.errors import BodyShapeError
 from bodyshape_app.model import ShapeModel
 from bodyshape_app.population import load_population
 from bodyshape_app.readers import read_csv_rows
+from bodyshape_app.session import read_session
 from bodyshape_app.state import AppState
 from bodyshape_app.synth import read_requests
 from hostile import (ansur_csv, assert_clean_exit, attributes_csv, markers_csv, members,
@@ -228,7 +229,7 @@ def test_dev_zero_is_not_read(tmp_path, male):
     zero = "/dev/zero"
     for read in (lambda: read_requests(zero, male), lambda: read_markers(zero),
                  lambda: read_ansur_table(zero), lambda: load_population(zero),
-                 lambda: AppState.read_session(zero), lambda: ShapeModel.load(zero)):
+                 lambda: read_session(zero), lambda: ShapeModel.load(zero)):
         with pytest.raises(BodyShapeError, match="not a regular file"):
             read()
     # Behind a file name a folder is expected to hold.
@@ -349,7 +350,7 @@ def test_session_fields_of_the_wrong_type(edited, tmp_path, edit, message):
     path = tmp_path / "bad.json"
     path.write_text(json.dumps(doc))
     with pytest.raises(BodyShapeError, match=message):
-        AppState.read_session(path)
+        read_session(path)
     with pytest.raises(BodyShapeError, match=message.split()[0]):
         state.load_session(doc)
     _unchanged(state, before)
@@ -357,7 +358,7 @@ def test_session_fields_of_the_wrong_type(edited, tmp_path, edit, message):
 
 def test_session_that_is_a_directory(tmp_path):
     with pytest.raises(BodyShapeError, match="is a folder"):
-        AppState.read_session(tmp_path)
+        read_session(tmp_path)
 
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf, 1e300])
@@ -372,7 +373,7 @@ def test_non_finite_or_huge_weights_change_nothing(edited, tmp_path, bad):
     path = tmp_path / "bad.json"
     path.write_text(json.dumps(doc))
     with pytest.raises(BodyShapeError):
-        state.load_session(AppState.read_session(path))
+        state.load_session(read_session(path))
     _unchanged(state, before)
     assert state.undo()  # the history survived
 
@@ -405,6 +406,25 @@ def test_a_session_naming_a_folder_as_its_model(tmp_path):
     path = tmp_path / "s.json"
     path.write_text(json.dumps({"format": "bodyshape-session", "format_version": 1,
                                 "model": str(tmp_path), "weights": [0.0] * 40}))
-    doc = AppState.read_session(path)
+    doc = read_session(path)
     with pytest.raises(BodyShapeError, match="is a folder"):
         ShapeModel.load(doc["model"])
+
+
+def test_session_reference_is_checked_like_the_weights(edited):
+    state, doc = edited
+    before = (state.weights.copy(), state.vertices().copy(), state.can_undo)
+    with pytest.raises(BodyShapeError, match="reference must be a list of finite"):
+        state.load_session(dict(doc, reference="x"))
+    with pytest.raises(BodyShapeError, match="reference belongs to a loaded individual"):
+        state.load_session(dict(doc, reference=doc["weights"]))
+    offset = np.zeros((state.model.n_vertices, 3)).tolist()
+    with pytest.raises(BodyShapeError, match="reference is .* standard deviations"):
+        state.load_session(dict(doc, offset=offset, reference=[1e6] * len(doc["weights"])))
+    with pytest.raises(BodyShapeError, match="session has 3 reference weights"):
+        state.load_session(dict(doc, offset=offset, reference=[0.0] * 3))
+    _unchanged(state, before)
+    # An individual's session from before the reference was kept: the body
+    # as saved stands in for it.
+    state.load_session(dict(doc, offset=offset))
+    np.testing.assert_array_equal(state.reference, state.weights)
