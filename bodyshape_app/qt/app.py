@@ -6,6 +6,8 @@ import ctypes
 import os
 import sys
 
+from threadpoolctl import threadpool_limits
+
 from ..errors import BodyShapeError
 from ..model import ShapeModel
 
@@ -77,8 +79,9 @@ def run(model: str | None = None, individual: str | None = None) -> int:
     # Small matrix-vector products are slower with BLAS threads handing work
     # to a busy second core than on one core (measured: 8 ms vs 0.3 ms for a
     # 40 x 40k product): the app's hot path is single-threaded by design.
-    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(var, "1")
+    # numpy is loaded by now, so its BLAS pool is limited at run time (an
+    # environment variable would come too late).
+    threadpool_limits(1, user_api="blas")
     check_qt_libraries()  # before PySide6 is imported: it would abort the process
     if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY") \
             and sys.platform.startswith("linux") and not os.environ.get("QT_QPA_PLATFORM"):
