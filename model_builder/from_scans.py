@@ -19,6 +19,7 @@ note, when some subject has none.
 from __future__ import annotations
 
 import csv
+import math
 import io
 import json
 import logging
@@ -29,7 +30,7 @@ import numpy as np
 
 from bodyshape_app.atomic import write_text
 from bodyshape_app.errors import BodyShapeError
-from bodyshape_app.readers import MiB, parse_number, read_csv_rows
+from bodyshape_app.readers import MiB, read_csv_rows
 
 log = logging.getLogger(__name__)
 
@@ -102,8 +103,8 @@ def read_subjects(folder: Path) -> dict[str, dict]:
     Raises
     ------
     BodyShapeError
-        A malformed or unreadable file, no ``id`` column, a duplicate id, a
-        sex other than male/female, or an age that is not 0-150 years.
+        A malformed or unreadable file, no ``id`` column, a duplicate id, or
+        an age that is not a number of 0-150 years (blank or ``nan``: unknown).
     """
     path = Path(folder) / "subjects.csv"
     if not path.exists():
@@ -119,13 +120,20 @@ def read_subjects(folder: Path) -> dict[str, dict]:
             raise BodyShapeError(f"{path}: line {line}: empty id")
         if sid in out:
             raise BodyShapeError(f"{path}: line {line}: id {sid!r} is listed twice")
-        sex = row.get("sex", "").lower()
-        if sex not in ("", "male", "female"):
-            raise BodyShapeError(f"{path}: line {line}: sex {sex[:20]!r} is not male or female")
-        if row.get("age"):
-            age = parse_number(row["age"], f"{path}: line {line}, column age")
-            if not 0 <= age <= 150:
-                raise BodyShapeError(f"{path}: line {line}: age {row['age']!r} is not 0-150 years")
+        # A sex other than male/female is left to check_subjects, which names
+        # every subject the chosen model lacks one for (scans without a row too).
+        age = row.get("age", "").strip()
+        if age.lower() not in ("", "nan"):   # blank: unknown (the model may do without)
+            try:
+                value = float(age)
+            except ValueError:
+                value = math.nan
+            if math.isnan(value):
+                raise BodyShapeError(f"{path}: line {line}: age of {sid} is not a number: "
+                                     f"{age[:20]!r}")
+            if not 0 <= value <= 150:
+                raise BodyShapeError(f"{path}: line {line}: age of {sid} ({age[:20]!r}) is "
+                                     "not 0-150 years")
         out[sid] = row
     return out
 
