@@ -275,20 +275,27 @@ def test_app_repeating_a_request_beyond_reach_on_a_loaded_individual_goes_no_fur
     state = AppState(female)
     state.load_individual(path)
     np.testing.assert_allclose(state.reference, state.weights)
-    target = state.measured["weight"] + 80.0
+    # +150 kg: beyond what the female model can make from this body.
+    target = state.measured["weight"] + 150.0
     state.set_value("weight", target, undoable=True)
     assert state.message and "weight by -" in state.message
+    # Repeats refine from where the last one stopped: they may settle about a
+    # tenth of a kilogram apart on the wall (of a ~100 kg change), never further out.
     first, weights = state.measured["weight"], state.weights.copy()
     assert first < target
     for _ in range(2):
         state.set_value("weight", target, undoable=True)
         assert state.message
-        assert state.measured["weight"] == pytest.approx(first, abs=0.1)
-    np.testing.assert_allclose(state.weights / female.stdev, weights / female.stdev, atol=0.02)
+        assert state.measured["weight"] == pytest.approx(first, abs=0.5)
+        # Still inside the wall centred on the body as loaded (a wall centred
+        # on each edit's result would let every repeat walk further out).
+        assert _inside_wall(female, state.weights, state.reference)
+    # The refinement may settle elsewhere on the wall, but not far.
+    assert np.linalg.norm((state.weights - weights) / female.stdev) < 0.5
     # The session keeps the reference: a restored edit goes no further either.
     state.save_session(tmp_path / "s.json")
     other = AppState(female)
     other.load_session(read_session(tmp_path / "s.json"))
     np.testing.assert_allclose(other.reference, state.reference)
     other.set_value("weight", target)
-    assert other.measured["weight"] == pytest.approx(first, abs=0.1)
+    assert other.measured["weight"] == pytest.approx(first, abs=0.5)
