@@ -13,14 +13,14 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from .atomic import atomic_dir
+from .output_dir import atomic_dir
 from .errors import BodyShapeError
 from .meshes import mesh_format, write_mesh
 from .model import ShapeModel
 from .readers import CSV_LIMIT, SAFE_ID, iter_csv, parse_number, read_text
 from .resolution import at_resolution
 from .solve import solve_exact
-from .units import LENGTH_UNITS, values_to_si  # noqa: F401 (LENGTH_UNITS: old name)
+from .units import values_to_si
 
 
 def to_si(model: ShapeModel, values: dict[str, float], units: str = "m") -> dict[str, float]:

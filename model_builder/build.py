@@ -12,7 +12,7 @@ import numpy as np
 
 from bodyshape_app import __version__
 from bodyshape_app.errors import BodyShapeError
-from bodyshape_app.model import save_model
+from bodyshape_app.model_file import save_model
 from bodyshape_app.vocabulary import BY_NAME, MEASUREMENT_NAMES
 # load_corpus: re-exported, the builder's input (model_builder.build.load_corpus).
 from model_builder.corpus.schema import Corpus, load_corpus
@@ -249,7 +249,7 @@ def build_model(corpus: Corpus, sex: str = "all", n_components: int | None = Non
     BuiltModel
     """
     if sex not in ("male", "female", "all"):
-        raise BodyShapeError(f"--sex must be male, female or all, not {sex!r}")
+        raise BodyShapeError(f"sex must be male, female or all, not {sex!r}")
     if n_components is None and variance is None:
         n_components = DEFAULT_COMPONENTS
     sel = np.arange(len(corpus.ids)) if rows is None else np.asarray(rows)

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import os
 import shutil
 from dataclasses import dataclass, field
@@ -28,11 +29,12 @@ from pathlib import Path
 import numpy as np
 
 from bodyshape_app import __version__
-from bodyshape_app.atomic import atomic_dir, write_text
+from bodyshape_app.atomic import write_text
 from bodyshape_app.errors import BodyShapeError
 from bodyshape_app.measure import measure
 from bodyshape_app.meshes import read_mesh, write_mesh
-from bodyshape_app.readers import MiB, parse_number, read_csv_rows
+from bodyshape_app.output_dir import atomic_dir
+from bodyshape_app.readers import MiB, read_csv_rows
 from bodyshape_app.template import load_template
 from bodyshape_app.vocabulary import MEASUREMENT_NAMES
 from model_builder.build import select_attributes
@@ -110,8 +112,8 @@ def read_subjects(folder: Path) -> dict[str, dict]:
     Raises
     ------
     BodyShapeError
-        A malformed or unreadable file, no ``id`` column, a duplicate id, a
-        sex other than male/female, or an age that is not 0-150 years.
+        A malformed or unreadable file, no ``id`` column, a duplicate id, or
+        an age that is not a number of 0-150 years (blank or ``nan``: unknown).
     """
     path = Path(folder) / "subjects.csv"
     if not path.exists():
@@ -127,13 +129,20 @@ def read_subjects(folder: Path) -> dict[str, dict]:
             raise BodyShapeError(f"{path}: line {line}: empty id")
         if sid in out:
             raise BodyShapeError(f"{path}: line {line}: id {sid!r} is listed twice")
-        sex = row.get("sex", "").lower()
-        if sex not in ("", "male", "female"):
-            raise BodyShapeError(f"{path}: line {line}: sex {sex[:20]!r} is not male or female")
-        if row.get("age"):
-            age = parse_number(row["age"], f"{path}: line {line}, column age")
-            if not 0 <= age <= 150:
-                raise BodyShapeError(f"{path}: line {line}: age {row['age']!r} is not 0-150 years")
+        # A sex other than male/female is left to check_subjects, which names
+        # every subject the chosen model lacks one for (scans without a row too).
+        age = row.get("age", "").strip()
+        if age.lower() not in ("", "nan"):   # blank: unknown (the model may do without)
+            try:
+                value = float(age)
+            except ValueError:
+                value = math.nan
+            if math.isnan(value):
+                raise BodyShapeError(f"{path}: line {line}: age of {sid} is not a number: "
+                                     f"{age[:20]!r}")
+            if not 0 <= value <= 150:
+                raise BodyShapeError(f"{path}: line {line}: age of {sid} ({age[:20]!r}) is "
+                                     "not 0-150 years")
         out[sid] = row
     return out
 

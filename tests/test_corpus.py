@@ -7,16 +7,16 @@ import numpy as np
 import pytest
 import trimesh
 
-from bodyshape_app.atomic import MANIFEST
+from bodyshape_app.output_dir import MANIFEST
 from bodyshape_app.errors import BodyShapeError
 from bodyshape_app.measure import Measurer
 from bodyshape_app.meshes import read_mesh
+from bodyshape_app.population import load_population
 from bodyshape_app.template import load_template
 from bodyshape_app.vocabulary import MEASUREMENT_NAMES
 from model_builder.cli import main as build_main
 from model_builder.corpus import age_modifier, draw_request, generate_corpus, read_attributes
 from model_builder.corpus.report import report
-from model_builder.population import load_population
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from bodyshape_app.errors import BodyShapeError
-from bodyshape_app.model import FORMAT_VERSION, ShapeModel, save_model
+from bodyshape_app.model import ShapeModel
+from bodyshape_app.model_file import FORMAT_VERSION, save_model
 from bodyshape_app.synth import edit_body, synthesize
 from model_builder.pca import PCA
 
@@ -128,7 +129,7 @@ def test_truncated_and_foreign_files(male, tmp_path):
 # --- Synthesis, regression, editing ------------------------------------------
 
 def test_synthesis_meets_the_six_attributes_and_weight(male):
-    from model_builder.population import load_population
+    from bodyshape_app.population import load_population
 
     pop = load_population()
     rng = np.random.default_rng(3)

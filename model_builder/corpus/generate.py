@@ -24,16 +24,17 @@ from scipy.optimize import least_squares
 
 from bodyshape_app import __version__
 from bodyshape_app.assets_path import asset_path
-from bodyshape_app.atomic import atomic_dir
 from bodyshape_app.errors import BodyShapeError
 from bodyshape_app.measure import Measurer
 from bodyshape_app.meshes import write_mesh
+from bodyshape_app.output_dir import atomic_dir
+from bodyshape_app.population import default_population_path, load_population
 from bodyshape_app.template import load_template
 from bodyshape_app.vocabulary import BY_NAME, MEASUREMENT_NAMES
 from model_builder.corpus.schema import (FORMAT_VERSION, CorpusRow, measurement_record,
                                          write_corpus)
 from model_builder.makehuman import MACRO_DEFAULTS, MakeHumanBody, default_asset_path
-from model_builder.population import default_population_path, file_sha256, load_population
+from model_builder.population import file_sha256
 
 log = logging.getLogger(__name__)
 
@@ -375,7 +376,7 @@ def generate_corpus(out_dir: str | Path, n_male: int = 125, n_female: int = 125,
         if not isinstance(n, (int, np.integer)) or n < 0:
             raise BodyShapeError(f"{label} must be a whole number >= 0, got {n}")
     if n_male + n_female == 0:
-        raise BodyShapeError("the corpus needs at least one subject (n_male/n_female)")
+        raise BodyShapeError("the corpus needs at least one subject (n_male + n_female >= 1)")
     body_path = Path(body_path) if body_path else default_asset_path()
     population_path = Path(population_path) if population_path else default_population_path()
     for p in (body_path, population_path):

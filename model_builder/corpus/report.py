@@ -15,10 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
+from bodyshape_app.population import load_population
 from bodyshape_app.units import UNITS
 from bodyshape_app.vocabulary import BY_NAME, MEASUREMENT_NAMES
 from model_builder.corpus.schema import read_attributes
-from model_builder.population import load_population
 
 
 def _scale(name: str) -> tuple[float, str]:

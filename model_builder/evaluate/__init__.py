@@ -19,9 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
-from bodyshape_app.atomic import atomic_dir, check_writable
+from bodyshape_app.atomic import check_writable
 from bodyshape_app.errors import BodyShapeError
 from bodyshape_app.model import ShapeModel
+from bodyshape_app.output_dir import atomic_dir
 from model_builder.corpus import Corpus, load_corpus
 from model_builder.evaluate.metrics import (DEFAULT_KS, N_SAMPLES, Evaluation, compactness,
                                             fit_line, loo_reconstruction, measurement_control,

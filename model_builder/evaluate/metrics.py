@@ -33,6 +33,7 @@ import numpy as np
 
 from bodyshape_app.errors import BodyShapeError
 from bodyshape_app.model import ShapeModel
+from bodyshape_app.regression import line_fit
 from bodyshape_app.solve import solve_exact
 from model_builder.build import attribute_matrix, build_model
 from model_builder.corpus import Corpus
@@ -454,11 +455,7 @@ def pc1_stature(model: ShapeModel) -> Pc1Stature | None:
 
 
 def fit_line(x: np.ndarray, y: np.ndarray) -> dict:
-    """Least-squares line y = slope x + intercept, and its R^2."""
-    x = np.asarray(x, float)
-    y = np.asarray(y, float)
-    slope, intercept = np.polyfit(x, y, 1)
-    ss_res = float(np.sum((y - (slope * x + intercept)) ** 2))
-    ss_tot = float(np.sum((y - y.mean()) ** 2))
-    return {"slope": float(slope), "intercept": float(intercept),
-            "r2": 1.0 - ss_res / ss_tot if ss_tot > 0 else float("nan"), "n": int(len(x))}
+    """:func:`bodyshape_app.regression.line_fit` as the report's JSON record
+    (``slope``, ``intercept``, ``r2`` (NaN for a constant y), ``n``)."""
+    f = line_fit(x, y)
+    return {"slope": f.slope, "intercept": f.intercept, "r2": f.r2, "n": f.n}
