@@ -270,7 +270,7 @@ def write_fitted_corpus(work: Path, names: list[str], subjects: dict, out: Path,
     with atomic_dir(out, force=True, known=known) as tmp:
         for name in names:
             shutil.copyfile(work / f"{name}.ply", tmp / f"{name}.ply")
-        write_corpus(tmp, rows, manifest)
+        write_corpus(tmp, rows, manifest, age_format=".6g")   # ages as subjects.csv gives them
     return out
 
 

@@ -91,17 +91,19 @@ def _cell(x: float | None, fmt: str) -> str:
     return "" if x is None or not math.isfinite(x) else format(x, fmt)
 
 
-def attributes_text(rows: Sequence[CorpusRow], extra_columns: Sequence[str] = ()) -> str:
+def attributes_text(rows: Sequence[CorpusRow], extra_columns: Sequence[str] = (),
+                    age_format: str = ".1f") -> str:
     """The text of ``attributes.csv``: :data:`COLUMNS`, then ``extra_columns``.
 
-    Ages are written to 0.1 year, every other number to 6 significant digits.
+    Ages are written with ``age_format`` (default: to 0.1 year), every other
+    number to 6 significant digits; NaN and missing values blank.
     """
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow([*COLUMNS, *extra_columns])
     for r in rows:
         requested = r.requested or {}
-        w.writerow([r.id, r.sex, _cell(r.age, ".1f")]
+        w.writerow([r.id, r.sex, _cell(r.age, age_format)]
                    + [_cell(r.measured[n], ".6g") for n in MEASUREMENT_NAMES]
                    + [_cell(requested.get(n), ".6g") for n in MEASUREMENT_NAMES]
                    + [_cell(r.extra.get(c), ".6g") for c in extra_columns])
@@ -115,7 +117,7 @@ def measurement_record() -> dict:
 
 
 def write_corpus(folder: str | Path, rows: Sequence[CorpusRow], manifest: Mapping,
-                 extra_columns: Sequence[str] = ()) -> None:
+                 extra_columns: Sequence[str] = (), age_format: str = ".1f") -> None:
     """Write ``attributes.csv`` and ``corpus.json`` into a corpus folder being staged.
 
     The meshes are the caller's (``<id>.ply`` beside them); ``folder`` is the
@@ -132,6 +134,9 @@ def write_corpus(folder: str | Path, rows: Sequence[CorpusRow], manifest: Mappin
         maker's own record, in the order given.
     extra_columns : sequence of str
         Columns after :data:`COLUMNS`.
+    age_format : str
+        Format of the ages: the generator's drawn ages to 0.1 year; a
+        scanned subject's age as given (``".6g"``).
 
     Raises
     ------
@@ -143,7 +148,8 @@ def write_corpus(folder: str | Path, rows: Sequence[CorpusRow], manifest: Mappin
     if wrong or not isinstance(manifest.get("generator"), str):
         raise ValueError(f"corpus.json needs generator and {', '.join(common)}: {wrong}")
     folder = Path(folder)
-    (folder / ATTRIBUTES).write_text(attributes_text(rows, extra_columns), encoding="utf-8")
+    (folder / ATTRIBUTES).write_text(attributes_text(rows, extra_columns, age_format),
+                                     encoding="utf-8")
     (folder / MANIFEST).write_text(json.dumps(dict(manifest), indent=1) + "\n",
                                    encoding="utf-8")
 
