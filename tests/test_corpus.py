@@ -2,6 +2,7 @@
 
 import csv
 import hashlib
+import shutil
 
 import numpy as np
 import pytest
@@ -15,8 +16,12 @@ from bodyshape_app.population import load_population
 from bodyshape_app.template import load_template
 from bodyshape_app.vocabulary import MEASUREMENT_NAMES
 from model_builder.cli import main as build_main
-from model_builder.corpus import age_modifier, draw_request, generate_corpus, read_attributes
+import model_builder.corpus.generate as corpus_mod
+from model_builder.corpus import (age_modifier, draw_request, generate_corpus, load_corpus,
+                                  read_attributes, read_manifest)
 from model_builder.corpus.report import report
+from model_builder.corpus.schema import COLUMNS, FORMAT_VERSION
+from model_builder.from_scans import write_fitted_corpus
 
 
 @pytest.fixture(scope="module")
@@ -154,7 +159,6 @@ def test_existing_output_is_kept(tmp_path, capsys):
 
 
 def test_failure_midway_leaves_nothing(tmp_path, monkeypatch):
-    import model_builder.corpus.generate as corpus_mod
 
     calls = {"n": 0}
     real = corpus_mod.write_mesh
@@ -170,3 +174,51 @@ def test_failure_midway_leaves_nothing(tmp_path, monkeypatch):
     with pytest.raises(OSError):
         generate_corpus(out, n_male=2, n_female=0, jobs=1)
     assert list(tmp_path.iterdir()) == []
+
+
+# ----------------------------------------------------------------------
+# One schema for generated and fitted corpora
+
+def test_generated_corpus_follows_the_schema(corpus):
+    out, _ = corpus
+    header = (out / "attributes.csv").read_text().splitlines()[0].split(",")
+    assert tuple(header[:len(COLUMNS)]) == COLUMNS
+    assert all(c.startswith("mh_") for c in header[len(COLUMNS):])
+    manifest = read_manifest(out)
+    assert manifest["format_version"] == FORMAT_VERSION
+    assert manifest["generator"].startswith("bodyshape-build corpus")
+    assert manifest["measurements"] == list(MEASUREMENT_NAMES)
+    assert load_corpus(out).manifest == manifest
+
+
+def test_fitted_corpus_has_the_generators_columns_and_a_manifest(male_corpus, tmp_path):
+    subjects = {"M0000": {"id": "M0000", "sex": "male", "age": "40.25"},
+                "M0001": {"id": "M0001", "sex": "Male", "age": ""}}
+    out = write_fitted_corpus(male_corpus, ["M0000", "M0001"], subjects, tmp_path / "c",
+                              scan_dir=tmp_path, failed={"X": "no markers"})
+    header = (out / "attributes.csv").read_text().splitlines()[0].split(",")
+    assert tuple(header) == COLUMNS
+    c = load_corpus(out)
+    assert list(c.ids) == ["M0000", "M0001"] and list(c.sex) == ["male", "male"]
+    assert c.table["age"][0] == 40.25 and np.isnan(c.table["age"][1])   # blank: unknown
+    assert np.isnan(c.table["requested_stature"]).all()
+    assert c.manifest["generator"].startswith("bodyshape-build model --from-scans")
+    assert c.manifest["subjects"] == ["M0000", "M0001"] and c.manifest["failed"] == {
+        "X": "no markers"}
+    np.testing.assert_array_equal(c.vertices[0], load_corpus(male_corpus).vertices[0])
+    # Written again over itself (a rerun): replaced, not refused.
+    write_fitted_corpus(male_corpus, ["M0000"], subjects, out)
+    assert list(load_corpus(out).ids) == ["M0000"]
+
+
+@pytest.mark.parametrize("text, message", [
+    ("[1, 2]", "not a JSON object"),
+    ('{"format_version": 99}', "format_version 99"),
+    ("{", "corpus.json"),
+])
+def test_a_bad_manifest_is_refused(corpus, tmp_path, text, message):
+    bad = tmp_path / "corpus"
+    shutil.copytree(corpus[0], bad)
+    (bad / "corpus.json").write_text(text)
+    with pytest.raises(BodyShapeError, match=message):
+        load_corpus(bad)
