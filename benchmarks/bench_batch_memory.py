@@ -93,7 +93,6 @@ def main() -> None:
             csv_path = tmp / f"req{n}.csv"
             write_requests(csv_path, n)
             if n in args.rows:
-                t = time.perf_counter()
                 mib, s = run("stream", args.model, csv_path, tmp / f"out{n}", args.root)
                 print(f"{f'streaming {n}':<22} {mib:8.0f} MiB {s:7.1f} s", flush=True)
                 n_files = len(list((tmp / f"out{n}").iterdir()))

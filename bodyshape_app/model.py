@@ -31,10 +31,7 @@ from . import regression
 from .assets_path import asset_path
 from .errors import BodyShapeError
 from .measure import Measurer
-# FORMAT_VERSION and save_model are re-exported: code written before the
-# file format had its own module imports them from here.
-from .model_file import (ATTRIBUTE_KEYS, FORMAT_VERSION, read_model, save_model,  # noqa: F401
-                         short_repr, validate_model)
+from .model_file import ATTRIBUTE_KEYS, read_model, short_repr, validate_model
 from .resolution import fine_operator
 from .template import Template
 

@@ -26,11 +26,7 @@ import numpy as np
 
 from bodyshape_app import atomic
 from bodyshape_app.errors import BodyShapeError
-# The runtime's names are re-exported: code written before the reader moved
-# into bodyshape_app imports them from here.
-from bodyshape_app.population import (FORMAT_VERSION, POPULATION_LIMIT,  # noqa: F401
-                                      Population, SexStatistics, default_population_path,
-                                      load_population)
+from bodyshape_app.population import FORMAT_VERSION, Population
 from bodyshape_app.readers import MiB, read_bytes_capped
 from bodyshape_app.vocabulary import BY_NAME, MEASUREMENT_NAMES, MEASUREMENTS
 
