@@ -64,9 +64,10 @@ def cmd_import_makehuman(args) -> int:
 
 
 def cmd_population(args) -> int:
-    from model_builder.population import main_population
+    from model_builder.population import build_population
 
-    return main_population(args)
+    build_population(args.male_csv, args.female_csv, args.output)
+    return 0
 
 
 def cmd_corpus(args) -> int:
@@ -82,7 +83,7 @@ def cmd_corpus(args) -> int:
 
 
 def cmd_corpus_report(args) -> int:
-    from model_builder.corpus_report import report
+    from model_builder.corpus.report import report
 
     print(report(args.corpus), end="")
     return 0
@@ -94,8 +95,9 @@ def _attribute_list(text: str) -> list[str]:
 
 def cmd_model(args) -> int:
     from bodyshape_app.atomic import check_writable
-    from model_builder.build import build_model, load_corpus, write_model
-    from model_builder.population import load_population
+    from bodyshape_app.population import load_population
+    from model_builder.build import build_model, write_model
+    from model_builder.corpus import load_corpus
 
     check_writable(args.output)   # before reading the corpus and building
     t0 = time.monotonic()
@@ -105,11 +107,10 @@ def cmd_model(args) -> int:
                         variance=args.variance, attributes=args.attributes,
                         population=population)
     write_model(args.output, built)
-    pca = built["pca"]
     log.info("wrote %s: %s model of %d subjects, %d components (%.4f of the variance), "
-             "%d attributes, in %.1f s", args.output, args.sex, built["metadata"]["n_subjects"],
-             pca.components_.shape[0], pca.explained_variance_ratio_.sum(),
-             len(built["metadata"]["attributes"]), time.monotonic() - t0)
+             "%d attributes, in %.1f s", args.output, args.sex, built.metadata["n_subjects"],
+             built.n_components, built.explained_variance_ratio.sum(),
+             len(built.metadata["attributes"]), time.monotonic() - t0)
     return 0
 
 
@@ -117,9 +118,9 @@ def cmd_default_models(args) -> int:
     import tempfile
 
     from bodyshape_app.atomic import check_writable
-    from model_builder.build import build_model, load_corpus, write_model
-    from model_builder.corpus import generate_corpus
-    from model_builder.population import load_population
+    from bodyshape_app.population import load_population
+    from model_builder.build import build_model, write_model
+    from model_builder.corpus import generate_corpus, load_corpus
 
     check_writable(Path(args.output) / "all.npz")   # before minutes of corpus and PCA
     t0 = time.monotonic()
@@ -138,7 +139,7 @@ def cmd_default_models(args) -> int:
                                 population=population if sex != "all" else None)
             write_model(out / f"{sex}.npz", built)
             log.info("wrote %s (%d subjects, %d components)", out / f"{sex}.npz",
-                     built["metadata"]["n_subjects"], built["pca"].components_.shape[0])
+                     built.metadata["n_subjects"], built.n_components)
     log.info("models built in %.1f s (%.1f s in all, corpus included)",
              time.monotonic() - t1, time.monotonic() - t0)
     return 0
@@ -252,8 +253,6 @@ DESCRIPTIONS = {
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from model_builder.population import add_population_arguments
-
     p = argparse.ArgumentParser(
         prog="bodyshape-build",
         description="Offline builder: MakeHuman import, population statistics, corpus, "
@@ -273,7 +272,13 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_import_makehuman)
 
     s = sub.add_parser("population", help="population statistics from ANSUR-II-style tables")
-    add_population_arguments(s)
+    s.add_argument("male_csv", type=Path, metavar="MALE_CSV",
+                   help="ANSUR II male table (CSV, mm and 0.1 kg)")
+    s.add_argument("female_csv", type=Path, metavar="FEMALE_CSV",
+                   help="ANSUR II female table (CSV, mm and 0.1 kg)")
+    s.add_argument("-o", "--output", type=Path, required=True, metavar="OUT.json",
+                   help="population statistics to write (JSON), e.g. "
+                        "assets/population/ansur2.json")
     s.set_defaults(func=cmd_population)
 
     s = sub.add_parser("corpus", help="generate a synthetic corpus of bodies in correspondence")

@@ -6,7 +6,7 @@ dask.distributed cluster (a local cluster of worker processes, or an existing
 one given by its scheduler address), writes each fitted body into a work
 folder as it arrives, skips and reports scans that fail, and on a rerun fits
 only what is not there yet.  The fitted bodies are then measured and written
-as a corpus folder (``<name>.ply`` + ``attributes.csv``) for the ordinary
+as a corpus folder (:mod:`model_builder.corpus.schema`) for the ordinary
 builder.
 
 Sex and age come from ``SCAN_DIR/subjects.csv`` (``id,sex[,age]``).  It is
@@ -18,18 +18,28 @@ note, when some subject has none.
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import logging
+import math
+import os
+import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from bodyshape_app import __version__
 from bodyshape_app.atomic import write_text
 from bodyshape_app.errors import BodyShapeError
-from bodyshape_app.readers import MiB, parse_number, read_csv_rows
+from bodyshape_app.measure import measure
+from bodyshape_app.meshes import read_mesh, write_mesh
+from bodyshape_app.output_dir import atomic_dir
+from bodyshape_app.readers import MiB, read_csv_rows
+from bodyshape_app.template import load_template
+from bodyshape_app.vocabulary import MEASUREMENT_NAMES
+from model_builder.build import select_attributes
+from model_builder.corpus.schema import (ATTRIBUTES, FORMAT_VERSION, MANIFEST, CorpusRow,
+                                         measurement_record, write_corpus)
 
 log = logging.getLogger(__name__)
 
@@ -102,8 +112,8 @@ def read_subjects(folder: Path) -> dict[str, dict]:
     Raises
     ------
     BodyShapeError
-        A malformed or unreadable file, no ``id`` column, a duplicate id, a
-        sex other than male/female, or an age that is not 0-150 years.
+        A malformed or unreadable file, no ``id`` column, a duplicate id, or
+        an age that is not a number of 0-150 years (blank or ``nan``: unknown).
     """
     path = Path(folder) / "subjects.csv"
     if not path.exists():
@@ -119,13 +129,20 @@ def read_subjects(folder: Path) -> dict[str, dict]:
             raise BodyShapeError(f"{path}: line {line}: empty id")
         if sid in out:
             raise BodyShapeError(f"{path}: line {line}: id {sid!r} is listed twice")
-        sex = row.get("sex", "").lower()
-        if sex not in ("", "male", "female"):
-            raise BodyShapeError(f"{path}: line {line}: sex {sex[:20]!r} is not male or female")
-        if row.get("age"):
-            age = parse_number(row["age"], f"{path}: line {line}, column age")
-            if not 0 <= age <= 150:
-                raise BodyShapeError(f"{path}: line {line}: age {row['age']!r} is not 0-150 years")
+        # A sex other than male/female is left to check_subjects, which names
+        # every subject the chosen model lacks one for (scans without a row too).
+        age = row.get("age", "").strip()
+        if age.lower() not in ("", "nan"):   # blank: unknown (the model may do without)
+            try:
+                value = float(age)
+            except ValueError:
+                value = math.nan
+            if math.isnan(value):
+                raise BodyShapeError(f"{path}: line {line}: age of {sid} is not a number: "
+                                     f"{age[:20]!r}")
+            if not 0 <= value <= 150:
+                raise BodyShapeError(f"{path}: line {line}: age of {sid} ({age[:20]!r}) is "
+                                     "not 0-150 years")
         out[sid] = row
     return out
 
@@ -193,9 +210,6 @@ def check_subjects(scan_dir: str | Path, work: str | Path | None = None, sex: st
         attribute that is neither a measurement nor sex nor age, or one asked
         for that some subject lacks: the message names them.
     """
-    from bodyshape_app.vocabulary import MEASUREMENT_NAMES
-    from model_builder.build import select_attributes
-
     scan_dir = Path(scan_dir)
     work = Path(work) if work else scan_dir / "fits"
     names = _to_fit(find_scans(scan_dir), work)
@@ -220,29 +234,43 @@ def check_subjects(scan_dir: str | Path, work: str | Path | None = None, sex: st
                              pending=MEASUREMENT_NAMES, source=path.name)
 
 
-def write_corpus(work: Path, names: list[str], subjects: dict, out: Path) -> Path:
-    """Measure the fitted bodies and write ``out/attributes.csv`` (+ links to the meshes)."""
-    import shutil
+def write_fitted_corpus(work: Path, names: list[str], subjects: dict, out: Path,
+                        scan_dir: Path | None = None, failed: dict | None = None) -> Path:
+    """Measure the fitted bodies of ``work`` and write them as the corpus folder ``out``.
 
-    from bodyshape_app.measure import measure
-    from bodyshape_app.meshes import read_mesh
-    from bodyshape_app.vocabulary import MEASUREMENT_NAMES
+    The corpus has the one schema (:mod:`model_builder.corpus.schema`): the
+    requested values are blank, as is the age of a subject without one;
+    ``corpus.json`` names the scans, the fits and the scans left out.  An
+    earlier corpus in ``out`` is replaced once the new one is complete.
 
-    out.mkdir(parents=True, exist_ok=True)
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["id", "sex", "age", *MEASUREMENT_NAMES])
-    for name in names:
-        v, _ = read_mesh(work / f"{name}.ply")
-        m = measure(v)
-        info = subjects.get(name, {})
-        sex = (info.get("sex") or "unknown").strip().lower()
-        age = (info.get("age") or "nan").strip()
-        w.writerow([name, sex, age, *(f"{m[k]:.6g}" for k in MEASUREMENT_NAMES)])
-        dst = out / f"{name}.ply"
-        if not dst.exists():
-            shutil.copyfile(work / f"{name}.ply", dst)
-    write_text(out / "attributes.csv", buf.getvalue())
+    Parameters
+    ----------
+    work : Path
+        The work folder holding ``<name>.ply`` per fitted body.
+    names : list of str
+        The subjects, in corpus order.
+    subjects : dict
+        :func:`read_subjects`' rows: sex and age.
+    out : Path
+    scan_dir : Path, optional
+    failed : dict of str to str, optional
+        Scans left out, and why.
+    """
+    ages = _ages(names, subjects, (scan_dir or work) / "subjects.csv")
+    rows = [CorpusRow(name, (subjects.get(name, {}).get("sex") or "unknown").strip().lower(),
+                      float(age), measure(read_mesh(work / f"{name}.ply")[0]))
+            for name, age in zip(names, ages)]
+    manifest = {"format_version": FORMAT_VERSION,
+                "generator": f"bodyshape-build model --from-scans {__version__}",
+                "scans": str(scan_dir) if scan_dir else None, "fits": str(work),
+                "subjects": list(names), "failed": dict(failed or {}),
+                **measurement_record()}
+    # An earlier corpus here holds these files only (fitted bodies come and go).
+    known = [ATTRIBUTES, MANIFEST, *(p.name for p in work.glob("*.ply"))]
+    with atomic_dir(out, force=True, known=known) as tmp:
+        for name in names:
+            shutil.copyfile(work / f"{name}.ply", tmp / f"{name}.ply")
+        write_corpus(tmp, rows, manifest, age_format=".6g")   # ages as subjects.csv gives them
     return out
 
 
@@ -273,9 +301,6 @@ def fit_folder(scan_dir: str | Path, work: str | Path | None = None,
         Before any fit: no scans, or a subject without a sex in
         ``subjects.csv``; after the fits: none could be fitted.
     """
-    from bodyshape_app.meshes import write_mesh
-    from bodyshape_app.template import load_template
-
     scan_dir = Path(scan_dir)
     work = Path(work) if work else scan_dir / "fits"
     scans = find_scans(scan_dir)
@@ -301,14 +326,14 @@ def fit_folder(scan_dir: str | Path, work: str | Path | None = None,
     if progress:
         progress(0, max(len(todo), 1))
     if todo:
+        # dask is imported only when there is something to fit: it is slow to
+        # import, and a rerun with every scan fitted needs no cluster.
         from dask.distributed import Client, LocalCluster, as_completed
 
         cluster = None
         if scheduler:
             client = Client(scheduler)
         else:
-            import os
-
             n = workers or max(1, min(len(todo), os.cpu_count() or 1))
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                    dashboard_address=None)
@@ -344,7 +369,8 @@ def fit_folder(scan_dir: str | Path, work: str | Path | None = None,
                     ", ".join(sorted(result.failed)))
     if len(result.fitted) == 0:
         raise BodyShapeError(f"{scan_dir}: no scan could be fitted")
-    result.corpus = write_corpus(work, result.fitted, subjects, work / "corpus")
+    result.corpus = write_fitted_corpus(work, result.fitted, subjects, work / "corpus",
+                                        scan_dir=scan_dir, failed=result.failed)
     write_text(work / "summary.json", json.dumps(
         {"fitted": result.fitted, "resumed": result.resumed, "failed": result.failed},
         indent=1) + "\n")

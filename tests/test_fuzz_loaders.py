@@ -27,13 +27,15 @@ from bodyshape_app.cli import main as app_main
 from bodyshape_app.errors import BodyShapeError
 from bodyshape_app.meshes import write_mesh
 from bodyshape_app.model import ShapeModel
+from bodyshape_app.population import default_population_path, load_population
+from bodyshape_app.session import read_session
 from bodyshape_app.state import AppState
 from bodyshape_app.synth import read_requests
 from hostile import (REPO, ansur_csv, attributes_csv, limit_memory, markers_csv, run_cli,
                      tiny_model)
-from model_builder.corpus_report import read_attributes
+from model_builder.corpus import read_attributes
 from model_builder.from_scans import read_subjects
-from model_builder.population import default_population_path, load_population, read_ansur_table
+from model_builder.population import read_ansur_table
 from model_builder.fitting.scan import read_markers
 
 EXAMPLES = int(os.environ.get("BODYSHAPE_FUZZ_EXAMPLES", "25"))
@@ -220,7 +222,7 @@ def test_session_json(base, male, data):
 
     def read():
         try:
-            state.load_session(AppState.read_session(path), male)
+            state.load_session(read_session(path), male)
         except BodyShapeError:
             # Refused: nothing changed.
             np.testing.assert_array_equal(state.weights, w)
