@@ -40,6 +40,8 @@ from bodyshape_app.vocabulary import MEASUREMENT_NAMES
 from model_builder.build import select_attributes
 from model_builder.corpus.schema import (ATTRIBUTES, FORMAT_VERSION, MANIFEST, CorpusRow,
                                          measurement_record, write_corpus)
+from model_builder.fitting import fit_files
+from model_builder.fitting.report import write_fit_report
 
 log = logging.getLogger(__name__)
 
@@ -91,12 +93,9 @@ def find_scans(folder: str | Path) -> list[tuple[str, Path, Path]]:
 
 def _fit_task(scan: str, markers: str, truth: str | None, prior):
     """Run on a worker: fit one scan; returns (vertices, report) or (None, error text)."""
-    from bodyshape_app.errors import BodyShapeError as _E
-    from model_builder.fitting import fit_files
-
     try:
         res = fit_files(scan, markers, None, truth=truth, prior=prior)
-    except _E as exc:
+    except BodyShapeError as exc:
         return None, str(exc)
     return res.vertices, res.report
 
@@ -353,7 +352,7 @@ def fit_folder(scan_dir: str | Path, work: str | Path | None = None,
                     log.warning("%s: failed: %s", name, rep)
                 else:
                     write_mesh(work / f"{name}.ply", verts, faces, dtype=np.float64)
-                    write_text(work / f"{name}.json", json.dumps(rep, indent=1) + "\n")
+                    write_fit_report(work / f"{name}.json", rep)
                     (work / f"{name}.failed.txt").unlink(missing_ok=True)
                     result.fitted.append(name)
                 done += 1
