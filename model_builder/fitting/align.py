@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from bodyshape_app.errors import BodyShapeError
+from bodyshape_app.units import LENGTH_UNITS
 
 #: Fewer markers leave the similarity and the shape-model start ill-posed.
 MIN_MARKERS = 6
@@ -24,9 +25,10 @@ PLANAR_RATIO = 0.05
 #: A marker this far (metres) from its aligned landmark is mislabelled, or
 #: the body is not standing in the standard pose.
 MAX_MARKER_RESIDUAL = 0.25
-#: (unit, metres per unit, smallest and largest marker-implied scale): a body
-#: is 0.5-2 times the template's size.
-UNIT_RANGES = (("m", 1.0, 0.5, 2.0), ("cm", 0.01, 50.0, 200.0), ("mm", 0.001, 500.0, 2000.0))
+#: Units a scan may come in; a body is 0.5-2 times the template's size, so the
+#: marker-implied scale lies within these bounds divided by metres per unit.
+SCAN_UNITS = ("m", "cm", "mm")
+BODY_SCALE = (0.5, 2.0)
 
 
 @dataclass(frozen=True)
@@ -137,8 +139,9 @@ def similarity(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.
 
 def detect_unit(c: float) -> tuple[str, float]:
     """Scan unit and metres per unit from the marker-implied template -> scan scale ``c``."""
-    for name, factor, lo, hi in UNIT_RANGES:
-        if lo <= c <= hi:
+    for name in SCAN_UNITS:
+        factor = LENGTH_UNITS[name]
+        if BODY_SCALE[0] / factor <= c <= BODY_SCALE[1] / factor:
             return name, factor
     raise BodyShapeError(
         f"the markers imply the body is {c:.3g} times the template's size: not a scan in "
