@@ -5,11 +5,26 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 from bodyshape_app import __version__
+from bodyshape_app.atomic import check_writable
 from bodyshape_app.errors import BodyShapeError, run_command
+from bodyshape_app.population import load_population
+from model_builder.build import build_model, write_model
+from model_builder.corpus import generate_corpus, load_corpus
+from model_builder.corpus.report import report
+from model_builder.evaluate import evaluate
+from model_builder.fitting import fit_files
+from model_builder.fitting.simulate import random_pose, simulate_scan_files
+from model_builder.from_scans import check_subjects, fit_folder
+from model_builder.makehuman import MakeHumanBody, import_makehuman
+from model_builder.makehuman.landmarks import pick_landmarks, write_landmarks
+from model_builder.population import build_population
 
 log = logging.getLogger(__name__)
 
@@ -50,9 +65,6 @@ class _Progress:
 
 
 def cmd_import_makehuman(args) -> int:
-    from model_builder.makehuman.landmarks import pick_landmarks, write_landmarks
-    from model_builder.makehuman import MakeHumanBody, import_makehuman
-
     out = Path(args.output)
     rep = import_makehuman(args.source, out)
     log.info("imported %d macro and %d local targets (%d distinct, %.1f MB) into %s",
@@ -64,15 +76,11 @@ def cmd_import_makehuman(args) -> int:
 
 
 def cmd_population(args) -> int:
-    from model_builder.population import build_population
-
     build_population(args.male_csv, args.female_csv, args.output)
     return 0
 
 
 def cmd_corpus(args) -> int:
-    from model_builder.corpus import generate_corpus
-
     t0 = time.monotonic()
     subjects = generate_corpus(args.output, n_male=args.n_male, n_female=args.n_female,
                                seed=args.seed, jobs=args.jobs, force=args.force,
@@ -83,8 +91,6 @@ def cmd_corpus(args) -> int:
 
 
 def cmd_corpus_report(args) -> int:
-    from model_builder.corpus.report import report
-
     print(report(args.corpus), end="")
     return 0
 
@@ -94,11 +100,6 @@ def _attribute_list(text: str) -> list[str]:
 
 
 def cmd_model(args) -> int:
-    from bodyshape_app.atomic import check_writable
-    from bodyshape_app.population import load_population
-    from model_builder.build import build_model, write_model
-    from model_builder.corpus import load_corpus
-
     check_writable(args.output)   # before reading the corpus and building
     t0 = time.monotonic()
     corpus = load_corpus(args.corpus, progress=_Progress("reading corpus"))
@@ -115,13 +116,6 @@ def cmd_model(args) -> int:
 
 
 def cmd_default_models(args) -> int:
-    import tempfile
-
-    from bodyshape_app.atomic import check_writable
-    from bodyshape_app.population import load_population
-    from model_builder.build import build_model, write_model
-    from model_builder.corpus import generate_corpus, load_corpus
-
     check_writable(Path(args.output) / "all.npz")   # before minutes of corpus and PCA
     t0 = time.monotonic()
     with tempfile.TemporaryDirectory(prefix="bodyshape-corpus-") as tmp:
@@ -146,18 +140,12 @@ def cmd_default_models(args) -> int:
 
 
 def cmd_evaluate(args) -> int:
-    from model_builder.evaluate import evaluate
-
     rep = evaluate(args.model, args.corpus, args.output, holdout=args.holdout, seed=args.seed)
     log.info("report in %s (%.0f s)", Path(args.output) / "report.md", rep["run_time_s"])
     return 0
 
 
 def cmd_simulate_scan(args) -> int:
-    from model_builder.fitting.simulate import random_pose, simulate_scan_files
-
-    import numpy as np
-
     pose = random_pose(np.random.default_rng(args.seed + 7919)) if args.random_pose else None
     simulate_scan_files(args.body, args.output, markers=args.markers, truth=args.truth,
                         n_points=args.points, noise=args.noise / 1000.0,
@@ -168,8 +156,6 @@ def cmd_simulate_scan(args) -> int:
 
 
 def cmd_fit(args) -> int:
-    from model_builder.fitting import fit_files
-
     scan = Path(args.scan)
     truth = args.truth
     if truth is None and not args.no_truth:
@@ -198,7 +184,6 @@ def cmd_model_from_scans(args) -> int:
         return cmd_model(args)
     if args.corpus is not None:
         raise BodyShapeError("model: give either a CORPUS_DIR or --from-scans SCAN_DIR, not both")
-    from model_builder.from_scans import check_subjects, fit_folder
 
     # subjects.csv against the model asked for, before hours of fits.
     attributes, notes = check_subjects(args.from_scans, work=args.work, sex=args.sex,
