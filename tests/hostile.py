@@ -3,6 +3,7 @@ hostile-input and fuzz tests."""
 
 from __future__ import annotations
 
+import contextlib
 import io
 import os
 import resource
@@ -175,6 +176,18 @@ def run_cli(module: str, *args: str, memory: int = 2 << 30, timeout: float = 300
     return subprocess.run([sys.executable, "-m", module, *args], capture_output=True,
                           text=True, cwd=REPO, env=env, timeout=timeout,
                           preexec_fn=limit_memory(memory))
+
+
+def run_main(main, *args: str) -> subprocess.CompletedProcess:
+    """Run a CLI's ``main(args)`` in this process, as :func:`run_cli` would report it.
+
+    For inputs that cannot exhaust memory: the same entry point and error
+    handling as the console script, without a second of interpreter start.
+    """
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main(list(args))
+    return subprocess.CompletedProcess(args, code, out.getvalue(), err.getvalue())
 
 
 def assert_clean_exit(proc, ok=(0, 2)) -> None:

@@ -20,6 +20,7 @@ def _run(name: str, *args: str) -> str:
     return res.stdout
 
 
+@pytest.mark.slow  # a fresh interpreter per example
 def test_synthesize_and_export(tmp_path):
     out = _run("synthesize_and_export.py", str(tmp_path))
     assert "stature                170.0 cm" in out
@@ -31,6 +32,7 @@ def test_synthesize_and_export(tmp_path):
     assert measure(read_body(tmp_path / "body_fine.glb"))["weight"] == pytest.approx(65, abs=0.1)
 
 
+@pytest.mark.slow  # a fresh interpreter per example
 def test_edit_an_individual(tmp_path):
     out = _run("edit_an_individual.py", str(tmp_path))
     before = measure(read_mesh(tmp_path / "person.ply")[0])

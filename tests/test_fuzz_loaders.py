@@ -243,6 +243,7 @@ def _measure_cli(path):
         assert len([ln for ln in text.splitlines() if ": error: " in ln]) == 1, text
 
 
+@pytest.mark.slow  # real processes / the mesh-reader campaign
 @FUZZ
 @given(data=st.data(), fmt=st.sampled_from(["ply", "obj"]))
 def test_mesh_through_bodyshape_measure(base, data, fmt):
@@ -270,6 +271,7 @@ print(json.dumps(results))
 """
 
 
+@pytest.mark.slow  # real processes / the mesh-reader campaign
 def test_command_lines_in_a_memory_capped_child(base, tmp_path):
     """Damaged files through each command line's main(), in one child process
     whose address space is capped: exit 0 or 2, one error line, no traceback."""
@@ -324,6 +326,7 @@ def run_cli_driver(runs):
                           preexec_fn=limit_memory(2 << 30))
 
 
+@pytest.mark.slow  # real processes / the mesh-reader campaign
 def test_real_processes_exit_2_with_one_line(base, tmp_path):
     files, _, _ = base
     bad = _put(tmp_path, "bad.npz", files["model"][:300])

@@ -11,6 +11,7 @@ import zipfile
 import numpy as np
 import pytest
 
+from bodyshape_app.cli import main as cli_main
 from bodyshape_app.errors import BodyShapeError
 from bodyshape_app.model import ShapeModel
 from bodyshape_app.population import load_population
@@ -19,7 +20,7 @@ from bodyshape_app.session import read_session
 from bodyshape_app.state import AppState
 from bodyshape_app.synth import read_requests
 from hostile import (ansur_csv, assert_clean_exit, attributes_csv, markers_csv, members,
-                     npy_bytes, npy_of, patch_member, run_cli, tiny_model, write_zip)
+                     npy_bytes, npy_of, patch_member, run_cli, run_main, tiny_model, write_zip)
 from model_builder.cli import main as build_main
 from model_builder.corpus import load_corpus, read_attributes
 from model_builder.from_scans import read_subjects
@@ -144,7 +145,7 @@ def test_metadata_types_are_checked(tiny, tmp_path, edit, message):
     bad = _with_metadata(tiny, tmp_path / "meta.npz", edit)
     with pytest.raises(BodyShapeError, match=message):
         ShapeModel.load(bad)
-    assert_clean_exit(run_cli("bodyshape_app.cli", "info", str(bad)), ok=(2,))
+    assert_clean_exit(run_main(cli_main, "info", str(bad)), ok=(2,))
 
 
 def test_model_named_by_a_number_or_a_folder(tmp_path):

@@ -89,6 +89,7 @@ def test_gaussian_conditional_of_a_pair():
     np.testing.assert_allclose(cov, [[2.0, 0.0], [0.0, 0.0]])
 
 
+@pytest.mark.slow  # a fresh interpreter; lint-imports checks the same statically
 def test_the_runtime_imports_nothing_of_the_builder():
     code = ("import importlib, pkgutil, sys\n"
             "import bodyshape_app\n"
