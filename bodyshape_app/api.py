@@ -117,5 +117,5 @@ def measure(body) -> dict[str, float]:
     ``body`` is a mesh file, a (V, 3) array, a :class:`trimesh.Trimesh` or a
     :class:`Body`.
     """
-    v = load_template().check_vertices(_vertices_of(body), "body")
+    v = load_template().check_body(_vertices_of(body), "body")
     return _measure_vertices(v)

@@ -26,11 +26,19 @@ _NORMALS_OPTION = {"ply": {"vertex_normal": True}, "obj": {"include_normals": Tr
 
 
 def mesh_format(path: str | Path, fmt: str | None = None) -> str:
-    """The format of ``path`` from ``fmt`` or its suffix; raises if unsupported."""
-    f = (fmt or Path(path).suffix.lstrip(".")).lower()
+    """The format of ``path`` from ``fmt`` or its suffix; raises if unsupported.
+
+    A ``fmt`` that contradicts a mesh suffix is refused too: the file would
+    not read back under its own name.
+    """
+    suffix = Path(path).suffix.lstrip(".").lower()
+    f = (fmt or suffix).lower()
     if f not in FORMATS:
         raise BodyShapeError(
             f"{path}: unsupported mesh format {f!r}; use one of {', '.join(FORMATS)}")
+    if fmt and suffix in FORMATS and suffix != f:
+        raise BodyShapeError(f"{path}: the name says {suffix} but the format asked is {f}; "
+                             "name the file for its format")
     return f
 
 
@@ -137,8 +145,12 @@ def read_mesh(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     faces : (F, 3) int64
     """
     path = Path(path)
-    if not path.is_file():
+    if not path.exists():
         raise BodyShapeError(f"{path}: no such file")
+    if path.is_dir():
+        raise BodyShapeError(f"{path}: is a folder, not a mesh file")
+    if not path.is_file():
+        raise BodyShapeError(f"{path}: not a regular file (a device or a pipe?), not a mesh file")
     fmt = mesh_format(path)
     try:
         # process=False keeps vertex order: the topology is what matters.
@@ -182,7 +194,7 @@ def read_body(path: str | Path, template=None) -> np.ndarray:
     v, f = read_mesh(path)
     V, F = template.n_vertices, len(template.faces)
     if len(v) == V:
-        return template.check_vertices(v, str(path))
+        return template.check_body(v, str(path))
     if not np.isfinite(v).all():
         raise BodyShapeError(f"{path}: vertex coordinates contain NaN or infinity")
     op = fine_operator(template)
@@ -193,7 +205,7 @@ def read_body(path: str | Path, template=None) -> np.ndarray:
         if welded is not None:
             v = welded
             if not fine:
-                return v
+                return template.check_body(v, str(path))
     if len(v) == op.n_fine:
         base, residual = op.invert(v)
         # A fine mesh we wrote is reproduced to float32 rounding (< 1 um);
@@ -202,7 +214,7 @@ def read_body(path: str | Path, template=None) -> np.ndarray:
         if residual > 1e-5 * scale:
             log.warning("%s: not an exact subdivision of a base body (up to %.3g off); "
                         "read as the nearest base body", path, residual)
-        return base
+        return template.check_body(base, str(path))
     raise BodyShapeError(
         f"{path} has {len(v)} vertices; bodies in template topology have {V} (base "
         f"resolution, or {3 * F} as STL triangles) or {op.n_fine} (fine, or "

@@ -126,11 +126,11 @@ def _check_destination(dest: Path, force: bool, during: bool = False,
     foreign = _foreign(dest, known)
     if foreign is None:
         raise OutputError(f"{dest} was not written by BodyShape (it has no {MANIFEST}); "
-                          "--force replaces only earlier BodyShape output: move its files or "
+                          "only earlier BodyShape output is ever replaced: move its files or "
                           "choose another -o")
     if foreign:
         raise OutputError(f"{dest} holds files BodyShape did not write ({_listing(foreign)})"
-                          f"{when}; --force replaces only BodyShape's own files: move them or "
+                          f"{when}; only BodyShape's own files are ever replaced: move them or "
                           "choose another -o")
 
 

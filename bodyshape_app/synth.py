@@ -117,7 +117,7 @@ def edit_body(model: ShapeModel, vertices: np.ndarray, changes: dict[str, float]
     plausibility wall is centred on the individual, so it limits how far the
     change goes, never what is held.
     """
-    v0 = model.template.check_vertices(vertices, "individual")
+    v0 = model.template.check_body(vertices, "individual")
     w = model.project(v0)
     model_body = model.vertices(w)
     offset = v0 - model_body

@@ -32,6 +32,13 @@ def quads_to_triangles(quads: np.ndarray) -> np.ndarray:
     return tri.reshape(-1, 3)
 
 
+#: (shortest, tallest) height in metres of anything taken for a standing body:
+#: well beyond people (ANSUR II spans 1.4-2.0 m), far from other units.
+BODY_HEIGHT = (0.5, 3.0)
+#: No vertex of a body lies this far (metres) from its centre.
+BODY_REACH = 3.0
+
+
 @dataclass(frozen=True)
 class Template:
     """The shared topology of all bodies.
@@ -94,6 +101,38 @@ class Template:
                 f"{self.n_vertices} (a fitted scan or a body exported by BodyShape)")
         if not np.isfinite(v).all():
             raise BodyShapeError(f"{what}: vertex coordinates contain NaN or infinity")
+        return v
+
+    def check_body(self, vertices: np.ndarray, what: str = "mesh") -> np.ndarray:
+        """:meth:`check_vertices`, and a body standing upright in metres.
+
+        For bodies that come from outside (a file, a caller's array): one in
+        millimetres, lying down or with a stray vertex far away would measure
+        as nonsense (a 1,650 m stature, a negative weight) instead of failing.
+
+        Raises
+        ------
+        BodyShapeError
+            Not this topology, not finite, or not a standing body: height
+            outside :data:`BODY_HEIGHT`, a vertex over :data:`BODY_REACH`
+            from the body's centre, or the head not above the crotch.
+        """
+        v = self.check_vertices(vertices, what)
+        height = float(np.ptp(v[:, 1]))
+        reach = float(np.abs(v - np.median(v, axis=0)).max())
+        if not BODY_HEIGHT[0] <= height <= BODY_HEIGHT[1] or reach > BODY_REACH:
+            size = max(height, reach)
+            hint = next((f" (in {unit}? BodyShape's meshes are in metres)"
+                         for unit, lo in (("millimetres", 300.0), ("centimetres", 30.0))
+                         if lo <= size < 10 * lo), "")
+            raise BodyShapeError(
+                f"{what}: not a standing body in metres: it spans {size:.4g} along "
+                f"{'+Y' if size == height else 'some axis'}{hint}")
+        head, crotch = (self.landmarks.get(n) for n in ("top_of_head", "crotch"))
+        if head is not None and crotch is not None and not \
+                v[head, 1] > v[crotch, 1] > v[:, 1].min():
+            raise BodyShapeError(f"{what}: not standing upright with +Y up (the top of the "
+                                 "head is not above the crotch, and the crotch above the feet)")
         return v
 
 

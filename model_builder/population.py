@@ -144,7 +144,6 @@ def read_ansur_table(path: str | Path) -> dict[str, np.ndarray]:
         word = "column" if len(missing) == 1 else "columns"
         raise BodyShapeError(f"ANSUR table {path} lacks the {word} {cols}")
 
-    width = max(index.values()) + 1
     values: dict[str, list[float]] = {col: [] for col in needed}
     row_number = 0
     try:
@@ -154,7 +153,8 @@ def read_ansur_table(path: str | Path) -> dict[str, np.ndarray]:
             row_number += 1
             line = reader.line_num
             where = f"row {row_number} (line {line}) of {path}"
-            if len(fields) < width:
+            if len(fields) != len(header):
+                # Short or long, the row's cells no longer line up with the columns.
                 raise BodyShapeError(
                     f"{where} has {len(fields)} fields; the header has {len(header)}")
             for col in needed:

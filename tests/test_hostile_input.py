@@ -179,6 +179,11 @@ def test_extra_cells(tmp_path, male):
     (tmp_path / "subjects.csv").write_text("id,sex,age\nA,male,30,extra\n")
     with pytest.raises(BodyShapeError, match="line 2: 4 cells"):
         read_subjects(tmp_path)
+    ansur = ansur_csv(3).splitlines()
+    ansur[2] += ",5"
+    (tmp_path / "a.csv").write_text("\n".join(ansur) + "\n")
+    with pytest.raises(BodyShapeError, match="row 2 .* has 16 fields; the header has 15"):
+        read_ansur_table(tmp_path / "a.csv")
 
 
 def test_non_utf8(tmp_path, male):
