@@ -126,7 +126,8 @@ def cmd_synth(args) -> int:
                                   force=args.force, exact=args.exact)
         for rid, message in result.warnings:
             print(f"bodyshape: warning: {rid}: {message}", file=sys.stderr)
-        print(f"wrote {result.n_bodies} bodies and achieved.csv to {args.output}",
+        noun = "body" if result.n_bodies == 1 else "bodies"
+        print(f"wrote {result.n_bodies} {noun} and achieved.csv to {args.output}",
               file=sys.stderr)
         return 0
     values = model.check_values(to_si(model, parse_assignments(args.set), args.units))
