@@ -427,6 +427,16 @@ def validate_model(path: Path, arrays: dict, meta: dict) -> None:
         bad("metadata 'landmarks' must map names to vertex indices")
 
 
+def check_model_path(path: str | Path) -> None:
+    """Refuse a model file name that does not end in ``.npz`` (before any work).
+
+    Loaders, and people, know a model by its suffix; another one would read
+    back as the wrong kind of file.
+    """
+    if Path(path).suffix.lower() != ".npz":
+        raise BodyShapeError(f"{path}: a model file's name ends in .npz")
+
+
 def save_model(path: str | Path, *, mean, components, stdev, faces, train_weights,
                train_attributes, metadata: dict) -> Path:
     """Write a model file atomically (float32 shape data, float64 attributes).
@@ -458,6 +468,7 @@ def save_model(path: str | Path, *, mean, components, stdev, faces, train_weight
         "train_attributes": np.asarray(train_attributes, np.float64),
     }
     meta = dict(metadata, format_version=FORMAT_VERSION)
+    check_model_path(path)
     validate_model(Path(path), arrays, meta)
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as fh:

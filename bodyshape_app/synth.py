@@ -36,6 +36,8 @@ def parse_assignments(items: list[str] | None) -> dict[str, float]:
         if "=" not in item:
             raise BodyShapeError(f"--set expects NAME=VALUE, got {item!r}")
         name, value = (s.strip() for s in item.split("=", 1))
+        if name in out:
+            raise BodyShapeError(f"--set {name} is given twice; give each attribute once")
         try:
             out[name] = float(value)
         except ValueError:

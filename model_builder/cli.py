@@ -14,6 +14,7 @@ import numpy as np
 from bodyshape_app import __version__
 from bodyshape_app.atomic import check_writable
 from bodyshape_app.errors import BodyShapeError, run_command
+from bodyshape_app.model_file import check_model_path
 from bodyshape_app.population import load_population
 from model_builder.build import build_model, write_model
 from model_builder.corpus import generate_corpus, load_corpus
@@ -100,7 +101,8 @@ def _attribute_list(text: str) -> list[str]:
 
 
 def cmd_model(args) -> int:
-    check_writable(args.output)   # before reading the corpus and building
+    check_model_path(args.output)   # before reading the corpus and building
+    check_writable(args.output)
     t0 = time.monotonic()
     corpus = load_corpus(args.corpus, progress=_Progress("reading corpus"))
     population = load_population() if args.sex != "all" else None
@@ -184,6 +186,7 @@ def cmd_model_from_scans(args) -> int:
         return cmd_model(args)
     if args.corpus is not None:
         raise BodyShapeError("model: give either a CORPUS_DIR or --from-scans SCAN_DIR, not both")
+    check_model_path(args.output)   # before any scan is fitted
 
     # subjects.csv against the model asked for, before hours of fits.
     attributes, notes = check_subjects(args.from_scans, work=args.work, sex=args.sex,

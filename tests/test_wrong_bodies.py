@@ -83,3 +83,19 @@ def test_a_format_that_contradicts_the_name_is_refused_before_any_work(tmp_path,
     captured = capsys.readouterr()
     assert "the name says ply but the format asked is stl" in captured.err
     assert captured.out == "" and not out.exists()
+
+
+def test_an_attribute_given_twice_is_refused(tmp_path, capsys):
+    out = tmp_path / "x.ply"
+    assert main(["synth", "--set", "stature=1.7", "--set", "stature=1.8", "-o", str(out)]) == 2
+    assert "--set stature is given twice" in capsys.readouterr().err and not out.exists()
+
+
+def test_a_model_file_must_be_named_npz_before_any_work(tmp_path, capsys):
+    from model_builder.cli import main as build_main
+
+    out = tmp_path / "x.fbx"
+    # The corpus folder does not even exist: the name is refused first.
+    assert build_main(["model", str(tmp_path / "no_corpus"), "-o", str(out)]) == 2
+    assert "a model file's name ends in .npz" in capsys.readouterr().err
+    assert not out.exists()
