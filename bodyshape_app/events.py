@@ -118,6 +118,25 @@ class Events:
     def names(self) -> tuple[str, ...]:
         return self._names
 
+    def connect(self, **handlers: Callback) -> Callable[[], None]:
+        """Connect each handler to its field (``model=on_model, units=on_units``).
+
+        Returns
+        -------
+        callable
+            Disconnects exactly these handlers from these fields: a widget
+            keeps it as its ``unbind``, so what it connects and what it
+            disconnects are one list.
+        """
+        pairs = [(getattr(self, name), handler) for name, handler in handlers.items()]
+        for signal, handler in pairs:
+            signal.connect(handler)
+
+        def unbind() -> None:
+            for signal, handler in pairs:
+                signal.disconnect(handler)
+        return unbind
+
     def disconnect(self, callback: Callback | None = None) -> None:
         """Disconnect ``callback`` from every field (everything when None)."""
         for signal in self:

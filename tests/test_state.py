@@ -143,3 +143,16 @@ def test_a_writer_blocks_only_its_own_handler(state):
     state.events.disconnect(mine.append)
     state.set_exact(False)
     assert mine == [True]
+
+
+def test_a_widget_binding_disconnects_just_what_it_connected(state):
+    ours, other = [], []
+    state.events.units.connect(other.append)
+    unbind = state.events.connect(units=ours.append, exact=ours.append)
+    state.set_units("imperial")
+    state.set_exact(False)
+    assert ours == ["imperial", False] and other == ["imperial"]
+    unbind()
+    state.set_units("metric")
+    state.set_exact(True)
+    assert ours == ["imperial", False] and other == ["imperial", "metric"]

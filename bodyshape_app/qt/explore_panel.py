@@ -275,16 +275,9 @@ class ExplorePanel(QtWidgets.QDockWidget):
         self.tabs.addTab(self.correlation, "Correlations")
         self.tabs.addTab(self.typical, "Typical")
         self.setWidget(self.tabs)
-        ev = state.events
-        ev.model.connect(self._on_model)
-        ev.measured.connect(self._on_values)
-        ev.holds.connect(self._on_values)
-        ev.units.connect(self._on_units)
-
-    def unbind(self) -> None:
-        """Stop following the state (the window is closing)."""
-        for handler in (self._on_model, self._on_values, self._on_units):
-            self.state.events.disconnect(handler)
+        # unbind() (the window is closing) disconnects just these.
+        self.unbind = state.events.connect(model=self._on_model, measured=self._on_values,
+                                           holds=self._on_values, units=self._on_units)
 
     def _on_model(self, _model) -> None:
         if self.isVisible():  # a hidden panel is rebuilt when it is shown

@@ -199,24 +199,13 @@ class MainWindow(QtWidgets.QMainWindow):
 
     def _bind(self) -> None:
         """Follow the state: each widget is updated from the field it shows."""
-        ev = self.state.events
-        ev.body.connect(self._on_body)
-        ev.measured.connect(self._show_plausibility)
-        ev.model.connect(self._show_model)
-        ev.source.connect(self._show_source)
-        ev.exact.connect(self._show_exact)
-        ev.units.connect(self._show_units)
-        ev.message.connect(self._show_message)
-        ev.history.connect(self._show_history)
+        self._unbind = self.state.events.connect(
+            body=self._on_body, measured=self._show_plausibility, model=self._show_model,
+            source=self._show_source, exact=self._show_exact, units=self._show_units,
+            message=self._show_message, history=self._show_history)
         self._show_plausibility(self.state.measured)
         self._show_source(self.state.source)
         self._show_history((self.state.can_undo, self.state.can_redo))
-
-    def _unbind(self) -> None:
-        for handler in (self._on_body, self._show_plausibility, self._show_model,
-                        self._show_source, self._show_exact, self._show_units,
-                        self._show_message, self._show_history):
-            self.state.events.disconnect(handler)
 
     # ------------------------------------------------------------------
     # Editing

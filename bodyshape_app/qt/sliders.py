@@ -170,17 +170,9 @@ class SliderPanel(QtWidgets.QScrollArea):
         self.setMinimumWidth(380)
         self.rows: dict[str, AttributeRow] = {}
         self.build()
-        ev = state.events
-        ev.model.connect(self._on_model)
-        ev.measured.connect(self._on_values)
-        ev.holds.connect(self._on_values)
-        ev.units.connect(self._on_units)
-
-    def unbind(self) -> None:
-        """Stop following the state (the window is closing)."""
-        self.state.events.disconnect(self._on_model)
-        self.state.events.disconnect(self._on_values)
-        self.state.events.disconnect(self._on_units)
+        # unbind() (the window is closing) disconnects just these.
+        self.unbind = state.events.connect(model=self._on_model, measured=self._on_values,
+                                           holds=self._on_values, units=self._on_units)
 
     @property
     def dragging(self) -> bool:
