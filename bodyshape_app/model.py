@@ -19,7 +19,6 @@ and written by :mod:`bodyshape_app.model_file`.
 
 from __future__ import annotations
 
-import math
 import os
 from dataclasses import dataclass
 from functools import cached_property
@@ -32,6 +31,7 @@ from .assets_path import asset_path
 from .errors import BodyShapeError
 from .measure import Measurer
 from .model_file import ATTRIBUTE_KEYS, read_model, short_repr, validate_model
+from .readers import parse_number
 from .resolution import fine_operator
 from .template import Template
 
@@ -275,12 +275,7 @@ class ShapeModel:
         out = {}
         for name, value in values.items():
             attr = self.attribute(name)
-            try:
-                x = float(value)
-            except (TypeError, ValueError):
-                raise BodyShapeError(f"{name}: not a number: {value!r}") from None
-            if not math.isfinite(x):
-                raise BodyShapeError(f"{name}: value must be finite, got {value!r}")
+            x = parse_number(value, name)
             if attr.unit in ("m", "kg") and x <= 0:
                 raise BodyShapeError(f"{name}: must be positive, got {x} {attr.unit}")
             out[name] = x

@@ -31,7 +31,6 @@ All values are in SI units (m, kg) and years; ``std`` and ``covariance`` use
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
@@ -40,7 +39,7 @@ import numpy as np
 
 from .assets_path import asset_path
 from .errors import BodyShapeError
-from .readers import MiB, load_json
+from .readers import MiB, load_json, parse_number
 from .regression import gaussian_conditional
 
 #: Version of the JSON layout; the reader accepts exactly this one.
@@ -358,14 +357,7 @@ class Population:
         stats = self._stats(sex)
         known: dict[int, float] = {}
         for name, value in given.items():
-            i = self.index(name)
-            try:
-                v = float(value)
-            except (TypeError, ValueError):
-                raise BodyShapeError(f"given value for {name!r} is not a number: {value!r}") from None
-            if not math.isfinite(v):
-                raise BodyShapeError(f"given value for {name!r} is not finite: {value!r}")
-            known[i] = v
+            known[self.index(name)] = parse_number(value, f"given value for {name!r}")
         return gaussian_conditional(stats.mean, stats.covariance, known)
 
 
