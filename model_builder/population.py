@@ -192,6 +192,43 @@ def read_ansur_table(path: str | Path) -> dict[str, np.ndarray]:
     return table
 
 
+#: Share of the ANSUR II training split kept back from every corpus, statistic
+#: and model, for ``bodyshape-build evaluate`` to test on people it has not seen.
+HOLDOUT_FRACTION = 0.2
+
+
+def read_subject_ids(path: str | Path) -> np.ndarray:
+    """The ``subjectid`` column of an ANSUR II table, (n,) int64, in row order."""
+    path = Path(path)
+    text = _decode(read_bytes_capped(path, ANSUR_LIMIT, "ANSUR table"), path)
+    rows = [r for r in csv.reader(io.StringIO(text, newline="")) if any(f.strip() for f in r)]
+    if not rows:
+        raise BodyShapeError(f"ANSUR table {path} is empty: no header row")
+    i = _find_column([h.strip() for h in rows[0]], "subjectid")
+    if i is None:
+        raise BodyShapeError(f"ANSUR table {path} lacks the column 'subjectid'")
+    try:
+        return np.array([int(r[i]) for r in rows[1:]], dtype=np.int64)
+    except (ValueError, IndexError):
+        raise BodyShapeError(f"ANSUR table {path}: a subjectid is missing or not an integer") \
+            from None
+
+
+def holdout_mask(subject_ids: np.ndarray, fraction: float = HOLDOUT_FRACTION) -> np.ndarray:
+    """Which subjects are held out, (n,) bool.
+
+    A subject is held out when a hash of its id falls in the first
+    ``fraction`` of the hash range: the same people whatever the row order,
+    the file or the other subjects, so every command agrees on the split.
+    """
+    ids = np.asarray(subject_ids).astype(np.int64).ravel()
+    out = np.empty(len(ids), dtype=bool)
+    for k, sid in enumerate(ids):
+        digest = hashlib.sha256(f"bodyshape-holdout:{int(sid)}".encode()).digest()
+        out[k] = int.from_bytes(digest[:8], "big") < fraction * 2.0 ** 64
+    return out
+
+
 def file_sha256(path: str | Path) -> str:
     """Hex SHA-256 digest of a file's bytes.
 

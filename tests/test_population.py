@@ -554,3 +554,13 @@ def test_bad_input_raises_and_keeps_output(survey, tmp_path, make_bad, which):
         cmd_population(args)
     assert out.read_bytes() == before
     assert [p.name for p in out.parent.iterdir()] == ["ansur2.json"]
+
+
+def test_holdout_split_is_a_fixed_fifth_whatever_the_order():
+    from model_builder.population import holdout_mask
+    ids = np.arange(10000, 20000)
+    mask = holdout_mask(ids)
+    assert 0.18 < mask.mean() < 0.22
+    perm = np.random.default_rng(0).permutation(len(ids))
+    assert np.array_equal(holdout_mask(ids[perm]), mask[perm])
+    assert np.array_equal(holdout_mask(ids[:100]), mask[:100])
