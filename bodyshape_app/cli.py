@@ -14,6 +14,7 @@ import numpy as np
 from . import __version__
 from .errors import BodyShapeError, run_command
 from .explore import conditional, trend_bodies
+from .family_cli import EXAMPLES as FAMILY_EXAMPLES, add_commands as add_family_commands
 from .measure import Measurer
 from .meshes import mesh_format, read_body, write_mesh
 from .model import ShapeModel
@@ -266,6 +267,7 @@ examples:
   bodyshape render --set stature=1.9 --view side -o tall.png
   bodyshape trend weight --model male --hold stature -o weight.png
   bodyshape predict --model female --set stature=1.70
+""" + FAMILY_EXAMPLES + """
 
 Values are in metres and kilograms unless --units says otherwise."""
 
@@ -391,6 +393,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also print the survey's own conditional statistics (per-sex models)")
     s.add_argument("--json", action="store_true", help="one JSON object")
     s.set_defaults(func=cmd_predict)
+    add_family_commands(sub)
     return p
 
 

@@ -35,6 +35,12 @@ MIN_RENDER_SIDE = 16
 STRIP_HEIGHT = 700
 #: Most bodies in one trend strip: the widest strip that fits MAX_RENDER_SIDE.
 MAX_TREND_BODIES = int((MAX_RENDER_SIDE - 100) / (0.45 * STRIP_HEIGHT))
+#: Lowest strip (px) a long strip (a manikin family) is shrunk to: labels of
+#: three lines and a body's shape still read at this height.
+MIN_STRIP_HEIGHT = 320
+#: Most bodies in any strip: the widest that fits MAX_RENDER_SIDE at
+#: MIN_STRIP_HEIGHT, a body in A-pose taking about 0.6 of the height in width.
+MAX_STRIP_BODIES = int(MAX_RENDER_SIDE / (0.6 * MIN_STRIP_HEIGHT))
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -219,28 +225,65 @@ def render_png(vertices: np.ndarray, faces: np.ndarray, path, view: str = "front
         plotter.close()
 
 
+def check_strip(n_bodies: int) -> None:
+    """Refuse a strip of more than :data:`MAX_STRIP_BODIES`, whose bodies would be too
+    small to see.
+
+    Raises
+    ------
+    BodyShapeError
+    """
+    if n_bodies > MAX_STRIP_BODIES:
+        raise BodyShapeError(f"{n_bodies} bodies do not fit one strip (at most "
+                             f"{MAX_STRIP_BODIES}); ask for fewer")
+
+
 def render_strip(bodies: list[tuple[str, np.ndarray]], faces: np.ndarray, path,
-                 view: str = "front", height: int = STRIP_HEIGHT, plotter=None) -> None:
-    """Bodies side by side, each labelled, into one PNG (the paper's Fig. 3 rows).
+                 view: str = "front", height: int | None = None, plotter=None,
+                 ruler: bool = False, title: str | None = None) -> None:
+    """Bodies side by side on one floor, to scale, each labelled, into one PNG.
+
+    The paper's Fig. 3 rows, and the contact sheet of a manikin family.
 
     Parameters
     ----------
     bodies : list of (label, (V, 3) vertices)
+    height : int, optional
+        Image height (px): :data:`STRIP_HEIGHT`, lowered to keep a long
+        strip within :data:`MAX_RENDER_SIDE`; the width follows from the bodies.
     plotter : pyvista.Plotter, optional
         Draw into this plotter (the app's strip window) instead of a new
         off-screen one; ``path`` None then skips the file.
+    ruler : bool
+        A height ruler (cm) on the floor left of the first body, and a
+        parallel projection: every body at the one scale the ruler reads.
+    title : str, optional
+        A line of text in the top left corner.
     """
     import pyvista as pv
 
+    check_strip(len(bodies))
     d = np.asarray(VIEWS[view])
     right = np.cross([0.0, 1.0, 0.0], d)
     right /= np.linalg.norm(right)
     spans = [float(np.ptp(v @ right)) for _, v in bodies]
     gap = max(spans) * 1.05
+    # The ruler stands left of the first body's fingertips; the view
+    # widens to hold it.
+    left = 0.8 * gap if ruler else 0.0
+    width = gap * (len(bodies) - 1) + left
+    middle = right * (gap * (len(bodies) - 1) - left) / 2
+    # Room above the tallest body for its label.
+    tall = max(float(np.max(np.asarray(v)[:, 1])) for _, v in bodies) + 0.35
     own = plotter is None
     if own:
-        plotter = pv.Plotter(off_screen=True,
-                             window_size=[int(height * 0.45 * len(bodies)) + 100, height])
+        height = STRIP_HEIGHT if height is None else int(height)
+        # As wide as the bodies need at this height, within what can be drawn.
+        width_px = int(np.ceil(height * (width + gap) / tall))
+        if width_px > MAX_RENDER_SIDE:
+            height, width_px = max(int(height * MAX_RENDER_SIDE / width_px), 1), MAX_RENDER_SIDE
+        plotter = pv.Plotter(off_screen=True, window_size=[max(width_px, MIN_RENDER_SIDE),
+                                                           max(height, MIN_RENDER_SIDE)])
     try:
         plotter.set_background(BACKGROUND)
         tops = []
@@ -255,17 +298,43 @@ def render_strip(bodies: list[tuple[str, np.ndarray]], faces: np.ndarray, path,
             tops.append(float(shifted[:, 1].max()))
             above = shifted.mean(axis=0) * [1, 0, 1] + [0.0, tops[-1] + 0.08, 0.0]
             plotter.add_point_labels([above], [label], font_size=14, text_color="black",
-                                     shape_opacity=0.0, show_points=False, name=f"label{i}")
-        width = gap * (len(bodies) - 1)
-        floor = pv.Plane(center=tuple(right * width / 2), direction=(0, 1, 0),
-                         i_size=width + 2 * gap, j_size=width + 2 * gap)
+                                     shape_opacity=0.0, show_points=False, name=f"label{i}",
+                                     justification_horizontal="center")
+        if ruler:
+            # Labelled every 20 cm: every 10 cm crowds at a strip's height.
+            length = float(np.ceil(max(tops) * 5) / 5)
+            base = -right * left
+            plotter.add_ruler(tuple(base + [0.0, length, 0.0]), tuple(base), flip_range=True,
+                              title="", scale=100.0, number_labels=int(round(length * 5)) + 1,
+                              label_format="%.0f", font_size_factor=0.5, label_size_factor=0.8,
+                              label_color=RULER_COLOUR, tick_color=RULER_COLOUR)
+        if title:
+            plotter.add_text(title, position="upper_left", font_size=10, color=RULER_COLOUR,
+                             name="title")
+        # Seen from just above (a contact sheet), a floor as deep as it is
+        # wide would stand behind the bodies: 3 m of depth show as a band.
+        # (A plane facing up has its i side along z, j along x.)
+        floor = pv.Plane(center=tuple(middle), direction=(0, 1, 0),
+                         i_size=3.0 if ruler else width + 2 * gap,
+                         j_size=width + (4 if ruler else 2) * gap)
         plotter.add_mesh(floor, color=FLOOR_COLOUR, ambient=0.3, name="floor")
-        centre = right * width / 2 + [0, max(tops) / 2, 0]
+        centre = middle + [0, (max(tops) + 0.15) / 2, 0]
         cam = plotter.camera
         cam.focal_point = tuple(centre)
         w_px, h_px = plotter.window_size
-        extent = max(max(tops) + 0.2, (width + gap) * h_px / max(w_px, 1))
-        cam.position = tuple(centre + d * 1.1 * extent / (2 * np.tan(np.radians(12.5))))
+        extent = max(tall, (width + gap) * h_px / max(w_px, 1))
+        distance = 1.1 * extent / (2 * np.tan(np.radians(12.5)))
+        if ruler:
+            # A parallel projection, so that every body, at either end of a
+            # long strip too, is seen square and at the scale the ruler
+            # reads; looking 5 degrees down shows the floor (heights read
+            # 0.4 % short, the ruler's alike).
+            look = d * np.cos(np.radians(5.0)) + [0.0, np.sin(np.radians(5.0)), 0.0]
+            cam.position = tuple(centre + look * distance)
+            plotter.enable_parallel_projection()
+            cam.parallel_scale = 0.55 * extent
+        else:
+            cam.position = tuple(centre + d * distance)
         cam.up = (0.0, 1.0, 0.0)
         cam.view_angle = 25.0
         plotter.reset_camera_clipping_range()

@@ -91,17 +91,20 @@ def _measurable(model: ShapeModel, values: dict) -> dict:
 
 
 def synthesize(model: ShapeModel, values: dict[str, float], others: str = "trend",
-               exact: bool = False) -> Body:
+               exact: bool = False, hold: tuple[str, ...] | list[str] = ()) -> Body:
     """The body with the given attribute values (SI units).
 
     With ``exact``, the regression's body is refined until its measured
     values are the requested ones (:func:`bodyshape_app.solve.solve_exact`),
-    within the population's range: a request beyond it stops short.
+    within the population's range: a request beyond it stops short.  The
+    measurements named in ``hold`` (a manikin's key dimensions) are met
+    first, as hard constraints, should the others not all be reachable.
     """
     w = model.predict_weights(values, others=others)
     message = ""
     if exact:
-        res = solve_exact(model, _measurable(model, values), w)
+        targets = _measurable(model, values)
+        res = solve_exact(model, targets, w, hold=[h for h in hold if h in targets])
         w, message = res.weights, res.message
     v = model.vertices(w)
     return Body(w, v, dict(values), model.attributes_of(w, v), message, model.faces)

@@ -1,0 +1,188 @@
+"""``bodyshape family`` and ``bodyshape accommodate``: their options, their work and what they print."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from threadpoolctl import threadpool_limits
+
+from .accommodate import accommodation, boundary_points, parse_limits, parse_mix
+from .errors import BodyShapeError
+from .family import SEXES, Member, build_family, check_dimensions, family_models, write_family
+from .keydims import (METHODS, check_ellipse, check_names, coverage_radius, family_points,
+                      mahalanobis)
+from .meshes import mesh_format
+from .model import BUNDLED
+from .population import load_population
+from .units import LENGTH_UNITS, fmt, system_of
+
+EXAMPLES = """\
+  bodyshape family --model female --dims stature,weight --coverage 0.90 -o family/
+  bodyshape accommodate --model all --limit stature<=1.90 --limit hip_breadth<=0.42"""
+
+
+def _sexes(model_arg) -> list[str]:
+    """The sexes a --model speaks for, without loading a bundled model."""
+    if model_arg is None or model_arg == "all":
+        return list(SEXES)
+    if model_arg in BUNDLED:
+        return [model_arg]
+    return list(family_models(model_arg))
+
+
+def _progress(done: int, total: int) -> None:
+    if sys.stderr.isatty():
+        print(f"\rbodyshape: manikin {done}/{total}", end="\n" if done == total else "",
+              file=sys.stderr, flush=True)
+
+
+def _build(points, models, population, exact: bool) -> list[Member]:
+    # One BLAS thread, as in the window: the solver's small products are
+    # several times slower with threads that contend for a busy core.
+    with threadpool_limits(1, user_api="blas"):
+        return build_family(points, models, population, exact=exact, progress=_progress)
+
+
+def _members_table(members: list[Member], population, system: str) -> None:
+    """One line per manikin: its id, role, requested key values and their distance."""
+    width = max(len(m.id) for m in members)
+    role = max(len(m.point.role) for m in members)
+    names = list(members[0].point.values)
+    units = population.units
+    print(f"{'manikin':<{width}}  {'role':<{role}}  "
+          + "  ".join(f"{n:>14}" for n in names) + "  mahalanobis")
+    for m in members:
+        values = "  ".join(f"{fmt(v, units[n], system):>14}" for n, v in m.point.values.items())
+        print(f"{m.id:<{width}}  {m.point.role:<{role}}  {values}  "
+              f"{mahalanobis(population, m.sex, m.point.values):11.3f}")
+
+
+def _write(args, members: list[Member], population, title: str) -> None:
+    system = system_of(args.units)
+    for m in members:
+        if m.message:
+            print(f"bodyshape: warning: {m.id}: {m.message}", file=sys.stderr)
+    write_family(args.output, members, population, fmt=args.format,
+                 resolution=args.resolution, force=args.force, system=system, title=title)
+    print(f"wrote {len(members)} manikins, family.csv and family.png to {args.output}",
+          file=sys.stderr)
+
+
+def cmd_family(args) -> int:
+    population = load_population()
+    names = check_names(population, args.dims.split(","))
+    coverage_radius(args.coverage, len(names))
+    if args.method == "ellipse":
+        check_ellipse(len(names), args.points)
+    mesh_format(f"x.{args.format}")
+    models = family_models(args.model)
+    check_dimensions(models, names)
+    _, points = family_points(population, list(models), names, args.coverage, args.method,
+                              args.points)
+    members = _build(points, models, population, args.exact)
+    _members_table(members, population, system_of(args.units))
+    who = " + ".join(models)
+    title = (f"{who}: {' x '.join(names)}, {100 * args.coverage:g} % coverage "
+             f"({args.method}{', exact' if args.exact else ''})")
+    _write(args, members, population, title)
+    return 0
+
+
+def cmd_accommodate(args) -> int:
+    population = load_population()
+    limits = parse_limits(args.limit, population, args.units)
+    sexes = _sexes(args.model)
+    if args.mix is not None and len(sexes) < 2:
+        raise BodyShapeError("--mix weighs the sexes of --model all; this model has one")
+    mix = parse_mix(args.mix, sexes)
+    if args.output:
+        mesh_format(f"x.{args.format}")
+    shares = accommodation(population, sexes, limits, mix, seed=args.seed)
+    system = system_of(args.units)
+    units = population.units
+    shown = ", ".join(f"{lim.name} {lim.op} {fmt(lim.value, units[lim.name], system)}"
+                      for lim in limits)
+    if args.json:
+        print(json.dumps({"limits": [str(lim) for lim in limits], "mix": mix,
+                          "shares": [vars(s) for s in shares]}, indent=1))
+    else:
+        print(f"limits      {shown}")
+        print("population  the shipped statistics (multivariate normal of each sex's mean "
+              "and covariance)")
+        print(f"method      {shares[0].method}")
+        who = {s.who: s.who for s in shares}
+        if "mixed" in who:
+            who["mixed"] = "mixed (" + ", ".join(f"{k} {v:g}" for k, v in mix.items()) + ")"
+        width = max(map(len, who.values()))
+        print(f"{'':{width}}  {'n':>5}  {'inside':>8}  {'SE integration':>14}  {'SE survey':>9}")
+        for s in shares:
+            print(f"{who[s.who]:<{width}}  {s.n:>5}  {100 * s.share:6.2f} %  "
+                  f"{100 * s.se:12.4f} %  {100 * s.survey_se:7.2f} %")
+    if args.output:
+        models = family_models(args.model)
+        check_dimensions(models, list(dict.fromkeys(lim.name for lim in limits)))
+        points = [p for sex in models for p in boundary_points(population, sex, limits)]
+        members = _build(points, models, population, args.exact)
+        _members_table(members, population, system)
+        _write(args, members, population, f"nearest the limits: {shown}")
+    return 0
+
+
+def _common(s: argparse.ArgumentParser, output_required: bool) -> None:
+    s.add_argument("--model", default=None,
+                   help="male, female, all (both, each made with its own model; default) "
+                        "or a model file")
+    s.add_argument("--units", choices=tuple(LENGTH_UNITS), default="m",
+                   help="unit of the lengths typed (default m); tables and labels then show "
+                        "inches for in, else cm")
+    s.add_argument("--exact", action=argparse.BooleanOptionalAction, default=True,
+                   help="make each manikin's measured values the requested ones (default; "
+                        "--no-exact: the regression's body)")
+    s.add_argument("-o", "--output", required=output_required,
+                   help="folder to write: a mesh per manikin, family.csv, family.png"
+                        + ("" if output_required else " (without it, only the shares)"))
+    s.add_argument("--format", choices=("ply", "obj", "stl", "glb"), default="ply",
+                   help="mesh format (default ply)")
+    s.add_argument("--resolution", choices=("base", "fine"), default="base",
+                   help="template resolution (13k vertices) or one Loop subdivision (53k)")
+    s.add_argument("--force", action="store_true", help="replace an earlier output folder")
+
+
+def add_commands(sub) -> None:
+    """Add ``family`` and ``accommodate`` to ``bodyshape``'s subcommands."""
+    s = sub.add_parser(
+        "family", help="boundary manikins covering a share of the population",
+        description="A family of manikins on the population's coverage ellipse (ellipsoid) "
+                    "of some key dimensions: the centre and the ends of its principal axes, "
+                    "or points around a two-dimensional ellipse; every other measurement at "
+                    "its conditional expectation. Writes a mesh each, family.csv and a "
+                    "contact sheet, family.png.")
+    s.add_argument("--dims", required=True, metavar="A,B,...",
+                   help="the key dimensions, e.g. stature,weight")
+    s.add_argument("--coverage", type=float, default=0.90,
+                   help="share of the population inside the ellipse, strictly between 0 and 1 "
+                        "(default 0.90)")
+    s.add_argument("--method", choices=METHODS, default="axes",
+                   help="axes: centre and both ends of each principal axis (default); "
+                        "ellipse: --points around a two-dimensional ellipse")
+    s.add_argument("--points", type=int, default=8, help="points for --method ellipse (3-12, "
+                                                         "default 8)")
+    _common(s, output_required=True)
+    s.set_defaults(func=cmd_family)
+
+    s = sub.add_parser(
+        "accommodate", help="the share of the population inside design limits",
+        description="The share of each sex (and of their mix) inside every --limit, with "
+                    "its standard errors, on the shipped statistics' multivariate normal; "
+                    "with -o, the manikins nearest each limit as a family.")
+    s.add_argument("--limit", action="append", metavar="NAME<=VALUE",
+                   help="a design limit, NAME<=VALUE or NAME>=VALUE; repeatable")
+    s.add_argument("--mix", metavar="SEX=SHARE,...",
+                   help="shares of the users, e.g. male=0.5,female=0.5 (default equal)")
+    s.add_argument("--seed", type=int, default=0,
+                   help="seed of the integration's repeats and the survey bootstrap")
+    s.add_argument("--json", action="store_true", help="the shares as one JSON object")
+    _common(s, output_required=False)
+    s.set_defaults(func=cmd_accommodate)
