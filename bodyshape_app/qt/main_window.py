@@ -14,7 +14,9 @@ from ..model import BUNDLED, ShapeModel
 from ..render import VIEWS, BodyScene
 from ..session import read_session
 from ..state import AppState
+from .accommodation_bar import AccommodationBar
 from .explore_panel import ExplorePanel
+from .family_window import FamilyWindow
 from .sliders import SliderPanel
 from .trend_dialog import TrendDialog
 
@@ -79,14 +81,18 @@ class MainWindow(QtWidgets.QMainWindow):
         lay.addWidget(self.plotter.interactor, 1)
         self.panel = SliderPanel(self.state)
         self.panel.value_requested.connect(self.request_value)
-        lay.addWidget(self.panel)
+        side = QtWidgets.QVBoxLayout()  # the sliders, and design limits beneath them
+        side.addWidget(self.panel, 1)
+        self.accommodation = AccommodationBar(self.state)
+        side.addWidget(self.accommodation)
+        lay.addLayout(side)
         self.setCentralWidget(central)
 
         self.scene = BodyScene(self.plotter, self.state.vertices(), self.state.faces())
         self.scene.set_view("front")
         # Made when first asked for: its plots redraw with every slider move.
         self.explore = None
-        self.trend_dialog = None
+        self.trend_dialog = self.family_window = None
         self._build_actions()
         self._build_toolbar()
         self._bind()
@@ -142,6 +148,8 @@ class MainWindow(QtWidgets.QMainWindow):
         v.addAction(self.act_explore)
         v.addAction(self._action("&Trend strip…", self.open_trend, "Ctrl+T",
                                  tip="Bodies along one attribute, the held ones fixed"))
+        v.addAction(self._action("Manikin &family…", self.open_family, "Ctrl+Shift+F",
+                                 tip="Boundary manikins covering a share of the population"))
         v.addSeparator()
         self.act_ruler = self._action("Height &ruler", self.scene_show_ruler, "Ctrl+L",
                                       checkable=True, checked=True)
@@ -328,6 +336,11 @@ class MainWindow(QtWidgets.QMainWindow):
         self.trend_dialog.show()
         return self.trend_dialog
 
+    def open_family(self):
+        self.family_window = FamilyWindow(self.state, self.accommodation.population, self)
+        self.family_window.show()
+        return self.family_window
+
     def set_view(self, view: str) -> None:
         self.scene.set_view(view)
         self._render()
@@ -464,7 +477,9 @@ class MainWindow(QtWidgets.QMainWindow):
         self.panel.unbind()
         if self.explore is not None:
             self.explore.unbind()
-        if self.trend_dialog is not None:
-            self.trend_dialog.close()
+        self.accommodation.unbind()
+        for dialog in (self.trend_dialog, self.family_window):
+            if dialog is not None:
+                dialog.close()
         self.plotter.close()
         super().closeEvent(event)
