@@ -198,3 +198,18 @@ def test_bad_family_input_is_one_clear_error(tmp_path, capsys, args, message):
     assert message in err
     assert err.count("\n") == 1 and err.startswith("bodyshape: error:")
     assert not out.exists()
+
+
+def test_key_dimensions_are_met_first_when_the_others_cannot_all_be():
+    from bodyshape_app.model import ShapeModel
+    from bodyshape_app.synth import synthesize
+
+    male = ShapeModel.load("male")
+    # A short, heavy man with a slim waist: not all three can be had.
+    values = {"stature": 1.70, "weight": 120.0, "waist_circumference": 0.75}
+    free = synthesize(male, values, exact=True)
+    held = synthesize(male, values, exact=True, hold=("stature", "weight"))
+    assert free.message and held.message
+    assert abs(held.achieved["stature"] - 1.70) <= 1e-3
+    assert abs(held.achieved["weight"] - 120.0) <= 0.1
+    assert abs(free.achieved["stature"] - 1.70) > 1e-3 or abs(free.achieved["weight"] - 120) > 0.1
