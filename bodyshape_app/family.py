@@ -23,7 +23,7 @@ from typing import Callable, Sequence
 from .errors import BodyShapeError
 from .keydims import KeyPoint, mahalanobis, percentile
 from .meshes import mesh_format, write_mesh
-from .model import BUNDLED, ShapeModel
+from .model import ShapeModel
 from .output_dir import atomic_dir
 from .population import Population
 from .render import check_strip, render_strip
@@ -74,7 +74,7 @@ def check_dimensions(models: dict[str, ShapeModel], names: Sequence[str]) -> Non
     BodyShapeError
         Naming the first dimension the model lacks.
     """
-    for sex, model in models.items():
+    for model in models.values():
         missing = [n for n in names if n not in model.attribute_names]
         if missing:
             raise BodyShapeError(f"the {model.name} model has no attribute {missing[0]!r}: it "
@@ -273,6 +273,21 @@ def write_member(path: str | Path, member: Member, fmt: str | None = None,
                       resolution=resolution)
 
 
+def write_family_files(folder: Path, members: Sequence[Member], population: Population,
+                       fmt: str = "ply", resolution: str = "base", system: str = "metric",
+                       title: str | None = None) -> None:
+    """Write the family's files into an existing (staging) ``folder``; see :func:`write_family`."""
+    fmt = mesh_format(f"x.{fmt}")
+    header, rows = family_table(members, population)
+    for m in members:
+        write_member(Path(folder) / f"{m.id}.{fmt}", m, resolution=resolution)
+    with open(Path(folder) / CSV_NAME, "w", encoding="utf-8", newline="") as fh:
+        writer = csv.writer(fh, lineterminator="\n")
+        writer.writerow(header)
+        writer.writerows(rows)
+    contact_sheet(members, Path(folder) / SHEET_NAME, system, title)
+
+
 def write_family(out_dir: str | Path, members: Sequence[Member], population: Population,
                  fmt: str = "ply", resolution: str = "base", force: bool = False,
                  system: str = "metric", title: str | None = None) -> Path:
@@ -297,20 +312,7 @@ def write_family(out_dir: str | Path, members: Sequence[Member], population: Pop
     title : str, optional
         The contact sheet's title.
     """
-    fmt = mesh_format(f"x.{fmt}")
-    header, rows = family_table(members, population)
+    mesh_format(f"x.{fmt}")
     with atomic_dir(out_dir, force=force) as tmp:
-        for m in members:
-            write_member(tmp / f"{m.id}.{fmt}", m, resolution=resolution)
-        with open(tmp / CSV_NAME, "w", encoding="utf-8", newline="") as fh:
-            writer = csv.writer(fh, lineterminator="\n")
-            writer.writerow(header)
-            writer.writerows(rows)
-        contact_sheet(members, tmp / SHEET_NAME, system, title)
+        write_family_files(tmp, members, population, fmt, resolution, system, title)
     return Path(out_dir)
-
-
-def bundled_name(models: dict[str, ShapeModel]) -> str:
-    """How a title names the models: ``female``, ``male``, ``female + male``, a file's name."""
-    names = sorted({m.name for m in models.values()}, key=lambda n: (n not in BUNDLED, n))
-    return " + ".join(names)

@@ -10,11 +10,13 @@ from threadpoolctl import threadpool_limits
 
 from .accommodate import accommodation, boundary_points, parse_limits, parse_mix
 from .errors import BodyShapeError
-from .family import SEXES, Member, build_family, check_dimensions, family_models, write_family
+from .family import (SEXES, Member, build_family, check_dimensions, family_models,
+                     write_family_files)
 from .keydims import (METHODS, check_ellipse, check_names, coverage_radius, family_points,
                       mahalanobis)
 from .meshes import mesh_format
 from .model import BUNDLED
+from .output_dir import atomic_dir
 from .population import load_population
 from .units import LENGTH_UNITS, fmt, system_of
 
@@ -38,13 +40,6 @@ def _progress(done: int, total: int) -> None:
               file=sys.stderr, flush=True)
 
 
-def _build(points, models, population, exact: bool) -> list[Member]:
-    # One BLAS thread, as in the window: the solver's small products are
-    # several times slower with threads that contend for a busy core.
-    with threadpool_limits(1, user_api="blas"):
-        return build_family(points, models, population, exact=exact, progress=_progress)
-
-
 def _members_table(members: list[Member], population, system: str) -> None:
     """One line per manikin: its id, role, requested key values and their distance."""
     width = max(len(m.id) for m in members)
@@ -59,13 +54,23 @@ def _members_table(members: list[Member], population, system: str) -> None:
               f"{mahalanobis(population, m.sex, m.point.values):11.3f}")
 
 
-def _write(args, members: list[Member], population, title: str) -> None:
+def _make_and_write(args, points, models, population, title: str) -> None:
+    """The manikins made and written into ``-o``: the folder, refused first if it
+    may not be written, is locked and staged meanwhile."""
     system = system_of(args.units)
-    for m in members:
-        if m.message:
-            print(f"bodyshape: warning: {m.id}: {m.message}", file=sys.stderr)
-    write_family(args.output, members, population, fmt=args.format,
-                 resolution=args.resolution, force=args.force, system=system, title=title)
+    with atomic_dir(args.output, force=args.force) as tmp:
+        # One BLAS thread, as in the window: the solver's small products are
+        # several times slower with threads that contend for a busy core.
+        with threadpool_limits(1, user_api="blas"):
+            members = build_family(points, models, population, exact=args.exact,
+                                   progress=_progress)
+        if not getattr(args, "json", False):  # --json: stdout is the JSON alone
+            _members_table(members, population, system)
+        for m in members:
+            if m.message:
+                print(f"bodyshape: warning: {m.id}: {m.message}", file=sys.stderr)
+        write_family_files(tmp, members, population, fmt=args.format,
+                           resolution=args.resolution, system=system, title=title)
     print(f"wrote {len(members)} manikins, family.csv and family.png to {args.output}",
           file=sys.stderr)
 
@@ -81,12 +86,10 @@ def cmd_family(args) -> int:
     check_dimensions(models, names)
     _, points = family_points(population, list(models), names, args.coverage, args.method,
                               args.points)
-    members = _build(points, models, population, args.exact)
-    _members_table(members, population, system_of(args.units))
     who = " + ".join(models)
     title = (f"{who}: {' x '.join(names)}, {100 * args.coverage:g} % coverage "
              f"({args.method}{', exact' if args.exact else ''})")
-    _write(args, members, population, title)
+    _make_and_write(args, points, models, population, title)
     return 0
 
 
@@ -124,9 +127,7 @@ def cmd_accommodate(args) -> int:
         models = family_models(args.model)
         check_dimensions(models, list(dict.fromkeys(lim.name for lim in limits)))
         points = [p for sex in models for p in boundary_points(population, sex, limits)]
-        members = _build(points, models, population, args.exact)
-        _members_table(members, population, system)
-        _write(args, members, population, f"nearest the limits: {shown}")
+        _make_and_write(args, points, models, population, f"nearest the limits: {shown}")
     return 0
 
 

@@ -200,6 +200,7 @@ def test_bad_family_input_is_one_clear_error(tmp_path, capsys, args, message):
     assert not out.exists()
 
 
+@pytest.mark.slow  # two solves beyond reach: ~2-3 s
 def test_key_dimensions_are_met_first_when_the_others_cannot_all_be():
     from bodyshape_app.model import ShapeModel
     from bodyshape_app.synth import synthesize
@@ -213,3 +214,14 @@ def test_key_dimensions_are_met_first_when_the_others_cannot_all_be():
     assert abs(held.achieved["stature"] - 1.70) <= 1e-3
     assert abs(held.achieved["weight"] - 120.0) <= 0.1
     assert abs(free.achieved["stature"] - 1.70) > 1e-3 or abs(free.achieved["weight"] - 120) > 0.1
+
+
+def test_an_output_folder_in_use_is_refused_before_any_manikin_is_made(tmp_path, capsys):
+    out = tmp_path / "f"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    rc = main(["family", "--model", "female", "--dims", "stature", "-o", str(out), "--force"])
+    err = capsys.readouterr()
+    assert rc == 2 and "not written by BodyShape" in err.err
+    assert "manikin" not in err.out  # refused before the family was made
+    assert (out / "notes.txt").read_text() == "mine"
