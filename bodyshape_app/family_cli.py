@@ -131,13 +131,11 @@ def cmd_accommodate(args) -> int:
     return 0
 
 
-def _common(s: argparse.ArgumentParser, output_required: bool) -> None:
+def _common(s: argparse.ArgumentParser, output_required: bool, units_help: str) -> None:
     s.add_argument("--model", default=None,
                    help="male, female, all (both, each made with its own model; default) "
                         "or a model file")
-    s.add_argument("--units", choices=tuple(LENGTH_UNITS), default="m",
-                   help="unit of the lengths typed (default m); tables and labels then show "
-                        "inches for in, else cm")
+    s.add_argument("--units", choices=tuple(LENGTH_UNITS), default="m", help=units_help)
     s.add_argument("--exact", action=argparse.BooleanOptionalAction, default=True,
                    help="make each manikin's measured values the requested ones (default; "
                         "--no-exact: the regression's body)")
@@ -170,7 +168,9 @@ def add_commands(sub) -> None:
                         "ellipse: --points around a two-dimensional ellipse")
     s.add_argument("--points", type=int, default=8, help="points for --method ellipse (3-12, "
                                                          "default 8)")
-    _common(s, output_required=True)
+    _common(s, output_required=True,
+            units_help="tables and contact-sheet labels in inches and pounds for in, else "
+                       "cm and kg (files stay SI)")
     s.set_defaults(func=cmd_family)
 
     s = sub.add_parser(
@@ -185,5 +185,7 @@ def add_commands(sub) -> None:
     s.add_argument("--seed", type=int, default=0,
                    help="seed of the integration's repeats and the survey bootstrap")
     s.add_argument("--json", action="store_true", help="the shares as one JSON object")
-    _common(s, output_required=False)
+    _common(s, output_required=False,
+            units_help="unit of the lengths in --limit (default m; masses in kg); tables "
+                       "then show inches for in, else cm")
     s.set_defaults(func=cmd_accommodate)

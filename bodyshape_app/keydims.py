@@ -178,10 +178,6 @@ class Ellipsoid:
         d = np.asarray(x, float) - self.mean
         return float(np.sqrt(max(d @ np.linalg.solve(self.cov, d), 0.0)))
 
-    def principal_coordinates(self, x: np.ndarray) -> np.ndarray:
-        """Inverse of :meth:`at`: ``x`` ``(d,)`` in shares of each semi-axis ``(d,)``."""
-        return np.linalg.solve(self.semi_axes, np.asarray(x, float) - self.mean)
-
 
 def coverage_ellipsoid(population: Population, sex: str, names: Sequence[str],
                        coverage: float) -> Ellipsoid:

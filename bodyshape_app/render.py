@@ -304,9 +304,13 @@ def render_strip(bodies: list[tuple[str, np.ndarray]], faces: np.ndarray, path,
             # Labelled every 20 cm: every 10 cm crowds at a strip's height.
             length = float(np.ceil(max(tops) * 5) / 5)
             base = -right * left
+            # VTK sizes the labels by the view's width: this keeps them at
+            # the size they have in a strip 3.6 times as wide as high.
+            w_px, h_px = plotter.window_size
+            font = min(1.5, 1.8 * h_px / max(w_px, 1))
             plotter.add_ruler(tuple(base + [0.0, length, 0.0]), tuple(base), flip_range=True,
                               title="", scale=100.0, number_labels=int(round(length * 5)) + 1,
-                              label_format="%.0f", font_size_factor=0.5, label_size_factor=0.8,
+                              label_format="%.0f", font_size_factor=font, label_size_factor=0.8,
                               label_color=RULER_COLOUR, tick_color=RULER_COLOUR)
         if title:
             plotter.add_text(title, position="upper_left", font_size=10, color=RULER_COLOUR,
