@@ -34,7 +34,7 @@ from scipy.special import ndtr
 from .errors import BodyShapeError
 from .keydims import KeyPoint, moments
 from .population import Population
-from .units import LENGTH_UNITS, MASS_UNITS, check_plausible
+from .units import MASS_UNITS, check_plausible
 
 _LIMIT = re.compile(r"\s*([A-Za-z_][A-Za-z0-9_]*)\s*(<=|>=)\s*([^\s<>=]+)\s*")
 #: Seeded repeats of the quasi-Monte Carlo integration (three or more

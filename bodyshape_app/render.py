@@ -238,6 +238,43 @@ def check_strip(n_bodies: int) -> None:
                              f"{MAX_STRIP_BODIES}); ask for fewer")
 
 
+#: Ruler steps (m) to label, finest first: the finest whose labels stand at
+#: least RULER_LABEL_PX apart on screen is used.
+RULER_STEPS = (0.1, 0.2, 0.5, 1.0)
+RULER_LABEL_PX = 22
+
+
+def _floor_ruler(plotter, base: np.ndarray, right: np.ndarray, top: float,
+                 px_per_m: float) -> None:
+    """A vertical ruler standing on the floor at ``base``: a line, ticks and labels in cm.
+
+    Drawn as geometry with labels of a fixed pixel size, labelled as finely as
+    its length on screen (``px_per_m``) leaves room for, so that it reads the
+    same in a long contact sheet and in a small window.
+    """
+    import pyvista as pv
+
+    step = next((s for s in RULER_STEPS if s * px_per_m >= RULER_LABEL_PX), RULER_STEPS[-1])
+    length = float(np.ceil(top / step - 1e-9) * step)
+    heights = np.arange(0.0, length + step / 2, step)
+    up = np.array([0.0, 1.0, 0.0])
+    tick = -0.04 * right
+    points = [base, base + up * length]
+    for y in heights:
+        points += [base + up * y, base + up * y + tick]
+    lines = np.arange(len(points)).reshape(-1, 2)
+    poly = pv.PolyData(np.asarray(points, np.float32),
+                       lines=np.hstack([np.full((len(lines), 1), 2), lines]).ravel())
+    plotter.add_mesh(poly, color=RULER_COLOUR, line_width=1.5, name="ruler",
+                     reset_camera=False)
+    plotter.add_point_labels([base + up * y + 2.5 * tick for y in heights],
+                             [f"{100 * y:.0f}" for y in heights], font_size=10,
+                             text_color=RULER_COLOUR, shape_opacity=0.0, show_points=False,
+                             name="ruler_labels", justification_horizontal="right",
+                             justification_vertical="center", always_visible=True,
+                             reset_camera=False)
+
+
 def render_strip(bodies: list[tuple[str, np.ndarray]], faces: np.ndarray, path,
                  view: str = "front", height: int | None = None, plotter=None,
                  ruler: bool = False, title: str | None = None) -> None:
@@ -300,18 +337,6 @@ def render_strip(bodies: list[tuple[str, np.ndarray]], faces: np.ndarray, path,
             plotter.add_point_labels([above], [label], font_size=14, text_color="black",
                                      shape_opacity=0.0, show_points=False, name=f"label{i}",
                                      justification_horizontal="center")
-        if ruler:
-            # Labelled every 20 cm: every 10 cm crowds at a strip's height.
-            length = float(np.ceil(max(tops) * 5) / 5)
-            base = -right * left
-            # VTK sizes the labels by the view's width: this keeps them at
-            # the size they have in a strip 3.6 times as wide as high.
-            w_px, h_px = plotter.window_size
-            font = min(1.5, 1.8 * h_px / max(w_px, 1))
-            plotter.add_ruler(tuple(base + [0.0, length, 0.0]), tuple(base), flip_range=True,
-                              title="", scale=100.0, number_labels=int(round(length * 5)) + 1,
-                              label_format="%.0f", font_size_factor=font, label_size_factor=0.8,
-                              label_color=RULER_COLOUR, tick_color=RULER_COLOUR)
         if title:
             plotter.add_text(title, position="upper_left", font_size=10, color=RULER_COLOUR,
                              name="title")
@@ -329,6 +354,7 @@ def render_strip(bodies: list[tuple[str, np.ndarray]], faces: np.ndarray, path,
         extent = max(tall, (width + gap) * h_px / max(w_px, 1))
         distance = 1.1 * extent / (2 * np.tan(np.radians(12.5)))
         if ruler:
+            _floor_ruler(plotter, -right * left, right, max(tops), h_px / (1.1 * extent))
             # A parallel projection, so that every body, at either end of a
             # long strip too, is seen square and at the scale the ruler
             # reads; looking 5 degrees down shows the floor (heights read
