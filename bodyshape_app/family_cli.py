@@ -22,7 +22,7 @@ from .units import LENGTH_UNITS, fmt, system_of
 
 EXAMPLES = """\
   bodyshape family --model female --dims stature,weight --coverage 0.90 -o family/
-  bodyshape accommodate --model all --limit stature<=1.90 --limit hip_breadth<=0.42"""
+  bodyshape accommodate --model all --limit stature<=1.90 --limit hip_breadth<=0.32"""
 
 
 def _sexes(model_arg) -> list[str]:
