@@ -34,7 +34,30 @@ DESCRIPTIONS = {
     "bust_point": "The nipple: the most anterior point of the breast (chest girth height).",
     "buttock_point": "The most posterior point of the buttocks (hip girth height).",
     "neck_front": "Front of the neck just below the larynx (neck girth).",
+    "axilla": "The armpit's highest point, under the shoulder joint (axilla height).",
+    "tenth_rib": "The lowest point of the 10th rib at the side of the trunk (tenth rib height).",
+    "lateral_femoral_epicondyle": "The femur's lateral epicondyle: the outer side of the knee.",
+    "tibiale": "The top of the tibia's medial condyle: the inner side of the knee joint line.",
+    "olecranon": "The point of the elbow: the back of the elbow joint.",
+    "ulnar_stylion": "The tip of the ulna's styloid process, little-finger side of the wrist.",
+    "dactylion": "The tip of the middle finger.",
+    "metacarpale_ii": "The knuckle of the index finger, thumb side of the hand (hand breadth).",
+    "metacarpale_v": "The knuckle of the little finger, outer side of the hand (hand breadth).",
+    "pternion": "The most posterior point of the heel (foot length).",
+    "acropodion": "The tip of the longest toe (foot length).",
+    "metatarsale_tibiale": "The inner side of the foot at the big toe's ball (foot breadth).",
+    "metatarsale_fibulare": "The outer side of the foot at the little toe's ball (foot breadth).",
+    "glabella": "The most anterior point of the forehead between the brow ridges (head length).",
+    "opisthocranion": "The most posterior point of the back of the head (head length).",
+    "zygion": "The most lateral point of the cheekbone's arch (bizygomatic breadth).",
+    "neck_lateral": "Where the side of the neck meets the top of the shoulder (shoulder length).",
+    "waist_back": "The back's midline at the navel's height (waist back length, crotch lengths).",
 }
+
+#: The 10th rib's lowest point lies this share of the way from the iliac
+#: crest up to the bust point: ANSUR II's mean heights put it at 0.26 (men)
+#: and 0.34 (women) of that interval.
+TENTH_RIB_FRACTION = 0.3
 
 
 def _slab(verts: np.ndarray, point: np.ndarray, axis: np.ndarray,
@@ -175,6 +198,9 @@ def pick_landmarks(body) -> list[dict]:
                     & (y < hip[1] + 0.02))[0]
     out["buttock_point_left"] = int(butt[np.argmin(z[butt])])
 
+    _more_landmarks(v, j, out, sh=sh, el=el, arm_dir=arm_dir, wrist_idx=wrist_idx,
+                    thumb=thumb, hip=hip, kn=kn, torso=torso)
+
     # Right-hand twins through MakeHuman's mirror table.
     for name in [n for n in out if n.endswith("_left")]:
         out[name[:-5] + "_right"] = int(mirror[out[name]])
@@ -186,6 +212,76 @@ def pick_landmarks(body) -> list[dict]:
         result.append({"name": name, "vertex": out[name],
                        "description": DESCRIPTIONS[base] + side})
     return result
+
+
+def _more_landmarks(v, j, out, *, sh, el, arm_dir, wrist_idx, thumb, hip, kn, torso) -> None:
+    """The landmarks of the ANSUR II standing set beyond the first twelve
+    measurements' (issue 12), added to ``out`` in place (left side and midline)."""
+    x, y, z = v[:, 0], v[:, 1], v[:, 2]
+    mid = np.abs(x) < 2e-3
+    # Armpit: straight below the shoulder joint the body's surface is the
+    # armpit's vault; its highest point there is the axilla.
+    col = np.where((np.abs(x - sh[0]) < 0.012) & (np.abs(z - sh[2]) < 0.03) & (y < sh[1]))[0]
+    out["axilla_left"] = int(col[np.argmax(y[col])])
+    # Tenth rib: the trunk's most lateral point at its height (see TENTH_RIB_FRACTION).
+    crest, bust = v[out["iliocristale_left"]], v[out["bust_point_left"]]
+    rib_y = crest[1] + TENTH_RIB_FRACTION * (bust[1] - crest[1])
+    rib_band = np.where(torso & (np.abs(y - rib_y) < 0.008) & (np.abs(z - hip[2]) < 0.06))[0]
+    out["tenth_rib_left"] = int(rib_band[np.argmax(x[rib_band])])
+    # Knee sides at the knee joint's height: the femur's lateral epicondyle
+    # out, the tibia's medial condyle in, 2 cm lower at the joint line.
+    up = np.array([0, 1.0, 0])
+    out["lateral_femoral_epicondyle_left"] = _extreme(v, _slab(v, kn, up, radius=0.1), [1.0, 0, 0])
+    out["tibiale_left"] = _extreme(v, _slab(v, kn - [0, 0.02, 0], up, radius=0.1), [-1.0, 0, 0])
+    # Elbow point: the back of the elbow slab (the forearm bends forward).
+    back = np.array([0, 0, -1.0]) - arm_dir * (-arm_dir[2])
+    out["olecranon_left"] = _extreme(v, _slab(v, el, arm_dir, radius=0.08), back)
+    # The wrist's little-finger side, opposite the stylion on the same ring.
+    out["ulnar_stylion_left"] = _extreme(v, wrist_idx, -thumb)
+    # Middle fingertip: the farthest skin along the finger past its last joint.
+    f1, f4 = j["l-finger-3-1"], j["l-finger-3-4"]
+    tip = np.where(np.linalg.norm(v - f4, axis=1) < 0.03)[0]
+    out["dactylion_left"] = int(tip[np.argmax((v[tip] - f4) @ (f4 - f1))])
+    # Knuckles II and V: the hand's sides at the finger roots, each the
+    # extreme away from the other.
+    k2, k5 = j["l-finger-2-1"], j["l-finger-5-1"]
+    near2 = np.where(np.linalg.norm(v - k2, axis=1) < 0.025)[0]
+    near5 = np.where(np.linalg.norm(v - k5, axis=1) < 0.025)[0]
+    out["metacarpale_ii_left"] = int(near2[np.argmax((v[near2] - k2) @ (k2 - k5))])
+    out["metacarpale_v_left"] = int(near5[np.argmax((v[near5] - k5) @ (k5 - k2))])
+    # Foot: heel back and toe tip; the ball's inner and outer sides at the
+    # first and fifth toes' root joints.
+    foot = np.where((x > 0.05) & (y < j["l-ankle"][1]))[0]
+    out["pternion_left"] = int(foot[np.argmin(z[foot])])
+    out["acropodion_left"] = int(foot[np.argmax(z[foot])])
+    t1, t5 = j["l-toe-1-1"], j["l-toe-5-1"]
+    ball1 = foot[np.abs(z[foot] - t1[2]) < 0.01]
+    ball5 = foot[np.abs(z[foot] - t5[2]) < 0.01]
+    out["metatarsale_tibiale_left"] = int(ball1[np.argmin(x[ball1])])
+    out["metatarsale_fibulare_left"] = int(ball5[np.argmax(x[ball5])])
+    # Head: glabella the most anterior midline point just above the eyes,
+    # opisthocranion the most posterior midline point above them (the skull,
+    # not the neck); zygion the widest cheekbone point below the eye, in
+    # front of the ear.
+    eye = j["l-eye"]
+    brow = np.where(mid & (y > eye[1] + 0.005) & (y < eye[1] + 0.03))[0]
+    out["glabella"] = int(brow[np.argmax(z[brow])])
+    skull = np.where(mid & (y > eye[1]))[0]
+    out["opisthocranion"] = int(skull[np.argmin(z[skull])])
+    cheek = np.where((y > eye[1] - 0.025) & (y < eye[1] - 0.005)
+                     & (z > v[out["tragion_left"], 2] + 0.01) & (x > 0))[0]
+    out["zygion_left"] = int(cheek[np.argmax(x[cheek])])
+    # Neck point: the corner where the neck's side turns into the top of the
+    # shoulder, in the frontal slab through the neck: the concave corner of
+    # that profile is where x + y is least.
+    nk = j["neck"]
+    prof = np.where((np.abs(z - nk[2]) < 0.015) & (x > 0.02) & (x < v[out["acromion_left"], 0])
+                    & (y > sh[1]) & (y < nk[1] + 0.06))[0]
+    out["neck_lateral_left"] = int(prof[np.argmin(x[prof] + y[prof])])
+    # Back waist: the back's midline vertex nearest the navel's height.
+    om = v[out["omphalion"]]
+    back_mid = np.where(mid & (z < om[2] - 0.08) & (np.abs(y - om[1]) < 0.05))[0]
+    out["waist_back"] = int(back_mid[np.argmin(np.abs(y[back_mid] - om[1]))])
 
 
 def _target_centre(body, modifier: str, v: np.ndarray, midline: bool = False,
