@@ -13,7 +13,7 @@ import numpy as np
 from bodyshape_app import __version__
 from bodyshape_app.errors import BodyShapeError
 from bodyshape_app.model_file import save_model
-from bodyshape_app.vocabulary import BY_NAME, MEASUREMENT_NAMES
+from bodyshape_app.vocabulary import BY_NAME, ESSENTIAL_NAMES
 # load_corpus: re-exported, the builder's input (model_builder.build.load_corpus).
 from model_builder.corpus.schema import Corpus, load_corpus
 from model_builder.pca import PCA
@@ -86,7 +86,7 @@ OPTIONAL_DEFAULTS = ("age",)
 
 def default_attributes(sex: str) -> list[str]:
     """The measurements and age, plus ``sex`` for the combined model."""
-    return list(MEASUREMENT_NAMES) + ["age"] + (["sex"] if sex == "all" else [])
+    return list(ESSENTIAL_NAMES) + ["age"] + (["sex"] if sex == "all" else [])
 
 
 def _some(ids) -> str:

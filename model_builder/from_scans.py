@@ -36,7 +36,7 @@ from bodyshape_app.meshes import read_mesh, write_mesh
 from bodyshape_app.output_dir import atomic_dir
 from bodyshape_app.readers import MiB, read_csv_rows
 from bodyshape_app.template import load_template
-from bodyshape_app.vocabulary import MEASUREMENT_NAMES
+from bodyshape_app.vocabulary import ESSENTIAL_NAMES
 from model_builder.build import select_attributes
 from model_builder.corpus.schema import (ATTRIBUTES, FORMAT_VERSION, MANIFEST, CorpusRow,
                                          measurement_record, write_corpus)
@@ -216,7 +216,7 @@ def check_subjects(scan_dir: str | Path, work: str | Path | None = None, sex: st
     _check_sex(names, subjects, scan_dir)
     if sex not in ("male", "female", "all"):
         raise BodyShapeError(f"--sex must be male, female or all, not {sex!r}")
-    known = {"sex", "age", *MEASUREMENT_NAMES}
+    known = {"sex", "age", *ESSENTIAL_NAMES}
     unknown = [a for a in (attributes or []) if a not in known]
     if unknown:
         raise BodyShapeError(
@@ -230,7 +230,7 @@ def check_subjects(scan_dir: str | Path, work: str | Path | None = None, sex: st
     path = scan_dir / "subjects.csv"
     table = {"id": np.array(names), "sex": sexes, "age": _ages(names, subjects, path)}
     return select_attributes(table, sex, attributes or None, rows=rows,
-                             pending=MEASUREMENT_NAMES, source=path.name)
+                             pending=ESSENTIAL_NAMES, source=path.name)
 
 
 def write_fitted_corpus(work: Path, names: list[str], subjects: dict, out: Path,

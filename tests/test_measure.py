@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from bodyshape_app.errors import BodyShapeError
-from bodyshape_app.measure import GIRTHS, Measurer, measure
+from bodyshape_app.measure import EXTENTS, GIRTHS, PATHS, Measurer, measure
 from bodyshape_app.template import load_template
-from bodyshape_app.vocabulary import MEASUREMENT_NAMES, MEASUREMENTS
+from bodyshape_app.vocabulary import ESSENTIAL_NAMES, GROUPS, MEASUREMENT_NAMES, MEASUREMENTS
 from model_builder.makehuman import MakeHumanBody
 
 
@@ -39,12 +39,18 @@ def extreme(request, body):
 
 def test_every_measurement_is_named_with_unit_and_ansur_column():
     assert [m.name for m in MEASUREMENTS] == list(MEASUREMENT_NAMES)
-    assert MEASUREMENT_NAMES == (
+    # The twelve the shipped models carry come first, under their old names.
+    assert ESSENTIAL_NAMES == MEASUREMENT_NAMES[:12] == (
         "stature", "head_breadth", "shoulder_breadth", "arm_length", "hip_breadth",
         "leg_length", "weight", "chest_circumference", "waist_circumference",
         "hip_circumference", "neck_circumference", "thigh_circumference")
+    assert len(MEASUREMENT_NAMES) >= 40 and len(set(MEASUREMENT_NAMES)) == len(MEASUREMENT_NAMES)
+    ansur = [c for m in MEASUREMENTS for c in m.ansur]
+    assert len(set(ansur)) == len(ansur)   # each survey column measured once
     for m in MEASUREMENTS:
         assert m.unit in ("m", "kg") and m.definition and m.ansur
+        assert m.kind in ("length", "breadth", "girth", "mass") and m.group in GROUPS
+        assert (m.group == "essentials") == (m.name in ESSENTIAL_NAMES)
 
 
 def test_landmark_file_has_the_required_set():
@@ -137,7 +143,10 @@ def test_translation_and_scale(body, measurer):
         if name == "thigh_circumference":
             continue  # taken a fixed 3 cm below the crotch, which does not scale
         expect = base[name] * (1.1 ** 3 if name == "weight" else 1.1)
-        assert scaled[name] == pytest.approx(expect, rel=1e-6), name
+        # Extents are softened over 0.1 mm and midline paths cut 2 mm off
+        # the midline: fixed lengths, which do not scale.
+        rel = 1e-3 if name in EXTENTS else 3e-3 if name in PATHS else 1e-6
+        assert scaled[name] == pytest.approx(expect, rel=rel), name
 
 
 def test_weight_is_volume_times_density(body, measurer):

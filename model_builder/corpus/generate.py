@@ -30,7 +30,7 @@ from bodyshape_app.meshes import write_mesh
 from bodyshape_app.output_dir import atomic_dir
 from bodyshape_app.population import default_population_path, load_population
 from bodyshape_app.template import load_template
-from bodyshape_app.vocabulary import BY_NAME, MEASUREMENT_NAMES
+from bodyshape_app.vocabulary import BY_NAME, ESSENTIAL_NAMES
 from model_builder.corpus.schema import (FORMAT_VERSION, CorpusRow, measurement_record,
                                          write_corpus)
 from model_builder.makehuman import MACRO_DEFAULTS, MakeHumanBody, default_asset_path
@@ -162,7 +162,7 @@ class BodySolver:
     def __init__(self, body, measurer: Measurer):
         self.body = body
         self.measurer = measurer
-        self.tol = np.array([BY_NAME[n].tolerance.corpus for n in MEASUREMENT_NAMES])
+        self.tol = np.array([BY_NAME[n].tolerance.corpus for n in ESSENTIAL_NAMES])
 
     def _apply(self, controls, x, macro, local):
         macro, local = dict(macro), dict(local)
@@ -181,7 +181,7 @@ class BodySolver:
         Parameters
         ----------
         requested : (M,) float
-            Target values in :data:`MEASUREMENT_NAMES` order (NaN = free).
+            Target values in :data:`ESSENTIAL_NAMES` order (NaN = free).
         controls : list of Control
         x0 : (k,) float
             Start.
@@ -212,7 +212,7 @@ class BodySolver:
             if cache.get("key") != key:
                 mac, loc = self._apply(controls, x, macro, local)
                 v = self.body.vertices(mac, loc)
-                vals, jac = self.measurer.evaluate(v)
+                vals, jac = self.measurer.evaluate(v, names=ESSENTIAL_NAMES)
                 jv = self.body.jacobian(mac, loc, macro_vars, local_mods)
                 jm = jac.reshape(len(vals), -1) @ jv
                 # Columns back to controls: a control drives one macro or
@@ -262,7 +262,7 @@ def draw_request(population, sex: str, rng: np.random.Generator) -> tuple[np.nda
     Returns
     -------
     measurements : (M,) float
-        In :data:`MEASUREMENT_NAMES` order.
+        In :data:`ESSENTIAL_NAMES` order.
     age : float
         Years.
     """
@@ -275,7 +275,7 @@ def draw_request(population, sex: str, rng: np.random.Generator) -> tuple[np.nda
         d2 = (x - mean) @ prec @ (x - mean)
         if np.all(x >= lo) and np.all(x <= hi) and d2 <= MAX_MAHALANOBIS2:
             break
-    idx = [names.index(n) for n in MEASUREMENT_NAMES]
+    idx = [names.index(n) for n in ESSENTIAL_NAMES]
     return x[idx], float(x[names.index("age")])
 
 
@@ -310,9 +310,9 @@ def make_subject(index: int, sex: str, seed_seq: np.random.SeedSequence, populat
     centre = np.array([x if c.macro else c.centre for c, x in zip(solved, x0)])
     _, mac, loc, res = solver.solve(requested, solved, x0, macro, local, prior_centre=centre)
     vertices = solver.body.vertices(mac, loc).astype(np.float32)
-    achieved = solver.measurer(vertices.astype(np.float64))
+    achieved = solver.measurer(vertices.astype(np.float64), ESSENTIAL_NAMES)
     sid = f"{'M' if sex == 'male' else 'F'}{index:04d}"
-    return Subject(sid, sex, age, dict(zip(MEASUREMENT_NAMES, requested.tolist())),
+    return Subject(sid, sex, age, dict(zip(ESSENTIAL_NAMES, requested.tolist())),
                    mac, loc, achieved, vertices, float(res.cost), int(res.nfev))
 
 

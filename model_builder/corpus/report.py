@@ -17,7 +17,7 @@ import numpy as np
 
 from bodyshape_app.population import load_population
 from bodyshape_app.units import UNITS
-from bodyshape_app.vocabulary import BY_NAME, MEASUREMENT_NAMES
+from bodyshape_app.vocabulary import BY_NAME, ESSENTIAL_NAMES
 from model_builder.corpus.schema import read_attributes
 
 
@@ -32,7 +32,7 @@ def report(corpus_dir: str | Path, population=None) -> str:
     pop = population or load_population()
     lines = ["## Requested vs achieved (all subjects)", "",
              "| measurement | median abs error | 95th pct | max |", "|---|---|---|---|"]
-    for n in MEASUREMENT_NAMES:
+    for n in ESSENTIAL_NAMES:
         asked = a.get(f"requested_{n}")
         if asked is None or not np.isfinite(asked).any():
             continue   # a fitted or hand-made corpus: nothing was requested
@@ -52,7 +52,7 @@ def report(corpus_dir: str | Path, population=None) -> str:
                   "|---|---|---|---|---|---|---|---|---|"]
         mean, std, corr = pop.mean(sex), pop.std(sex), pop.correlation(sex)
         st = a["stature"][m]
-        for name in [*MEASUREMENT_NAMES, "age"]:
+        for name in [*ESSENTIAL_NAMES, "age"]:
             i = var.index(name)
             x = a[name][m]
             z = (x.mean() - mean[i]) / (std[i] / np.sqrt(n_s))

@@ -6,7 +6,7 @@ A corpus folder holds one ``<id>.ply`` per subject (the template's topology),
 (:mod:`model_builder.from_scans`) follow the same schema:
 
 ``attributes.csv``
-    ``id, sex, age``, the measurements (:data:`MEASUREMENT_NAMES`, SI units,
+    ``id, sex, age``, the measurements (:data:`ESSENTIAL_NAMES`, SI units,
     measured on the mesh), ``requested_<measurement>`` (what the generator
     asked for), then any extra columns (the generator's MakeHuman modifiers,
     ``mh_*``).  A blank cell is a value the corpus does not have: the age of
@@ -38,7 +38,7 @@ from bodyshape_app.meshes import read_mesh
 from bodyshape_app.readers import (SAFE_ID, MiB, load_json, parse_number, read_bytes_capped,
                                    read_csv_rows)
 from bodyshape_app.template import Template, load_template
-from bodyshape_app.vocabulary import BY_NAME, MEASUREMENT_NAMES
+from bodyshape_app.vocabulary import BY_NAME, ESSENTIAL_NAMES
 
 ATTRIBUTES = "attributes.csv"
 MANIFEST = "corpus.json"
@@ -53,11 +53,13 @@ MESH_LIMIT = 512 * MiB
 #: corpus.json is a page of settings and hashes.
 MANIFEST_LIMIT = 16 * MiB
 
-#: The columns every corpus writes, in order; extra columns follow.
-COLUMNS: tuple[str, ...] = ("id", "sex", "age", *MEASUREMENT_NAMES,
-                            *(f"requested_{n}" for n in MEASUREMENT_NAMES))
+#: The columns every corpus writes, in order; extra columns follow.  A corpus
+#: carries the twelve essential measurements the models are built on (the
+#: vocabulary's other measurements are not yet requested by the generator).
+COLUMNS: tuple[str, ...] = ("id", "sex", "age", *ESSENTIAL_NAMES,
+                            *(f"requested_{n}" for n in ESSENTIAL_NAMES))
 #: The columns a corpus must have to be read.
-REQUIRED: tuple[str, ...] = ("id", "sex", "age", *MEASUREMENT_NAMES)
+REQUIRED: tuple[str, ...] = ("id", "sex", "age", *ESSENTIAL_NAMES)
 
 
 @dataclass(frozen=True)
@@ -104,16 +106,16 @@ def attributes_text(rows: Sequence[CorpusRow], extra_columns: Sequence[str] = ()
     for r in rows:
         requested = r.requested or {}
         w.writerow([r.id, r.sex, _cell(r.age, age_format)]
-                   + [_cell(r.measured[n], ".6g") for n in MEASUREMENT_NAMES]
-                   + [_cell(requested.get(n), ".6g") for n in MEASUREMENT_NAMES]
+                   + [_cell(r.measured[n], ".6g") for n in ESSENTIAL_NAMES]
+                   + [_cell(requested.get(n), ".6g") for n in ESSENTIAL_NAMES]
                    + [_cell(r.extra.get(c), ".6g") for c in extra_columns])
     return buf.getvalue()
 
 
 def measurement_record() -> dict:
     """The ``measurements`` and ``units`` entries every ``corpus.json`` carries."""
-    return {"measurements": list(MEASUREMENT_NAMES),
-            "units": {n: BY_NAME[n].unit for n in MEASUREMENT_NAMES}}
+    return {"measurements": list(ESSENTIAL_NAMES),
+            "units": {n: BY_NAME[n].unit for n in ESSENTIAL_NAMES}}
 
 
 def write_corpus(folder: str | Path, rows: Sequence[CorpusRow], manifest: Mapping,
@@ -199,10 +201,10 @@ def read_attributes(folder: str | Path) -> dict[str, np.ndarray]:
     for j, key in enumerate(table.header):
         col = [cells[j] for _, cells in table.rows]
         lines = [line for line, _ in table.rows]
-        if key in MEASUREMENT_NAMES:
+        if key in ESSENTIAL_NAMES:
             out[key] = np.array([parse_number(c, f"{path}: line {line}, column {key}",
                                               positive=True) for line, c in zip(lines, col)])
-        elif key.removeprefix("requested_") in MEASUREMENT_NAMES:
+        elif key.removeprefix("requested_") in ESSENTIAL_NAMES:
             out[key] = np.array([math.nan if c == "" else parse_number(
                 c, f"{path}: line {line}, column {key}", positive=True)
                 for line, c in zip(lines, col)])
