@@ -21,7 +21,7 @@ from .population import load_population
 from .render import MAX_TREND_BODIES, parse_size, render_png, render_strip
 from .synth import edit_body, parse_assignments, read_requests, synthesize, synthesize_batch, to_si
 from .units import LENGTH_UNITS, fmt, fmt_range, system_of
-from .vocabulary import BY_NAME
+from .vocabulary import BY_NAME, GROUP_TITLES, GROUPS
 
 log = logging.getLogger(__name__)
 
@@ -33,9 +33,14 @@ def cmd_measure(args) -> int:
     if args.json:
         print(json.dumps({k: round(v, 6) for k, v in values.items()}, indent=1))
         return 0
+    system = system_of(args.units)
     width = max(map(len, values))
-    for name, value in values.items():
-        print(f"{name:<{width}}  {fmt(value, BY_NAME[name].unit):>9}")
+    for group in GROUPS:
+        names = [n for n in values if BY_NAME[n].group == group]
+        if names:
+            print(f"{GROUP_TITLES[group]}:")
+        for name in names:
+            print(f"  {name:<{width}}  {fmt(values[name], BY_NAME[name].unit, system):>9}")
     return 0
 
 
@@ -312,10 +317,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = _sub(sub, "measure", "print the measurements of a mesh in template topology",
              "Measure a body mesh with the template's vertices (an export, a fitted scan): "
-             "stature, breadths, girths and weight, in cm and kg (SI with --json).")
+             "every measurement of the vocabulary (heights, lengths, breadths, girths, "
+             "surface lengths and weight), grouped by body part, in cm and kg (inches and "
+             "pounds with --units in; SI with --json).")
     s.add_argument("mesh", help="OBJ, PLY, STL or GLB mesh with the template's vertices")
     s.add_argument("--json", action="store_true",
                    help="one JSON object, name to value in SI units (m, kg)")
+    s.add_argument("--units", choices=tuple(LENGTH_UNITS), default="m",
+                   help="show lengths in inches and weight in pounds with 'in' (default: "
+                        "cm and kg)")
     s.set_defaults(func=cmd_measure)
 
     s = _sub(sub, "gui", "open the slider window (the default without a command)",

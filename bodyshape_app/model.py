@@ -341,6 +341,11 @@ class ShapeModel:
         return dict(zip(self.attribute_names, vals.tolist()))
 
     @cached_property
+    def _measured_names(self) -> tuple[str, ...]:
+        """The model's attributes a mesh can be measured for."""
+        return tuple(a.name for a in self.attributes if a.name in self.measurer.names)
+
+    @cached_property
     def _inverse(self) -> np.ndarray:
         # (k + 1, p): the inverse regression's coefficients.
         return regression.inverse_regression(self.train_weights, self.train_attributes)
@@ -349,7 +354,9 @@ class ShapeModel:
                       ) -> dict[str, float]:
         """Every attribute of a body: measured on its mesh where measurable."""
         v = self.vertices(weights) if vertices is None else vertices
-        measured = self.measurer(v)
+        # Only the model's own attributes: the vocabulary has many more, and
+        # this runs on every edit (the app's readouts, synthesis).
+        measured = self.measurer(v, self._measured_names)
         predicted = None
         out = {}
         for a in self.attributes:

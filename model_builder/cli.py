@@ -77,7 +77,8 @@ def cmd_import_makehuman(args) -> int:
 
 
 def cmd_population(args) -> int:
-    build_population(args.male_csv, args.female_csv, args.output)
+    build_population(args.male_csv, args.female_csv, args.output,
+                     exclude_held_out=not args.all_subjects)
     return 0
 
 
@@ -267,6 +268,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("-o", "--output", type=Path, required=True, metavar="OUT.json",
                    help="population statistics to write (JSON), e.g. "
                         "assets/population/ansur2.json")
+    s.add_argument("--all-subjects", action="store_true",
+                   help="include the held-out fifth of the subjects (by default left out, "
+                        "for evaluate to test on)")
     s.set_defaults(func=cmd_population)
 
     s = sub.add_parser("corpus", help="generate a synthetic corpus of bodies in correspondence")

@@ -2,7 +2,7 @@
 
 The offline builder reads the ANSUR II public working databases (one CSV per
 sex), converts the columns named in :data:`bodyshape_app.vocabulary.MEASUREMENTS`
-to SI units, and writes the means, covariances and percentiles of the twelve
+to SI units, and writes the means, covariances and percentiles of the vocabulary's
 measurements plus age to a small JSON file (``assets/population/ansur2.json``).
 Only that derived file ships with the project; the survey's own files never do.
 
@@ -350,7 +350,7 @@ def population_statistics(male_table: Mapping[str, np.ndarray],
     Returns
     -------
     dict
-        ``format_version``, ``source``, ``variables`` (the twelve measurement
+        ``format_version``, ``source``, ``variables`` (the vocabulary's measurement
         names, then ``"age"``), ``units``, ``definitions`` and ``sexes``,
         whose ``"male"`` and ``"female"`` entries hold ``n``, ``mean``,
         ``std`` (ddof=1), ``covariance`` (ddof=1), ``correlation``,
@@ -436,7 +436,7 @@ def write_population(stats: Mapping[str, Any], path: str | Path) -> None:
 # --------------------------------------------------------------------------
 
 def build_population(male_csv: str | Path, female_csv: str | Path,
-                     output: str | Path) -> dict[str, Any]:
+                     output: str | Path, exclude_held_out: bool = True) -> dict[str, Any]:
     """Build population statistics from two ANSUR II tables and write them.
 
     Parameters
@@ -445,6 +445,12 @@ def build_population(male_csv: str | Path, female_csv: str | Path,
         The survey's tables (see :func:`read_ansur_table`).
     output : str or Path
         The JSON file to write (see :func:`write_population`).
+    exclude_held_out : bool
+        Leave out the held-out fifth (:func:`holdout_mask` of the tables'
+        ``subjectid`` column), so that nothing built from the statistics has
+        seen the people ``bodyshape-build evaluate`` tests on (the shipped
+        file is built so).  The JSON's ``holdout`` entry and ``source`` say
+        which.
 
     Returns
     -------
@@ -457,13 +463,31 @@ def build_population(male_csv: str | Path, female_csv: str | Path,
         On bad input or a failed write; ``output`` is then left as it was.
     """
     male_csv, female_csv, output = Path(male_csv), Path(female_csv), Path(output)
-    male = read_ansur_table(male_csv)
-    female = read_ansur_table(female_csv)
-    stats = population_statistics(male, female, source=describe_source(male_csv, female_csv))
+    tables, held = [], {}
+    for sex, path in zip(SEXES, (male_csv, female_csv)):
+        table = read_ansur_table(path)
+        if exclude_held_out:
+            out = holdout_mask(read_subject_ids(path))
+            if len(out) != len(next(iter(table.values()))):
+                raise BodyShapeError(f"ANSUR table {path}: the subjectid column and the "
+                                     "measurements have different numbers of rows")
+            table = {k: v[~out] for k, v in table.items()}
+            held[sex] = int(out.sum())
+        tables.append(table)
+    source = describe_source(male_csv, female_csv)
+    if exclude_held_out:
+        source += (f"; held out (not in these statistics): the {HOLDOUT_FRACTION:g} of "
+                   "subjects model_builder.population.holdout_mask picks by subject id "
+                   f"({held['male']} men, {held['female']} women)")
+    stats = population_statistics(*tables, source=source)
+    stats["holdout"] = {"excluded": bool(exclude_held_out), "fraction": HOLDOUT_FRACTION,
+                        "rule": "sha256('bodyshape-holdout:<subjectid>') below fraction * 2^64",
+                        "n_held_out": held}
     write_population(stats, output)
     i_st, i_w = VARIABLES.index("stature"), VARIABLES.index("weight")
     summary = ", ".join(
         f"{sex} n={s['n']} (stature {s['mean'][i_st]:.3f} m, weight {s['mean'][i_w]:.1f} kg)"
         for sex, s in stats["sexes"].items())
-    logger.info("wrote population statistics to %s: %s", output, summary)
+    logger.info("wrote population statistics to %s: %s%s", output, summary,
+                " (held-out fifth excluded)" if exclude_held_out else "")
     return stats

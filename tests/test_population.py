@@ -41,6 +41,11 @@ COLUMNS = {
     "thighcircumference":     (625.0, 55.0,  0.15, 0.85),
     "Age":                    (30.0,  8.0,   0.00, 0.30),
 }
+# The rest of the vocabulary's columns: lengths mostly of size, girths of girth.
+for _info in MEASUREMENTS:
+    for _c in _info.ansur:
+        COLUMNS.setdefault(_c, (400.0, 20.0, 0.8, 0.1) if _info.kind != "girth"
+                           else (400.0, 25.0, 0.3, 0.8))
 N_ROWS = 4000
 
 
@@ -267,7 +272,9 @@ def test_json_roundtrip(stats, population, tmp_path):
     first = path.read_bytes()
     pop.write_population(stats, path)
     assert path.read_bytes() == first  # deterministic
-    assert path.stat().st_size < 40_000
+    # Small: two p x p matrices per sex at six digits (p = 59: under 0.25 MB).
+    p = len(stats["variables"])
+    assert path.stat().st_size < 4 * p * p * 16 + 20_000
 
     loaded = load_population(path)
     assert loaded.variables == tuple(stats["variables"])
@@ -392,13 +399,16 @@ def _corrupt(stats, tmp_path, edit) -> Path:
     return path
 
 
+_P = len(pop.VARIABLES)
+
+
 @pytest.mark.parametrize("edit, message", [
     (lambda d: d.pop("sexes"), "missing key 'sexes'"),
     (lambda d: d.pop("variables"), "missing key 'variables'"),
     (lambda d: d.__setitem__("format_version", 2), "format_version 2"),
     (lambda d: d["sexes"]["male"].pop("covariance"), "sexes.male is missing key 'covariance'"),
-    (lambda d: d["sexes"]["female"]["mean"].pop(), r"sexes.female.mean has shape \(12,\)"),
-    (lambda d: d["sexes"]["male"]["covariance"].pop(), r"sexes.male.covariance has shape \(12, 13\)"),
+    (lambda d: d["sexes"]["female"]["mean"].pop(), rf"sexes.female.mean has shape \({_P - 1},\)"),
+    (lambda d: d["sexes"]["male"]["covariance"].pop(), rf"sexes.male.covariance has shape \({_P - 1}, {_P}\)"),
     (lambda d: d["sexes"]["male"]["percentiles"]["5"].append(1.0),
      r"sexes.male.percentiles\['5'\] has shape"),
     (lambda d: d["units"].pop("age"), "'units' has no string entry for 'age'"),
@@ -461,8 +471,9 @@ def test_shipped_asset_is_plausible():
 # Bad input and the command
 # --------------------------------------------------------------------------
 
-def _args(male, female, output):
-    return argparse.Namespace(male_csv=Path(male), female_csv=Path(female), output=Path(output))
+def _args(male, female, output, all_subjects=False):
+    return argparse.Namespace(male_csv=Path(male), female_csv=Path(female), output=Path(output),
+                              all_subjects=all_subjects)
 
 
 def test_main_population_writes_and_logs(survey, tmp_path, caplog):
@@ -473,17 +484,36 @@ def test_main_population_writes_and_logs(survey, tmp_path, caplog):
     assert "MALE.csv (sha256 " in p.source and "FEMALE.csv (sha256 " in p.source
     assert str(survey["male_csv"].parent) not in p.source  # base names, not paths
     assert pop.file_sha256(survey["male_csv"]) in p.source
-    assert p.n("male") == N_ROWS and p.n("female") == 2500
+    # The held-out fifth is left out by default, and the file says so.
+    held = {sex: pop.holdout_mask(pop.read_subject_ids(survey[f"{sex}_csv"]))
+            for sex in ("male", "female")}
+    assert p.n("male") == N_ROWS - held["male"].sum() and p.n("female") == 2500 - held[
+        "female"].sum()
+    assert 0.15 < held["male"].mean() < 0.25
+    doc = json.loads(out.read_text())
+    assert doc["holdout"]["excluded"] is True
+    assert doc["holdout"]["n_held_out"] == {s: int(h.sum()) for s, h in held.items()}
+    assert "held out" in p.source
+    # The statistics are those of the people kept.
+    kept = pop.read_ansur_table(survey["male_csv"])["stature"][~held["male"]]
+    assert p.mean("male")[p.index("stature")] == pytest.approx(kept.mean(), rel=1e-5)
     records = [r for r in caplog.records if r.name == "model_builder.population"
                and r.levelname == "INFO" and "wrote" in r.getMessage()]
-    assert len(records) == 1 and "male n=4000" in records[0].getMessage()
+    assert len(records) == 1 and f"male n={p.n('male')}" in records[0].getMessage()
+    # --all-subjects keeps everyone.
+    assert cmd_population(_args(survey["male_csv"], survey["female_csv"], out, True)) == 0
+    p = load_population(out)
+    assert p.n("male") == N_ROWS and p.n("female") == 2500
+    assert json.loads(out.read_text())["holdout"]["excluded"] is False
 
 
 def test_add_population_arguments():
     parser = build_parser()
     ns = parser.parse_args(["population", "M.csv", "F.csv", "-o", "out.json"])
     assert ns.male_csv == Path("M.csv") and ns.female_csv == Path("F.csv")
-    assert ns.output == Path("out.json")
+    assert ns.output == Path("out.json") and ns.all_subjects is False
+    assert parser.parse_args(["population", "M.csv", "F.csv", "-o", "o.json",
+                              "--all-subjects"]).all_subjects
     with pytest.raises(SystemExit):
         parser.parse_args(["population", "M.csv", "F.csv"])  # -o is required
 
