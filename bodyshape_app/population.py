@@ -215,6 +215,19 @@ class Population:
                    definitions={v: data["definitions"][v] for v in variables},
                    source=data["source"], statistics=statistics, path=path)
 
+    def marginal(self, names) -> "Population":
+        """The statistics of some variables alone (a Gaussian's marginal)."""
+        idx = [self.index(n) for n in names]
+        ix = np.ix_(idx, idx)
+        stats = {sex: SexStatistics(
+            n=s.n, mean=s.mean[idx], std=s.std[idx], covariance=s.covariance[ix],
+            correlation=s.correlation[ix], min=s.min[idx], max=s.max[idx],
+            percentiles={q: row[idx] for q, row in s.percentiles.items()})
+            for sex, s in self.statistics.items()}
+        return Population(variables=tuple(names), units={n: self.units[n] for n in names},
+                          definitions={n: self.definitions[n] for n in names},
+                          source=self.source, statistics=stats, path=self.path)
+
     # -- accessors -----------------------------------------------------------
 
     @property

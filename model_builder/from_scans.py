@@ -257,7 +257,8 @@ def write_fitted_corpus(work: Path, names: list[str], subjects: dict, out: Path,
     """
     ages = _ages(names, subjects, (scan_dir or work) / "subjects.csv")
     rows = [CorpusRow(name, (subjects.get(name, {}).get("sex") or "unknown").strip().lower(),
-                      float(age), measure(read_mesh(work / f"{name}.ply")[0]))
+                      float(age), measure(read_mesh(work / f"{name}.ply")[0],
+                                                 names=ESSENTIAL_NAMES))
             for name, age in zip(names, ages)]
     manifest = {"format_version": FORMAT_VERSION,
                 "generator": f"bodyshape-build model --from-scans {__version__}",

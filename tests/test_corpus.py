@@ -14,7 +14,7 @@ from bodyshape_app.measure import Measurer
 from bodyshape_app.meshes import read_mesh
 from bodyshape_app.population import load_population
 from bodyshape_app.template import load_template
-from bodyshape_app.vocabulary import MEASUREMENT_NAMES
+from bodyshape_app.vocabulary import ESSENTIAL_NAMES
 from model_builder.cli import main as build_main
 import model_builder.corpus.generate as corpus_mod
 from model_builder.corpus import (age_modifier, draw_request, generate_corpus, load_corpus,
@@ -52,14 +52,14 @@ def test_attributes_are_measured_on_the_written_meshes(corpus):
     out, _ = corpus
     rows = list(csv.DictReader(open(out / "attributes.csv")))
     assert [r["sex"] for r in rows] == ["male"] * 3 + ["female"] * 3
-    for col in ("id", "age", *MEASUREMENT_NAMES, "mh_gender", "mh_weight"):
+    for col in ("id", "age", *ESSENTIAL_NAMES, "mh_gender", "mh_weight"):
         assert col in rows[0]
     measurer = Measurer()
     for r in rows:
         v, f = read_mesh(out / f"{r['id']}.ply")
         np.testing.assert_array_equal(f, load_template().faces)
         m = measurer(v)
-        for n in MEASUREMENT_NAMES:
+        for n in ESSENTIAL_NAMES:
             assert float(r[n]) == pytest.approx(m[n], rel=1e-5), (r["id"], n)
         assert float(r["mh_gender"]) == (1.0 if r["sex"] == "male" else 0.0)
 
@@ -67,7 +67,7 @@ def test_attributes_are_measured_on_the_written_meshes(corpus):
 def test_requested_measurements_are_achieved(corpus):
     out, _ = corpus
     a = read_attributes(out)
-    for n in MEASUREMENT_NAMES:
+    for n in ESSENTIAL_NAMES:
         err = np.abs(a[n] - a[f"requested_{n}"])
         limit = 1.5 if n == "weight" else 0.01 if n.endswith("circumference") else 0.005
         assert np.median(err) < limit, n
@@ -105,7 +105,7 @@ def test_same_seed_same_bytes_other_seed_other_bodies(corpus, tmp_path):
 def test_report_names_every_measurement(corpus):
     out, _ = corpus
     text = report(out)
-    for n in MEASUREMENT_NAMES:
+    for n in ESSENTIAL_NAMES:
         assert f"| {n} |" in text
     assert "corpus (n=3) vs population" in text
 
@@ -114,14 +114,14 @@ def test_draws_follow_the_population():
     pop = load_population()
     rng = np.random.default_rng(0)
     draws = np.array([draw_request(pop, "female", rng)[0] for _ in range(400)])
-    idx = [list(pop.variables).index(n) for n in MEASUREMENT_NAMES]
+    idx = [list(pop.variables).index(n) for n in ESSENTIAL_NAMES]
     mean, std = pop.mean("female")[idx], pop.std("female")[idx]
     z = (draws.mean(axis=0) - mean) / (std / np.sqrt(len(draws)))
     assert np.all(np.abs(z) < 4)
     ratio = draws.std(axis=0) / std
     assert np.all((ratio > 0.8) & (ratio < 1.15))
-    st = MEASUREMENT_NAMES.index("stature")
-    ll = MEASUREMENT_NAMES.index("leg_length")
+    st = ESSENTIAL_NAMES.index("stature")
+    ll = ESSENTIAL_NAMES.index("leg_length")
     assert np.corrcoef(draws[:, st], draws[:, ll])[0, 1] > 0.7
 
 
@@ -187,7 +187,7 @@ def test_generated_corpus_follows_the_schema(corpus):
     manifest = read_manifest(out)
     assert manifest["format_version"] == FORMAT_VERSION
     assert manifest["generator"].startswith("bodyshape-build corpus")
-    assert manifest["measurements"] == list(MEASUREMENT_NAMES)
+    assert manifest["measurements"] == list(ESSENTIAL_NAMES)
     assert load_corpus(out).manifest == manifest
 
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from bodyshape_app.errors import BodyShapeError
-from bodyshape_app.vocabulary import MEASUREMENT_NAMES
+from bodyshape_app.vocabulary import ESSENTIAL_NAMES
 from model_builder import evaluate as ev
 from model_builder.build import build_model, write_model
 from model_builder.cli import main as build_main
@@ -102,7 +102,7 @@ def test_measurement_control_table(tiny):
     assert mc["underdetermined"] and "underdetermined" in (tiny["out"] / "report.md").read_text()
     rows = {r["name"]: r for r in mc["measurements"]}
     # Age is a default attribute but not measurable on a mesh: reported as skipped.
-    assert list(rows) == list(MEASUREMENT_NAMES) and mc["skipped"] == ["age"]
+    assert list(rows) == list(ESSENTIAL_NAMES) and mc["skipped"] == ["age"]
     assert rows["weight"]["unit"] == "kg" and rows["stature"]["unit"] == "mm"
     # The exact solver, started from (a), gets closer overall (this tiny model
     # cannot meet every request: its few components hit the population wall).

@@ -31,6 +31,8 @@ def test_conditional_matches_the_survey_within_sampling_error(male):
         dg = np.array(list(given.values())) - pop.mean("male")[g]
         d2 = float(dg @ np.linalg.solve(pop.cov("male")[np.ix_(g, g)], dg))
         for i, name in enumerate(pop.variables):
+            if name not in mean:
+                continue   # a survey measurement the model was not built on
             if name in given:
                 assert mean[name] == given[name] and sd[name] == 0
                 continue

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from bodyshape_app.model import ShapeModel
-from bodyshape_app.vocabulary import MEASUREMENT_NAMES
+from bodyshape_app.vocabulary import ESSENTIAL_NAMES
 from model_builder.cli import main as build_main
 
 
@@ -63,7 +63,7 @@ def test_default_model_without_ages_is_built_without_age_and_says_who(
     with caplog.at_level("WARNING"):
         assert _build(scans, out) == 0
     model = ShapeModel.load(out)
-    assert model.attribute_names == list(MEASUREMENT_NAMES)
+    assert model.attribute_names == list(ESSENTIAL_NAMES)
     assert np.isfinite(model.train_attributes).all()
     notes = [r.getMessage() for r in caplog.records if "without age" in r.getMessage()]
     assert len(notes) == 1
@@ -78,7 +78,7 @@ def test_default_model_with_every_age_keeps_age(male_corpus, tmp_path, caplog):
     with caplog.at_level("WARNING"):
         assert _build(scans, out) == 0
     model = ShapeModel.load(out)
-    assert model.attribute_names == [*MEASUREMENT_NAMES, "age"]
+    assert model.attribute_names == [*ESSENTIAL_NAMES, "age"]
     assert list(model.train_attributes[:, -1]) == [30, 31, 32, 33]
     assert not [r for r in caplog.records if "without age" in r.getMessage()]
 
@@ -154,7 +154,7 @@ def test_corpus_model_without_some_ages(male_corpus, tmp_path, capsys, caplog):
     with caplog.at_level("WARNING"):
         assert build_main(["model", str(corpus), "--sex", "male", "--components", "3",
                            "-o", str(out)]) == 0
-    assert ShapeModel.load(out).attribute_names == list(MEASUREMENT_NAMES)
+    assert ShapeModel.load(out).attribute_names == list(ESSENTIAL_NAMES)
     assert any("no age for 2 of 8 subjects" in r.getMessage()
                and "(M0002, M0005)" in r.getMessage() for r in caplog.records)
     other = tmp_path / "m2.npz"

@@ -266,7 +266,11 @@ def draw_request(population, sex: str, rng: np.random.Generator) -> tuple[np.nda
     age : float
         Years.
     """
-    names = list(population.variables)
+    # The essentials' and age's own distribution: the survey's other
+    # measurements are not requested (and, drawn along, would make every
+    # draw far from the mean in so many dimensions).
+    names = [*ESSENTIAL_NAMES, "age"]
+    population = population.marginal(names)
     lo = population.percentile(sex, 0)
     hi = population.percentile(sex, 100)
     mean, prec = population.mean(sex), np.linalg.inv(population.cov(sex))
