@@ -118,15 +118,20 @@ class SurfacePath:
     """A tape laid from one point to another over the surface, in a plane.
 
     The ends are projected onto the plane; the section points of ``region``
-    (all, if None) that lie between them (projected on the line joining
-    them) and on the ``side`` of that line make, with the ends, a convex
-    hull whose boundary less the straight line is the tape's length.
+    (all, if None) on the ``side`` of the line joining them, and within
+    ``clip``, make with the ends a convex hull whose boundary less the
+    straight line is the tape's length.  ``clip`` keeps the points between
+    the ends along that line (``"segment"``), between their heights
+    (``"height"``: a tape down the back stops at the waist, not at the
+    buttocks below), or every one (``"none"``: a tape through the crotch
+    goes round a belly or buttocks that stand out past its ends).
     """
 
     plane: Plane
     ends: tuple[Point, Point]
     side: tuple[float, float, float]
     region: str | None = None
+    clip: str = "segment"
 
 
 # The neck girth plane is perpendicular to the neck, which leans forward:
@@ -221,13 +226,13 @@ PATHS: dict[str, SurfacePath | tuple[SurfacePath, ...]] = {
                        _along_arm("radiale_left", "stylion_left")),
     "waist_back_length": SurfacePath(
         _midsagittal("cervicale", "waist_back"), (at("cervicale"), at("waist_back")),
-        BACK, "trunk"),
+        BACK, "trunk", "height"),
     "crotch_length_omphalion": SurfacePath(
         _midsagittal("omphalion", "waist_back"), (at("omphalion"), at("waist_back")),
-        DOWN, "trunk"),
+        DOWN, "trunk", "none"),
     "crotch_length_posterior_omphalion": SurfacePath(
         _midsagittal("crotch", "waist_back"), (at("crotch"), at("waist_back")),
-        BACK, "trunk"),
+        BACK, "trunk", "height"),
 }
 
 
@@ -308,7 +313,7 @@ def _region_left_arm(v: np.ndarray, lm: dict) -> np.ndarray:
     ax = lm["axilla_left"]
     arm = lm["stylion_left"] - ax
     arm[2] = 0.0
-    half = arm / np.linalg.norm(arm) + np.array([0.0, -1.0, 0.0])
+    half = arm / max(float(np.linalg.norm(arm)), 1e-12) + np.array([0.0, -1.0, 0.0])
     out = np.array([-half[1], half[0], 0.0])     # half turned a quarter out (+X)
     return ((v - ax) @ out > 0) & (v[:, 1] < lm["acromion_left"][1] + 0.03)
 

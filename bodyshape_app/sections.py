@@ -267,11 +267,17 @@ class SectionMeasures:
         L = float(np.linalg.norm(ab))
         c = cut(v, self.edges, self.face_edges, frame, self.edge_regions.get(path.region), name)
         rel = c.pts - A
-        along = rel @ ab / L ** 2
         side = np.asarray(path.side, float)
         w = side - n * (side @ n)
         w = w - ab * (w @ ab) / L ** 2
-        keep = np.where((along > 0) & (along < 1) & (rel @ w > 0))[0]
+        ok = rel @ w > 0
+        if path.clip == "segment":
+            along = rel @ ab / L ** 2
+            ok &= (along > 0) & (along < 1)
+        elif path.clip == "height":
+            y = c.pts[:, 1]
+            ok &= (y > min(A[1], B[1])) & (y < max(A[1], B[1]))
+        keep = np.where(ok)[0]
         e1, e2 = plane_basis(n)
         P = np.vstack([A, B, c.pts[keep]])
         q = np.stack([P @ e1, P @ e2], axis=1)
