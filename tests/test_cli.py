@@ -12,7 +12,7 @@ from bodyshape_app.cli import main as app_main
 from bodyshape_app.measure import measure
 from bodyshape_app.meshes import read_mesh, write_mesh
 from bodyshape_app.template import load_template
-from bodyshape_app.vocabulary import MEASUREMENT_NAMES
+from bodyshape_app.vocabulary import BY_NAME, GROUP_TITLES, GROUPS, MEASUREMENT_NAMES
 from model_builder.cli import main as build_main
 from model_builder.makehuman import MakeHumanBody
 
@@ -39,6 +39,25 @@ def test_measure_table_for_people(male_ply, capsys):
     assert app_main(["measure", str(male_ply)]) == 0
     out = capsys.readouterr().out
     assert "stature" in out and " cm" in out and " kg" in out
+    # Every measurement, once, under its group's title, the groups in order.
+    lines = out.splitlines()
+    titles = [GROUP_TITLES[g] + ":" for g in GROUPS]
+    assert [ln for ln in lines if not ln.startswith(" ")] == titles
+    rows = [ln.split()[0] for ln in lines if ln.startswith(" ")]
+    assert sorted(rows) == sorted(MEASUREMENT_NAMES)
+    at = {t: lines.index(t) for t in titles}
+    for name in MEASUREMENT_NAMES:
+        row = next(i for i, ln in enumerate(lines) if ln.split()[0] == name)
+        group = max((i, t) for t, i in at.items() if i < row)[1]
+        assert group == GROUP_TITLES[BY_NAME[name].group] + ":", name
+    # Inches and pounds on request, the same values.
+    assert app_main(["measure", str(male_ply), "--units", "in"]) == 0
+    imperial = capsys.readouterr().out
+    assert " in" in imperial and " lb" in imperial and " cm" not in imperial
+    cm = float(next(ln for ln in lines if ln.split()[0] == "calf_circumference").split()[1])
+    inch = float(next(ln for ln in imperial.splitlines()
+                      if ln.split()[0] == "calf_circumference").split()[1])
+    assert inch * 2.54 == pytest.approx(cm, abs=0.05)
 
 
 @pytest.mark.parametrize("fmt", ["obj", "ply", "stl", "glb"])

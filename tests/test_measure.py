@@ -250,3 +250,80 @@ def test_exact_thigh_is_what_measure_reports(tmp_path, capsys):
 
     assert json.loads(capsys.readouterr().out)["thigh_circumference"] == pytest.approx(
         0.60, abs=1e-4)
+
+
+def test_standing_set_landmarks_stay_anatomical_on_extreme_bodies(extreme):
+    label, v = extreme
+    lm = load_template().landmarks
+    p = {k: v[i] for k, i in lm.items()}
+    y = {k: q[1] for k, q in p.items()}
+    # Down the body: head, shoulder, armpit, chest, rib, crest; knee sides.
+    order = ["top_of_head", "glabella", "zygion_left", "neck_lateral_left", "acromion_left",
+             "axilla_left", "bust_point_left", "tenth_rib_left", "iliocristale_left"]
+    heights = [y[k] for k in order]
+    assert heights == sorted(heights, reverse=True), (label, dict(zip(order, heights)))
+    assert y["top_of_head"] > y["opisthocranion"] > y["tragion_left"] - 0.03, label
+    # The armpit lies below the shoulder's tip, between the trunk and the arm.
+    assert 0.05 < y["acromion_left"] - y["axilla_left"] < 0.2, label
+    # The back waist is the navel's height on the back.
+    assert abs(y["waist_back"] - y["omphalion"]) < 0.05, label
+    assert p["waist_back"][2] < p["omphalion"][2] - 0.1, label
+    # The knee's sides: the lateral epicondyle out, the tibiale in, both at the knee.
+    assert p["lateral_femoral_epicondyle_left"][0] > p["knee_left"][0] > p["tibiale_left"][0]
+    for k in ("lateral_femoral_epicondyle_left", "tibiale_left"):
+        assert abs(y[k] - y["knee_left"]) < 0.06, (label, k)
+    # Elbow and wrist: the olecranon behind the radiale; the wrist's two sides apart.
+    assert p["olecranon_left"][2] < p["radiale_left"][2], label
+    assert np.linalg.norm(p["olecranon_left"] - p["radiale_left"]) < 0.13, label
+    assert 0.02 < np.linalg.norm(p["ulnar_stylion_left"] - p["stylion_left"]) < 0.09, label
+    # Hand: the fingertip farthest out, the knuckles a hand's breadth apart.
+    reach = {k: np.linalg.norm(p[k] - p["acromion_left"]) for k in
+             ("stylion_left", "metacarpale_ii_left", "dactylion_left")}
+    assert reach["dactylion_left"] > reach["metacarpale_ii_left"] > reach["stylion_left"], label
+    assert 0.05 < np.linalg.norm(p["metacarpale_ii_left"] - p["metacarpale_v_left"]) < 0.13
+    # Foot: heel behind the ankle, toe tip in front; the ball's sides inner and outer.
+    assert p["pternion_left"][2] < p["lateral_malleolus_left"][2] < p["acropodion_left"][2]
+    assert p["metatarsale_tibiale_left"][0] < p["metatarsale_fibulare_left"][0], label
+    for k in ("pternion_left", "acropodion_left", "metatarsale_tibiale_left",
+              "metatarsale_fibulare_left"):
+        assert y[k] < y["lateral_malleolus_left"], (label, k)
+    # Head: the glabella in front, the opisthocranion behind, the zygion inside the euryon.
+    assert p["glabella"][2] - p["opisthocranion"][2] > 0.15, label
+    assert 0.0 < p["zygion_left"][0] < p["euryon_left"][0] + 0.01, label
+    # The neck point between the neck's middle and the shoulder's tip.
+    assert 0.03 < p["neck_lateral_left"][0] < p["acromion_left"][0] - 0.05, label
+
+
+def test_standing_set_is_plausible_on_extreme_bodies(extreme, measurer):
+    label, v = extreme
+    m = measurer(v)
+    assert all(np.isfinite(x) and x > 0 for x in m.values()), label
+    # Heights in order down the body.
+    order = ["stature", "cervicale_height", "acromial_height", "axilla_height",
+             "chest_height", "tenth_rib_height", "iliocristale_height",
+             "trochanterion_height", "leg_length", "knee_height_midpatella",
+             "lateral_malleolus_height"]
+    assert [m[k] for k in order] == sorted((m[k] for k in order), reverse=True), label
+    # A section's breadth and depth fit inside its girth; the shoulders' girth
+    # holds their breadth, the head's its length.
+    for girth, a, b in (("chest_circumference", "chest_breadth", "chest_depth"),
+                        ("waist_circumference", "waist_breadth", "waist_depth"),
+                        ("hip_circumference", "hip_breadth_standing", "buttock_depth")):
+        # (a convex loop's perimeter lies between twice its width and its box's)
+        assert 2 * max(m[a], m[b]) < m[girth] < 2 * (m[a] + m[b]), (label, girth)
+    assert 2 * m["bideltoid_breadth"] < m["shoulder_circumference"], label
+    assert 2 * m["head_length"] < m["head_circumference"] < 3.5 * m["head_length"], label
+    # Limb girths shrink down the limb; the neck's base is wider than its middle.
+    assert (m["biceps_circumference_flexed"] > m["forearm_circumference_flexed"]
+            > m["wrist_circumference"]), label
+    assert (m["thigh_circumference"] > m["lower_thigh_circumference"]
+            > m["ankle_circumference"]), label
+    assert m["calf_circumference"] > m["ankle_circumference"], label
+    assert m["neck_circumference_base"] > m["neck_circumference"], label
+    # Surface lengths: the sleeve is at least the arm's straight length, the
+    # crotch's back part shorter than the whole.
+    assert m["sleeve_outseam"] >= m["arm_length"] - 1e-9, label
+    assert m["crotch_length_posterior_omphalion"] < m["crotch_length_omphalion"], label
+    assert m["waist_back_length"] > 0.5 * (m["cervicale_height"] - m["waist_height_omphalion"])
+    assert m["vertical_trunk_circumference"] > 2 * (m["acromial_height"] - m["leg_length"])
+    assert m["foot_length"] > 2 * m["foot_breadth_horizontal"], label

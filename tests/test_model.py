@@ -215,3 +215,32 @@ def test_bad_values(male):
         male.predict_weights({"stature": -1.7})
     with pytest.raises(BodyShapeError, match="13380"):
         male.project(np.zeros((10, 3)))
+
+
+def test_a_model_of_twelve_measures_all_but_reads_out_its_own():
+    # The shipped models carry the twelve essentials (and age): their
+    # measurer takes every measurement of the vocabulary (the landmarks the
+    # model file lacks come from the bundled set), but a body's attributes are
+    # only the model's, measured without the rest (the app's hot path).
+    from bodyshape_app.measure import Measurer
+    from bodyshape_app.vocabulary import MEASUREMENT_NAMES
+
+    model = ShapeModel.load("female")
+    assert len(model.metadata["landmarks"]) < len(Measurer().lm)
+    assert model.measurer.names == MEASUREMENT_NAMES
+    w = model.predict_weights({})
+    attrs = model.attributes_of(w)
+    assert list(attrs) == model.attribute_names
+    every = model.measurer(model.vertices(w))
+    for name in attrs:
+        if model.attribute(name).measured:
+            assert attrs[name] == every[name]
+    calls = []
+    real = model.measurer.evaluate
+    model.measurer.evaluate = lambda v, jacobian=True, names=None: (
+        calls.append(names), real(v, jacobian, names))[1]
+    try:
+        model.attributes_of(w)
+    finally:
+        del model.measurer.evaluate
+    assert [set(c) for c in calls] == [{a.name for a in model.attributes if a.measured}]
