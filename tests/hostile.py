@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from bodyshape_app.model_file import save_model
-from bodyshape_app.vocabulary import MEASUREMENT_NAMES, MEASUREMENTS
+from bodyshape_app.vocabulary import ESSENTIAL_NAMES, MEASUREMENTS
 
 PERCENTILES = ("1", "5", "10", "25", "50", "75", "90", "95", "99")
 REPO = Path(__file__).resolve().parents[1]
@@ -109,7 +109,7 @@ def patch_member(data: bytes, index: int, *, flags: int | None = None,
 # CSV files
 
 def attribute_means() -> dict[str, float]:
-    """Plausible adult values of every measurement (SI units)."""
+    """Plausible adult values of the essential measurements (SI units)."""
     return {"stature": 1.75, "head_breadth": 0.155, "shoulder_breadth": 0.40,
             "arm_length": 0.58, "hip_breadth": 0.28, "leg_length": 0.82, "weight": 80.0,
             "chest_circumference": 1.0, "waist_circumference": 0.90,
@@ -121,9 +121,9 @@ def attributes_csv(rows: list[tuple[str, str]] | None = None) -> str:
     """A corpus attributes.csv: ``rows`` of (id, sex)."""
     rows = rows or [("s1", "male"), ("s2", "female")]
     m = attribute_means()
-    lines = [",".join(["id", "sex", "age", *MEASUREMENT_NAMES])]
+    lines = [",".join(["id", "sex", "age", *ESSENTIAL_NAMES])]
     for sid, sex in rows:
-        lines.append(",".join([sid, sex, "30", *(f"{m[n]:g}" for n in MEASUREMENT_NAMES)]))
+        lines.append(",".join([sid, sex, "30", *(f"{m[n]:g}" for n in ESSENTIAL_NAMES)]))
     return "\n".join(lines) + "\n"
 
 
@@ -140,7 +140,7 @@ def ansur_csv(n: int = 3) -> str:
     m = attribute_means()
     survey = {}
     for info in MEASUREMENTS:
-        each = m[info.name] / info.ansur_scale / len(info.ansur)
+        each = m.get(info.name, 0.3) / info.ansur_scale / len(info.ansur)
         for c in info.ansur:
             survey[c] = each
     survey["Age"] = 30

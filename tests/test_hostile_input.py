@@ -182,7 +182,9 @@ def test_extra_cells(tmp_path, male):
     ansur = ansur_csv(3).splitlines()
     ansur[2] += ",5"
     (tmp_path / "a.csv").write_text("\n".join(ansur) + "\n")
-    with pytest.raises(BodyShapeError, match="row 2 .* has 16 fields; the header has 15"):
+    width = len(ansur[0].split(","))
+    with pytest.raises(BodyShapeError,
+                       match=f"row 2 .* has {width + 1} fields; the header has {width}"):
         read_ansur_table(tmp_path / "a.csv")
 
 
