@@ -30,9 +30,9 @@ class Frame:
 
     c: np.ndarray
     n: np.ndarray
-    m: np.ndarray | None = None     # the line's vector (axis, through), a x b (span)
-    u: np.ndarray | None = None     # its unit direction (through)
-    k: np.ndarray | None = None     # the unnormalised normal (through)
+    m: np.ndarray | None = None     # (3,) the line's vector (axis, through); a x b (span)
+    u: np.ndarray | None = None     # (3,) its unit direction (through); a (span)
+    k: np.ndarray | None = None     # (3,) the unnormalised normal (through); b (span)
 
 
 @dataclass
