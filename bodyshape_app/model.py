@@ -345,14 +345,27 @@ class ShapeModel:
         # (k + 1, p): the inverse regression's coefficients.
         return regression.inverse_regression(self.train_weights, self.train_attributes)
 
-    def attributes_of(self, weights: np.ndarray, vertices: np.ndarray | None = None
-                      ) -> dict[str, float]:
-        """Every attribute of a body: measured on its mesh where measurable."""
+    def attributes_of(self, weights: np.ndarray, vertices: np.ndarray | None = None,
+                      names: list[str] | tuple[str, ...] | None = None) -> dict[str, float]:
+        """The attributes of a body: measured on its mesh where measurable.
+
+        Parameters
+        ----------
+        weights : (k,) float
+        vertices : (V, 3) float, optional
+            The body's mesh (default: the model body of ``weights``).
+        names : sequence of str, optional
+            Only these attributes (default: all of the model's): the app
+            measures the rows on show while a slider is dragged.
+        """
         v = self.vertices(weights) if vertices is None else vertices
-        measured = self.measurer(v)
+        wanted = self.attributes if names is None else [self.attribute(n) for n in names]
+        measurable = [a.name for a in wanted if a.measured]
+        values, _ = self.measurer.evaluate(v, jacobian=False, names=measurable)
+        measured = dict(zip(measurable, values.tolist()))
         predicted = None
         out = {}
-        for a in self.attributes:
+        for a in wanted:
             if a.name in measured:
                 out[a.name] = measured[a.name]
             else:

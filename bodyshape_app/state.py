@@ -346,11 +346,20 @@ class AppState:
         warned = self.message or self.message != old_message
         self._emit("body", "measured", *(["message"] if warned else []))
 
-    def remeasure(self) -> None:
-        """Bring :attr:`measured` up to date (after edits with ``remeasure=False``)."""
-        if self.measured_stale:
+    def remeasure(self, names: list[str] | tuple[str, ...] | None = None) -> None:
+        """Bring :attr:`measured` up to date (after edits with ``remeasure=False``).
+
+        With ``names`` (the rows on show, while a slider is dragged) only
+        those are measured and :attr:`measured_stale` stays set for the rest.
+        """
+        if not self.measured_stale:
+            return
+        if names is None:
             self._remeasure()
-            self._emit("measured")
+        else:
+            self.measured.update(self.model.attributes_of(
+                self.weights, self.vertices(), names=[n for n in names if n in self.measured]))
+        self._emit("measured")
 
     def set_hold(self, name: str, held: bool) -> None:
         """Keep ``name`` at its value (asked for, else measured) while others change."""

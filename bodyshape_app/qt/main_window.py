@@ -61,12 +61,12 @@ class MainWindow(QtWidgets.QMainWindow):
         self._apply_timer.setSingleShot(True)
         self._apply_timer.setInterval(0)
         self._apply_timer.timeout.connect(self._apply_pending)
-        # While a slider is dragged the readouts are re-measured at most this
-        # often (a full measurement is ~10 ms; the body itself is live).
+        # While a slider is dragged the readouts on show are re-measured at
+        # most this often (the body itself is live); the rest once it stops.
         self._measure_timer = QtCore.QTimer(self)
         self._measure_timer.setSingleShot(True)
         self._measure_timer.setInterval(120)
-        self._measure_timer.timeout.connect(self.state.remeasure)
+        self._measure_timer.timeout.connect(self._remeasure)
         self._applying = False
         self._plausibility_colour = None
 
@@ -230,6 +230,12 @@ class MainWindow(QtWidgets.QMainWindow):
         self._redraw(timed=True)
         if self.state.measured_stale and not self._measure_timer.isActive():
             self._measure_timer.start()
+
+    def _remeasure(self) -> None:
+        if self.panel.dragging:
+            self.state.remeasure(self.panel.visible_names() + sorted(self.state.holds))
+        else:
+            self.state.remeasure()
 
     def _exact_toggled(self, on: bool) -> None:
         # The box already shows it: only the state's other listeners hear it.

@@ -7,6 +7,7 @@ from PySide6 import QtCore, QtWidgets
 from ..model import Attribute
 from ..state import AppState
 from ..units import display_unit, fmt_range
+from ..vocabulary import BY_NAME
 
 #: Slider positions over an attribute's range: about 0.5 mm of stature a step.
 STEPS = 1000
@@ -82,6 +83,12 @@ class AttributeRow(QtWidgets.QWidget):
         self.hold.toggled.connect(lambda on: self.hold_toggled.emit(self.name, on))
         self.set_units(system)
 
+    def matches(self, text: str) -> bool:
+        """Whether the filter ``text`` is in the name or the definition (any case)."""
+        t = text.lower().replace(" ", "_")
+        a = self.attribute
+        return t in a.name.lower() or text.lower() in a.definition.lower()
+
     @property
     def dragging(self) -> bool:
         """Whether the user holds the slider (between its press and release)."""
@@ -147,13 +154,95 @@ class AttributeRow(QtWidgets.QWidget):
         self.value_requested.emit(self.name, value)
 
 
+#: Row groups in the order shown, with their titles; the essentials and the
+#: demographics open, the rest collapsed until asked for (or filtered to).
+GROUPS: dict[str, str] = {
+    "essentials": "Essentials",
+    "head_neck": "Head and neck",
+    "torso": "Torso",
+    "arms_hands": "Arms and hands",
+    "legs_feet": "Legs and feet",
+    "demographics": "Demographics",
+}
+OPEN_GROUPS = ("essentials", "demographics")
+
+
+def group_of(attribute: Attribute) -> str:
+    """The row group of an attribute: its vocabulary group, or demographics."""
+    if not attribute.measured:
+        return "demographics"
+    info = BY_NAME.get(attribute.name)
+    return info.group if info is not None else "essentials"
+
+
+class GroupSection(QtWidgets.QWidget):
+    """A titled, collapsible block of rows: a header button and its rows below."""
+
+    def __init__(self, key: str, title: str, expanded: bool, parent=None):
+        super().__init__(parent)
+        self.key = key
+        self.title = title
+        self.header = QtWidgets.QToolButton()
+        self.header.setObjectName(f"group_{key}")
+        self.header.setCheckable(True)
+        self.header.setChecked(expanded)
+        self.header.setToolButtonStyle(QtCore.Qt.ToolButtonStyle.ToolButtonTextBesideIcon)
+        self.header.setStyleSheet("QToolButton { border: none; font-weight: bold; }")
+        self.body = QtWidgets.QWidget()
+        self.body_layout = QtWidgets.QVBoxLayout(self.body)
+        self.body_layout.setContentsMargins(8, 0, 0, 0)
+        self.body_layout.setSpacing(2)
+        lay = QtWidgets.QVBoxLayout(self)
+        lay.setContentsMargins(0, 0, 0, 0)
+        lay.setSpacing(0)
+        lay.addWidget(self.header)
+        lay.addWidget(self.body)
+        self.rows: list[AttributeRow] = []
+        self.header.toggled.connect(self._show_expanded)
+        self._show_expanded(expanded)
+
+    def add_row(self, row: AttributeRow) -> None:
+        self.rows.append(row)
+        self.body_layout.addWidget(row)
+        self._label()
+
+    @property
+    def expanded(self) -> bool:
+        return self.header.isChecked()
+
+    def set_expanded(self, on: bool) -> None:
+        self.header.setChecked(on)
+
+    def _show_expanded(self, on: bool) -> None:
+        self.header.setArrowType(QtCore.Qt.ArrowType.DownArrow if on
+                                 else QtCore.Qt.ArrowType.RightArrow)
+        self.body.setVisible(on)
+        self._label()
+
+    def _label(self) -> None:
+        shown = sum(not r.isHidden() for r in self.rows)
+        count = f"{shown} of {len(self.rows)}" if shown < len(self.rows) else str(len(self.rows))
+        self.header.setText(f"{self.title} ({count})")
+
+    def apply_filter(self, text: str) -> int:
+        """Hide the rows that do not match ``text``; the number still shown."""
+        for r in self.rows:
+            r.setHidden(bool(text) and not r.matches(text))
+        self._label()
+        shown = sum(not r.isHidden() for r in self.rows)
+        self.setHidden(shown == 0)
+        return shown
+
+
 class SliderPanel(QtWidgets.QScrollArea):
-    """The column of :class:`AttributeRow` widgets, bound to an :class:`AppState`.
+    """The grouped rows of :class:`AttributeRow` widgets, bound to an :class:`AppState`.
 
     The rows follow the state's model, readouts, holds and units; a press
     or a typed value marks an undo point and a hold toggle holds, directly
     on the state.  Requested values go out through :attr:`value_requested`
     (the window coalesces them: one solve per pass of the event loop).
+    Rows come in collapsible groups (:data:`GROUPS`) under a filter box
+    that matches names and definitions.
 
     Signals
     -------
@@ -169,6 +258,10 @@ class SliderPanel(QtWidgets.QScrollArea):
         self.setWidgetResizable(True)
         self.setMinimumWidth(380)
         self.rows: dict[str, AttributeRow] = {}
+        self.sections: dict[str, GroupSection] = {}
+        self.filter_text = ""
+        # Which groups were open before a filter opened the ones that match.
+        self._open_before: dict[str, bool] = {}
         self.build()
         # unbind() (the window is closing) disconnects just these.
         self.unbind = state.events.connect(model=self._on_model, measured=self._on_values,
@@ -180,29 +273,61 @@ class SliderPanel(QtWidgets.QScrollArea):
         return any(row.dragging for row in self.rows.values())
 
     def build(self) -> None:
-        """One row per attribute of the state's model, in its unit system."""
+        """One row per attribute of the state's model, in groups, in its unit system."""
+        expanded = {k: s.expanded for k, s in self.sections.items()}
         inner = QtWidgets.QWidget()
         lay = QtWidgets.QVBoxLayout(inner)
         lay.setSpacing(2)
-        self.rows = {}
-        attributes = self.state.model.attributes
-        measured = [a for a in attributes if a.measured]
-        demographic = [a for a in attributes if not a.measured]
-        for title, group in (("Measurements", measured), ("Demographics", demographic)):
-            if not group:
+        self.filter = QtWidgets.QLineEdit(self.filter_text)
+        self.filter.setObjectName("filter")
+        self.filter.setPlaceholderText("Filter measurements (name or definition)")
+        self.filter.setClearButtonEnabled(True)
+        self.filter.textChanged.connect(self.set_filter)
+        lay.addWidget(self.filter)
+        self.rows, self.sections = {}, {}
+        by_group: dict[str, list[Attribute]] = {k: [] for k in GROUPS}
+        for a in self.state.model.attributes:
+            by_group.setdefault(group_of(a), []).append(a)
+        for key, attributes in by_group.items():
+            if not attributes:
                 continue
-            head = QtWidgets.QLabel(f"<b>{title}</b>")
-            lay.addWidget(head)
-            for a in group:
+            section = GroupSection(key, GROUPS.get(key, key),
+                                   expanded.get(key, key in OPEN_GROUPS))
+            for a in attributes:
                 row = AttributeRow(a, self.state.units)
                 row.edit_started.connect(lambda _n: self.state.begin_edit())
                 row.value_requested.connect(self.value_requested)
                 row.hold_toggled.connect(self.state.set_hold)
                 self.rows[a.name] = row
-                lay.addWidget(row)
+                section.add_row(row)
+            self.sections[key] = section
+            lay.addWidget(section)
         lay.addStretch(1)
         self.setWidget(inner)
+        self.set_filter(self.filter_text)
         self.show_values()
+
+    def set_filter(self, text: str) -> None:
+        """Show only the rows whose name or definition contains ``text``.
+
+        Groups with a match open while the filter is set, so what matches is
+        on screen; clearing the filter restores what was open before.
+        """
+        text = text.strip()
+        if text and not self.filter_text:
+            self._open_before = {k: s.expanded for k, s in self.sections.items()}
+        for key, section in self.sections.items():
+            shown = section.apply_filter(text)
+            if text and shown:
+                section.set_expanded(True)
+            elif not text and self.filter_text:
+                section.set_expanded(self._open_before.get(key, section.expanded))
+        self.filter_text = text
+
+    def visible_names(self) -> list[str]:
+        """The attributes whose rows are on show (open group, matching the filter)."""
+        return [name for key, s in self.sections.items() if s.expanded and not s.isHidden()
+                for name in (r.name for r in s.rows if not r.isHidden())]
 
     def show_values(self) -> None:
         """Show the state's requested or measured values and holds (emits nothing)."""
