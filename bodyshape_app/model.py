@@ -359,6 +359,8 @@ class ShapeModel:
             measures the rows on show while a slider is dragged.
         """
         v = self.vertices(weights) if vertices is None else vertices
+        # Only the model's own attributes (or the ones asked for): the
+        # vocabulary has many more, and this runs on every edit.
         wanted = self.attributes if names is None else [self.attribute(n) for n in names]
         measurable = [a.name for a in wanted if a.measured]
         values, _ = self.measurer.evaluate(v, jacobian=False, names=measurable)

@@ -7,7 +7,8 @@ from PySide6 import QtCore, QtWidgets
 from ..model import Attribute
 from ..state import AppState
 from ..units import display_unit, fmt_range
-from ..vocabulary import BY_NAME
+from ..vocabulary import BY_NAME, GROUP_TITLES
+from ..vocabulary import GROUPS as VOCABULARY_GROUPS
 
 #: Slider positions over an attribute's range: about 0.5 mm of stature a step.
 STEPS = 1000
@@ -154,16 +155,11 @@ class AttributeRow(QtWidgets.QWidget):
         self.value_requested.emit(self.name, value)
 
 
-#: Row groups in the order shown, with their titles; the essentials and the
-#: demographics open, the rest collapsed until asked for (or filtered to).
-GROUPS: dict[str, str] = {
-    "essentials": "Essentials",
-    "head_neck": "Head and neck",
-    "torso": "Torso",
-    "arms_hands": "Arms and hands",
-    "legs_feet": "Legs and feet",
-    "demographics": "Demographics",
-}
+#: Row groups in the order shown, with their titles: the vocabulary's body
+#: parts, then the demographics; the essentials and the demographics open,
+#: the rest collapsed until asked for (or filtered to).
+GROUPS: dict[str, str] = {**{g: GROUP_TITLES[g] for g in VOCABULARY_GROUPS},
+                          "demographics": "Demographics"}
 OPEN_GROUPS = ("essentials", "demographics")
 
 

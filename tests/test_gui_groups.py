@@ -1,0 +1,102 @@
+"""The slider rows in groups: the essentials open, the body parts collapsible, a filter box."""
+
+import os
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.skipif(
+    not os.environ.get("DISPLAY"),
+    reason="GUI tests need a display: run the suite under xvfb-run (the README's command)")
+
+# One measurement of each collapsible group beyond the essentials.
+EXTRA = ("head_circumference", "chest_depth", "wrist_circumference", "calf_circumference")
+
+
+@pytest.fixture(scope="module")
+def wide_model():
+    """The shipped male model on 40 of its bodies, with four more measured attributes."""
+    from bodyshape_app.model import ShapeModel
+    from bodyshape_app.vocabulary import BY_NAME
+
+    base = ShapeModel.load("male")
+    w = base.train_weights[:40]
+    extra = np.array([base.measurer(base.vertices(wi), EXTRA) for wi in w])
+    extra = np.array([[row[n] for n in EXTRA] for row in extra])
+    meta = dict(base.metadata)
+    attrs = [dict(a) for a in meta["attributes"]]
+    for j, name in enumerate(EXTRA):
+        col, info = extra[:, j], BY_NAME[name]
+        pct = {str(q): float(np.percentile(col, q)) for q in (1, 5, 10, 25, 50, 75, 90, 95, 99)}
+        attrs.append({"name": name, "unit": info.unit, "kind": info.kind,
+                      "definition": info.definition, "mean": float(col.mean()),
+                      "std": float(col.std()), "min": float(col.min()), "max": float(col.max()),
+                      "percentiles": pct})
+    meta.update(attributes=attrs, n_subjects=40, subject_ids=meta["subject_ids"][:40])
+    return ShapeModel.from_arrays(
+        mean=base.mean, components=base.components, stdev=base.stdev, faces=base.faces,
+        train_weights=w, train_attributes=np.hstack([base.train_attributes[:40], extra]),
+        metadata=meta)
+
+
+@pytest.fixture()
+def window(qtbot, wide_model):
+    from bodyshape_app.qt.main_window import MainWindow
+
+    win = MainWindow(wide_model)
+    qtbot.addWidget(win)
+    win.show()
+    qtbot.waitExposed(win)
+    yield win
+    win.close()
+
+
+def test_rows_come_in_groups_essentials_open(window):
+    panel = window.panel
+    assert set(panel.rows) == set(window.state.model.attribute_names)
+    assert list(panel.sections) == ["essentials", "head_neck", "torso", "arms_hands",
+                                    "legs_feet", "demographics"]
+    assert panel.sections["essentials"].expanded and panel.sections["demographics"].expanded
+    for key in ("head_neck", "torso", "arms_hands", "legs_feet"):
+        assert not panel.sections[key].expanded
+        assert not panel.sections[key].body.isVisible()
+    assert panel.rows["stature"].isVisible() and not panel.rows["calf_circumference"].isVisible()
+    assert "calf_circumference" in [r.name for r in panel.sections["legs_feet"].rows]
+    panel.sections["legs_feet"].header.click()
+    assert panel.rows["calf_circumference"].isVisible()
+
+
+def test_filter_shows_the_matches_and_restores_the_groups(qtbot, window):
+    panel = window.panel
+    panel.filter.setText("circumference")
+    shown = set(panel.visible_names())
+    girths = {n for n in panel.rows if n.endswith("_circumference")}
+    assert shown == girths  # the closed groups with a match opened
+    assert panel.rows["wrist_circumference"].isVisible() and not panel.rows["stature"].isVisible()
+    assert panel.sections["arms_hands"].header.text() == "Arms and hands (1)"
+    assert panel.sections["essentials"].header.text().startswith("Essentials (5 of")
+    panel.filter.setText("")
+    assert not panel.sections["arms_hands"].expanded  # as it was before the filter
+    assert panel.rows["stature"].isVisible() and not panel.rows["wrist_circumference"].isVisible()
+    panel.filter.setText("tape girth of the calf")  # definitions match too
+    assert panel.visible_names() == ["calf_circumference"]
+
+
+def test_dragging_measures_the_rows_on_show_the_rest_when_it_stops(qtbot, window):
+    st, panel = window.state, window.panel
+    before = dict(st.measured)
+    row = panel.rows["weight"]
+    row.slider.sliderPressed.emit()
+    row.slider.setValue(row._to_slider(100.0))
+    qtbot.waitUntil(lambda: not window._pending, timeout=5000)
+    window._remeasure()  # the timer's call, while the slider is held
+    assert st.measured_stale
+    # Open rows (the essentials) are current; the collapsed groups' wait.
+    assert st.measured["chest_circumference"] != before["chest_circumference"]
+    assert st.measured["calf_circumference"] == before["calf_circumference"]
+    with qtbot.waitSignal(window.frame_rendered, timeout=5000):
+        row.slider.sliderReleased.emit()
+    assert not st.measured_stale
+    assert st.measured["calf_circumference"] != before["calf_circumference"]
+    fresh = st.model.attributes_of(st.weights, st.vertices())
+    assert st.measured == pytest.approx(fresh)
