@@ -78,7 +78,7 @@ def test_filter_shows_the_matches_and_restores_the_groups(qtbot, window):
     panel.filter.setText("")
     assert not panel.sections["arms_hands"].expanded  # as it was before the filter
     assert panel.rows["stature"].isVisible() and not panel.rows["wrist_circumference"].isVisible()
-    panel.filter.setText("tape girth of the calf")  # definitions match too
+    panel.filter.setText("girth of the left calf")  # definitions match too
     assert panel.visible_names() == ["calf_circumference"]
 
 
