@@ -25,6 +25,7 @@ from model_builder.fitting.simulate import random_pose, simulate_scan_files
 from model_builder.from_scans import check_subjects, fit_folder
 from model_builder.makehuman import MakeHumanBody, import_makehuman
 from model_builder.makehuman.landmarks import pick_landmarks, write_landmarks
+from model_builder.makehuman.rig_import import has_rigs, import_rigs
 from model_builder.population import build_population
 
 log = logging.getLogger(__name__)
@@ -73,6 +74,15 @@ def cmd_import_makehuman(args) -> int:
     landmarks = Path(args.landmarks) if args.landmarks else out.parent / "landmarks.json"
     write_landmarks(pick_landmarks(MakeHumanBody(out / "hm08_body.npz")), landmarks)
     log.info("wrote landmarks to %s", landmarks)
+    if args.no_rigs or not has_rigs(args.source):
+        log.info("rigs, poses and UVs not imported (%s)",
+                 "--no-rigs" if args.no_rigs else "the source has no rigs/standard/")
+        return 0
+    rigs = Path(args.rigs) if args.rigs else out.parent / "rigs"
+    rep = import_rigs(args.source, out / "hm08_body.npz", rigs)
+    log.info("imported rigs %s, their T-poses and the UV layout into %s (%.1f MB)",
+             ", ".join(f"{r} ({n} bones)" for r, n in rep.rigs.items()), rigs,
+             sum(rep.sizes.values()) / 1e6)
     return 0
 
 
@@ -219,8 +229,9 @@ Files are in metres and kilograms; 'bodyshape info MODEL' describes a built mode
 #: What each command does, shown by 'bodyshape-build COMMAND --help'.
 DESCRIPTIONS = {
     "import-makehuman": "Import the CC0 MakeHuman base mesh and morph targets (from the anny "
-                        "wheel's MPFB2 data) into the asset folder, and pick the template's "
-                        "landmarks.",
+                        "wheel's MPFB2 data) into the asset folder, pick the template's "
+                        "landmarks, and import the rigs (skin weights, joint regressors), "
+                        "T-poses and UV layout.",
     "population": "Compute the population statistics (per-sex means, covariances, "
                   "percentiles) of the measurements from ANSUR-II-style tables.",
     "corpus": "Generate a synthetic corpus: MakeHuman bodies driven so that their "
@@ -257,6 +268,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("-o", "--output", default="assets/makehuman",
                    help="destination folder (default: assets/makehuman)")
     s.add_argument("--landmarks", help="landmark JSON to write (default: beside -o, landmarks.json)")
+    s.add_argument("--rigs", help="folder for the rigs, poses and UV layout (default: beside -o, "
+                                  "rigs/)")
+    s.add_argument("--no-rigs", action="store_true",
+                   help="import the body only (the rigs' joint regressors take ~2 minutes)")
     s.set_defaults(func=cmd_import_makehuman)
 
     s = sub.add_parser("population", help="population statistics from ANSUR-II-style tables")

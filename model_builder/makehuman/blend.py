@@ -61,12 +61,20 @@ class MakeHumanBody:
         self.target_names = [str(s) for s in names]
         self._macro: list[tuple[tuple[str, ...], int]] = []
         self._local: dict[str, dict[int, int]] = {}
-        for nm, kind, spec, r in zip(self.target_names, kinds, specs, ref):
+        #: The data array of each named target, shape (n_targets,).
+        self.target_data = np.asarray(ref, dtype=np.int64)
+        # Target indices in the order of _macro / of _local's sides, so the
+        # same weights can be given per named target (target_weights).
+        self._macro_target: list[int] = []
+        self._local_target: dict[str, dict[int, int]] = {}
+        for t, (nm, kind, spec, r) in enumerate(zip(self.target_names, kinds, specs, ref)):
             if kind == "macro":
                 self._macro.append((tuple(str(spec).split("-")), int(r)))
+                self._macro_target.append(t)
             else:
                 mod, side = str(spec).rsplit(":", 1)
                 self._local.setdefault(mod, {})[int(side)] = int(r)
+                self._local_target.setdefault(mod, {})[int(side)] = t
         self.macro_names = ["-".join(t) for t, _ in self._macro]
         self.local_modifiers = sorted(self._local)
 
@@ -94,16 +102,26 @@ class MakeHumanBody:
     def weights(self, macro: dict[str, float] | None = None,
                 local: dict[str, float] | None = None) -> np.ndarray:
         """Weight of each distinct target data array, shape (n_data,)."""
+        return np.bincount(self.target_data, self.target_weights(macro, local),
+                           minlength=self._data.shape[0])
+
+    def target_weights(self, macro: dict[str, float] | None = None,
+                       local: dict[str, float] | None = None) -> np.ndarray:
+        """Weight of each named target (:attr:`target_names`), shape (n_targets,).
+
+        The rig import blends helper geometry (joint cubes) that the body's
+        de-duplicated data arrays leave out, target by target.
+        """
         values = self._full_macro(macro)
         table = self._token_table(values)
-        w = np.zeros(self._data.shape[0])
-        for toks, r in self._macro:
+        w = np.zeros(len(self.target_names))
+        for (toks, _), t in zip(self._macro, self._macro_target):
             p = 1.0
-            for t in toks:
-                p *= table[t][0]
-            w[r] += p
+            for tok in toks:
+                p *= table[tok][0]
+            w[t] += p
         for mod, v in (local or {}).items():
-            sides = self._local.get(mod)
+            sides = self._local_target.get(mod)
             if sides is None:
                 raise BodyShapeError(f"unknown local modifier {mod!r}")
             # No clipping to MakeHuman's [-1, 1]: a caller may extrapolate

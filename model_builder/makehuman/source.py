@@ -113,13 +113,51 @@ def joint_centres(all_vertices: np.ndarray, groups: dict) -> dict[str, np.ndarra
     return out
 
 
-def parse_target(data: bytes) -> tuple[np.ndarray, np.ndarray]:
+def parse_base_uv(text: str) -> tuple[np.ndarray, np.ndarray]:
+    """The texture coordinates of hm08's body quads.
+
+    Returns
+    -------
+    uv : (T, 2) float64
+        Every ``vt`` of ``base.obj`` (OBJ convention: v = 0 at the bottom).
+    quads_uv : (F, 4) int64
+        The ``vt`` index of each corner of each ``body`` quad, in the order
+        :func:`parse_base_obj` returns the quads.
+    """
+    uv, quads_uv, group = [], [], None
+    for line in text.splitlines():
+        if line.startswith("vt "):
+            uv.append(line.split()[1:3])
+        elif line.startswith("g "):
+            group = line.split()[1]
+        elif line.startswith("f ") and group == "body":
+            corners = [t.split("/") for t in line.split()[1:]]
+            if any(len(c) < 2 or not c[1] for c in corners):
+                raise BodyShapeError("base.obj: a body face has no texture coordinates")
+            quads_uv.append([int(c[1]) - 1 for c in corners])
+    if not uv or not quads_uv:
+        raise BodyShapeError("base.obj: no texture coordinates on the body")
+    t = np.asarray(uv, dtype=np.float64)
+    q = np.asarray(quads_uv, dtype=np.int64)
+    if q.shape[1] != 4 or q.min() < 0 or q.max() >= len(t):
+        raise BodyShapeError("base.obj: body texture indices out of range")
+    return t, q
+
+
+def parse_target(data: bytes, helpers: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Parse a (gzipped) ``.target`` file.
+
+    Parameters
+    ----------
+    data : bytes
+    helpers : bool
+        Keep the helper vertices' rows too (the rig import needs the joint
+        cubes); by default only the body's.
 
     Returns
     -------
     index : (k,) int32
-        Body vertex indices (helper vertices dropped), ascending.
+        Vertex indices (body vertices only, unless ``helpers``), ascending.
     delta : (k, 3) float64
         Offsets in MakeHuman units.
     """
@@ -130,6 +168,6 @@ def parse_target(data: bytes) -> tuple[np.ndarray, np.ndarray]:
         return np.zeros(0, np.int32), np.zeros((0, 3))
     rows = np.loadtxt(io.StringIO(text), comments="#", ndmin=2)
     idx = rows[:, 0].astype(np.int64)
-    keep = idx < N_BODY_VERTICES
+    keep = np.ones(len(idx), bool) if helpers else idx < N_BODY_VERTICES
     order = np.argsort(idx[keep], kind="stable")
     return idx[keep][order].astype(np.int32), rows[keep][order, 1:4]
