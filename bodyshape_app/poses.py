@@ -1,0 +1,316 @@
+"""Poses: the named ones (A-pose, T-pose, seated), pose files, and posing a body by skinning.
+
+Every body is made, measured and stored in its rest pose, MakeHuman's
+A-pose (as a scan is taken). A pose turns the bones of a rig
+(:mod:`bodyshape_app.rig`) and the skin follows by linear blend skinning.
+
+Named poses
+-----------
+They aim limb segments (a bone's head to the next joint's) at directions
+in the body's frame (+Y up, +Z front, +X the body's left), so they reach the
+same posture on any body and any rig:
+
+``a-pose``
+    The rest pose, unchanged (the body as synthesized).
+``t-pose``
+    Upper arms, forearms and hands straight out sideways, level.
+``seated``
+    BodyShape's seated posture, a driver's or office worker's: thighs
+    forward and level (hips near 90°), shins vertical (knees near 90°), feet
+    at their standing angle (flat on the floor), upper arms hanging a little
+    forward, forearms and hands forward and level (elbows near 90°), trunk
+    and head upright as standing.
+
+Every posed body is set on the floor (lowest vertex at y = 0); the rest
+pose stays where the model put it.
+
+Pose files (``--pose FILE.json``)
+---------------------------------
+A JSON object::
+
+    {"rig": "game_engine",
+     "units": "degrees",
+     "rotations": {"upperarm_l": [0, 0, 32], "lowerarm_r": {"quaternion": [1, 0, 0, 0]}},
+     "description": "optional text"}
+
+``rig`` names the rig whose bone names the file uses (one of
+:data:`~bodyshape_app.rig.RIG_NAMES`); ``units`` is ``degrees`` or
+``radians``; ``rotations`` maps bone names to a rotation relative to the
+bone's rest frame (Blender's: Y along the bone, head to tail), either Euler
+angles ``[x, y, z]`` applied X first (Blender's ``XYZ`` mode) or a unit
+quaternion ``{"quaternion": [w, x, y, z]}``. Bones not named stay at rest.
+MPFB2's own pose files (``skeleton_type`` and ``bone_rotations`` in
+radians) are read as they are; their translations are not applied.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import BodyShapeError
+from .readers import is_number, load_json
+from .rig import RIG_NAMES, Rig, Skeleton, load_rig
+from .skinning import (
+    euler_xyz_matrix, forward_kinematics, quaternion_matrix, rigid, rigid_inverse,
+    rotation_between, skin,
+)
+
+#: The named poses.
+POSE_NAMES = ("a-pose", "t-pose", "seated")
+#: Largest pose file read.
+POSE_FILE_LIMIT = 1024 * 1024
+
+#: Directions the named poses aim each left segment at (the right side is
+#: mirrored); ``"rest"`` keeps the segment's rest direction in the world
+#: (a foot stays as flat as in standing whatever the leg above did).
+_AIMS_LEFT = {
+    "a-pose": {},
+    "t-pose": {"upper_arm": (1, 0, 0), "forearm": (1, 0, 0), "hand": (1, 0, 0)},
+    "seated": {"thigh": (0, 0, 1), "shin": (0, -1, 0), "foot": "rest",
+               "upper_arm": (0.15, -1, 0.3), "forearm": (0, 0, 1), "hand": (0, 0, 1)},
+}
+#: Each segment ends at the head of the next segment's bone.
+_SEGMENT_END = {"upper_arm": "forearm", "forearm": "hand", "hand": "fingers",
+                "thigh": "shin", "shin": "foot", "foot": "toes"}
+_MPFB_SKELETONS = {"default_no_toes": "default", **{r: r for r in RIG_NAMES}}
+
+
+@dataclass(frozen=True)
+class Pose:
+    """A pose: named (aims, any rig) or from a file (rotations of one rig's bones).
+
+    Attributes
+    ----------
+    name : str
+        A named pose, or the file's name.
+    rig : str or None
+        The rig a file's bone names belong to; None for named poses.
+    rotations : dict of str to (3, 3) ndarray
+        Bone name to its rotation relative to its rest frame (files).
+    """
+
+    name: str
+    rig: str | None = None
+    rotations: dict = field(default_factory=dict)
+
+    @property
+    def is_rest(self) -> bool:
+        """Whether this pose leaves every bone at rest (the body as synthesized)."""
+        return self.name == "a-pose" or (self.rig is not None and not self.rotations)
+
+
+def parse_pose(spec: str | Pose | None) -> Pose:
+    """A pose from a name (:data:`POSE_NAMES`), a pose file path, or None (the rest pose)."""
+    if isinstance(spec, Pose):
+        return spec
+    if spec is None or spec in POSE_NAMES:
+        return Pose(spec or "a-pose")
+    if not str(spec).lower().endswith(".json"):
+        raise BodyShapeError(f"unknown pose {str(spec)[:60]!r}; use {', '.join(POSE_NAMES)} "
+                             "or a pose file (.json)")
+    return read_pose(spec)
+
+
+def _rotation(value, units: str, where: str) -> np.ndarray:
+    if isinstance(value, dict):
+        if set(value) != {"quaternion"}:
+            raise BodyShapeError(f"{where}: a rotation object holds only 'quaternion'")
+        q = value["quaternion"]
+        if not (isinstance(q, list) and len(q) == 4 and all(map(is_number, q))):
+            raise BodyShapeError(f"{where}: 'quaternion' must be [w, x, y, z], four numbers")
+        if np.linalg.norm(q) < 1e-6:
+            raise BodyShapeError(f"{where}: the quaternion is zero")
+        return quaternion_matrix(np.array(q, dtype=np.float64))
+    if not (isinstance(value, list) and len(value) in (3, 4) and all(map(is_number, value))):
+        raise BodyShapeError(f"{where}: expected Euler angles [x, y, z] or "
+                             "{\"quaternion\": [w, x, y, z]}")
+    a = np.array(value, dtype=np.float64)
+    if len(a) == 4:                      # MPFB2's quaternion bones: [w, x, y, z]
+        if np.linalg.norm(a) < 1e-6:
+            raise BodyShapeError(f"{where}: the quaternion is zero")
+        return quaternion_matrix(a)
+    if units == "degrees":
+        a = np.radians(a)
+    if np.abs(a).max() > 4 * np.pi:
+        raise BodyShapeError(f"{where}: angles beyond two turns ({units}?)")
+    return euler_xyz_matrix(a)
+
+
+def read_pose(path: str | Path) -> Pose:
+    """Read and check a pose file (the schema in this module's docstring).
+
+    Raises
+    ------
+    BodyShapeError
+        One line naming the file and what is wrong: not JSON, an unknown
+        rig or bone, a malformed rotation, unknown keys.
+    """
+    doc = load_json(path, POSE_FILE_LIMIT, "pose file")
+    where = str(path)
+    if not isinstance(doc, dict):
+        raise BodyShapeError(f"{where}: a pose file is a JSON object")
+    if "bone_rotations" in doc:          # MPFB2's format
+        rig = _MPFB_SKELETONS.get(doc.get("skeleton_type"))
+        if rig is None:
+            raise BodyShapeError(f"{where}: skeleton_type {doc.get('skeleton_type')!r} is not "
+                                 f"one of BodyShape's rigs ({', '.join(RIG_NAMES)})")
+        modes = doc.get("bone_rotation_modes") or {}
+        if not isinstance(modes, dict) or set(modes.values()) - {"XYZ", "QUATERNION"}:
+            raise BodyShapeError(f"{where}: only XYZ Euler and quaternion bones are supported")
+        rotations, units = doc["bone_rotations"], "radians"
+    else:
+        unknown = set(doc) - {"rig", "units", "rotations", "description"}
+        if unknown:
+            raise BodyShapeError(f"{where}: unknown key(s) {', '.join(sorted(unknown))}; a pose "
+                                 "file has rig, units, rotations and an optional description")
+        for key in ("rig", "units", "rotations"):
+            if key not in doc:
+                raise BodyShapeError(f"{where}: missing {key!r}")
+        rig, units, rotations = doc["rig"], doc["units"], doc["rotations"]
+        if rig not in RIG_NAMES:
+            raise BodyShapeError(f"{where}: rig {str(rig)[:40]!r} is not one of "
+                                 f"{', '.join(RIG_NAMES)}")
+        if units not in ("degrees", "radians"):
+            raise BodyShapeError(f"{where}: units must be 'degrees' or 'radians'")
+    if not isinstance(rotations, dict):
+        raise BodyShapeError(f"{where}: rotations must be an object, bone name to rotation")
+    bones = set(load_rig(rig).bone_names)
+    unknown = [b for b in rotations if b not in bones]
+    if unknown:
+        raise BodyShapeError(f"{where}: the {rig} rig has no bone(s) "
+                             f"{', '.join(repr(b) for b in unknown[:5])}")
+    mats = {b: _rotation(r, units, f"{where}: bone {b}") for b, r in rotations.items()}
+    return Pose(Path(path).name, rig, mats)
+
+
+def posing_rig(rig: str | None, pose: Pose) -> str:
+    """The rig that poses a body: the pose file's, else the one asked, else ``default``.
+
+    Raises
+    ------
+    BodyShapeError
+        A pose file for one rig with another rig asked.
+    """
+    if pose.rig is not None:
+        if rig not in (None, "none", pose.rig):
+            raise BodyShapeError(f"the pose {pose.name} is for the {pose.rig} rig; "
+                                 f"use --rig {pose.rig} (or none)")
+        return pose.rig
+    return rig if rig not in (None, "none") else "default"
+
+
+def _aims(pose: Pose, rig: Rig) -> dict[int, tuple[int, object]]:
+    """Bone index -> (bone whose head the segment ends at, target direction or "rest")."""
+    out = {}
+    for seg, target in _AIMS_LEFT[pose.name].items():
+        for side, sign in (("L", 1.0), ("R", -1.0)):
+            bone, end = (rig.humanoid.get(f"{s}.{side}") for s in (seg, _SEGMENT_END[seg]))
+            if bone is None or end is None:
+                raise BodyShapeError(f"the {rig.name} rig does not map the {seg} segment")
+            t = target if target == "rest" else np.array(target, float) * [sign, 1.0, 1.0]
+            out[rig.bone(bone)] = (rig.bone(end), t)
+    return out
+
+
+def pose_basis(pose: Pose, rig: Rig, skeleton: Skeleton) -> np.ndarray:
+    """Each bone's rotation relative to its rest frame, (B, 3, 3), for ``pose`` on this skeleton."""
+    basis = np.tile(np.eye(3), (rig.n_bones, 1, 1))
+    if pose.rig is not None:
+        for b, r in pose.rotations.items():
+            basis[rig.bone(b)] = r
+        return basis
+    aims = _aims(pose, rig)
+    if not aims:
+        return basis
+    rest = skeleton.rest
+    # Walk the tree parents first, so each aim sees its parents' new pose.
+    world = np.empty_like(rest)
+    for b, p in enumerate(rig.parents):
+        local = rest[b] if p < 0 else rigid_inverse(rest[p]) @ rest[b]
+        w0 = local if p < 0 else world[p] @ local
+        if b in aims:
+            end, target = aims[b]
+            seg_rest = skeleton.heads[end] - skeleton.heads[b]
+            now = w0[:3, :3] @ (rest[b, :3, :3].T @ seg_rest)
+            goal = seg_rest if isinstance(target, str) else target
+            r = rotation_between(now, goal)
+            basis[b] = w0[:3, :3].T @ r @ w0[:3, :3]
+        world[b] = w0 @ rigid(basis[b], np.zeros(3))
+    return basis
+
+
+@dataclass(frozen=True)
+class PosedBody:
+    """A body, its skeleton and its skin in a pose.
+
+    Attributes
+    ----------
+    rig : Rig
+    pose : Pose
+    skeleton : Skeleton
+        The rest skeleton (the body's own joints).
+    basis : (B, 3, 3) float64
+        Each bone's rotation relative to its rest frame.
+    world : (B, 4, 4) float64
+        Posed world matrix of each bone (on the floor for posed bodies).
+    rest_vertices, vertices : (V, 3) float64
+        The body at rest, and posed.
+    """
+
+    rig: Rig
+    pose: Pose
+    skeleton: Skeleton
+    basis: np.ndarray
+    world: np.ndarray
+    rest_vertices: np.ndarray
+    vertices: np.ndarray
+
+    @property
+    def skin_matrices(self) -> np.ndarray:
+        """(B, 4, 4) ``world @ rest⁻¹``: what linear blend skinning applies."""
+        return self.world @ rigid_inverse(self.skeleton.rest)
+
+    @property
+    def joints(self) -> np.ndarray:
+        """(B, 3) posed bone heads."""
+        return self.world[:, :3, 3]
+
+    def deform(self, rest_vertices: np.ndarray, joints: np.ndarray,
+               weights: np.ndarray) -> np.ndarray:
+        """Skin other rest vertices (a finer mesh) with this pose, (n, 3) -> (n, 3)."""
+        if self.pose.is_rest:
+            return np.asarray(rest_vertices, np.float64)
+        return skin(rest_vertices, joints, weights, self.skin_matrices)
+
+
+def pose_body(vertices: np.ndarray, pose: str | Pose | None = None,
+              rig: str | Rig | None = None) -> PosedBody:
+    """Pose a body (rest-pose vertices, template topology) by linear blend skinning.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float
+    pose : str or Pose, optional
+        A name, a pose file, or a :class:`Pose`; the rest pose by default.
+    rig : str or Rig, optional
+        The rig to pose with (:func:`posing_rig` decides when None).
+    """
+    pose = parse_pose(pose)
+    if not isinstance(rig, Rig):
+        rig = load_rig(posing_rig(rig, pose))
+    elif pose.rig not in (None, rig.name):
+        raise BodyShapeError(f"the pose {pose.name} is for the {pose.rig} rig, not {rig.name}")
+    rest = np.asarray(vertices, np.float64)
+    skeleton = rig.skeleton(rest)
+    basis = pose_basis(pose, rig, skeleton)
+    world = forward_kinematics(rig.parents, skeleton.rest, basis)
+    if pose.is_rest:
+        return PosedBody(rig, pose, skeleton, basis, world, rest, rest)
+    posed = skin(rest, rig.skin_joints, rig.skin_weights, world @ rigid_inverse(skeleton.rest))
+    drop = posed[:, 1].min()             # onto the floor
+    posed[:, 1] -= drop
+    world[:, 1, 3] -= drop
+    return PosedBody(rig, pose, skeleton, basis, world, rest, posed)

@@ -1,0 +1,236 @@
+"""The math of rigs: bone frames, rotations, forward kinematics and linear blend skinning.
+
+Pure numpy over arrays. Frames follow Blender's conventions, in which
+MakeHuman's rigs are authored: a bone's local Y axis runs from its head to
+its tail, and its roll turns the X and Z axes about Y. Everything else is in
+the template's frame (+Y up, +Z front, +X the body's left), which is also
+glTF's.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: The template's axes in Blender's (+Z up, -Y front): Blender = C @ ours.
+TO_BLENDER = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+
+
+def axis_angle_matrix(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """Rotations by ``angle`` about unit ``axis`` (Rodrigues).
+
+    Parameters
+    ----------
+    axis : (..., 3) float
+        Unit vectors.
+    angle : (...) float
+        Radians, right-handed.
+
+    Returns
+    -------
+    (..., 3, 3) float64
+    """
+    a = np.asarray(axis, dtype=np.float64)
+    t = np.asarray(angle, dtype=np.float64)[..., None, None]
+    k = np.zeros(a.shape[:-1] + (3, 3))
+    k[..., 0, 1], k[..., 0, 2], k[..., 1, 2] = -a[..., 2], a[..., 1], -a[..., 0]
+    k[..., 1, 0], k[..., 2, 0], k[..., 2, 1] = a[..., 2], -a[..., 1], a[..., 0]
+    return np.eye(3) + np.sin(t) * k + (1.0 - np.cos(t)) * (k @ k)
+
+
+def blender_bone_frames(heads: np.ndarray, tails: np.ndarray, rolls: np.ndarray) -> np.ndarray:
+    """Bone rest orientations as Blender computes them from head, tail and roll.
+
+    Blender's ``vec_roll_to_mat3``: the shortest rotation taking +Y onto
+    the bone's direction (in Blender's axes, where the rolls were authored),
+    then the roll about that direction.
+
+    Parameters
+    ----------
+    heads, tails : (B, 3) float
+        Bone ends in the template's frame.
+    rolls : (B,) float
+        Radians.
+
+    Returns
+    -------
+    (B, 3, 3) float64
+        Columns are each bone's X, Y, Z axes in the template's frame.
+    """
+    d = (np.asarray(tails, np.float64) - np.asarray(heads, np.float64)) @ TO_BLENDER.T
+    n = d / np.linalg.norm(d, axis=1, keepdims=True)
+    x, y, z = n[:, 0], n[:, 1], n[:, 2]
+    theta = 1.0 + y
+    theta_alt = x * x + z * z
+    # Blender's thresholds: near -Y the formula below loses precision, and
+    # a bone pointing straight down gets a fixed frame.
+    safe, critical = 6.1e-3, 2.5e-4
+    regular = (theta > safe) | (theta_alt > critical ** 2)
+    theta = np.where(theta > safe, theta, theta_alt * 0.5 + theta_alt ** 2 * 0.125)
+    theta = np.where(regular, theta, 1.0)
+    b = np.empty((len(n), 3, 3))
+    b[:, :, 0] = np.stack([1 - x * x / theta, -x, -x * z / theta], axis=1)
+    b[:, :, 1] = n
+    b[:, :, 2] = np.stack([-x * z / theta, -z, 1 - z * z / theta], axis=1)
+    b[~regular] = np.diag([-1.0, -1.0, 1.0])
+    frames_b = axis_angle_matrix(n, rolls) @ b
+    return TO_BLENDER.T @ frames_b
+
+
+def euler_xyz_matrix(angles: np.ndarray) -> np.ndarray:
+    """Blender's ``XYZ`` Euler rotations (X applied first): ``Rz @ Ry @ Rx``.
+
+    Parameters
+    ----------
+    angles : (..., 3) float
+        Radians about X, Y, Z.
+
+    Returns
+    -------
+    (..., 3, 3) float64
+    """
+    a = np.asarray(angles, dtype=np.float64)
+    eye = np.eye(3)
+    rx = axis_angle_matrix(np.broadcast_to(eye[0], a.shape), a[..., 0])
+    ry = axis_angle_matrix(np.broadcast_to(eye[1], a.shape), a[..., 1])
+    rz = axis_angle_matrix(np.broadcast_to(eye[2], a.shape), a[..., 2])
+    return rz @ ry @ rx
+
+
+def quaternion_matrix(q: np.ndarray) -> np.ndarray:
+    """Rotation matrices of unit quaternions ``(w, x, y, z)``, shape (..., 4) -> (..., 3, 3)."""
+    q = np.asarray(q, dtype=np.float64)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+    ], -2)
+
+
+def matrix_quaternion(r: np.ndarray) -> np.ndarray:
+    """Unit quaternions ``(x, y, z, w)`` (glTF's order) of rotation matrices (..., 3, 3)."""
+    r = np.asarray(r, dtype=np.float64)
+    # Shepperd's method: take the largest of the four squared components,
+    # so no division by a small number.
+    tr = np.trace(r, axis1=-2, axis2=-1)
+    d = np.stack([tr, r[..., 0, 0], r[..., 1, 1], r[..., 2, 2]], -1)
+    k = np.argmax(d, axis=-1)
+    q = np.empty(r.shape[:-2] + (4,))
+    for case in range(4):
+        m = k == case
+        if not m.any():
+            continue
+        s = r[m]
+        if case == 0:
+            w = np.sqrt(1 + tr[m]) / 2
+            v = np.stack([s[:, 2, 1] - s[:, 1, 2], s[:, 0, 2] - s[:, 2, 0],
+                          s[:, 1, 0] - s[:, 0, 1]], -1) / (4 * w[:, None])
+            q[m] = np.column_stack([v, w])
+            continue
+        i = case - 1
+        j, l = (i + 1) % 3, (i + 2) % 3
+        big = np.sqrt(1 + s[:, i, i] - s[:, j, j] - s[:, l, l]) / 2
+        out = np.empty((len(s), 4))
+        out[:, i] = big
+        out[:, j] = (s[:, j, i] + s[:, i, j]) / (4 * big)
+        out[:, l] = (s[:, l, i] + s[:, i, l]) / (4 * big)
+        out[:, 3] = (s[:, l, j] - s[:, j, l]) / (4 * big)
+        q[m] = out
+    q *= np.where(q[..., 3:] < 0, -1.0, 1.0)       # one sign per rotation: w >= 0
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotation taking direction ``a`` onto direction ``b``, (3,) -> (3, 3)."""
+    a = np.asarray(a, np.float64) / np.linalg.norm(a)
+    b = np.asarray(b, np.float64) / np.linalg.norm(b)
+    axis = np.cross(a, b)
+    s, c = np.linalg.norm(axis), float(a @ b)
+    if s < 1e-12:
+        if c > 0:
+            return np.eye(3)
+        # Opposite: half a turn about any axis perpendicular to a.
+        axis = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0])
+        return axis_angle_matrix(axis / np.linalg.norm(axis), np.pi)
+    return axis_angle_matrix(axis / s, np.arctan2(s, c))
+
+
+def rigid(rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:
+    """4x4 matrices from rotations (..., 3, 3) and translations (..., 3)."""
+    r = np.asarray(rotation, np.float64)
+    out = np.zeros(r.shape[:-2] + (4, 4))
+    out[..., :3, :3] = r
+    out[..., :3, 3] = translation
+    out[..., 3, 3] = 1.0
+    return out
+
+
+def rigid_inverse(m: np.ndarray) -> np.ndarray:
+    """Inverse of rigid 4x4 matrices (..., 4, 4)."""
+    r = np.swapaxes(m[..., :3, :3], -1, -2)
+    return rigid(r, -(r @ m[..., :3, 3:])[..., 0])
+
+
+def forward_kinematics(parents: np.ndarray, rest: np.ndarray, basis: np.ndarray,
+                       root: np.ndarray | None = None) -> np.ndarray:
+    """Posed world matrices of a bone tree (Blender's pose evaluation).
+
+    ``world[b] = world[parent] @ rest[parent]⁻¹ @ rest[b] @ basis[b]``: each
+    bone turns by its ``basis`` in its own rest frame and carries its
+    children along.
+
+    Parameters
+    ----------
+    parents : (B,) int
+        Parent of each bone, -1 for a root; parents come before children.
+    rest : (B, 4, 4) float
+        Rest world matrices.
+    basis : (B, 3, 3) float
+        Each bone's rotation relative to its rest frame.
+    root : (4, 4) float, optional
+        A transform applied to the whole skeleton (e.g. moving it onto the
+        floor).
+
+    Returns
+    -------
+    (B, 4, 4) float64
+    """
+    parents = np.asarray(parents)
+    local = rest.copy()
+    has_parent = parents >= 0
+    local[has_parent] = rigid_inverse(rest[parents[has_parent]]) @ rest[has_parent]
+    local = local @ rigid(basis, np.zeros((len(basis), 3)))
+    world = np.empty_like(local)
+    top = np.eye(4) if root is None else np.asarray(root, np.float64)
+    for b, p in enumerate(parents):
+        if p >= len(parents) or p >= b:
+            raise ValueError("bones must come after their parents")
+        world[b] = (world[p] if p >= 0 else top) @ local[b]
+    return world
+
+
+def skin(vertices: np.ndarray, joints: np.ndarray, weights: np.ndarray,
+         matrices: np.ndarray) -> np.ndarray:
+    """Linear blend skinning.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float
+        Rest (bind) positions.
+    joints : (V, K) int
+        Bone index of each influence.
+    weights : (V, K) float
+        Influence weights, rows summing to one.
+    matrices : (B, 4, 4) float
+        Skinning matrices, ``posed_world @ rest_world⁻¹``.
+
+    Returns
+    -------
+    (V, 3) float64
+    """
+    v = np.asarray(vertices, np.float64)
+    w = np.asarray(weights, np.float64)
+    # Blend the matrices first (V x 3 x 4), then apply once.
+    blended = np.einsum("vk,vkij->vij", w, matrices[np.asarray(joints, np.int64)][:, :, :3, :])
+    return np.einsum("vij,vj->vi", blended[:, :, :3], v) + blended[:, :, 3]
