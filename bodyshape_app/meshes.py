@@ -1,10 +1,8 @@
-"""Read and write body meshes (OBJ, PLY, STL, GLB) through trimesh, at a chosen resolution."""
+"""Read and write body meshes (OBJ, PLY, STL, GLB) at a chosen resolution, rig and pose."""
 
 from __future__ import annotations
 
-import json
 import logging
-import struct
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +10,7 @@ import trimesh
 
 from .atomic import atomic_path
 from .errors import BodyShapeError
+from .export import glb_of, obj_text, prepare
 from .resolution import RESOLUTIONS, at_resolution, fine_operator
 from .template import load_template
 
@@ -19,10 +18,9 @@ log = logging.getLogger(__name__)
 
 FORMATS = ("ply", "obj", "stl", "glb")
 
-# trimesh's switch for per-vertex normals differs per exporter; STL stores
-# only face normals, so it gets none.
-_NORMALS_OPTION = {"ply": {"vertex_normal": True}, "obj": {"include_normals": True},
-                   "glb": {"include_normals": True}, "stl": {}}
+# trimesh writes PLY and STL (OBJ and GLB are ours, with UVs and skins); STL
+# stores only face normals, so it gets none.
+_NORMALS_OPTION = {"ply": {"vertex_normal": True}, "stl": {}}
 
 
 def mesh_format(path: str | Path, fmt: str | None = None) -> str:
@@ -44,11 +42,15 @@ def mesh_format(path: str | Path, fmt: str | None = None) -> str:
 
 def write_mesh(path: str | Path, vertices: np.ndarray, faces: np.ndarray,
                fmt: str | None = None, dtype=np.float32,
-               resolution: str = "base") -> Path:
+               resolution: str = "base", rig: str | None = None, pose=None) -> Path:
     """Write a triangle mesh atomically (an existing file survives a failure).
 
-    OBJ, PLY and GLB files carry unit vertex normals (trimesh's corner-angle
-    weighted mean of face normals) so that viewers shade the body smoothly.
+    OBJ, PLY and GLB files carry unit vertex normals so that viewers shade
+    the body smoothly. A body in the template's topology also carries
+    MakeHuman's UV layout in OBJ (``vt``, ``f v/vt/vn``; the ``v`` lines stay
+    the template's vertices in order) and GLB (seams split, the template's
+    vertices first); a GLB with ``rig`` carries that skeleton and its skin
+    (4 influences), bound to the rest pose and shown in ``pose``.
 
     Parameters
     ----------
@@ -61,7 +63,16 @@ def write_mesh(path: str | Path, vertices: np.ndarray, faces: np.ndarray,
         Coordinate precision written (float32: 0.1 um at body scale).
     resolution : {"base", "fine"}
         ``"fine"`` writes one Loop subdivision of the mesh (V + E vertices,
-        4F faces; see :mod:`bodyshape_app.resolution`).
+        4F faces; see :mod:`bodyshape_app.resolution`), with subdivided UVs
+        and skin weights.
+    rig : str, optional
+        ``default``, ``game_engine``, ``mixamo`` or ``cmu_mb``: a GLB gets the
+        skeleton (other formats get only the pose it makes); None or
+        ``"none"``: no skeleton.
+    pose : str or Pose, optional
+        ``a-pose`` (the rest pose, default), ``t-pose``, ``seated`` or a pose
+        file (:mod:`bodyshape_app.poses`); other formats than GLB store the
+        posed positions.
 
     Returns
     -------
@@ -79,57 +90,28 @@ def write_mesh(path: str | Path, vertices: np.ndarray, faces: np.ndarray,
         raise BodyShapeError(f"{path}: faces must be (F, 3) indices into the vertices")
     try:
         # Subdivide in float64, then round once to the written precision.
-        v, f = at_resolution(v, f, resolution)
+        prepared = prepare(v, f, resolution, rig, pose)
+        if prepared.uv is None:
+            v, f = at_resolution(v, f, resolution)
+            prepared.rest = prepared.vertices = v
+            prepared.faces = f
     except BodyShapeError as exc:
         raise BodyShapeError(f"{path}: {exc}") from None
-    v = np.asarray(v, dtype=dtype)
-    mesh = trimesh.Trimesh(v, f, process=False, validate=False)
     try:
-        data = mesh.export(file_type=fmt, **_NORMALS_OPTION[fmt])
         if fmt == "glb":
-            data = _glb_with_targets(data)
+            data = glb_of(prepared, dtype)
+        elif fmt == "obj":
+            data = obj_text(prepared, dtype)
+        else:
+            mesh = trimesh.Trimesh(np.asarray(prepared.vertices, dtype=dtype), prepared.faces,
+                                   process=False, validate=False)
+            data = mesh.export(file_type=fmt, **_NORMALS_OPTION[fmt])
     except Exception as exc:  # trimesh raises assorted types
         raise BodyShapeError(f"{path}: cannot encode {fmt} ({exc})") from None
     # An OSError comes out of atomic_path as one OutputError line.
     with atomic_path(path) as tmp:
         tmp.write_bytes(data if isinstance(data, bytes) else data.encode())
     return Path(path)
-
-
-_ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963
-
-
-def _glb_with_targets(data: bytes) -> bytes:
-    """Give each bufferView of a GLB the ``target`` its accessors' use implies.
-
-    trimesh leaves ``bufferView.target`` out; the Khronos validator then
-    hints BUFFER_VIEW_TARGET_MISSING, and some loaders must guess whether a
-    view holds vertex attributes (ARRAY_BUFFER) or indices
-    (ELEMENT_ARRAY_BUFFER). Only the JSON chunk changes; the binary chunk
-    is copied as it is.
-    """
-    magic, version, _ = struct.unpack_from("<4sII", data, 0)
-    json_len, json_type = struct.unpack_from("<II", data, 12)
-    if magic != b"glTF" or json_type != 0x4E4F534A:
-        raise ValueError("not a GLB with a JSON chunk first")
-    doc = json.loads(data[20:20 + json_len])
-    rest = data[20 + json_len:]
-    accessors = doc.get("accessors", [])
-    views = doc.get("bufferViews", [])
-    for mesh in doc.get("meshes", []):
-        for prim in mesh.get("primitives", []):
-            uses = [(a, _ARRAY_BUFFER) for a in prim.get("attributes", {}).values()]
-            if "indices" in prim:
-                uses.append((prim["indices"], _ELEMENT_ARRAY_BUFFER))
-            for acc, target in uses:
-                view = accessors[acc].get("bufferView")
-                if view is not None:
-                    views[view]["target"] = target
-    text = json.dumps(doc, separators=(",", ":")).encode("utf-8")
-    text += b" " * (-len(text) % 4)          # chunks are 4-byte aligned, padded with spaces
-    total = 12 + 8 + len(text) + len(rest)
-    return (struct.pack("<4sII", magic, version, total)
-            + struct.pack("<II", len(text), json_type) + text + rest)
 
 
 def read_mesh(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
@@ -153,8 +135,10 @@ def read_mesh(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
         raise BodyShapeError(f"{path}: not a regular file (a device or a pipe?), not a mesh file")
     fmt = mesh_format(path)
     try:
-        # process=False keeps vertex order: the topology is what matters.
-        loaded = trimesh.load(str(path), file_type=fmt, process=False, force="mesh")
+        # process=False keeps vertex order: the topology is what matters;
+        # an OBJ's texture coordinates must not split its vertices either.
+        extra = {"maintain_order": True} if fmt == "obj" else {}
+        loaded = trimesh.load(str(path), file_type=fmt, process=False, force="mesh", **extra)
     except Exception as exc:
         raise BodyShapeError(f"{path}: not a readable {fmt} mesh ({exc})") from None
     v = np.asarray(loaded.vertices, dtype=np.float64)
@@ -193,11 +177,14 @@ def read_body(path: str | Path, template=None) -> np.ndarray:
     template = template or load_template()
     v, f = read_mesh(path)
     V, F = template.n_vertices, len(template.faces)
-    if len(v) == V:
-        return template.check_body(v, str(path))
     if not np.isfinite(v).all():
         raise BodyShapeError(f"{path}: vertex coordinates contain NaN or infinity")
     op = fine_operator(template)
+    if len(v) > V and len(f) in (F, 4 * F):
+        # A GLB's UV seams: copies of the template's vertices after them.
+        v = _drop_seam_copies(v, f, template.faces if len(f) == F else op.faces)
+    if len(v) == V:
+        return template.check_body(v, str(path))
     if len(v) == 3 * len(f) and len(f) in (F, 4 * F):
         # Triangle soup (STL): corner k of face i is vertex faces[i, k].
         fine = len(f) == 4 * F
@@ -219,6 +206,32 @@ def read_body(path: str | Path, template=None) -> np.ndarray:
         f"{path} has {len(v)} vertices; bodies in template topology have {V} (base "
         f"resolution, or {3 * F} as STL triangles) or {op.n_fine} (fine, or "
         f"{12 * F} as STL triangles): a fitted scan or a body exported by BodyShape")
+
+
+def _drop_seam_copies(v: np.ndarray, f: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """The first vertices of a mesh whose later ones are exact copies of them (UV seams).
+
+    Kept only if the faces, with each copy mapped back to its original, are
+    ``faces``; otherwise ``v`` is returned as it is (and refused later).
+
+    Parameters
+    ----------
+    v : (n, 3) float
+        ``n > len(faces' vertices)``.
+    f : (F, 3) int
+    faces : (F, 3) int
+        The topology expected (template or fine).
+    """
+    n = int(faces.max()) + 1
+    if len(v) <= n:
+        return v
+    _, first, inverse = np.unique(v, axis=0, return_index=True, return_inverse=True)
+    original = first[inverse.ravel()]          # the first vertex at each position
+    if original.max() >= n or not np.array_equal(original[:n], np.arange(n)):
+        return v
+    if not np.array_equal(original[f], faces):
+        return v
+    return v[:n]
 
 
 def _weld(soup: np.ndarray, faces: np.ndarray, n_vertices: int) -> np.ndarray | None:
