@@ -14,9 +14,9 @@ from functools import lru_cache
 
 import numpy as np
 import scipy.sparse as sp
+import trimesh
 
 from .errors import BodyShapeError
-from .geometry import vertex_face_incidence, vertex_normals
 from .gltf import GltfSkin, glb_bytes
 from .poses import Pose, PosedBody, parse_pose, pose_body
 from .resolution import fine_operator
@@ -57,14 +57,14 @@ class ExportMesh:
     include_skin: bool = False
 
     def normals(self, vertices: np.ndarray | None = None) -> np.ndarray:
-        """(n, 3) unit normals of ``vertices`` (``self.vertices`` by default)."""
+        """(n, 3) unit normals of ``vertices`` (``self.vertices`` by default).
+
+        trimesh's corner-angle weighted mean of the face normals, as the
+        files have always carried (an area weighting lets one long thin
+        face tilt a vertex's normal).
+        """
         v = self.vertices if vertices is None else vertices
-        return vertex_normals(v, self.faces, _incidence(self.faces.tobytes(), len(v)))
-
-
-@lru_cache(maxsize=4)
-def _incidence(faces_key: bytes, n: int):
-    return vertex_face_incidence(np.frombuffer(faces_key, np.int64).reshape(-1, 3), n)
+        return np.asarray(trimesh.Trimesh(v, self.faces, process=False).vertex_normals)
 
 
 def top_influences(weights: sp.spmatrix, k: int = 4) -> tuple[np.ndarray, np.ndarray]:

@@ -10,7 +10,7 @@ import trimesh
 
 from bodyshape_app.cli import main as app_main
 from bodyshape_app.measure import measure
-from bodyshape_app.meshes import read_mesh, write_mesh
+from bodyshape_app.meshes import read_body, read_mesh, write_mesh
 from bodyshape_app.template import load_template
 from bodyshape_app.vocabulary import MEASUREMENT_NAMES
 from model_builder.cli import main as build_main
@@ -51,6 +51,12 @@ def test_every_export_format_keeps_the_topology(tmp_path, fmt):
         assert len(mesh.faces) == len(load_template().faces)
         return
     back, faces = read_mesh(path)
+    if fmt == "glb":
+        # One UV per glTF vertex: the seams' far sides are copies stored after
+        # the template's vertices, which read_body keeps.
+        np.testing.assert_allclose(back[: len(v)], v, atol=1e-6)
+        np.testing.assert_allclose(read_body(path), v, atol=1e-6)
+        return
     np.testing.assert_allclose(back, v, atol=1e-6)
     np.testing.assert_array_equal(faces, load_template().faces)
 

@@ -188,6 +188,17 @@ def glb_primitive_attributes(path):
     return doc["meshes"][0]["primitives"][0]["attributes"]
 
 
+def glb_accessor(path, attribute: str) -> np.ndarray:
+    """A float attribute of a GLB's first primitive, as stored."""
+    import pygltflib
+
+    g = pygltflib.GLTF2().load(str(path))
+    acc = g.accessors[getattr(g.meshes[0].primitives[0].attributes, attribute)]
+    view = g.bufferViews[acc.bufferView]
+    data = g.binary_blob()[view.byteOffset:view.byteOffset + view.byteLength]
+    return np.frombuffer(data, np.float32).reshape(acc.count, -1).astype(np.float64)
+
+
 @pytest.mark.parametrize("fmt", ["ply", "obj", "glb"])
 @pytest.mark.parametrize("resolution", RESOLUTIONS)
 def test_written_meshes_carry_normals_and_keep_their_order(tmp_path, template, op, fmt,
@@ -196,7 +207,15 @@ def test_written_meshes_carry_normals_and_keep_their_order(tmp_path, template, o
                       resolution=resolution)
     expect_v, expect_f = at_resolution(template.vertices, template.faces, resolution)
     back, faces = read_mesh(path)
-    assert len(back) == (op.n_fine if resolution == "fine" else 13380)
+    n = op.n_fine if resolution == "fine" else 13380
+    if fmt == "glb":
+        # glTF has one UV per vertex: each UV seam's far side is a copy of a
+        # template vertex, stored after all of them.
+        assert len(back) > n
+        first = {tuple(p): i for i, p in reversed(list(enumerate(back.tolist())))}
+        faces = np.array([first[tuple(p)] for p in back.tolist()])[faces]
+        back = back[:n]
+    assert len(back) == n
     np.testing.assert_allclose(back, expect_v, atol=1e-6)
     np.testing.assert_array_equal(faces, expect_f)
     if fmt == "ply":
@@ -209,8 +228,14 @@ def test_written_meshes_carry_normals_and_keep_their_order(tmp_path, template, o
         assert "NORMAL" in glb_primitive_attributes(path)
     # The stored normals are unit and point out of the body (the template is
     # outward-wound): they agree with the normals of the mesh as written.
-    loaded = trimesh.load(path, process=False, force="mesh")
-    normals = np.asarray(loaded.vertex_normals)
+    if fmt == "glb":
+        # As stored (trimesh recomputes a GLB's normals on each side of a UV seam).
+        normals = glb_accessor(path, "NORMAL")[: len(expect_v)]
+    else:
+        # (An OBJ's UVs must not split its vertices.)
+        extra = {"maintain_order": True} if fmt == "obj" else {}
+        loaded = trimesh.load(path, process=False, force="mesh", **extra)
+        normals = np.asarray(loaded.vertex_normals)
     np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1.0, atol=1e-5)
     recomputed = trimesh.Trimesh(expect_v, expect_f, process=False).vertex_normals
     assert np.einsum("ij,ij->i", normals, recomputed).min() > 0.999
