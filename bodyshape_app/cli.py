@@ -13,11 +13,14 @@ import numpy as np
 
 from . import __version__
 from .errors import BodyShapeError, run_command
+from .export import export_options
 from .explore import conditional, trend_bodies
 from .measure import Measurer
 from .meshes import mesh_format, read_body, write_mesh
 from .model import ShapeModel
 from .population import load_population
+from .poses import pose_body
+from .rig import RIG_CHOICES
 from .render import MAX_TREND_BODIES, parse_size, render_png, render_strip
 from .synth import edit_body, parse_assignments, read_requests, synthesize, synthesize_batch, to_si
 from .units import LENGTH_UNITS, fmt, fmt_range, system_of
@@ -102,13 +105,16 @@ def cmd_info(args) -> int:
 
 def _check_output(args) -> None:
     """Refuse an output the command cannot write before any work is done."""
-    if getattr(args, "batch", None):
-        return  # a folder; its meshes' format is --format's, checked by argparse
-    mesh_format(args.output, args.format)
+    fmt = args.format if getattr(args, "batch", None) else mesh_format(args.output, args.format)
+    # A pose file is read and checked now, not after the body is made.
+    args.pose, note = export_options(args.rig, args.pose, fmt or "ply")
+    if note:
+        print(f"bodyshape: note: {note}", file=sys.stderr)
 
 
 def _write_body(args, model, vertices) -> None:
-    write_mesh(args.output, vertices, model.faces, fmt=args.format, resolution=args.resolution)
+    write_mesh(args.output, vertices, model.faces, fmt=args.format, resolution=args.resolution,
+               rig=args.rig, pose=args.pose)
     print(f"wrote {args.output}", file=sys.stderr)
 
 
@@ -123,7 +129,8 @@ def cmd_synth(args) -> int:
             _warn_outside(model, values, args.units)
         result = synthesize_batch(model, requests, args.output, fmt=args.format or "ply",
                                   resolution=args.resolution, others=args.others,
-                                  force=args.force, exact=args.exact)
+                                  force=args.force, exact=args.exact, rig=args.rig,
+                                  pose=args.pose)
         for rid, message in result.warnings:
             print(f"bodyshape: warning: {rid}: {message}", file=sys.stderr)
         noun = "body" if result.n_bodies == 1 else "bodies"
@@ -174,6 +181,8 @@ def cmd_render(args) -> int:
         _note_blend(model, values)
         body = synthesize(model, values, exact=args.exact)
         vertices = body.vertices
+    if args.pose != "a-pose":
+        vertices = pose_body(vertices, args.pose).vertices
     render_png(vertices, model.faces, args.output, view=args.view, size=(width, height),
                ruler=not args.no_ruler)
     print(f"wrote {args.output}", file=sys.stderr)
@@ -284,6 +293,12 @@ def _add_output_options(s, batch: bool = False) -> None:
                         + ("; ply for --batch)" if batch else ")"))
     s.add_argument("--resolution", choices=("base", "fine"), default="base",
                    help="template resolution (13k vertices) or one Loop subdivision (53k)")
+    s.add_argument("--rig", choices=RIG_CHOICES, default="none",
+                   help="skeleton and skin weights in a .glb (default none); other formats "
+                        "only take the pose it makes")
+    s.add_argument("--pose", default="a-pose", metavar="POSE",
+                   help="a-pose (as made and measured; default), t-pose, seated, or a pose "
+                        "file FILE.json of bone rotations")
 
 
 def _add_model_options(s, csv: bool = False) -> None:
@@ -366,6 +381,8 @@ def build_parser() -> argparse.ArgumentParser:
                    default="front", help=VIEW_HELP)
     s.add_argument("--size", default="600x900", help="image size WIDTHxHEIGHT (default 600x900)")
     s.add_argument("--no-ruler", action="store_true", help="leave out the height ruler")
+    s.add_argument("--pose", default="a-pose", metavar="POSE",
+                   help="a-pose (default), t-pose, seated or a pose file FILE.json")
     s.add_argument("-o", "--output", required=True, help="PNG to write")
     s.set_defaults(func=cmd_render)
 

@@ -18,7 +18,7 @@ import trimesh
 
 from .errors import BodyShapeError
 from .gltf import GltfSkin, glb_bytes
-from .poses import Pose, PosedBody, parse_pose, pose_body
+from .poses import Pose, PosedBody, parse_pose, pose_body, posing_rig
 from .resolution import fine_operator
 from .rig import Rig, rig_or_none
 from .skinning import rigid_inverse
@@ -106,6 +106,30 @@ def _dense_weights(rig: Rig) -> sp.csr_matrix:
 def fine_skin(rig: Rig) -> tuple[np.ndarray, np.ndarray]:
     """A rig's influences on the fine mesh: Loop subdivision of its weights, four kept."""
     return top_influences(fine_operator().matrix @ _dense_weights(rig))
+
+
+def export_options(rig: str | None, pose: str | Pose | None,
+                   fmt: str) -> tuple[Pose, str | None]:
+    """Check a rig and pose asked for a file format before any work is done.
+
+    Returns
+    -------
+    pose : Pose
+        Parsed (a pose file read and checked).
+    note : str or None
+        What the user should know: a rig asked for a format that cannot hold one.
+
+    Raises
+    ------
+    BodyShapeError
+        Unknown rig or pose, a bad pose file, or a pose file for another rig.
+    """
+    pose = parse_pose(pose)
+    posing_rig(rig, pose)
+    if rig_or_none(rig) is not None and fmt != "glb":
+        return pose, (f"{fmt.upper()} files hold no skeleton: --rig {rig} only poses the "
+                      "body; write a .glb for the rig")
+    return pose, None
 
 
 def _is_template(vertices: np.ndarray, faces: np.ndarray) -> bool:

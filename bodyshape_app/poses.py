@@ -22,7 +22,9 @@ same posture on any body and any rig:
     and head upright as standing.
 
 Every posed body is set on the floor (lowest vertex at y = 0); the rest
-pose stays where the model put it.
+pose stays where the model put it. A seated body rests on a horizontal
+seat at :func:`seat_height`: its lowest point outside the lower legs and
+arms (the buttocks).
 
 Pose files (``--pose FILE.json``)
 ---------------------------------
@@ -314,3 +316,19 @@ def pose_body(vertices: np.ndarray, pose: str | Pose | None = None,
     posed[:, 1] -= drop
     world[:, 1, 3] -= drop
     return PosedBody(rig, pose, skeleton, basis, world, rest, posed)
+
+
+def seat_height(posed: PosedBody) -> float:
+    """The height of the seat a seated body rests on, metres above the floor.
+
+    The lowest point of the skin that the lower legs (shins, feet, toes) and
+    the arms do not lead (each vertex goes with its largest skin weight):
+    the buttocks and thighs.
+    """
+    rig = posed.rig
+    limbs = np.zeros(rig.n_bones, bool)
+    for seg in ("shin", "upper_arm"):
+        for side in ("L", "R"):
+            limbs |= rig.subtree(rig.humanoid[f"{seg}.{side}"])
+    seat = ~limbs[rig.dominant_bone()]
+    return float(posed.vertices[seat, 1].min())

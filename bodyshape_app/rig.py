@@ -87,6 +87,20 @@ class Rig:
         except ValueError:
             raise BodyShapeError(f"the {self.name} rig has no bone {name!r}") from None
 
+    def subtree(self, name: str) -> np.ndarray:
+        """(B,) bool: the bone ``name`` and every bone below it."""
+        inside = np.zeros(self.n_bones, bool)
+        inside[self.bone(name)] = True
+        for b, p in enumerate(self.parents):     # parents come first
+            if p >= 0 and inside[p]:
+                inside[b] = True
+        return inside
+
+    def dominant_bone(self) -> np.ndarray:
+        """(V,) the bone with the largest skin weight at each vertex."""
+        return self.skin_joints[np.arange(len(self.skin_joints)),
+                                np.argmax(self.skin_weights, axis=1)]
+
     def skeleton(self, vertices: np.ndarray) -> Skeleton:
         """The skeleton of a body in its rest pose, from its own vertices.
 

@@ -61,11 +61,13 @@ def blender_bone_frames(heads: np.ndarray, tails: np.ndarray, rolls: np.ndarray)
     x, y, z = n[:, 0], n[:, 1], n[:, 2]
     theta = 1.0 + y
     theta_alt = x * x + z * z
-    # Blender's thresholds: near -Y the formula below loses precision, and
-    # a bone pointing straight down gets a fixed frame.
-    safe, critical = 6.1e-3, 2.5e-4
-    regular = (theta > safe) | (theta_alt > critical ** 2)
-    theta = np.where(theta > safe, theta, theta_alt * 0.5 + theta_alt ** 2 * 0.125)
+    # Blender's thresholds: a bone pointing along -Y (within its critical
+    # angle) gets a fixed frame. Near -Y, 1 + y loses digits; Blender (in
+    # float32) switches to a series there, which in float64 would cost
+    # orthogonality (1e-5), so the exact value is kept down to 1e-8.
+    critical = 2.5e-4
+    regular = (theta > 6.1e-3) | (theta_alt > critical ** 2)
+    theta = np.where(theta > 1e-8, theta, theta_alt * 0.5 + theta_alt ** 2 * 0.125)
     theta = np.where(regular, theta, 1.0)
     b = np.empty((len(n), 3, 3))
     b[:, :, 0] = np.stack([1 - x * x / theta, -x, -x * z / theta], axis=1)

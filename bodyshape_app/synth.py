@@ -17,6 +17,7 @@ from .output_dir import atomic_dir
 from .errors import BodyShapeError
 from .meshes import mesh_format, write_mesh
 from .model import ShapeModel
+from .poses import parse_pose
 from .readers import CSV_LIMIT, SAFE_ID, iter_csv, parse_number, read_text
 from .resolution import at_resolution
 from .solve import solve_exact
@@ -81,9 +82,17 @@ class Body:
         v, f = at_resolution(self.vertices, self.faces, resolution)
         return trimesh.Trimesh(v, f, process=False)
 
-    def export(self, path: str | Path, resolution: str = "base", fmt: str | None = None) -> Path:
-        """Write the mesh (OBJ, PLY, STL or GLB, from the suffix or ``fmt``), atomically."""
-        return write_mesh(path, self.vertices, self.faces, fmt=fmt, resolution=resolution)
+    def export(self, path: str | Path, resolution: str = "base", fmt: str | None = None,
+               rig: str | None = None, pose=None) -> Path:
+        """Write the mesh (OBJ, PLY, STL or GLB, from the suffix or ``fmt``), atomically.
+
+        ``rig`` (``default``, ``game_engine``, ``mixamo``, ``cmu_mb``) puts a
+        skeleton and skin into a GLB; ``pose`` (``a-pose``, ``t-pose``,
+        ``seated`` or a pose file) poses it (:mod:`bodyshape_app.poses`). The
+        measurements stay the rest pose's.
+        """
+        return write_mesh(path, self.vertices, self.faces, fmt=fmt, resolution=resolution,
+                          rig=rig, pose=pose)
 
 
 def _measurable(model: ShapeModel, values: dict) -> dict:
@@ -215,7 +224,8 @@ class BatchResult:
 
 def synthesize_batch(model: ShapeModel, requests, out_dir: str | Path, fmt: str = "ply",
                      resolution: str = "base", others: str = "trend", force: bool = False,
-                     exact: bool = False, progress=None) -> BatchResult:
+                     exact: bool = False, progress=None, rig: str | None = None,
+                     pose=None) -> BatchResult:
     """One body per request into ``out_dir``, plus ``achieved.csv``.
 
     ``achieved.csv`` has the measured attributes under their names and the
@@ -232,8 +242,11 @@ def synthesize_batch(model: ShapeModel, requests, out_dir: str | Path, fmt: str 
     requests : iterable of (str, dict)
         ``(id, values)`` pairs, e.g. :func:`read_requests`; ``len()`` is
         used for progress if it has one.
+    rig, pose
+        As :meth:`Body.export`, for every body.
     """
     fmt = mesh_format(f"x.{fmt}")
+    pose = parse_pose(pose)          # a pose file read once, before any body
     try:
         total = len(requests)
     except TypeError:
@@ -249,7 +262,7 @@ def synthesize_batch(model: ShapeModel, requests, out_dir: str | Path, fmt: str 
             for rid, values in requests:
                 body = synthesize(model, values, others=others, exact=exact)
                 write_mesh(tmp / f"{rid}.{fmt}", body.vertices, model.faces,
-                           resolution=resolution)
+                           resolution=resolution, rig=rig, pose=pose)
                 w.writerow([rid, *(f"{body.achieved[a]:.6g}" for a in model.attribute_names)])
                 if body.message:
                     warnings.append((rid, body.message))

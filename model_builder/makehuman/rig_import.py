@@ -70,9 +70,14 @@ def _right(name: str) -> str:
     return name.replace("Left", "Right", 1)
 
 
+#: Each rig's head bone: the bones below it are the face's (jaw, tongue,
+#: eyes, lips), which lie on the skin or in the mouth and eye cavities.
+_HEAD = {"default": "head", "game_engine": "head", "mixamo": "mixamorig:Head", "cmu_mb": "Head"}
+
+
 def humanoid_map(rig: str) -> dict[str, str]:
-    """Segment name (``upper_arm.L`` ...) to bone name, for BodyShape's named poses."""
-    out = {}
+    """Segment name (``upper_arm.L`` ..., ``head``) to bone name, for BodyShape's named poses."""
+    out = {"head": _HEAD[rig]}
     for seg, bone in zip(_SEGMENTS, _HUMANOID_L[rig]):
         out[f"{seg}.L"] = bone
         out[f"{seg}.R"] = _right(bone)
@@ -183,6 +188,8 @@ def skin_weights(doc: dict, bones: list[str], n_vertices: int = N_BODY_VERTICES,
         v = arr[:, 0].astype(np.int64)
         keep = v < n_vertices               # helper geometry's weights are dropped
         np.add.at(dense[:, index[bone]], v[keep], arr[keep, 1])
+    if dense.shape[1] < k:              # fewer bones than influences: pad
+        dense = np.pad(dense, ((0, 0), (0, k - dense.shape[1])))
     order = np.argsort(-dense, axis=1, kind="stable")[:, :k]
     w = np.take_along_axis(dense, order, axis=1)
     total = w.sum(axis=1)
