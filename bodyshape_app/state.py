@@ -415,9 +415,11 @@ class AppState:
         self._remeasure()
         self._emit("body", "measured", "source")
 
-    def export(self, path: str | Path, resolution: str = "base") -> Path:
-        """Write the current body (base or fine mesh) to ``path``."""
-        return write_mesh(path, self.vertices(), self.model.faces, resolution=resolution)
+    def export(self, path: str | Path, resolution: str = "base", rig: str | None = None,
+               pose=None) -> Path:
+        """Write the current body (base or fine mesh; a rig and pose, see ``write_mesh``)."""
+        return write_mesh(path, self.vertices(), self.model.faces, resolution=resolution,
+                          rig=rig, pose=pose)
 
     # ------------------------------------------------------------------
     # Sessions (the format: bodyshape_app.session)

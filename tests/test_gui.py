@@ -288,3 +288,28 @@ def test_bad_individual_mentions_the_edit_only_when_there_is_one(qtbot, window, 
     drag(qtbot, window, "stature", 1.85)
     assert not window.open_individual(box)
     assert "The body you were editing is unchanged." in window.errors[-1][1]
+
+
+def test_pose_chooser_skeleton_overlay_and_rigged_export(qtbot, window, tmp_path):
+    import pygltflib
+
+    stature = window.state.measured["stature"]
+    standing = float(np.ptp(window.scene.mesh.points[:, 1]))
+    with qtbot.waitSignal(window.frame_rendered, timeout=5000):
+        window.poses.pose_box.setCurrentText("seated")
+    pts = np.asarray(window.scene.mesh.points)
+    assert pts[:, 1].min() == pytest.approx(0.0, abs=1e-3) and np.ptp(pts[:, 1]) < 0.8 * standing
+    assert window.state.measured["stature"] == stature          # measured at rest
+    with qtbot.waitSignal(window.frame_rendered, timeout=5000):
+        window.poses.skeleton_box.setChecked(True)
+    assert window.poses.skeleton_actor is not None
+    out = tmp_path / "seated.glb"
+    assert window.export(out, rig="mixamo") and not window.errors
+    g = pygltflib.GLTF2().load(str(out))
+    assert g.nodes[g.skins[0].skeleton].name == "mixamorig:Hips"
+    with qtbot.waitSignal(window.frame_rendered, timeout=5000):
+        window.poses.pose_box.setCurrentText("a-pose")
+    with qtbot.waitSignal(window.frame_rendered, timeout=5000):
+        window.poses.skeleton_box.setChecked(False)
+    assert window.poses.skeleton_actor is None
+    np.testing.assert_allclose(window.scene.mesh.points, window.state.vertices(), atol=1e-6)

@@ -15,6 +15,7 @@ from ..render import VIEWS, BodyScene
 from ..session import read_session
 from ..state import AppState
 from .explore_panel import ExplorePanel
+from .pose_controls import ExportDialog, PoseControls
 from .sliders import SliderPanel
 from .trend_dialog import TrendDialog
 
@@ -187,6 +188,9 @@ class MainWindow(QtWidgets.QMainWindow):
         self.resolution_box.currentTextChanged.connect(self.set_resolution)
         tb.addWidget(self.resolution_box)
         tb.addSeparator()
+        self.poses = PoseControls(tb, self.scene, self)
+        self.poses.changed.connect(self._redraw)
+        tb.addSeparator()
         self.plausibility = QtWidgets.QLabel()
         self.plausibility.setObjectName("plausibility")
         self.plausibility.setToolTip(
@@ -288,8 +292,10 @@ class MainWindow(QtWidgets.QMainWindow):
     def _redraw(self, timed: bool = False) -> None:
         """Show the state's body (the camera stays where the user left it)."""
         t0 = time.perf_counter()
-        v = self.state.vertices(self.resolution)
-        self.scene.update(v, self.state.faces(self.resolution))
+        v, faces = self.poses.shown(self.state.vertices(), self.state.faces(), self.resolution)
+        if faces is None:               # the rest pose: the state's own mesh
+            v, faces = self.state.vertices(self.resolution), self.state.faces(self.resolution)
+        self.scene.update(v, faces)
         t1 = time.perf_counter()
         self.plotter.render()
         t2 = time.perf_counter()
@@ -400,14 +406,16 @@ class MainWindow(QtWidgets.QMainWindow):
         return True
 
     def export_dialog(self) -> None:
-        path = self._ask_save("Export mesh", "PLY (*.ply);;OBJ (*.obj);;GLB (*.glb);;STL (*.stl)",
-                              "body.ply")
-        if path:
-            self.export(path)
+        choice = ExportDialog(self, self.poses.pose, self.poses.rig).choice()
+        if choice:
+            self.export(*choice)
 
-    def export(self, path: str | Path) -> bool:
+    def export(self, path: str | Path, rig: str = "none") -> bool:
+        """Write the body (the toolbar's resolution and pose; ``rig`` into a GLB)."""
+        if rig != "none":
+            self.poses.rig = rig        # the overlay shows the rig last exported
         try:
-            self.state.export(path, resolution=self.resolution)
+            self.state.export(path, resolution=self.resolution, rig=rig, pose=self.poses.pose)
         except BodyShapeError as exc:
             self.show_error("Cannot export", str(exc))
             return False
