@@ -45,6 +45,8 @@ class ExportMesh:
         The rig's influences at this resolution.
     include_skin : bool
         Whether a skeleton goes into the file (a rig was asked).
+    resolution : str
+        ``"base"`` or ``"fine"``.
     """
 
     rest: np.ndarray
@@ -55,6 +57,7 @@ class ExportMesh:
     skin_joints: np.ndarray | None = None
     skin_weights: np.ndarray | None = None
     include_skin: bool = False
+    resolution: str = "base"
 
     def normals(self, vertices: np.ndarray | None = None) -> np.ndarray:
         """(n, 3) unit normals of ``vertices`` (``self.vertices`` by default).
@@ -181,7 +184,18 @@ def prepare(vertices: np.ndarray, faces: np.ndarray, resolution: str = "base",
             # and its positions agree.
             shown = posed.deform(rest, joints, weights)
     return ExportMesh(rest, shown, out_faces, uv_layout(resolution), posed, joints, weights,
-                      skinned)
+                      skinned, resolution)
+
+
+@lru_cache(maxsize=2)
+def _template_seams(resolution: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The template's UV seams split at a resolution (the same for every body)."""
+    if resolution == "base":
+        n, faces = load_template().n_vertices, load_template().faces
+    else:
+        op = fine_operator()
+        n, faces = op.n_fine, op.faces
+    return split_seams(n, faces, uv_layout(resolution).faces_uv)
 
 
 def gltf_skin(mesh: ExportMesh, vertex_of: np.ndarray) -> GltfSkin:
@@ -203,7 +217,7 @@ def glb_of(mesh: ExportMesh, dtype=np.float32) -> bytes:
     normals = mesh.normals(positions)
     if mesh.uv is None:
         return glb_bytes(positions.astype(dtype), normals, mesh.faces)
-    vertex_of, uv_of, faces = split_seams(len(positions), mesh.faces, mesh.uv.faces_uv)
+    vertex_of, uv_of, faces = _template_seams(mesh.resolution)
     # glTF's v runs down the image, OBJ's up.
     tex = mesh.uv.uv[uv_of] * [1.0, -1.0] + [0.0, 1.0]
     skin = gltf_skin(mesh, vertex_of) if mesh.include_skin else None

@@ -110,8 +110,12 @@ def split_seams(n_vertices: int, faces: np.ndarray,
     faces : (F, 3) int64
         The faces over the split vertices.
     """
-    corners = np.column_stack([np.asarray(faces).ravel(), np.asarray(faces_uv).ravel()])
-    pairs, inverse = np.unique(corners, axis=0, return_inverse=True)
+    f, t = np.asarray(faces, np.int64).ravel(), np.asarray(faces_uv, np.int64).ravel()
+    # One integer per pair, ordered as (vertex, uv): a 1-D unique is ~20
+    # times faster than np.unique(axis=0) on the rows.
+    width = int(t.max()) + 1
+    keys, inverse = np.unique(f * width + t, return_inverse=True)
+    pairs = np.column_stack([keys // width, keys % width])
     inverse = inverse.ravel()
     # The first pair of each vertex keeps the vertex's own index; the rest
     # (the seams' other sides) follow, in (vertex, uv) order.
@@ -123,3 +127,4 @@ def split_seams(n_vertices: int, faces: np.ndarray,
     rank = np.empty(len(pairs), np.int64)
     rank[order] = np.arange(len(pairs))
     return pairs[order, 0], pairs[order, 1], rank[inverse].reshape(-1, 3)
+
