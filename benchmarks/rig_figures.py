@@ -63,6 +63,27 @@ def segment_angle(posed, a: str, b: str) -> float:
     return float(np.degrees(np.arcsin(d[1] / np.linalg.norm(d))))
 
 
+def thigh_axis_angle(posed, side: str) -> float:
+    """Degrees above horizontal of the thigh's skin (principal axis of the vertices it leads)."""
+    rig = posed.rig
+    dom = rig.dominant_bone()
+    mask = rig.subtree(rig.humanoid[f"thigh.{side}"])[dom] & \
+        ~rig.subtree(rig.humanoid[f"shin.{side}"])[dom]
+    pts = posed.vertices[mask] - posed.vertices[mask].mean(axis=0)
+    axis = np.linalg.svd(pts, full_matrices=False)[2][0]
+    return float(np.degrees(np.arcsin(abs(axis[1]))))
+
+
+def knee_height_sitting(posed, side: str = "L") -> float:
+    """Floor to the top of the thigh just above the knee (ANSUR's kneeheightsitting)."""
+    rig = posed.rig
+    knee = posed.joints[rig.bone(rig.humanoid[f"shin.{side}"])]
+    v = posed.vertices
+    leg = rig.subtree(rig.humanoid[f"thigh.{side}"])[rig.dominant_bone()]   # not the hands
+    near = leg & (np.abs(v[:, 0] - knee[0]) < 0.08) & (np.abs(v[:, 2] - knee[2]) < 0.03)
+    return float(v[near, 1].max())
+
+
 def ansur_rows(folder: Path, sex: str) -> np.ndarray:
     """(n, 3) stature, sitting height, sitting knee height of ANSUR II subjects, metres."""
     path = next(p for p in sorted(folder.glob("*.csv")) if sex.lower() in p.name.lower()
@@ -114,8 +135,8 @@ def main() -> None:
         print(f"{name:<20} " + " ".join(f"{c:>12}" for c in cells))
 
     print("\n== seated (default rig) ==")
-    print(f"{'body':<20} {'thigh L/R deg':>14} {'seat m':>7} {'below seat cm':>13} "
-          f"{'feet L/R cm':>12} {'sit ht':>7} {'knee ht':>7}")
+    print(f"{'body':<20} {'thigh bone':>11} {'thigh skin':>11} {'seat m':>7} "
+          f"{'below seat cm':>13} {'feet L/R cm':>12} {'sit ht':>7} {'knee ht':>7}")
     seated = {}
     for name, v in bodies.items():
         p = pose_body(v, "seated", "default")
@@ -124,19 +145,18 @@ def main() -> None:
         th = [segment_angle(p, f"thigh.{s}", f"shin.{s}") for s in "LR"]
         seat = seat_height(p)
         knee = np.array([p.joints[rg.bone(rg.humanoid[f"shin.{s}"])] for s in "LR"])
-        back = p.vertices[:, 2].min()
         x = np.abs(p.vertices[:, 0]) < np.abs(knee[:, 0]).max() + 0.08
         footprint = x & (p.vertices[:, 2] < knee[:, 2].min() - 0.12)
         below = max(0.0, seat - p.vertices[footprint, 1].min())
         dom = rg.dominant_bone()
         feet = [100 * p.vertices[rg.subtree(rg.humanoid[f"foot.{s}"])[dom], 1].min() for s in "LR"]
-        # Sitting height: seat to the top of the head; knee height: floor to
-        # the top of the knee (the highest point near the knee).
+        # Sitting height: seat to the top of the head.
         sit = p.vertices[:, 1].max() - seat
-        near = np.linalg.norm(p.vertices - knee[:1], axis=1) < 0.12
-        kh = p.vertices[near, 1].max()
-        print(f"{name:<20} {th[0]:+6.1f}/{th[1]:+5.1f} {seat:7.3f} {100 * below:13.2f} "
-              f"{feet[0]:5.2f}/{feet[1]:5.2f} {sit:7.3f} {kh:7.3f}   (back at z {back:.2f})")
+        skin = [thigh_axis_angle(p, s) for s in "LR"]
+        print(f"{name:<20} {th[0]:+5.1f}/{th[1]:+5.1f} {skin[0]:5.1f}/{skin[1]:5.1f} "
+              f"{seat:7.3f} {100 * below:13.2f} {feet[0]:5.2f}/{feet[1]:5.2f} {sit:7.3f} "
+              f"{knee_height_sitting(p):7.3f}")
+
 
     if args.ansur:
         print("\n== seated heights against ANSUR II subjects of the same stature (+-1.5 cm) ==")
@@ -148,10 +168,8 @@ def main() -> None:
             st = np.ptp(v[:, 1])
             near = np.abs(a[:, 0] - st) < 0.015
             p = seated[name]
-            rg = p.rig
-            knee = p.joints[rg.bone(rg.humanoid["shin.L"])]
             sit = p.vertices[:, 1].max() - seat_height(p)
-            kh = p.vertices[np.linalg.norm(p.vertices - knee, axis=1) < 0.12, 1].max()
+            kh = knee_height_sitting(p)
             if near.sum() < 5:
                 print(f"{name:<20} {st:8.3f} {sit:7.3f} {'(few subjects)':>15} {kh:8.3f}")
                 continue
