@@ -263,24 +263,26 @@ def family_table(members: Sequence[Member], population: Population
 
 
 def write_member(path: str | Path, member: Member, fmt: str | None = None,
-                 resolution: str = "base") -> Path:
+                 resolution: str = "base", rig: str | None = None, pose=None) -> Path:
     """Write one member's mesh (OBJ, PLY, STL or GLB), atomically.
 
-    The one place a member becomes a file: what else a member's file
-    carries (a rig, a pose) is added here.
+    The one place a member becomes a file: ``rig`` puts a skeleton and skin
+    into a GLB, ``pose`` poses the body (:mod:`bodyshape_app.poses`); the
+    member's measurements stay its rest pose's.
     """
     return write_mesh(path, member.body.vertices, member.model.faces, fmt=fmt,
-                      resolution=resolution)
+                      resolution=resolution, rig=rig, pose=pose)
 
 
 def write_family_files(folder: Path, members: Sequence[Member], population: Population,
                        fmt: str = "ply", resolution: str = "base", system: str = "metric",
-                       title: str | None = None) -> None:
+                       title: str | None = None, rig: str | None = None, pose=None) -> None:
     """Write the family's files into an existing (staging) ``folder``; see :func:`write_family`."""
     fmt = mesh_format(f"x.{fmt}")
     header, rows = family_table(members, population)
     for m in members:
-        write_member(Path(folder) / f"{m.id}.{fmt}", m, resolution=resolution)
+        write_member(Path(folder) / f"{m.id}.{fmt}", m, resolution=resolution, rig=rig,
+                     pose=pose)
     with open(Path(folder) / CSV_NAME, "w", encoding="utf-8", newline="") as fh:
         writer = csv.writer(fh, lineterminator="\n")
         writer.writerow(header)
@@ -290,7 +292,8 @@ def write_family_files(folder: Path, members: Sequence[Member], population: Popu
 
 def write_family(out_dir: str | Path, members: Sequence[Member], population: Population,
                  fmt: str = "ply", resolution: str = "base", force: bool = False,
-                 system: str = "metric", title: str | None = None) -> Path:
+                 system: str = "metric", title: str | None = None, rig: str | None = None,
+                 pose=None) -> Path:
     """The family folder: ``<id>.<fmt>`` per member, ``family.csv`` and ``family.png``.
 
     Written whole (:func:`bodyshape_app.output_dir.atomic_dir`): a failure
@@ -311,8 +314,11 @@ def write_family(out_dir: str | Path, members: Sequence[Member], population: Pop
         Unit system of the contact sheet's labels.
     title : str, optional
         The contact sheet's title.
+    rig, pose : optional
+        As :func:`write_member` takes them.
     """
     mesh_format(f"x.{fmt}")
     with atomic_dir(out_dir, force=force) as tmp:
-        write_family_files(tmp, members, population, fmt, resolution, system, title)
+        write_family_files(tmp, members, population, fmt, resolution, system, title,
+                           rig=rig, pose=pose)
     return Path(out_dir)

@@ -10,6 +10,7 @@ from threadpoolctl import threadpool_limits
 
 from .accommodate import accommodation, boundary_points, parse_limits, parse_mix
 from .errors import BodyShapeError
+from .export import export_options
 from .family import (SEXES, Member, build_family, check_dimensions, family_models,
                      write_family_files)
 from .keydims import (METHODS, check_ellipse, check_names, coverage_radius, family_points,
@@ -18,6 +19,7 @@ from .meshes import mesh_format
 from .model import BUNDLED
 from .output_dir import atomic_dir
 from .population import load_population
+from .rig import RIG_CHOICES
 from .units import LENGTH_UNITS, fmt, system_of
 
 EXAMPLES = """\
@@ -58,6 +60,10 @@ def _make_and_write(args, points, models, population, title: str) -> None:
     """The manikins made and written into ``-o``: the folder, refused first if it
     may not be written, is locked and staged meanwhile."""
     system = system_of(args.units)
+    # A pose file is read and checked now, not after the manikins are made.
+    args.pose, note = export_options(args.rig, args.pose, args.format)
+    if note:
+        print(f"bodyshape: note: {note}", file=sys.stderr)
     with atomic_dir(args.output, force=args.force) as tmp:
         # One BLAS thread, as in the window: the solver's small products are
         # several times slower with threads that contend for a busy core.
@@ -70,7 +76,8 @@ def _make_and_write(args, points, models, population, title: str) -> None:
             if m.message:
                 print(f"bodyshape: warning: {m.id}: {m.message}", file=sys.stderr)
         write_family_files(tmp, members, population, fmt=args.format,
-                           resolution=args.resolution, system=system, title=title)
+                           resolution=args.resolution, system=system, title=title,
+                           rig=args.rig, pose=args.pose)
     print(f"wrote {len(members)} manikins, family.csv and family.png to {args.output}",
           file=sys.stderr)
 
@@ -146,6 +153,11 @@ def _common(s: argparse.ArgumentParser, output_required: bool, units_help: str) 
                    help="mesh format (default ply)")
     s.add_argument("--resolution", choices=("base", "fine"), default="base",
                    help="template resolution (13k vertices) or one Loop subdivision (53k)")
+    s.add_argument("--rig", choices=RIG_CHOICES, default="none",
+                   help="skeleton and skin weights in .glb meshes (default none)")
+    s.add_argument("--pose", default="a-pose", metavar="POSE",
+                   help="a-pose (as made and measured; default), t-pose, seated, or a pose "
+                        "file FILE.json of bone rotations")
     s.add_argument("--force", action="store_true", help="replace an earlier output folder")
 
 
