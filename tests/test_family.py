@@ -180,6 +180,26 @@ def test_a_no_exact_family_is_the_regression_s(tmp_path, capsys):
     assert pct[1] == pytest.approx(95.0, abs=0.5) and pct[2] == pytest.approx(5.0, abs=0.5)
 
 
+def test_a_rigged_seated_family_carries_its_skeleton(tmp_path):
+    import pygltflib
+
+    out = tmp_path / "f"
+    rc = main(["family", "--model", "male", "--dims", "stature", "--coverage", "0.9",
+               "--no-exact", "--format", "glb", "--rig", "mixamo", "--pose", "seated",
+               "-o", str(out)])
+    assert rc == 0
+    g = pygltflib.GLTF2().load(str(out / "male_pc1_plus.glb"))
+    names = {n.name for n in g.nodes}
+    assert g.skins and "mixamorig:Hips" in names
+    # Read back onto the template, the member is its rest body (as measured).
+    from bodyshape_app.measure import measure
+    from bodyshape_app.meshes import read_body
+    with open(out / "family.csv", newline="", encoding="utf-8") as fh:
+        row = next(r for r in csv.DictReader(fh) if r["id"] == "male_pc1_plus")
+    stature = measure(read_body(out / "male_pc1_plus.glb"))["stature"]
+    assert stature == pytest.approx(float(row["stature_measured"]), abs=1e-4)
+
+
 @pytest.mark.parametrize("args, message", [
     (["--dims", "stature,wingspan"], "unknown population variable 'wingspan'"),
     (["--dims", "stature,stature"], "stature is given twice"),
