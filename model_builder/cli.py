@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from bodyshape_app import __version__
 from bodyshape_app.atomic import check_writable
@@ -17,8 +18,9 @@ from bodyshape_app.errors import BodyShapeError, run_command
 from bodyshape_app.model_file import check_model_path
 from bodyshape_app.population import load_population
 from model_builder.build import build_model, write_model
-from model_builder.corpus import generate_corpus, load_corpus
+from model_builder.corpus import DEFAULT_N, build_twins, generate_corpus, load_corpus
 from model_builder.corpus.report import report
+from model_builder.corpus.work import WorkFolder, work_folder_for
 from model_builder.evaluate import evaluate
 from model_builder.fitting import fit_files
 from model_builder.fitting.simulate import random_pose, simulate_scan_files
@@ -41,27 +43,34 @@ def _positive_int(text: str) -> int:
 
 
 class _Progress:
-    """A one-line progress bar on stderr (plain lines when not a terminal)."""
+    """Progress on stderr: a tqdm bar on a terminal, a plain line every 10 % otherwise.
 
-    def __init__(self, label: str):
-        self.label = label
+    Called as ``progress(done, total)``; a first call with ``done > 0`` (the
+    subjects a corpus run resumed) starts the bar there, so its rate and time
+    left count only the work still to do.
+    """
+
+    def __init__(self, label: str, unit: str = "body"):
+        self.label, self.unit = label, unit
         self.start = time.monotonic()
         self.tty = sys.stderr.isatty()
         self.last = -1
+        self.bar = None
 
     def __call__(self, done: int, total: int) -> None:
-        pct = int(100 * done / total)
-        elapsed = time.monotonic() - self.start
-        eta = elapsed / done * (total - done) if done else 0.0
         if self.tty:
-            bar = "#" * (pct // 4)
-            sys.stderr.write(f"\r{self.label} [{bar:<25}] {done}/{total} "
-                             f"{elapsed:5.0f}s elapsed, ~{eta:4.0f}s left")
-            if done == total:
-                sys.stderr.write("\n")
-            sys.stderr.flush()
-        elif pct // 10 != self.last // 10 or done == total:
-            print(f"{self.label}: {done}/{total} ({elapsed:.0f}s)", file=sys.stderr, flush=True)
+            if self.bar is None:
+                self.bar = tqdm(total=total, initial=done, desc=self.label, unit=self.unit,
+                                file=sys.stderr, dynamic_ncols=True, smoothing=0.05)
+            else:
+                self.bar.update(done - self.bar.n)
+            if done >= total:
+                self.bar.close()
+            return
+        pct = int(100 * done / total)
+        if pct // 10 != self.last // 10 or done == total:
+            print(f"{self.label}: {done}/{total} ({time.monotonic() - self.start:.0f}s)",
+                  file=sys.stderr, flush=True)
         self.last = pct
 
 
@@ -81,10 +90,19 @@ def cmd_population(args) -> int:
     return 0
 
 
+def cmd_twins(args) -> int:
+    twins = build_twins(args.male_csv, args.female_csv, args.output, n_male=args.n_male,
+                        n_female=args.n_female, seed=args.seed)
+    log.info("wrote %d male and %d female twins (seed %d) to %s", len(twins.of_sex("male")),
+             len(twins.of_sex("female")), args.seed, args.output)
+    return 0
+
+
 def cmd_corpus(args) -> int:
     t0 = time.monotonic()
     subjects = generate_corpus(args.output, n_male=args.n_male, n_female=args.n_female,
                                seed=args.seed, jobs=args.jobs, force=args.force,
+                               twins_path=args.twins, work=args.work,
                                progress=_Progress("corpus"))
     log.info("wrote %d bodies to %s in %.0f s", len(subjects), args.output,
              time.monotonic() - t0)
@@ -118,24 +136,32 @@ def cmd_model(args) -> int:
 
 
 def cmd_default_models(args) -> int:
-    check_writable(Path(args.output) / "all.npz")   # before minutes of corpus and PCA
+    out = Path(args.output)
+    for sex in ("male", "female", "all"):
+        check_writable(out / f"{sex}.npz")   # before minutes of corpus and PCA
     t0 = time.monotonic()
+    work = Path(args.work) if args.work else work_folder_for(out)
     with tempfile.TemporaryDirectory(prefix="bodyshape-corpus-") as tmp:
         folder = args.corpus
         if folder is None:
             folder = Path(tmp) / "corpus"
-            generate_corpus(folder, n_male=125, n_female=125, seed=args.seed,
-                            progress=_Progress("corpus"))
+            # The work folder outlives the temporary corpus: an interrupted
+            # run, started again, keeps the bodies already solved.
+            generate_corpus(folder, n_male=args.n_male, n_female=args.n_female,
+                                       seed=args.seed, jobs=args.jobs, twins_path=args.twins,
+                                       work=work, keep_work=True,
+                                       progress=_Progress("corpus"))
         corpus = load_corpus(folder, progress=_Progress("reading corpus"))
         t1 = time.monotonic()
         population = load_population()
-        out = Path(args.output)
         for sex in ("male", "female", "all"):
             built = build_model(corpus, sex=sex, n_components=args.components,
                                 population=population if sex != "all" else None)
             write_model(out / f"{sex}.npz", built)
             log.info("wrote %s (%d subjects, %d components)", out / f"{sex}.npz",
                      built.metadata["n_subjects"], built.n_components)
+    if args.corpus is None:
+        WorkFolder(work, 0).remove()
     log.info("models built in %.1f s (%.1f s in all, corpus included)",
              time.monotonic() - t1, time.monotonic() - t0)
     return 0
@@ -207,6 +233,7 @@ EPILOG = """\
 examples:
   bodyshape-build default-models -o assets/models          rebuild the bundled models
   bodyshape-build corpus --n-male 20 --n-female 20 -o corpus/
+  bodyshape-build twins male.csv female.csv -o assets/population/ansur2_twins.csv
   bodyshape-build model corpus/ --components 20 -o mine.npz
   bodyshape-build evaluate mine.npz corpus/ -o report/
   bodyshape-build simulate-scan body.ply --random-pose -o scan.ply
@@ -223,12 +250,17 @@ DESCRIPTIONS = {
                         "landmarks.",
     "population": "Compute the population statistics (per-sex means, covariances, "
                   "percentiles) of the measurements from ANSUR-II-style tables.",
-    "corpus": "Generate a synthetic corpus: MakeHuman bodies driven so that their "
-              "measurements follow the population statistics, all in correspondence.",
+    "twins": "Sample the real people a generated corpus reproduces (people not held out for "
+             "evaluate, seeded) from ANSUR-II-style tables, and write their measurements, age "
+             "and survey id with provenance to a small CSV.",
+    "corpus": "Generate a corpus of measurement twins: one MakeHuman body per person of the "
+              "twins file, solved to reproduce that person's measurements, all in "
+              "correspondence; in parallel, resumable after an interruption.",
     "model": "Build a shape model (PCA of the bodies plus the regression on their attributes) "
              "from a corpus folder, or from registered scans with --from-scans.",
     "default-models": "Rebuild the bundled male, female and combined models from the default "
-                      "corpus (seed 0, 125 + 125 subjects) or a given one.",
+                      f"corpus (the shipped twins, {DEFAULT_N} + {DEFAULT_N}, seed 0) or a "
+                      "given one; an interrupted run, started again, resumes.",
     "corpus-report": "Compare a corpus's requested and achieved measurements, and its "
                      "statistics with the population's.",
     "evaluate": "Report a model's compactness, generalization, specificity and measurement "
@@ -269,13 +301,41 @@ def build_parser() -> argparse.ArgumentParser:
                         "assets/population/ansur2.json")
     s.set_defaults(func=cmd_population)
 
-    s = sub.add_parser("corpus", help="generate a synthetic corpus of bodies in correspondence")
-    s.add_argument("--n-male", type=_positive_int, default=125, help="male subjects (default 125)")
-    s.add_argument("--n-female", type=_positive_int, default=125,
-                   help="female subjects (default 125)")
-    s.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    s.add_argument("--jobs", type=_positive_int, default=None,
-                   help="worker processes (default: all cores)")
+    s = sub.add_parser("twins", help="sample the real people a corpus reproduces from "
+                                     "ANSUR-II-style tables")
+    s.add_argument("male_csv", type=Path, metavar="MALE_CSV",
+                   help="ANSUR II male table (CSV, mm and 0.1 kg, with subjectid)")
+    s.add_argument("female_csv", type=Path, metavar="FEMALE_CSV",
+                   help="ANSUR II female table (CSV, mm and 0.1 kg, with subjectid)")
+    s.add_argument("--n-male", type=_positive_int, default=DEFAULT_N,
+                   help=f"men to sample (default {DEFAULT_N})")
+    s.add_argument("--n-female", type=_positive_int, default=DEFAULT_N,
+                   help=f"women to sample (default {DEFAULT_N})")
+    s.add_argument("--seed", type=int, default=0, help="seed of the sample (default 0)")
+    s.add_argument("-o", "--output", type=Path, required=True, metavar="OUT.csv",
+                   help="twins file to write, e.g. assets/population/ansur2_twins.csv")
+    s.set_defaults(func=cmd_twins)
+
+    def corpus_options(s, what: str) -> None:
+        s.add_argument("--n-male", type=_positive_int, default=DEFAULT_N,
+                       help=f"male subjects: the first N men of the twins file (default "
+                            f"{DEFAULT_N})")
+        s.add_argument("--n-female", type=_positive_int, default=DEFAULT_N,
+                       help=f"female subjects (default {DEFAULT_N})")
+        s.add_argument("--seed", type=int, default=0,
+                       help="seed of the shape details no measurement pins (default 0)")
+        s.add_argument("--jobs", type=_positive_int, default=None,
+                       help="worker processes (default: all cores)")
+        s.add_argument("--twins", metavar="TWINS.csv",
+                       help="the people to reproduce (default: the shipped "
+                            "assets/population/ansur2_twins.csv)")
+        s.add_argument("--work", metavar="DIR",
+                       help="folder of the bodies solved so far, reused by a rerun after an "
+                            f"interruption and removed at the end (default: .NAME.work beside "
+                            f"{what})")
+
+    s = sub.add_parser("corpus", help="generate a corpus of real people's measurement twins")
+    corpus_options(s, "-o")
     s.add_argument("--force", action="store_true", help="replace a non-empty output folder")
     s.add_argument("-o", "--output", required=True, help="output folder")
     s.set_defaults(func=cmd_corpus)
@@ -308,9 +368,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_model_from_scans)
 
     s = sub.add_parser("default-models",
-                       help="rebuild the bundled models (corpus seed 0, 125 + 125 subjects)")
+                       help=f"rebuild the bundled models (corpus of {DEFAULT_N} + {DEFAULT_N} "
+                            "twins, seed 0)")
     s.add_argument("--corpus", help="use this corpus instead of generating the default one")
-    s.add_argument("--seed", type=int, default=0)
+    corpus_options(s, "-o")
     s.add_argument("--components", type=int, default=40)
     s.add_argument("-o", "--output", default="assets/models")
     s.set_defaults(func=cmd_default_models)

@@ -3,7 +3,8 @@
 ``bodyshape-build corpus-report DIR`` reads ``DIR/attributes.csv`` and prints
 
 - requested vs achieved, per measurement (median, 95th percentile and
-  largest absolute error);
+  largest absolute error, the median beside its target for the kind of
+  measurement), and per kind the worst median;
 - per sex, the corpus's means and standard deviations beside the
   population's, with the difference in standard errors (|z| < 2 is within
   sampling error), and the correlations with stature.
@@ -21,6 +22,12 @@ from bodyshape_app.vocabulary import BY_NAME, MEASUREMENT_NAMES
 from model_builder.corpus.schema import read_attributes
 
 
+#: Median |achieved - requested| a generated corpus should stay under, per
+#: kind of measurement (SI units): 2 mm for lengths and breadths, 5 mm for
+#: girths, 0.5 kg for weight.
+TARGETS = {"length": 0.002, "breadth": 0.002, "girth": 0.005, "mass": 0.5}
+
+
 def _scale(name: str) -> tuple[float, str]:
     unit = UNITS["kg"] if BY_NAME[name].unit == "kg" else UNITS["mm"]
     return unit.scale, unit.label
@@ -31,15 +38,26 @@ def report(corpus_dir: str | Path, population=None) -> str:
     a = read_attributes(corpus_dir)
     pop = population or load_population()
     lines = ["## Requested vs achieved (all subjects)", "",
-             "| measurement | median abs error | 95th pct | max |", "|---|---|---|---|"]
+             "| measurement | kind | median abs error | 95th pct | max | median target | |",
+             "|---|---|---|---|---|---|---|"]
+    worst: dict[str, tuple[float, str]] = {}
     for n in MEASUREMENT_NAMES:
         asked = a.get(f"requested_{n}")
         if asked is None or not np.isfinite(asked).any():
             continue   # a fitted or hand-made corpus: nothing was requested
         k, unit = _scale(n)
-        e = (np.abs(a[n] - asked) * k)[np.isfinite(asked)]
-        lines.append(f"| {n} | {np.median(e):.2f} {unit} | {np.percentile(e, 95):.2f} {unit} "
-                     f"| {e.max():.2f} {unit} |")
+        kind = BY_NAME[n].kind
+        err = np.abs(a[n] - asked)[np.isfinite(asked)]
+        med, target = float(np.median(err)), TARGETS[kind]
+        if med / target > worst.get(kind, (-1.0, ""))[0]:
+            worst[kind] = (med / target, n)
+        lines.append(f"| {n} | {kind} | {med * k:.2f} {unit} | "
+                     f"{np.percentile(err, 95) * k:.2f} {unit} | {err.max() * k:.2f} {unit} | "
+                     f"{target * k:g} {unit} | {'ok' if med < target else 'MISSED'} |")
+    if worst:
+        lines += ["", "Worst median per kind: " + "; ".join(
+            f"{kind} {name} ({ratio:.2f} of its target)"
+            for kind, (ratio, name) in sorted(worst.items())) + "."]
     var = list(pop.variables)
     for sex in ("male", "female"):
         m = a["sex"] == sex
@@ -52,7 +70,7 @@ def report(corpus_dir: str | Path, population=None) -> str:
                   "|---|---|---|---|---|---|---|---|---|"]
         mean, std, corr = pop.mean(sex), pop.std(sex), pop.correlation(sex)
         st = a["stature"][m]
-        for name in [*MEASUREMENT_NAMES, "age"]:
+        for name in [n for n in (*MEASUREMENT_NAMES, "age") if n in var]:
             i = var.index(name)
             x = a[name][m]
             z = (x.mean() - mean[i]) / (std[i] / np.sqrt(n_s))

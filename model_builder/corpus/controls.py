@@ -1,0 +1,151 @@
+"""The MakeHuman modifiers the corpus generator solves for, and those it draws at random.
+
+A :class:`Control` is one solved or drawn parameter: a macro variable, or a
+local modifier applied to the left and right twins alike.  The *solved*
+controls (:data:`SOLVED`) are what the measurements pin: the generator finds
+their values so that the body reproduces its twin's measurement vector.  The
+*free* controls (:data:`FREE`) change the shape where no measurement looks
+(limb fat against muscle at a given girth, buttock and breast shape, the
+ethnic blend...): they are drawn at random and held, and the solved controls
+then meet the measurements around them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Control:
+    """One solved or drawn parameter: a macro variable or a (symmetric) local modifier.
+
+    Attributes
+    ----------
+    name : str
+    macro : str or None
+        The macro variable it sets.
+    local : tuple of str
+        The local modifiers it sets to the same value (left and right twins).
+    bounds : (float, float)
+    spread : float
+        Standard deviation of the random start (or draw) around ``centre``.
+    centre : float
+    """
+
+    name: str
+    macro: str | None = None
+    local: tuple[str, ...] = ()
+    bounds: tuple[float, float] = (-1.0, 1.0)
+    spread: float = 0.25
+    centre: float = 0.0
+
+
+def _sym(name: str) -> tuple[str, ...]:
+    return (f"l-{name}", f"r-{name}")
+
+
+def _pair(stem: str) -> str:
+    return f"{stem}-decr|incr"
+
+
+def _local(stem: str, **kw) -> Control:
+    """A control driving ``<stem>-decr|incr``."""
+    return Control(stem.removeprefix("measure-"), local=(_pair(stem),), **kw)
+
+
+def _both(stem: str, **kw) -> Control:
+    """A control driving ``l-<stem>`` and ``r-<stem>`` together."""
+    return Control(stem, local=tuple(_pair(s) for s in _sym(stem)), **kw)
+
+
+# MakeHuman's arms are about a sixth shorter than ANSUR's acromion-radiale-
+# stylion lengths for the same stature; its two arm-length targets are
+# therefore extrapolated (linearly, up to 2.5 times their nominal size).
+ARM_LIMIT = 2.5
+# MakeHuman's heaviest bodies are lighter than many soldiers; its weight
+# macro is extrapolated up to this value (1 is MakeHuman's maximum).
+WEIGHT_LIMIT = 1.4
+
+SOLVED: tuple[Control, ...] = (
+    Control("height", macro="height", bounds=(0.0, 1.0), spread=0.0, centre=0.5),
+    Control("weight", macro="weight", bounds=(0.0, WEIGHT_LIMIT), spread=0.15, centre=0.7),
+    Control("muscle", macro="muscle", bounds=(0.0, 1.0), spread=0.15, centre=0.55),
+    Control("proportions", macro="proportions", bounds=(0.0, 1.0), spread=0.15, centre=0.5),
+    _local("measure-upperarm-length", bounds=(-1.0, ARM_LIMIT)),
+    _local("measure-lowerarm-length", bounds=(-1.0, ARM_LIMIT)),
+    _local("measure-shoulder-dist"),
+    _local("hip-scale-horiz"),
+    _local("head-scale-horiz"),
+    _local("measure-upperleg-height"),
+    _local("measure-lowerleg-height"),
+    _local("measure-bust-circ"),
+    _local("measure-waist-circ"),
+    _local("measure-hips-circ"),
+    _local("measure-neck-circ"),
+    _local("measure-thigh-circ"),
+    # A little belly, not a pregnancy: the heavy get it from the weight macro.
+    _local("stomach-pregnant", bounds=(-1.0, 0.5), spread=0.15),
+    _local("torso-scale-depth", spread=0.15),
+    _local("torso-scale-horiz", spread=0.15),
+    _both("upperleg-fat", spread=0.25),
+)
+FEMALE_ONLY = (Control("cupsize", macro="cupsize", bounds=(0.0, 1.0), spread=0.15, centre=0.5),)
+
+# Details no measurement pins: drawn at random, then held while solving.
+FREE: tuple[Control, ...] = tuple(
+    [_both(n, spread=0.2) for n in (
+        "upperarm-fat", "upperarm-muscle", "lowerarm-fat", "lowerarm-muscle",
+        "upperleg-muscle", "lowerleg-fat", "lowerleg-muscle",
+        "upperarm-shoulder-muscle", "leg-valgus")]
+    + [Control(n, local=(_pair(n),), spread=0.2) for n in (
+        "buttocks-volume", "torso-muscle-dorsi", "torso-muscle-pectoral", "torso-vshape",
+        "neck-double", "stomach-tone", "pelvis-tone", "head-fat", "head-age",
+        "head-scale-depth", "head-scale-vert", "measure-napetowaist-dist",
+        "measure-frontchest-dist", "measure-underbust-circ", "measure-calf-circ",
+        "measure-knee-circ", "measure-upperarm-circ", "measure-neck-height")]
+)
+FEMALE_FREE = (Control("firmness", macro="firmness", bounds=(0.0, 1.0), spread=0.2, centre=0.5),
+               Control("breast-point", local=(_pair("breast-point"),), spread=0.3),
+               Control("breast-dist", local=(_pair("breast-dist"),), spread=0.3))
+
+
+def controls_for(sex: str) -> tuple[list[Control], list[Control]]:
+    """The solved and the free controls of a sex's bodies."""
+    solved = list(SOLVED) + (list(FEMALE_ONLY) if sex == "female" else [])
+    free = list(FREE) + (list(FEMALE_FREE) if sex == "female" else [])
+    return solved, free
+
+
+def check_controls(local_modifiers) -> None:
+    """Refuse a MakeHuman import that lacks a modifier some control drives.
+
+    Raises
+    ------
+    ValueError
+        Naming the missing modifiers (the import and this table out of step).
+    """
+    have = set(local_modifiers)
+    missing = sorted({m for sex in ("male", "female") for c in sum(controls_for(sex), [])
+                      for m in c.local if m not in have})
+    if missing:
+        raise ValueError(f"the MakeHuman import lacks {', '.join(missing)}: re-import it "
+                         "(bodyshape-build import-makehuman)")
+
+
+AGE_YOUNG, AGE_OLD = 25.0, 90.0  # MakeHuman's age 0.5 and 1.0
+
+
+def age_modifier(age: float) -> float:
+    """MakeHuman's age value for an age in years (adults: 25 y -> 0.5, 90 y -> 1)."""
+    return float(np.clip(0.5 + 0.5 * (age - AGE_YOUNG) / (AGE_OLD - AGE_YOUNG), 0.5, 1.0))
+
+
+def record() -> dict:
+    """The controls as ``corpus.json`` records them: names, bounds, spreads, centres."""
+    def rows(cs):
+        return [[c.name, list(c.bounds), c.spread, c.centre] for c in cs]
+    return {"solved_controls": rows(SOLVED), "female_solved_controls": rows(FEMALE_ONLY),
+            "free_controls": rows(FREE), "female_free_controls": rows(FEMALE_FREE),
+            "arm_length_target_limit": ARM_LIMIT, "weight_macro_limit": WEIGHT_LIMIT}
