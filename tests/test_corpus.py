@@ -1,4 +1,5 @@
-"""The corpus generator: measurements reproduced, deterministic, safe on bad input."""
+"""The corpus generator: each body its twin's measurements, deterministic, resumable, safe
+on bad input."""
 
 import csv
 import hashlib
@@ -12,14 +13,14 @@ from bodyshape_app.output_dir import MANIFEST
 from bodyshape_app.errors import BodyShapeError
 from bodyshape_app.measure import Measurer
 from bodyshape_app.meshes import read_mesh
-from bodyshape_app.population import load_population
 from bodyshape_app.template import load_template
-from bodyshape_app.vocabulary import MEASUREMENT_NAMES
+from bodyshape_app.vocabulary import BY_NAME, MEASUREMENT_NAMES
 from model_builder.cli import main as build_main
 import model_builder.corpus.generate as corpus_mod
-from model_builder.corpus import (age_modifier, draw_request, generate_corpus, load_corpus,
-                                  read_attributes, read_manifest)
-from model_builder.corpus.report import report
+from model_builder.corpus import (age_modifier, generate_corpus, load_corpus, read_attributes,
+                                  read_manifest, read_twins)
+from model_builder.corpus.report import TARGETS, report
+from model_builder.corpus.twins import default_twins_path
 from model_builder.corpus.schema import COLUMNS, FORMAT_VERSION
 from model_builder.from_scans import write_fitted_corpus
 
@@ -44,7 +45,8 @@ def test_layout_and_progress(corpus):
     assert names == sorted(["attributes.csv", "corpus.json", MANIFEST]
                            + [f"M{i:04d}.ply" for i in range(3)]
                            + [f"F{i:04d}.ply" for i in range(3)])
-    assert seen[-1] == (6, 6) and [d for d, _ in seen] == list(range(1, 7))
+    # First the subjects resumed (none), then one call per subject solved.
+    assert seen[-1] == (6, 6) and [d for d, _ in seen] == list(range(0, 7))
     assert not [p for p in out.parent.iterdir() if p.name.startswith(".")]  # no leftovers
 
 
@@ -52,7 +54,7 @@ def test_attributes_are_measured_on_the_written_meshes(corpus):
     out, _ = corpus
     rows = list(csv.DictReader(open(out / "attributes.csv")))
     assert [r["sex"] for r in rows] == ["male"] * 3 + ["female"] * 3
-    for col in ("id", "age", *MEASUREMENT_NAMES, "mh_gender", "mh_weight"):
+    for col in ("id", "age", *MEASUREMENT_NAMES, "twin_subjectid", "mh_gender", "mh_weight"):
         assert col in rows[0]
     measurer = Measurer()
     for r in rows:
@@ -64,13 +66,28 @@ def test_attributes_are_measured_on_the_written_meshes(corpus):
         assert float(r["mh_gender"]) == (1.0 if r["sex"] == "male" else 0.0)
 
 
+def test_each_subject_is_the_twin_of_a_person_of_the_shipped_sample(corpus):
+    out, _ = corpus
+    a = read_attributes(out)
+    twins = read_twins(default_twins_path())
+    for sex, letter in (("male", "M"), ("female", "F")):
+        rows = twins.of_sex(sex)[:3]     # the first three of each sex, in file order
+        m = a["sex"] == sex
+        assert list(a["id"][m]) == [f"{letter}{i:04d}" for i in range(3)]
+        np.testing.assert_array_equal(a["twin_subjectid"][m], twins.subject_ids[rows])
+        np.testing.assert_allclose(a["age"][m], twins.age[rows], atol=0.05)
+        for j, n in enumerate(MEASUREMENT_NAMES):
+            if BY_NAME[n].ansur:   # the whole measured vector is requested
+                np.testing.assert_allclose(a[f"requested_{n}"][m], twins.values[rows, j],
+                                           rtol=1e-6)
+
+
 def test_requested_measurements_are_achieved(corpus):
     out, _ = corpus
     a = read_attributes(out)
     for n in MEASUREMENT_NAMES:
         err = np.abs(a[n] - a[f"requested_{n}"])
-        limit = 1.5 if n == "weight" else 0.01 if n.endswith("circumference") else 0.005
-        assert np.median(err) < limit, n
+        assert np.median(err) < TARGETS[BY_NAME[n].kind], n
 
 
 def test_bodies_are_closed_standing_and_symmetric(corpus):
@@ -93,7 +110,7 @@ def test_bodies_are_closed_standing_and_symmetric(corpus):
 def test_same_seed_same_bytes_other_seed_other_bodies(corpus, tmp_path):
     out, _ = corpus
     again = tmp_path / "again"
-    generate_corpus(again, n_male=3, n_female=3, seed=7, jobs=1)
+    generate_corpus(again, n_male=3, n_female=3, seed=7, jobs=1)   # in-process, not 2 workers
     a, b = _digest(out), _digest(again)
     a.pop("corpus.json"), b.pop("corpus.json")
     assert a == b
@@ -108,21 +125,7 @@ def test_report_names_every_measurement(corpus):
     for n in MEASUREMENT_NAMES:
         assert f"| {n} |" in text
     assert "corpus (n=3) vs population" in text
-
-
-def test_draws_follow_the_population():
-    pop = load_population()
-    rng = np.random.default_rng(0)
-    draws = np.array([draw_request(pop, "female", rng)[0] for _ in range(400)])
-    idx = [list(pop.variables).index(n) for n in MEASUREMENT_NAMES]
-    mean, std = pop.mean("female")[idx], pop.std("female")[idx]
-    z = (draws.mean(axis=0) - mean) / (std / np.sqrt(len(draws)))
-    assert np.all(np.abs(z) < 4)
-    ratio = draws.std(axis=0) / std
-    assert np.all((ratio > 0.8) & (ratio < 1.15))
-    st = MEASUREMENT_NAMES.index("stature")
-    ll = MEASUREMENT_NAMES.index("leg_length")
-    assert np.corrcoef(draws[:, st], draws[:, ll])[0, 1] > 0.7
+    assert "MISSED" not in text and "Worst median per kind" in text
 
 
 def test_age_modifier():
@@ -158,21 +161,63 @@ def test_existing_output_is_kept(tmp_path, capsys):
     assert (out / "precious.txt").read_text() == "keep me"
 
 
-def test_failure_midway_leaves_nothing(tmp_path, monkeypatch):
+def test_failure_midway_leaves_no_corpus_and_the_rerun_resumes(corpus, tmp_path, monkeypatch):
+    """An interrupted run writes no corpus; started again, it keeps the bodies already
+    solved and ends with the corpus an uninterrupted run writes."""
+    saves = {"n": 0}
+    real = corpus_mod.WorkFolder.save
 
-    calls = {"n": 0}
-    real = corpus_mod.write_mesh
+    def interrupted(self, subject, key):
+        real(self, subject, key)
+        saves["n"] += 1
+        if saves["n"] == 1:
+            raise KeyboardInterrupt   # Ctrl-C after the first body
 
-    def failing(*args, **kwargs):
-        calls["n"] += 1
-        if calls["n"] == 2:
-            raise OSError("disk full")
-        return real(*args, **kwargs)
-
-    monkeypatch.setattr(corpus_mod, "write_mesh", failing)
+    monkeypatch.setattr(corpus_mod.WorkFolder, "save", interrupted)
     out = tmp_path / "out"
-    with pytest.raises(OSError):
-        generate_corpus(out, n_male=2, n_female=0, jobs=1)
+    with pytest.raises(KeyboardInterrupt):
+        generate_corpus(out, n_male=2, n_female=0, seed=7, jobs=1)
+    work = tmp_path / ".out.work"
+    assert not out.exists() and [p.name for p in work.glob("*.npz")] == ["M0000.npz"]
+    monkeypatch.setattr(corpus_mod.WorkFolder, "save", real)
+
+    seen = []
+    generate_corpus(out, n_male=2, n_female=0, seed=7, jobs=1,
+                    progress=lambda d, t: seen.append((d, t)))
+    assert seen == [(1, 2), (2, 2)]          # one resumed, one solved
+    assert not work.exists()                 # removed once the corpus is written
+    full = _digest(corpus[0])                # the same bodies as a run never interrupted
+    for name, digest in _digest(out).items():
+        if name.endswith(".ply"):
+            assert digest == full[name], name
+
+
+def test_a_saved_body_is_reused_only_if_it_is_whole_and_from_the_same_inputs(tmp_path):
+    from model_builder.corpus.work import WorkFolder
+    out, work = tmp_path / "out", tmp_path / "w"
+    generate_corpus(out, n_male=2, n_female=0, seed=3, jobs=1, work=work, keep_work=True)
+    first = _digest(out)
+    (work / "M0000.npz").write_bytes(b"truncated")                    # a torn file
+    seen = []
+    generate_corpus(tmp_path / "again", n_male=2, n_female=0, seed=3, jobs=1, work=work,
+                    keep_work=True, progress=lambda d, t: seen.append((d, t)))
+    assert seen[0] == (1, 2)                  # M0001 reused, M0000 solved again
+    again = _digest(tmp_path / "again")
+    assert {k: v for k, v in again.items() if k.endswith(".ply")} == {
+        k: v for k, v in first.items() if k.endswith(".ply")}
+    seen.clear()                              # another seed: nothing reusable
+    generate_corpus(tmp_path / "other", n_male=1, n_female=0, seed=4, jobs=1, work=work,
+                    progress=lambda d, t: seen.append((d, t)))
+    assert seen[0] == (0, 1) and not work.exists()
+    with WorkFolder(work, 1):                 # held by a run: a second run is refused
+        with pytest.raises(BodyShapeError, match="another corpus run"):
+            generate_corpus(tmp_path / "x", n_male=1, n_female=0, jobs=1, work=work)
+
+
+def test_more_subjects_than_twins_are_refused(tmp_path):
+    n = len(read_twins(default_twins_path()).of_sex("female"))
+    with pytest.raises(BodyShapeError, match=f"holds {n} female twins"):
+        generate_corpus(tmp_path / "out", n_male=0, n_female=n + 1)
     assert list(tmp_path.iterdir()) == []
 
 
@@ -183,7 +228,8 @@ def test_generated_corpus_follows_the_schema(corpus):
     out, _ = corpus
     header = (out / "attributes.csv").read_text().splitlines()[0].split(",")
     assert tuple(header[:len(COLUMNS)]) == COLUMNS
-    assert all(c.startswith("mh_") for c in header[len(COLUMNS):])
+    assert header[len(COLUMNS)] == "twin_subjectid"
+    assert all(c.startswith("mh_") for c in header[len(COLUMNS) + 1:])
     manifest = read_manifest(out)
     assert manifest["format_version"] == FORMAT_VERSION
     assert manifest["generator"].startswith("bodyshape-build corpus")

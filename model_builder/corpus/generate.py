@@ -12,6 +12,7 @@ written in the template topology, feet on the floor.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import multiprocessing as mp
 import os
@@ -20,6 +21,7 @@ from pathlib import Path
 from typing import Callable
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from bodyshape_app import __version__
 from bodyshape_app.assets_path import asset_path
@@ -56,6 +58,23 @@ def _worker_run(job):
     index, sex, requested, age, twin, seed = job
     return make_subject(index, sex, requested, age, subject_seed(seed, sex, index),
                         _WORKER["solver"], twin=twin)
+
+
+@contextlib.contextmanager
+def _solving(n_jobs: int, body_path: Path, body, measurer):
+    """Yield ``run(jobs) -> iterator of Subject``, in order: a worker pool, or
+    this process for one job (no start-up cost: the quick tests' case)."""
+    if n_jobs == 1:
+        _WORKER["solver"] = BodySolver(body, measurer)
+        try:
+            # One BLAS thread, as in the workers: the same sums, the same bytes.
+            with threadpool_limits(1):
+                yield lambda jobs: map(_worker_run, jobs)
+        finally:
+            _WORKER.clear()
+        return
+    with _pool(n_jobs, body_path) as pool:
+        yield lambda jobs: pool.imap(_worker_run, list(jobs))
 
 
 def _pool(n_jobs: int, body_path: Path):
@@ -181,9 +200,8 @@ def generate_corpus(out_dir: str | Path, n_male: int = DEFAULT_N, n_female: int 
             if pending:
                 n_jobs = max(1, min(jobs or os.cpu_count() or 1, len(pending)))
                 t0 = time.monotonic()
-                with _pool(n_jobs, body_path) as pool:
-                    results = pool.imap(_worker_run, [jobs_list[k] for k in pending])
-                    for k, s in zip(pending, results):
+                with _solving(n_jobs, body_path, body, measurer) as run_job:
+                    for k, s in zip(pending, run_job(jobs_list[k] for k in pending)):
                         folder.save(s, keys[k])
                         done[k] = s
                         if progress:
