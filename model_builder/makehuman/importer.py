@@ -31,8 +31,11 @@ log = logging.getLogger(__name__)
 QUANTUM = 1e-4
 #: Local target folders imported, relative to ``targets/``: those that shape
 #: the measured body (the face's features, the ears and so on, are left out).
+#: Hands and feet carry the targets the corpus needs for the hand, foot,
+#: wrist and ankle measurements (hand and foot scales, measure-wrist-circ,
+#: measure-ankle-circ).
 LOCAL_FOLDERS = ("torso", "hip", "legs", "arms", "neck", "stomach", "buttocks",
-                 "pelvis", "breast", "head")
+                 "pelvis", "breast", "head", "hands", "feet")
 
 
 @dataclass
@@ -246,8 +249,8 @@ What the import did:
 - kept the adult macro targets (gender, age young/old, muscle, weight,
   height, proportions, the three ethnic blends, breast cup size and
   firmness) and the local body-shape targets of the torso, hip, legs, arms,
-  neck, stomach, buttocks, pelvis and breast folders (the `measure-*` ones
-  included): {rep.n_macro} macro and {rep.n_local} local targets;
+  neck, stomach, buttocks, pelvis, breast, head, hands and feet folders (the
+  `measure-*` ones included): {rep.n_macro} macro and {rep.n_local} local targets;
 - dropped helper vertices from every target, stored offsets as int16 at
   0.1 mm and de-duplicated identical targets ({rep.n_duplicates} duplicates,
   {rep.n_unique} distinct data arrays);
