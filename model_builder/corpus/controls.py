@@ -68,43 +68,78 @@ ARM_LIMIT = 2.5
 # macro is extrapolated up to this value (1 is MakeHuman's maximum).
 WEIGHT_LIMIT = 1.4
 
+def _girth(stem: str, **kw) -> Control:
+    """A control scaling a limb section both ways (``l-``/``r-<stem>-scale-horiz`` and
+    ``-depth`` together): its girth, not its shape."""
+    mods = tuple(_pair(f"{side}-{stem}-scale-{axis}") for side in "lr"
+                 for axis in ("horiz", "depth"))
+    return Control(f"{stem}-girth", local=mods, **kw)
+
+
+# Grouped by the measurements that pin them (the vocabulary's groups).
 SOLVED: tuple[Control, ...] = (
+    # Build: the macros, pulled towards a random start (see solver.make_subject).
     Control("height", macro="height", bounds=(0.0, 1.0), spread=0.0, centre=0.5),
     Control("weight", macro="weight", bounds=(0.0, WEIGHT_LIMIT), spread=0.15, centre=0.7),
     Control("muscle", macro="muscle", bounds=(0.0, 1.0), spread=0.15, centre=0.55),
     Control("proportions", macro="proportions", bounds=(0.0, 1.0), spread=0.15, centre=0.5),
-    _local("measure-upperarm-length", bounds=(-1.0, ARM_LIMIT)),
-    _local("measure-lowerarm-length", bounds=(-1.0, ARM_LIMIT)),
+    # Head and neck: breadth, length, height above the ears, face breadth;
+    # the neck's girths and the shoulders' height below the head.
+    _local("head-scale-horiz"), _local("head-scale-depth"), _local("head-scale-vert"),
+    _local("head-fat"),
+    _local("measure-neck-circ"),
+    Control("neck-girth", local=(_pair("neck-scale-horiz"), _pair("neck-scale-depth"))),
+    _local("measure-neck-height"),
+    # Torso: girths, breadths and depths, the landmarks' heights, the back's length.
     _local("measure-shoulder-dist"),
-    _local("hip-scale-horiz"),
-    _local("head-scale-horiz"),
-    _local("measure-upperleg-height"),
-    _local("measure-lowerleg-height"),
+    _both("upperarm-shoulder-muscle"),
     _local("measure-bust-circ"),
+    _local("measure-frontchest-dist"),
     _local("measure-waist-circ"),
     _local("measure-hips-circ"),
-    _local("measure-neck-circ"),
-    _local("measure-thigh-circ"),
     # A little belly, not a pregnancy: the heavy get it from the weight macro.
     _local("stomach-pregnant", bounds=(-1.0, 0.5), spread=0.15),
     _local("torso-scale-depth", spread=0.15),
     _local("torso-scale-horiz", spread=0.15),
-    _both("upperleg-fat", spread=0.25),
+    _local("torso-scale-vert", spread=0.15),
+    _local("measure-napetowaist-dist"),
+    _local("measure-waisttohip-dist"),
+    Control("navel-height", local=("stomach-navel-down|up",)),
+    Control("hip-waist", local=("hip-waist-down|up",)),
+    _local("hip-scale-horiz"), _local("hip-scale-depth"), _local("hip-scale-vert"),
+    _local("buttocks-volume"),
+    # Arms and hands: MakeHuman's arms are short for their stature (ARM_LIMIT).
+    _local("measure-upperarm-length", bounds=(-1.0, ARM_LIMIT)),
+    _local("measure-lowerarm-length", bounds=(-1.0, ARM_LIMIT)),
+    _local("measure-upperarm-circ"),
+    _girth("lowerarm"),
+    _local("measure-wrist-circ"),
+    _both("hand-scale"), _both("hand-fingers-length"), _both("hand-fingers-distance"),
+    # Legs and feet.
+    _local("measure-upperleg-height"),
+    _local("measure-lowerleg-height"),
+    _local("measure-thigh-circ"),
+    _both("upperleg-fat"),
+    _local("measure-knee-circ"),
+    _local("measure-calf-circ"),
+    _local("measure-ankle-circ"),
+    _both("foot-scale-depth"), _both("foot-scale-horiz"), _both("foot-scale-vert"),
 )
-FEMALE_ONLY = (Control("cupsize", macro="cupsize", bounds=(0.0, 1.0), spread=0.15, centre=0.5),)
+FEMALE_ONLY = (Control("cupsize", macro="cupsize", bounds=(0.0, 1.0), spread=0.15, centre=0.5),
+               # The bust points' height (chest_height) moves with the breasts.
+               Control("breast-height", local=("breast-trans-down|up",)))
 
-# Details no measurement pins: drawn at random, then held while solving.
+# Details no measurement pins: drawn at random, then held while solving (the
+# solved controls meet the measurements around them): fat against muscle at
+# a given girth, the back's and chest's muscles, the torso's taper, the
+# double chin, tone, the face's age, the underbust, the legs' alignment.
 FREE: tuple[Control, ...] = tuple(
     [_both(n, spread=0.2) for n in (
         "upperarm-fat", "upperarm-muscle", "lowerarm-fat", "lowerarm-muscle",
-        "upperleg-muscle", "lowerleg-fat", "lowerleg-muscle",
-        "upperarm-shoulder-muscle", "leg-valgus")]
+        "upperleg-muscle", "lowerleg-fat", "lowerleg-muscle", "leg-valgus")]
     + [Control(n, local=(_pair(n),), spread=0.2) for n in (
-        "buttocks-volume", "torso-muscle-dorsi", "torso-muscle-pectoral", "torso-vshape",
-        "neck-double", "stomach-tone", "pelvis-tone", "head-fat", "head-age",
-        "head-scale-depth", "head-scale-vert", "measure-napetowaist-dist",
-        "measure-frontchest-dist", "measure-underbust-circ", "measure-calf-circ",
-        "measure-knee-circ", "measure-upperarm-circ", "measure-neck-height")]
+        "torso-muscle-dorsi", "torso-muscle-pectoral", "torso-vshape", "neck-double",
+        "stomach-tone", "pelvis-tone", "head-age", "measure-underbust-circ")]
 )
 FEMALE_FREE = (Control("firmness", macro="firmness", bounds=(0.0, 1.0), spread=0.2, centre=0.5),
                Control("breast-point", local=(_pair("breast-point"),), spread=0.3),

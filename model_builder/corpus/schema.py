@@ -38,7 +38,7 @@ from bodyshape_app.meshes import read_mesh
 from bodyshape_app.readers import (SAFE_ID, MiB, load_json, parse_number, read_bytes_capped,
                                    read_csv_rows)
 from bodyshape_app.template import Template, load_template
-from bodyshape_app.vocabulary import BY_NAME, MEASUREMENT_NAMES
+from bodyshape_app.vocabulary import BY_NAME, ESSENTIAL_NAMES, MEASUREMENT_NAMES
 
 ATTRIBUTES = "attributes.csv"
 MANIFEST = "corpus.json"
@@ -53,11 +53,13 @@ MESH_LIMIT = 512 * MiB
 #: corpus.json is a page of settings and hashes.
 MANIFEST_LIMIT = 16 * MiB
 
-#: The columns every corpus writes, in order; extra columns follow.
+#: The columns every corpus writes, in order; extra columns follow: every
+#: measurement of the vocabulary, measured and requested.
 COLUMNS: tuple[str, ...] = ("id", "sex", "age", *MEASUREMENT_NAMES,
                             *(f"requested_{n}" for n in MEASUREMENT_NAMES))
-#: The columns a corpus must have to be read.
-REQUIRED: tuple[str, ...] = ("id", "sex", "age", *MEASUREMENT_NAMES)
+#: The columns a corpus must have to be read: the twelve essentials (corpora
+#: written before the vocabulary grew have only those).
+REQUIRED: tuple[str, ...] = ("id", "sex", "age", *ESSENTIAL_NAMES)
 
 
 @dataclass(frozen=True)

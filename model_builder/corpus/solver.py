@@ -13,7 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import least_squares
+from scipy.optimize import OptimizeResult, least_squares, lsq_linear
 
 from bodyshape_app.measure import Measurer
 from bodyshape_app.vocabulary import BY_NAME, MEASUREMENT_NAMES
@@ -26,6 +26,25 @@ from model_builder.corpus.controls import Control, age_modifier, controls_for
 PRIOR_WEIGHT = 0.1
 # Evaluations (mesh + measurements + Jacobians) per body at most.
 MAX_EVALUATIONS = 60
+# Misses are weighed robustly (scipy's soft_l1: quadratic up to F_SCALE
+# corpus tolerances, linear beyond): a measurement MakeHuman cannot follow
+# (its shape cannot take that person's proportions, or the mesh's landmark
+# sits elsewhere than the survey's) is missed alone, instead of pulling every
+# other measurement off by a share of its miss.
+LOSS = "soft_l1"
+F_SCALE = 3.0
+# Stop when an iteration lowers the cost by less than this share of it.
+FTOL = 1e-3
+# "gn": robust Gauss-Newton (_robust_gauss_newton); "trf": scipy's trust region.
+METHOD = "gn"
+# Smallest Levenberg damping (per control, in squared tolerance units).
+DAMPING = 1.0
+# The twelve essentials (the measurements the app opens with, and the
+# ones most users give) weigh more than the rest: where MakeHuman cannot meet
+# every measurement of a person, the essentials are the last to give.
+ESSENTIAL_WEIGHT = 3.0
+WEIGHTS = np.array([ESSENTIAL_WEIGHT if BY_NAME[n].group == "essentials" else 1.0
+                    for n in MEASUREMENT_NAMES])
 
 
 @dataclass
@@ -76,6 +95,9 @@ class BodySolver:
         self.body = body
         self.measurer = measurer
         self.tol = np.array([BY_NAME[n].tolerance.corpus for n in MEASUREMENT_NAMES])
+        # d vertices / d local modifier is one target's offsets, whatever the
+        # other modifiers: (modifier, side) -> (3V,) column, made once.
+        self._local_columns: dict[tuple[str, int], np.ndarray] = {}
 
     @staticmethod
     def _apply(controls, x, macro, local):
@@ -87,10 +109,44 @@ class BodySolver:
                 local[m] = float(val)
         return macro, local
 
+    def _local_column(self, mod: str, value: float) -> np.ndarray:
+        side = -1 if value < 0 else 1
+        col = self._local_columns.get((mod, side))
+        if col is None:
+            col = self.body.jacobian({}, {mod: 0.5 * side}, [], [mod])[:, 0]
+            self._local_columns[mod, side] = col
+        return col
+
+    def control_jacobian(self, grad: np.ndarray, controls: list[Control], macro: dict,
+                         local: dict) -> np.ndarray:
+        """d measurements / d controls, (M, k), from d measurements / d vertices (M, V, 3).
+
+        Most measurements touch a few hundred vertices (a ring, two
+        landmarks); only the weight touches them all.  The product is
+        therefore taken over the touched coordinates, the weight's row apart.
+        """
+        g = grad.reshape(len(grad), -1)
+        dense = np.flatnonzero(np.count_nonzero(g, axis=1) > g.shape[1] // 4)
+        sparse = np.setdiff1d(np.arange(len(g)), dense)
+        cols = np.flatnonzero(np.any(g[sparse] != 0, axis=0))
+        macro_vars = [c.macro for c in controls if c.macro]
+        dm = self.body.jacobian(macro, local, macro_vars, []) if macro_vars else None
+        d_cols = np.empty((len(cols), len(controls)))
+        out = np.zeros((len(g), len(controls)))
+        for i, c in enumerate(controls):
+            if c.macro:
+                d = dm[:, macro_vars.index(c.macro)]
+            else:
+                d = sum(self._local_column(m, local.get(m, 0.0)) for m in c.local)
+            d_cols[:, i] = d[cols]
+            out[dense, i] = g[dense] @ d
+        out[sparse] = g[np.ix_(sparse, cols)] @ d_cols
+        return out
+
     def solve(self, requested: np.ndarray, controls: list[Control], x0: np.ndarray,
               macro: dict, local: dict, prior_centre: np.ndarray | None = None,
               max_nfev: int = MAX_EVALUATIONS, prior_weight: float = PRIOR_WEIGHT):
-        """Least-squares fit of ``controls`` to ``requested`` measurements.
+        """Robust least-squares fit of ``controls`` to ``requested`` measurements.
 
         Parameters
         ----------
@@ -113,35 +169,25 @@ class BodySolver:
             The full modifier values.
         result : scipy OptimizeResult
         """
-        macro_vars = [c.macro for c in controls if c.macro]
-        local_mods = [m for c in controls for m in c.local]
         req = np.asarray(requested, float)
         use = np.isfinite(req)
         names = [n for n, u in zip(MEASUREMENT_NAMES, use) if u]
-        target, tol = req[use], self.tol[use]
+        target, tol = req[use], self.tol[use] / WEIGHTS[use]
         lo = np.array([c.bounds[0] for c in controls])
         hi = np.array([c.bounds[1] for c in controls])
         prior = np.sqrt(prior_weight) / np.array([max(c.spread, 0.25) for c in controls])
         centre = x0 if prior_centre is None else np.asarray(prior_centre, float)
-        # Columns of the modifiers' Jacobian summed into controls: a control
-        # drives one macro variable or several local modifiers at once.
-        to_ctrl = np.zeros((len(macro_vars) + len(local_mods), len(controls)))
-        for i, c in enumerate(controls):
-            if c.macro:
-                to_ctrl[macro_vars.index(c.macro), i] = 1.0
-            for m in c.local:
-                to_ctrl[len(macro_vars) + local_mods.index(m), i] = 1.0
         cache: dict = {}
 
         def evaluate(x):
+            # Values and Jacobian together: most trial steps are accepted,
+            # and the Jacobian at an accepted step is then already there.
             key = x.tobytes()
             if cache.get("key") != key:
                 mac, loc = self._apply(controls, x, macro, local)
-                v = self.body.vertices(mac, loc)
-                vals, jac = self.measurer.evaluate(v, names=names)
-                jv = self.body.jacobian(mac, loc, macro_vars, local_mods)
-                jc = (jac.reshape(len(vals), -1) @ jv) @ to_ctrl
-                cache.update(key=key, vals=vals, jc=jc)
+                vals, grad = self.measurer.evaluate(self.body.vertices(mac, loc), names=names)
+                cache.update(key=key, vals=vals,
+                             jc=self.control_jacobian(grad, controls, mac, loc))
             return cache["vals"], cache["jc"]
 
         def fun(x):
@@ -153,10 +199,66 @@ class BodySolver:
             return np.vstack([jc / tol[:, None], np.diag(prior)])
 
         x0c = np.clip(x0, lo, hi)
-        res = least_squares(fun, x0c, jac=jac, bounds=(lo, hi), method="trf",
-                            x_scale=1.0, max_nfev=max_nfev, xtol=1e-6, ftol=1e-6)
+        if METHOD == "trf":
+            res = least_squares(fun, x0c, jac=jac, bounds=(lo, hi), method="trf", x_scale=1.0,
+                                max_nfev=max_nfev, xtol=1e-4, ftol=FTOL, loss=LOSS,
+                                f_scale=F_SCALE)
+        else:
+            res = _robust_gauss_newton(fun, jac, x0c, lo, hi, len(target), max_nfev)
         mac, loc = self._apply(controls, res.x, macro, local)
         return res.x, mac, loc, res
+
+
+def _robust_cost(r: np.ndarray, m: int) -> float:
+    """soft_l1 cost of the first ``m`` residuals (in F_SCALE units) plus the prior's squares."""
+    z = (r[:m] / F_SCALE) ** 2
+    return float(F_SCALE ** 2 * np.sum(2.0 * (np.sqrt(1.0 + z) - 1.0)) + np.sum(r[m:] ** 2))
+
+
+def _robust_step(r, J, x, lo, hi, m, damping, rounds=6):
+    """The bounded step minimising the robust cost of the linearised residuals
+    ``r + J dx`` (iteratively reweighted least squares), damped."""
+    dx = np.zeros_like(x)
+    k = len(x)
+    for _ in range(rounds):
+        lin = r + J @ dx
+        w = np.ones(len(r))
+        w[:m] = (1.0 + (lin[:m] / F_SCALE) ** 2) ** -0.25     # sqrt of the IRLS weight
+        A = np.vstack([J * w[:, None], np.sqrt(damping) * np.eye(k)])
+        b = np.concatenate([-r * w, np.zeros(k)])
+        new = lsq_linear(A, b, bounds=(lo - x, hi - x), method="bvls").x
+        if np.max(np.abs(new - dx)) < 1e-4:
+            return new
+        dx = new
+    return dx
+
+
+def _robust_gauss_newton(fun, jac, x, lo, hi, m, max_nfev):
+    """Minimise the soft_l1 cost of ``fun`` within bounds: Gauss-Newton steps, each
+    solving the linearised robust problem whole, with Levenberg damping.
+
+    The measurements are close to linear in the modifiers, so a few steps
+    suffice where a trust-region method (scipy's trf) takes dozens of
+    expensive evaluations; each evaluation here also yields the Jacobian.
+    """
+    r = fun(x)
+    c = _robust_cost(r, m)
+    J = jac(x)
+    nfev, damping = 1, DAMPING
+    while nfev < max_nfev:
+        xn = np.clip(x + _robust_step(r, J, x, lo, hi, m, damping), lo, hi)
+        rn = fun(xn)
+        nfev += 1
+        cn = _robust_cost(rn, m)
+        if cn < c:
+            done = c - cn < FTOL * c
+            x, r, c, J = xn, rn, cn, jac(xn)
+            damping = max(damping / 4.0, DAMPING)
+            if done:
+                break
+        else:
+            damping *= 8.0
+    return OptimizeResult(x=x, cost=c / 2.0, nfev=nfev)
 
 
 def subject_id(sex: str, index: int) -> str:
@@ -203,12 +305,13 @@ def make_subject(index: int, sex: str, requested: np.ndarray, age: float,
             macro[c.macro] = val
         for m in c.local:
             local[m] = val
+    # Macro variables start at, and are pulled towards, a random draw (bodies
+    # differ in build where the measurements allow); local targets start at
+    # and are pulled towards zero, so a target is used only as far as a
+    # measurement needs it.
     x0 = np.array([np.clip(c.centre + c.spread * rng.standard_normal(), *c.bounds)
-                   for c in solved])
-    # Macro variables are pulled towards their random start (bodies differ
-    # in build where the measurements allow); local targets towards zero, so
-    # a target is used only as far as a measurement needs it.
-    centre = np.array([x if c.macro else c.centre for c, x in zip(solved, x0)])
+                   if c.macro else c.centre for c in solved])
+    centre = x0
     _, mac, loc, res = solver.solve(requested, solved, x0, macro, local, prior_centre=centre)
     vertices = solver.body.vertices(mac, loc).astype(np.float32)
     achieved = solver.measurer(vertices.astype(np.float64))
