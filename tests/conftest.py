@@ -28,10 +28,13 @@ def male_corpus(tmp_path_factory):
     Shared by every module that only reads a corpus (evaluate, fitting, the
     scan-folder builder): copy it before changing anything in it.  Male i
     of a seed is the same body whatever the corpus's size, so M0000 is the
-    body the fitting tests were written against.
+    body the fitting tests were written against.  The bodies reproduce their
+    twins' twelve essential measurements only (four times quicker to solve
+    than all of them; these tests need bodies, not every measurement met).
     """
+    from bodyshape_app.vocabulary import ESSENTIAL_NAMES
     from model_builder.corpus import generate_corpus
 
     folder = tmp_path_factory.mktemp("shared") / "corpus"
-    generate_corpus(folder, n_male=8, n_female=0, seed=1, jobs=1)
+    generate_corpus(folder, n_male=8, n_female=0, seed=1, jobs=1, measurements=ESSENTIAL_NAMES)
     return folder

@@ -67,6 +67,8 @@ ARM_LIMIT = 2.5
 # MakeHuman's heaviest bodies are lighter than many soldiers; its weight
 # macro is extrapolated up to this value (1 is MakeHuman's maximum).
 WEIGHT_LIMIT = 1.4
+# The hand's targets are extrapolated up to twice their nominal size.
+HAND_LIMIT = 2.0
 
 def _girth(stem: str, **kw) -> Control:
     """A control scaling a limb section both ways (``l-``/``r-<stem>-scale-horiz`` and
@@ -114,7 +116,11 @@ SOLVED: tuple[Control, ...] = (
     _local("measure-upperarm-circ"),
     _girth("lowerarm"),
     _local("measure-wrist-circ"),
-    _both("hand-scale"), _both("hand-fingers-length"), _both("hand-fingers-distance"),
+    # MakeHuman's hands are long and narrow for the survey's (its wrist
+    # crease sits ~1 cm up the forearm): their targets are extrapolated.
+    _both("hand-scale", bounds=(-HAND_LIMIT, HAND_LIMIT)),
+    _both("hand-fingers-length", bounds=(-HAND_LIMIT, HAND_LIMIT)),
+    _both("hand-fingers-distance", bounds=(-HAND_LIMIT, HAND_LIMIT)),
     # Legs and feet.
     _local("measure-upperleg-height"),
     _local("measure-lowerleg-height"),
@@ -183,4 +189,5 @@ def record() -> dict:
         return [[c.name, list(c.bounds), c.spread, c.centre] for c in cs]
     return {"solved_controls": rows(SOLVED), "female_solved_controls": rows(FEMALE_ONLY),
             "free_controls": rows(FREE), "female_free_controls": rows(FEMALE_FREE),
-            "arm_length_target_limit": ARM_LIMIT, "weight_macro_limit": WEIGHT_LIMIT}
+            "arm_length_target_limit": ARM_LIMIT, "weight_macro_limit": WEIGHT_LIMIT,
+            "hand_target_limit": HAND_LIMIT}

@@ -18,7 +18,7 @@ import multiprocessing as mp
 import os
 import time
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Sequence
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -30,6 +30,7 @@ from bodyshape_app.measure import Measurer
 from bodyshape_app.meshes import write_mesh
 from bodyshape_app.output_dir import atomic_dir
 from bodyshape_app.template import load_template
+from bodyshape_app.vocabulary import MEASUREMENT_NAMES
 from model_builder.corpus import controls
 from model_builder.corpus.schema import (FORMAT_VERSION, CorpusRow, measurement_record,
                                          write_corpus)
@@ -126,6 +127,7 @@ def generate_corpus(out_dir: str | Path, n_male: int = DEFAULT_N, n_female: int 
                     seed: int = 0, jobs: int | None = None, force: bool = False,
                     body_path: str | Path | None = None, twins_path: str | Path | None = None,
                     work: str | Path | None = None, keep_work: bool = False,
+                    measurements: Sequence[str] | None = None,
                     progress: Callable[[int, int], None] | None = None) -> list[Subject]:
     """Generate a corpus of measurement twins into ``out_dir``.
 
@@ -154,6 +156,10 @@ def generate_corpus(out_dir: str | Path, n_male: int = DEFAULT_N, n_female: int 
         The work folder (default ``.<name>.work`` beside ``out_dir``).
     keep_work : bool
         Keep the work folder after success (the caller removes it).
+    measurements : sequence of str, optional
+        Reproduce only these of the twins' measurements (default: all of
+        them); the others are left free.  A quick draft: the twelve
+        essentials solve some four times faster than the whole vector.
     progress : callable(done, total), optional
         Called once with the subjects resumed from the work folder (done may
         be 0), then after each subject solved.
@@ -168,14 +174,20 @@ def generate_corpus(out_dir: str | Path, n_male: int = DEFAULT_N, n_female: int 
         if not p.is_file():
             raise BodyShapeError(f"{p}: missing (run bodyshape-build {how})")
     twins = read_twins(twins_path)
+    keep = np.ones(len(MEASUREMENT_NAMES), bool)
+    if measurements is not None:
+        unknown = sorted(set(measurements) - set(MEASUREMENT_NAMES))
+        if unknown:
+            raise BodyShapeError(f"unknown measurement(s) {', '.join(unknown)}")
+        keep = np.isin(MEASUREMENT_NAMES, list(measurements))
     jobs_list = []
     for sex, n in (("male", n_male), ("female", n_female)):
         rows = twins.of_sex(sex)
         if n > len(rows):
             raise BodyShapeError(f"{twins_path} holds {len(rows)} {sex} twins; {n} asked for "
                                  "(ask for fewer, or write more with bodyshape-build twins)")
-        jobs_list += [(i, sex, twins.values[r], float(twins.age[r]), int(twins.subject_ids[r]),
-                       int(seed)) for i, r in enumerate(rows[:n])]
+        jobs_list += [(i, sex, np.where(keep, twins.values[r], np.nan), float(twins.age[r]),
+                       int(twins.subject_ids[r]), int(seed)) for i, r in enumerate(rows[:n])]
 
     with atomic_dir(out_dir, force=force) as tmp:
         template = load_template()
