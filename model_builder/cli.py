@@ -138,7 +138,7 @@ def cmd_model(args) -> int:
 
 def cmd_default_models(args) -> int:
     out = Path(args.output)
-    for sex in ("male", "female", "all"):
+    for sex in ("all", "male", "female"):
         check_writable(out / f"{sex}.npz")   # before minutes of corpus and PCA
     t0 = time.monotonic()
     work = Path(args.work) if args.work else work_folder_for(out)
