@@ -38,8 +38,8 @@ def report(corpus_dir: str | Path, population=None) -> str:
     a = read_attributes(corpus_dir)
     pop = population or load_population()
     lines = ["## Requested vs achieved (all subjects)", "",
-             "| measurement | kind | median abs error | 95th pct | max | median target | |",
-             "|---|---|---|---|---|---|---|"]
+             "| measurement | kind | median abs error | 95th pct | max | mean signed | "
+             "median target | |", "|---|---|---|---|---|---|---|---|"]
     worst: dict[str, tuple[float, str]] = {}
     for n in MEASUREMENT_NAMES:
         asked = a.get(f"requested_{n}")
@@ -47,17 +47,21 @@ def report(corpus_dir: str | Path, population=None) -> str:
             continue   # a fitted or hand-made corpus: nothing was requested
         k, unit = _scale(n)
         kind = BY_NAME[n].kind
-        err = np.abs(a[n] - asked)[np.isfinite(asked)]
+        signed = (a[n] - asked)[np.isfinite(asked)]
+        err = np.abs(signed)
         med, target = float(np.median(err)), TARGETS[kind]
         if med / target > worst.get(kind, (-1.0, ""))[0]:
             worst[kind] = (med / target, n)
         lines.append(f"| {n} | {kind} | {med * k:.2f} {unit} | "
                      f"{np.percentile(err, 95) * k:.2f} {unit} | {err.max() * k:.2f} {unit} | "
-                     f"{target * k:g} {unit} | {'ok' if med < target else 'MISSED'} |")
+                     f"{signed.mean() * k:+.2f} {unit} | {target * k:g} {unit} | "
+                     f"{'ok' if med < target else 'MISSED'} |")
     if worst:
         lines += ["", "Worst median per kind: " + "; ".join(
             f"{kind} {name} ({ratio:.2f} of its target)"
-            for kind, (ratio, name) in sorted(worst.items())) + "."]
+            for kind, (ratio, name) in sorted(worst.items())) + ". A miss of one sign for "
+            "everyone (mean signed near the median) is MakeHuman's anatomy or the mesh's "
+            "landmark against the survey's, not the person: no target moves it alone."]
     var = list(pop.variables)
     for sex in ("male", "female"):
         m = a["sex"] == sex

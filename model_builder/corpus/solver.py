@@ -32,7 +32,7 @@ MAX_EVALUATIONS = 60
 # sits elsewhere than the survey's) is missed alone, instead of pulling every
 # other measurement off by a share of its miss.
 LOSS = "soft_l1"
-F_SCALE = 3.0
+F_SCALE = 1.0
 # Stop when an iteration lowers the cost by less than this share of it.
 FTOL = 1e-3
 # "gn": robust Gauss-Newton (_robust_gauss_newton); "trf": scipy's trust region.
