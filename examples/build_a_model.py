@@ -2,7 +2,7 @@
 
     python examples/build_a_model.py [OUT_DIR] [N_PER_SEX]
 
-The bundled models come from 125 + 125 bodies
+The bundled models come from 500 + 500 measurement twins
 (``bodyshape-build default-models``); this example makes a few, to show the
 builder's Python face: corpus -> model file -> the runtime library.
 The corpus generator runs worker processes (spawned), so the script's work
@@ -14,14 +14,17 @@ from pathlib import Path
 
 import bodyshape_app as bs
 import model_builder as mb
+from bodyshape_app.vocabulary import ESSENTIAL_NAMES
 
 
 def main() -> None:
     out = Path(sys.argv[1] if len(sys.argv) > 1 else "example_output")
     n = int(sys.argv[2]) if len(sys.argv) > 2 else 6
 
-    # Bodies whose measurements are drawn from the ANSUR II statistics.
-    mb.generate_corpus(out / "corpus", n_male=n, n_female=n, seed=1, jobs=1, force=True)
+    # Bodies that reproduce real ANSUR II people's measurements (the shipped
+    # twins); the twelve essentials only, a quick draft (all 58: four times longer).
+    mb.generate_corpus(out / "corpus", n_male=n, n_female=n, seed=1, jobs=1, force=True,
+                       measurements=ESSENTIAL_NAMES)
     corpus = mb.load_corpus(out / "corpus")
     built = mb.build_model(corpus, sex="all", n_components=2 * n - 2,
                            attributes=["stature", "weight", "sex"])
