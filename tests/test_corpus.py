@@ -247,8 +247,11 @@ def test_fitted_corpus_has_the_generators_columns_and_a_manifest(male_corpus, tm
     out = write_fitted_corpus(male_corpus, ["M0000", "M0001"], subjects, tmp_path / "c",
                               scan_dir=tmp_path, failed={"X": "no markers"})
     header = (out / "attributes.csv").read_text().splitlines()[0].split(",")
-    assert tuple(header) == COLUMNS
+    # Fitted scans are measured for the essentials: the generator's columns for those.
+    assert header == ["id", "sex", "age", *ESSENTIAL_NAMES,
+                      *(f"requested_{n}" for n in ESSENTIAL_NAMES)]
     c = load_corpus(out)
+    assert c.manifest["measurements"] == list(ESSENTIAL_NAMES)
     assert list(c.ids) == ["M0000", "M0001"] and list(c.sex) == ["male", "male"]
     assert c.table["age"][0] == 40.25 and np.isnan(c.table["age"][1])   # blank: unknown
     assert np.isnan(c.table["requested_stature"]).all()

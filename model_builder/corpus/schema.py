@@ -53,8 +53,9 @@ MESH_LIMIT = 512 * MiB
 #: corpus.json is a page of settings and hashes.
 MANIFEST_LIMIT = 16 * MiB
 
-#: The columns every corpus writes, in order; extra columns follow: every
-#: measurement of the vocabulary, measured and requested.
+#: The columns of a generated corpus, in order; extra columns follow: every
+#: measurement of the vocabulary, measured and requested.  A corpus whose
+#: bodies were measured for fewer (fitted scans: the essentials) has those.
 COLUMNS: tuple[str, ...] = ("id", "sex", "age", *MEASUREMENT_NAMES,
                             *(f"requested_{n}" for n in MEASUREMENT_NAMES))
 #: The columns a corpus must have to be read: the twelve essentials (corpora
@@ -93,29 +94,46 @@ def _cell(x: float | None, fmt: str) -> str:
     return "" if x is None or not math.isfinite(x) else format(x, fmt)
 
 
+def measured_names(rows: Sequence[CorpusRow]) -> list[str]:
+    """The vocabulary's measurements every row has, in vocabulary order.
+
+    Raises
+    ------
+    ValueError
+        A row without every essential (a programming error).
+    """
+    names = [n for n in MEASUREMENT_NAMES if all(n in r.measured for r in rows)]
+    if not set(ESSENTIAL_NAMES) <= set(names):
+        raise ValueError("every corpus row needs the twelve essential measurements")
+    return names
+
+
 def attributes_text(rows: Sequence[CorpusRow], extra_columns: Sequence[str] = (),
                     age_format: str = ".1f") -> str:
-    """The text of ``attributes.csv``: :data:`COLUMNS`, then ``extra_columns``.
+    """The text of ``attributes.csv``: ``id, sex, age``, the measurements the rows
+    have (:func:`measured_names`; all of them: :data:`COLUMNS`), measured then
+    requested, then ``extra_columns``.
 
     Ages are written with ``age_format`` (default: to 0.1 year), every other
     number to 6 significant digits; NaN and missing values blank.
     """
+    names = measured_names(rows)
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow([*COLUMNS, *extra_columns])
+    w.writerow(["id", "sex", "age", *names, *(f"requested_{n}" for n in names),
+                *extra_columns])
     for r in rows:
         requested = r.requested or {}
         w.writerow([r.id, r.sex, _cell(r.age, age_format)]
-                   + [_cell(r.measured[n], ".6g") for n in MEASUREMENT_NAMES]
-                   + [_cell(requested.get(n), ".6g") for n in MEASUREMENT_NAMES]
+                   + [_cell(r.measured[n], ".6g") for n in names]
+                   + [_cell(requested.get(n), ".6g") for n in names]
                    + [_cell(r.extra.get(c), ".6g") for c in extra_columns])
     return buf.getvalue()
 
 
-def measurement_record() -> dict:
+def measurement_record(names: Sequence[str] = MEASUREMENT_NAMES) -> dict:
     """The ``measurements`` and ``units`` entries every ``corpus.json`` carries."""
-    return {"measurements": list(MEASUREMENT_NAMES),
-            "units": {n: BY_NAME[n].unit for n in MEASUREMENT_NAMES}}
+    return {"measurements": list(names), "units": {n: BY_NAME[n].unit for n in names}}
 
 
 def write_corpus(folder: str | Path, rows: Sequence[CorpusRow], manifest: Mapping,
@@ -132,10 +150,10 @@ def write_corpus(folder: str | Path, rows: Sequence[CorpusRow], manifest: Mappin
     rows : sequence of CorpusRow
     manifest : mapping
         The ``corpus.json`` document: ``format_version`` (:data:`FORMAT_VERSION`),
-        ``generator``, the entries of :func:`measurement_record`, and the
-        maker's own record, in the order given.
+        ``generator``, the entries of :func:`measurement_record` (set to the
+        measurements written), and the maker's own record, in the order given.
     extra_columns : sequence of str
-        Columns after :data:`COLUMNS`.
+        Columns after the measurements.
     age_format : str
         Format of the ages: the generator's drawn ages to 0.1 year; a
         scanned subject's age as given (``".6g"``).
@@ -143,12 +161,15 @@ def write_corpus(folder: str | Path, rows: Sequence[CorpusRow], manifest: Mappin
     Raises
     ------
     ValueError
-        A manifest without the common entries (a programming error).
+        A manifest without the common entries, or a row without the
+        essentials (a programming error).
     """
-    common = {"format_version": FORMAT_VERSION, **measurement_record()}
-    wrong = [k for k, v in common.items() if manifest.get(k) != v]
-    if wrong or not isinstance(manifest.get("generator"), str):
-        raise ValueError(f"corpus.json needs generator and {', '.join(common)}: {wrong}")
+    if manifest.get("format_version") != FORMAT_VERSION \
+            or not isinstance(manifest.get("generator"), str):
+        raise ValueError("corpus.json needs format_version and generator")
+    # The measurements and units are those written (the maker's own list may
+    # name more: fitted scans are measured for the essentials only).
+    manifest = {**manifest, **measurement_record(measured_names(rows))}
     folder = Path(folder)
     (folder / ATTRIBUTES).write_text(attributes_text(rows, extra_columns, age_format),
                                      encoding="utf-8")
