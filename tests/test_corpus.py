@@ -275,3 +275,21 @@ def test_a_bad_manifest_is_refused(corpus, tmp_path, text, message):
     (bad / "corpus.json").write_text(text)
     with pytest.raises(BodyShapeError, match=message):
         load_corpus(bad)
+
+
+def test_progress_bar_starts_at_the_subjects_resumed(monkeypatch):
+    import io
+    import sys
+    from model_builder.cli import _Progress
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    err = Terminal()
+    monkeypatch.setattr(sys, "stderr", err)
+    p = _Progress("corpus")
+    for done in (3, 4, 5):     # 3 resumed, then two solved
+        p(done, 5)
+    text = err.getvalue().replace("\r", "\n")
+    assert "3/5" in text and "5/5" in text and "100%" in text
