@@ -13,7 +13,7 @@ import numpy as np
 from bodyshape_app import __version__
 from bodyshape_app.errors import BodyShapeError
 from bodyshape_app.model_file import save_model
-from bodyshape_app.vocabulary import BY_NAME, ESSENTIAL_NAMES
+from bodyshape_app.vocabulary import BY_NAME, MEASUREMENT_NAMES
 # load_corpus: re-exported, the builder's input (model_builder.build.load_corpus).
 from model_builder.corpus.schema import Corpus, load_corpus
 from model_builder.pca import PCA
@@ -84,9 +84,15 @@ class BuiltModel:
 OPTIONAL_DEFAULTS = ("age",)
 
 
-def default_attributes(sex: str) -> list[str]:
-    """The measurements and age, plus ``sex`` for the combined model."""
-    return list(ESSENTIAL_NAMES) + ["age"] + (["sex"] if sex == "all" else [])
+def default_attributes(sex: str, available=None) -> list[str]:
+    """The measurements and age, plus ``sex`` for the combined model.
+
+    ``available`` (column names), when given, keeps only the measurements it
+    names: a corpus written before the vocabulary grew has the twelve
+    essentials only.
+    """
+    names = [n for n in MEASUREMENT_NAMES if available is None or n in available]
+    return names + ["age"] + (["sex"] if sex == "all" else [])
 
 
 def _some(ids) -> str:
@@ -151,7 +157,7 @@ def select_attributes(table: dict, sex: str = "all", requested: list[str] | None
     rows = np.arange(len(table["id"])) if rows is None else np.asarray(rows)
     pending = set(pending)
     explicit = requested is not None
-    names = list(requested) if explicit else default_attributes(sex)
+    names = list(requested) if explicit else default_attributes(sex, set(table) | pending)
     if len(set(names)) != len(names):
         raise BodyShapeError("an attribute is listed twice")
     chosen, notes = [], []

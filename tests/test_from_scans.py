@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from bodyshape_app.model import ShapeModel
-from bodyshape_app.vocabulary import ESSENTIAL_NAMES
+from bodyshape_app.vocabulary import ESSENTIAL_NAMES, MEASUREMENT_NAMES
 from model_builder.cli import main as build_main
 
 
@@ -154,7 +154,8 @@ def test_corpus_model_without_some_ages(male_corpus, tmp_path, capsys, caplog):
     with caplog.at_level("WARNING"):
         assert build_main(["model", str(corpus), "--sex", "male", "--components", "3",
                            "-o", str(out)]) == 0
-    assert ShapeModel.load(out).attribute_names == list(ESSENTIAL_NAMES)
+    # A generated corpus carries every measurement: a default model regresses on them all.
+    assert ShapeModel.load(out).attribute_names == list(MEASUREMENT_NAMES)
     assert any("no age for 2 of 8 subjects" in r.getMessage()
                and "(M0002, M0005)" in r.getMessage() for r in caplog.records)
     other = tmp_path / "m2.npz"

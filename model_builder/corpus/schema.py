@@ -6,7 +6,7 @@ A corpus folder holds one ``<id>.ply`` per subject (the template's topology),
 (:mod:`model_builder.from_scans`) follow the same schema:
 
 ``attributes.csv``
-    ``id, sex, age``, the measurements (:data:`ESSENTIAL_NAMES`, SI units,
+    ``id, sex, age``, the measurements (:data:`MEASUREMENT_NAMES`, SI units,
     measured on the mesh), ``requested_<measurement>`` (what the generator
     asked for), then any extra columns (the generator's MakeHuman modifiers,
     ``mh_*``).  A blank cell is a value the corpus does not have: the age of
@@ -38,7 +38,7 @@ from bodyshape_app.meshes import read_mesh
 from bodyshape_app.readers import (SAFE_ID, MiB, load_json, parse_number, read_bytes_capped,
                                    read_csv_rows)
 from bodyshape_app.template import Template, load_template
-from bodyshape_app.vocabulary import BY_NAME, ESSENTIAL_NAMES
+from bodyshape_app.vocabulary import BY_NAME, ESSENTIAL_NAMES, MEASUREMENT_NAMES
 
 ATTRIBUTES = "attributes.csv"
 MANIFEST = "corpus.json"
@@ -53,12 +53,13 @@ MESH_LIMIT = 512 * MiB
 #: corpus.json is a page of settings and hashes.
 MANIFEST_LIMIT = 16 * MiB
 
-#: The columns every corpus writes, in order; extra columns follow.  A corpus
-#: carries the twelve essential measurements the models are built on (the
-#: vocabulary's other measurements are not yet requested by the generator).
-COLUMNS: tuple[str, ...] = ("id", "sex", "age", *ESSENTIAL_NAMES,
-                            *(f"requested_{n}" for n in ESSENTIAL_NAMES))
-#: The columns a corpus must have to be read.
+#: The columns of a generated corpus, in order; extra columns follow: every
+#: measurement of the vocabulary, measured and requested.  A corpus whose
+#: bodies were measured for fewer (fitted scans: the essentials) has those.
+COLUMNS: tuple[str, ...] = ("id", "sex", "age", *MEASUREMENT_NAMES,
+                            *(f"requested_{n}" for n in MEASUREMENT_NAMES))
+#: The columns a corpus must have to be read: the twelve essentials (corpora
+#: written before the vocabulary grew have only those).
 REQUIRED: tuple[str, ...] = ("id", "sex", "age", *ESSENTIAL_NAMES)
 
 
@@ -93,29 +94,46 @@ def _cell(x: float | None, fmt: str) -> str:
     return "" if x is None or not math.isfinite(x) else format(x, fmt)
 
 
+def measured_names(rows: Sequence[CorpusRow]) -> list[str]:
+    """The vocabulary's measurements every row has, in vocabulary order.
+
+    Raises
+    ------
+    ValueError
+        A row without every essential (a programming error).
+    """
+    names = [n for n in MEASUREMENT_NAMES if all(n in r.measured for r in rows)]
+    if not set(ESSENTIAL_NAMES) <= set(names):
+        raise ValueError("every corpus row needs the twelve essential measurements")
+    return names
+
+
 def attributes_text(rows: Sequence[CorpusRow], extra_columns: Sequence[str] = (),
                     age_format: str = ".1f") -> str:
-    """The text of ``attributes.csv``: :data:`COLUMNS`, then ``extra_columns``.
+    """The text of ``attributes.csv``: ``id, sex, age``, the measurements the rows
+    have (:func:`measured_names`; all of them: :data:`COLUMNS`), measured then
+    requested, then ``extra_columns``.
 
     Ages are written with ``age_format`` (default: to 0.1 year), every other
     number to 6 significant digits; NaN and missing values blank.
     """
+    names = measured_names(rows)
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow([*COLUMNS, *extra_columns])
+    w.writerow(["id", "sex", "age", *names, *(f"requested_{n}" for n in names),
+                *extra_columns])
     for r in rows:
         requested = r.requested or {}
         w.writerow([r.id, r.sex, _cell(r.age, age_format)]
-                   + [_cell(r.measured[n], ".6g") for n in ESSENTIAL_NAMES]
-                   + [_cell(requested.get(n), ".6g") for n in ESSENTIAL_NAMES]
+                   + [_cell(r.measured[n], ".6g") for n in names]
+                   + [_cell(requested.get(n), ".6g") for n in names]
                    + [_cell(r.extra.get(c), ".6g") for c in extra_columns])
     return buf.getvalue()
 
 
-def measurement_record() -> dict:
+def measurement_record(names: Sequence[str] = MEASUREMENT_NAMES) -> dict:
     """The ``measurements`` and ``units`` entries every ``corpus.json`` carries."""
-    return {"measurements": list(ESSENTIAL_NAMES),
-            "units": {n: BY_NAME[n].unit for n in ESSENTIAL_NAMES}}
+    return {"measurements": list(names), "units": {n: BY_NAME[n].unit for n in names}}
 
 
 def write_corpus(folder: str | Path, rows: Sequence[CorpusRow], manifest: Mapping,
@@ -132,10 +150,10 @@ def write_corpus(folder: str | Path, rows: Sequence[CorpusRow], manifest: Mappin
     rows : sequence of CorpusRow
     manifest : mapping
         The ``corpus.json`` document: ``format_version`` (:data:`FORMAT_VERSION`),
-        ``generator``, the entries of :func:`measurement_record`, and the
-        maker's own record, in the order given.
+        ``generator``, the entries of :func:`measurement_record` (set to the
+        measurements written), and the maker's own record, in the order given.
     extra_columns : sequence of str
-        Columns after :data:`COLUMNS`.
+        Columns after the measurements.
     age_format : str
         Format of the ages: the generator's drawn ages to 0.1 year; a
         scanned subject's age as given (``".6g"``).
@@ -143,12 +161,15 @@ def write_corpus(folder: str | Path, rows: Sequence[CorpusRow], manifest: Mappin
     Raises
     ------
     ValueError
-        A manifest without the common entries (a programming error).
+        A manifest without the common entries, or a row without the
+        essentials (a programming error).
     """
-    common = {"format_version": FORMAT_VERSION, **measurement_record()}
-    wrong = [k for k, v in common.items() if manifest.get(k) != v]
-    if wrong or not isinstance(manifest.get("generator"), str):
-        raise ValueError(f"corpus.json needs generator and {', '.join(common)}: {wrong}")
+    if manifest.get("format_version") != FORMAT_VERSION \
+            or not isinstance(manifest.get("generator"), str):
+        raise ValueError("corpus.json needs format_version and generator")
+    # The measurements and units are those written (the maker's own list may
+    # name more: fitted scans are measured for the essentials only).
+    manifest = {**manifest, **measurement_record(measured_names(rows))}
     folder = Path(folder)
     (folder / ATTRIBUTES).write_text(attributes_text(rows, extra_columns, age_format),
                                      encoding="utf-8")
@@ -201,10 +222,10 @@ def read_attributes(folder: str | Path) -> dict[str, np.ndarray]:
     for j, key in enumerate(table.header):
         col = [cells[j] for _, cells in table.rows]
         lines = [line for line, _ in table.rows]
-        if key in ESSENTIAL_NAMES:
+        if key in MEASUREMENT_NAMES:
             out[key] = np.array([parse_number(c, f"{path}: line {line}, column {key}",
                                               positive=True) for line, c in zip(lines, col)])
-        elif key.removeprefix("requested_") in ESSENTIAL_NAMES:
+        elif key.removeprefix("requested_") in MEASUREMENT_NAMES:
             out[key] = np.array([math.nan if c == "" else parse_number(
                 c, f"{path}: line {line}, column {key}", positive=True)
                 for line, c in zip(lines, col)])
