@@ -67,18 +67,17 @@ def conditional(model: ShapeModel, given: dict[str, float]) -> tuple[dict, dict]
     """Expected value and standard deviation of every attribute given some.
 
     The Gaussian conditional of the training bodies' attributes (their mean
-    and covariance): what the model expects of a person with these values.
+    and covariance, :meth:`ShapeModel.conditional`): what the model expects
+    of a person with these values, and what the body it synthesizes from
+    them measures.
 
     Returns
     -------
     mean, sd : dict
         Attribute -> value (given ones returned as given, with sd 0).
     """
-    given = model.check_values(given)
-    A = model.train_attributes
     names = model.attribute_names
-    mean, cov = gaussian_conditional(A.mean(axis=0), np.cov(A, rowvar=False),
-                                     {names.index(k): v for k, v in given.items()})
+    mean, cov = model.conditional(given)
     sd = np.sqrt(np.clip(np.diag(cov), 0, None))
     return dict(zip(names, mean.tolist())), dict(zip(names, sd.tolist()))
 

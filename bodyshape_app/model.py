@@ -6,10 +6,14 @@ model file keeps the training bodies' weights W (n, k) and attributes A
 ``a_i = [x_1 ... x_p 1]``, can be taken on any subset of attributes when it is
 needed:
 
-- regressing on the requested attributes alone lets the others follow the
-  population trend (the paper's Fig. 3a);
-- regressing on the requested *and* held attributes, with the held ones at
-  their current values, keeps those fixed (Fig. 3b);
+- the attributes nobody asked for follow the population trend (the paper's
+  Fig. 3a) in measurement space: they take their conditional expectation
+  given the requested ones over the training people, and the body is the
+  one the full regression makes for that whole vector, asked through the
+  model file's calibration so that it measures it (:meth:`ShapeModel.trend_matrix`;
+  without a calibration this is the paper's regression on the requested
+  attributes alone);
+- holding attributes conditions on them too, at their current values (Fig. 3b);
 - editing an existing body uses the model's linearity: ``w' = w + M (a' - a)``.
 
 :class:`ShapeModel` is a thin class over the pure functions of
@@ -95,6 +99,9 @@ class ShapeModel:
     faces : (F, 3) int64
     train_weights : (n, k) float64
     train_attributes : (n, p) float64
+    calibration : (p + 1, p) float64 or None
+        What to ask the full regression for so that the body measures the
+        attributes wanted (None: a model file from before calibrations).
     attributes : list of Attribute
     metadata : dict
     """
@@ -108,11 +115,14 @@ class ShapeModel:
         self.faces = arrays["faces"].astype(np.int64)
         self.train_weights = arrays["train_weights"].astype(np.float64)
         self.train_attributes = arrays["train_attributes"].astype(np.float64)
+        cal = arrays.get("calibration")
+        self.calibration = None if cal is None else cal.astype(np.float64)
         self.attributes = [Attribute(**{k: a[k] for k in ATTRIBUTE_KEYS}) for a in metadata["attributes"]]
         self.attribute_names = [a.name for a in self.attributes]
         self._by_name = {a.name: i for i, a in enumerate(self.attributes)}
         # Caches by attribute subset: M = W A+, and the attributes' mean and precision.
         self._regressions: dict[tuple[str, ...], np.ndarray] = {}
+        self._trends: dict[tuple[str, ...], np.ndarray] = {}
         self._moments: dict[tuple[str, ...], tuple[np.ndarray, np.ndarray]] = {}
         # float32 copies for the hot path: synthesis at slider rate.
         self._mean32 = self.mean.astype(np.float32)
@@ -136,13 +146,15 @@ class ShapeModel:
 
     @classmethod
     def from_arrays(cls, *, mean, components, stdev, faces, train_weights, train_attributes,
-                    metadata: dict, **_ignored) -> "ShapeModel":
+                    metadata: dict, calibration=None, **_ignored) -> "ShapeModel":
         """A model from in-memory arrays (as :func:`save_model` takes them), validated."""
         arrays = {"mean": np.asarray(mean, np.float64),
                   "components": np.asarray(components, np.float64),
                   "stdev": np.asarray(stdev, np.float64), "faces": np.asarray(faces),
                   "train_weights": np.asarray(train_weights, np.float64),
                   "train_attributes": np.asarray(train_attributes, np.float64)}
+        if calibration is not None:
+            arrays["calibration"] = np.asarray(calibration, np.float64)
         validate_model(Path("<memory>"), arrays, metadata)
         return cls(arrays, metadata)
 
@@ -270,6 +282,52 @@ class ShapeModel:
                 self.train_weights, self.train_attributes[:, cols])
         return self._regressions[key]
 
+    def trend_matrix(self, names: tuple[str, ...] | list[str]) -> np.ndarray:
+        """The body of given values of ``names``, the others following the trend.
+
+        The others take their conditional expectation given ``names`` over
+        the training people (:func:`bodyshape_app.regression.conditional_map`),
+        and the body is the full regression's for the whole vector, asked
+        through :attr:`calibration` (:func:`bodyshape_app.regression.trend_matrix`).
+        Without a calibration: :meth:`regression` on ``names``, the same
+        body (the full regression at the conditional mean is the regression
+        on the given attributes).
+
+        Returns
+        -------
+        (k, len(names) + 1) float64
+            Weights are ``M @ [x_1 ... x_q 1]``.
+        """
+        key = tuple(names)
+        if self.calibration is None:
+            return self.regression(key)
+        if key not in self._trends:
+            T = regression.conditional_map(self._attribute_mean, self._attribute_cov,
+                                           [self._index(n) for n in key])
+            self._trends[key] = regression.trend_matrix(
+                self.regression(tuple(self.attribute_names)), self.calibration, T)
+        return self._trends[key]
+
+    @cached_property
+    def _attribute_mean(self) -> np.ndarray:
+        return self.train_attributes.mean(axis=0)
+
+    @cached_property
+    def _attribute_cov(self) -> np.ndarray:
+        return np.atleast_2d(np.cov(self.train_attributes, rowvar=False))
+
+    def conditional(self, values: dict[str, float]) -> tuple[np.ndarray, np.ndarray]:
+        """Mean (p,) and covariance (p, p) of every attribute given ``values``.
+
+        The Gaussian conditional of the training people's attributes: what
+        the model expects of a person with these values, and what
+        :meth:`predict_weights` makes the others measure.
+        """
+        values = self.check_values(values)
+        return regression.gaussian_conditional(
+            self._attribute_mean, self._attribute_cov,
+            {self._index(k): v for k, v in values.items()})
+
     def check_values(self, values: dict[str, float]) -> dict[str, float]:
         """Validate requested attribute values; returns them as floats."""
         out = {}
@@ -289,9 +347,9 @@ class ShapeModel:
         values : dict
             Attribute name -> value (SI units).
         others : {"trend", "mean"}
-            Attributes not given follow the population trend (regression on
-            the given ones alone, Fig. 3a) or sit at the population mean
-            (regression on all attributes, Fig. 3b).
+            Attributes not given follow the population trend (their
+            conditional expectation given the others, Fig. 3a) or sit at
+            the population mean (Fig. 3b); see :meth:`trend_matrix`.
         """
         values = self.check_values(values)
         if others == "trend":
@@ -302,7 +360,7 @@ class ShapeModel:
             x = [values.get(n, a.mean) for n, a in zip(names, self.attributes)]
         else:
             raise ValueError(f"others must be 'trend' or 'mean', not {others!r}")
-        return self.regression(names) @ np.append(x, 1.0)
+        return self.trend_matrix(names) @ np.append(x, 1.0)
 
     def edit(self, weights: np.ndarray, changes: dict[str, float],
              current: dict[str, float], hold: list[str] | tuple[str, ...] = ()) -> np.ndarray:
@@ -329,7 +387,7 @@ class ShapeModel:
         if missing:
             raise BodyShapeError(f"current value unknown for {', '.join(missing)}")
         delta = np.array([changes[n] - current[n] if n in changes else 0.0 for n in names])
-        M = self.regression(names)
+        M = self.trend_matrix(names)
         return np.asarray(weights, float) + M[:, :-1] @ delta
 
     def predict_attributes(self, weights: np.ndarray) -> dict[str, float]:

@@ -11,7 +11,11 @@ Layout (``format_version`` 1), one ``.npy`` member per key:
 - ``mean`` (3V,), ``components`` (k, 3V), ``stdev`` (k,) float: the PCA;
 - ``faces`` (F, 3) integer: the template's triangles;
 - ``train_weights`` (n, k) and ``train_attributes`` (n, p) float: the
-  training bodies, from which the app takes the regression on any subset.
+  training bodies, from which the app takes the regression on any subset;
+- optionally ``calibration`` (p + 1, p) float: what to ask the full
+  regression for so that the body measures the attributes wanted
+  (:func:`bodyshape_app.regression.trend_matrix`); files without it (older
+  builds) synthesize the regression's body as asked.
 
 The builder writes through :func:`save_model`; the app reads through
 :func:`read_model`.  Both run the same checks (:func:`validate_model`).
@@ -45,6 +49,10 @@ ARRAYS = {
     "faces": ("iu", 2),
     "train_weights": ("f", 2),
     "train_attributes": ("f", 2),
+}
+#: Arrays a model file may hold (newer builds), with the same checks when present.
+OPTIONAL_ARRAYS = {
+    "calibration": ("f", 2),
 }
 #: Largest model file and largest sum of its members, uncompressed: the
 #: bundled models are 7 MB; 100k vertices x 400 components of float32 is 0.5 GB.
@@ -147,11 +155,12 @@ def _read_model_file(path: Path) -> tuple[dict, dict]:
                 _check_metadata(path, metadata)
                 # Headers first: every shape is checked against the others
                 # before any array data is read.
-                headers = {k: _header(path, zf, members[k]) for k in ARRAYS}
+                keys = [*ARRAYS, *(k for k in OPTIONAL_ARRAYS if k in members)]
+                headers = {k: _header(path, zf, members[k]) for k in keys}
                 _check_shapes(path, {k: h[:2] for k, h in headers.items()},
                               len(metadata["attributes"]))
                 arrays = {k: _read_member(path, zf, members[k], None, None, headers[k])
-                          for k in ARRAYS}
+                          for k in keys}
             except BodyShapeError:
                 raise
             except Exception as exc:
@@ -253,13 +262,16 @@ def _read_member(path: Path, zf: zipfile.ZipFile, info: zipfile.ZipInfo, kinds, 
 def _check_shapes(path: Path, shapes: dict, p: int) -> None:
     """Each array's dtype kind, dimensions and agreement with the others and the caps.
 
-    ``shapes`` maps each key of ``ARRAYS`` to ``(dtype, shape)``; ``p`` is the
-    number of attributes in the metadata.
+    ``shapes`` maps each key of ``ARRAYS`` (and those of ``OPTIONAL_ARRAYS``
+    present) to ``(dtype, shape)``; ``p`` is the number of attributes in the
+    metadata.
     """
     def bad(msg):
         raise BodyShapeError(f"{path}: {msg}")
 
-    for key, (kinds, ndim) in ARRAYS.items():
+    for key, (kinds, ndim) in {**ARRAYS, **OPTIONAL_ARRAYS}.items():
+        if key not in shapes and key in OPTIONAL_ARRAYS:
+            continue
         dtype, shape = shapes[key]
         if dtype.kind not in kinds or dtype.itemsize > 8:
             bad(f"'{key}' has dtype {dtype}, expected {_KIND_WORDS[kinds]}")
@@ -286,6 +298,9 @@ def _check_shapes(path: Path, shapes: dict, p: int) -> None:
     if shapes["train_attributes"][1] != (n, p):
         bad(f"'train_attributes' has shape {shapes['train_attributes'][1]}, "
             f"expected ({n}, {p}) for {p} attributes")
+    if "calibration" in shapes and shapes["calibration"][1] != (p + 1, p):
+        bad(f"'calibration' has shape {shapes['calibration'][1]}, "
+            f"expected ({p + 1}, {p}) for {p} attributes")
 
 
 def _check_metadata(path: Path, meta) -> None:
@@ -399,7 +414,7 @@ def validate_model(path: Path, arrays: dict, meta: dict) -> None:
     arrays : dict
         The keys of :data:`ARRAYS`: ``mean`` (3V,), ``components`` (k, 3V),
         ``stdev`` (k,), ``faces`` (F, 3), ``train_weights`` (n, k),
-        ``train_attributes`` (n, p).
+        ``train_attributes`` (n, p); optionally ``calibration`` (p + 1, p).
     meta : dict
         The metadata (p attributes).
 
@@ -412,10 +427,11 @@ def validate_model(path: Path, arrays: dict, meta: dict) -> None:
         raise BodyShapeError(f"{path}: {msg}")
 
     _check_metadata(path, meta)
-    _check_shapes(path, {k: (a.dtype, a.shape) for k, a in arrays.items() if k in ARRAYS},
+    known = {**ARRAYS, **OPTIONAL_ARRAYS}
+    _check_shapes(path, {k: (a.dtype, a.shape) for k, a in arrays.items() if k in known},
                   len(meta["attributes"]))
-    for key, (kinds, _) in ARRAYS.items():
-        if kinds == "f" and not np.isfinite(arrays[key]).all():
+    for key, (kinds, _) in known.items():
+        if key in arrays and kinds == "f" and not np.isfinite(arrays[key]).all():
             bad(f"'{key}' contains NaN or infinity")
     if np.any(arrays["stdev"] <= 0):
         bad("'stdev' must be positive")
@@ -438,7 +454,7 @@ def check_model_path(path: str | Path) -> None:
 
 
 def save_model(path: str | Path, *, mean, components, stdev, faces, train_weights,
-               train_attributes, metadata: dict) -> Path:
+               train_attributes, metadata: dict, calibration=None) -> Path:
     """Write a model file atomically (float32 shape data, float64 attributes).
 
     Parameters
@@ -452,6 +468,7 @@ def save_model(path: str | Path, *, mean, components, stdev, faces, train_weight
     train_attributes : (n, p) float
     metadata : dict
         As :func:`validate_model` checks it; ``format_version`` is added.
+    calibration : (p + 1, p) float, optional
 
     Returns
     -------
@@ -467,6 +484,8 @@ def save_model(path: str | Path, *, mean, components, stdev, faces, train_weight
         "train_weights": np.asarray(train_weights, np.float32),
         "train_attributes": np.asarray(train_attributes, np.float64),
     }
+    if calibration is not None:
+        arrays["calibration"] = np.asarray(calibration, np.float64)
     meta = dict(metadata, format_version=FORMAT_VERSION)
     check_model_path(path)
     validate_model(Path(path), arrays, meta)

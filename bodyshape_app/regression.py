@@ -2,7 +2,12 @@
 
 The paper's regression maps attributes ``a = [x_1 ... x_q 1]`` to shape
 weights ``w = M a`` with ``M = W A+`` over the training bodies; it can be
-taken on any subset of the attributes.  The rest are the small pieces of
+taken on any subset of the attributes.  The trend of the measurements nobody
+asked for is taken in measurement space instead (:func:`conditional_map`,
+:func:`trend_matrix`): they take their conditional expectation given the
+requested ones, and the body is the full regression's for the whole vector,
+asked through a calibration (:func:`calibration_step`) that makes the
+synthesized body measure what it was asked for.  The rest are the small pieces of
 statistics the model, the explorer and the population statistics share: the
 conditional of a multivariate normal, a least-squares line, Mahalanobis
 distances and the chi-square share of the population nearer the mean.
@@ -76,6 +81,125 @@ def inverse_regression(weights: np.ndarray, attributes: np.ndarray) -> np.ndarra
 def predict_attributes(coef: np.ndarray, weights: np.ndarray) -> np.ndarray:
     """Attributes (p,) of the body of weights (k,) under :func:`inverse_regression`'s ``coef``."""
     return np.append(np.asarray(weights, float), 1.0) @ coef
+
+
+def conditional_map(mean: np.ndarray, cov: np.ndarray, given) -> np.ndarray:
+    """The linear conditional expectation of every attribute given some, as a matrix.
+
+    Parameters
+    ----------
+    mean : (p,) float
+    cov : (p, p) float
+        The attributes' mean and covariance (the training people's).
+    given : sequence of int
+        The q given attributes' indices, in the order their values come.
+
+    Returns
+    -------
+    (p, q + 1) float64
+        ``T`` with ``E[a | a_given = x] = T @ [x_1 ... x_q 1]`` (the
+        Gaussian conditional, i.e. the least-squares regression of each
+        attribute on the given ones over the training people); the given
+        rows reproduce their values exactly.
+    """
+    mu = np.asarray(mean, np.float64)
+    cov = np.asarray(cov, np.float64)
+    b = np.asarray(list(given), dtype=int)
+    T = np.zeros((len(mu), len(b) + 1))
+    T[:, -1] = mu
+    if len(b) == 0:
+        return T
+    s_bb, s_pb = cov[np.ix_(b, b)], cov[:, b]
+    try:
+        gain = np.linalg.solve(s_bb, s_pb.T).T
+    except np.linalg.LinAlgError:  # a singular given block: least squares
+        gain = s_pb @ np.linalg.pinv(s_bb)
+    gain[b] = np.eye(len(b))
+    T[:, :-1] = gain
+    T[:, -1] = mu - gain @ mu[b]
+    return T
+
+
+def identity_calibration(p: int) -> np.ndarray:
+    """The calibration (p + 1, p) that asks the regression for what is wanted: ``[I; 0]``."""
+    return np.vstack([np.eye(p), np.zeros((1, p))])
+
+
+def trend_matrix(full: np.ndarray, calibration: np.ndarray, conditional: np.ndarray
+                 ) -> np.ndarray:
+    """Weights of the body that measures the given values and the others' trend.
+
+    The given values ``x`` (q,) stand for the whole attribute vector
+    ``a = T [x 1]`` (their conditional expectation); the calibration turns
+    it into what to ask the full regression for, ``u = [a 1] C``, so that
+    the synthesized body measures ``a`` rather than the smaller girths of
+    an average shape; the body is ``w = M [u 1]``.  All of it is linear in
+    ``x``, so an edit stays the paper's ``w + M_x (x' - x)``.
+
+    Parameters
+    ----------
+    full : (k, p + 1) float
+        :func:`regression_matrix` on every attribute.
+    calibration : (p + 1, p) float
+        ``C`` (:func:`identity_calibration` when there is none).
+    conditional : (p, q + 1) float
+        :func:`conditional_map` of the given attributes.
+
+    Returns
+    -------
+    (k, q + 1) float64
+        ``M_x`` with ``w = M_x @ [x_1 ... x_q 1]``.  With the identity
+        calibration this is the regression on the given attributes alone
+        (the paper's Fig. 3a), up to rounding.
+    """
+    T = np.asarray(conditional, np.float64)
+    p = T.shape[0]
+    T1 = np.vstack([T, np.zeros((1, T.shape[1]))])
+    T1[-1, -1] = 1.0
+    U1 = np.vstack([np.asarray(calibration, np.float64).T @ T1, T1[-1:]])  # [u 1] = U1 [x 1]
+    if U1.shape[0] != p + 1:
+        raise ValueError(f"calibration of {U1.shape[0] - 1} attributes for {p}")
+    return np.asarray(full, np.float64) @ U1
+
+
+def calibration_step(attributes: np.ndarray, measured: np.ndarray,
+                     calibration: np.ndarray) -> np.ndarray:
+    """One fixed-point step of the calibration: ask for more where the body fell short.
+
+    Parameters
+    ----------
+    attributes : (n, p) float
+        The training people's attributes ``a_i``.
+    measured : (n, p) float
+        What the bodies synthesized for them under ``calibration`` measure;
+        NaN where nothing is measured (demographic columns, a body that
+        could not be measured): those columns keep their calibration, those
+        rows are left out.
+    calibration : (p + 1, p) float
+        ``C``, with ``u = [a 1] C`` asked of the full regression.
+
+    Returns
+    -------
+    (p + 1, p) float64
+        ``C + R`` where ``R`` is the least-squares fit of the shortfall
+        ``a_i - measured_i`` on ``[a_i 1]``: the step of a fixed-point
+        iteration that converges because a unit asked for moves the
+        regression's body by about a unit.
+    """
+    A = np.asarray(attributes, np.float64)
+    m = np.asarray(measured, np.float64)
+    C = np.array(calibration, np.float64)
+    cols = np.flatnonzero(np.isfinite(m).any(axis=0))
+    rows = np.isfinite(m[:, cols]).all(axis=1)
+    if not len(cols) or not rows.any():
+        return C
+    X1 = np.column_stack([A[rows], np.ones(int(rows.sum()))])
+    # Standardised columns, as in regression_matrix: kilograms beside metres.
+    scale = np.ones(X1.shape[1])
+    scale[:-1] = np.maximum(A[rows].std(axis=0), _MIN_SCALE)
+    R, *_ = np.linalg.lstsq(X1 / scale, A[rows][:, cols] - m[rows][:, cols], rcond=None)
+    C[:, cols] += R / scale[:, None]
+    return C
 
 
 def gaussian_conditional(mean: np.ndarray, cov: np.ndarray, given: dict[int, float]

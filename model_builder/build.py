@@ -1,7 +1,8 @@
-"""Corpus -> shape model file: PCA of the bodies, their attributes for regression."""
+"""Corpus -> shape model file: PCA of the bodies, their attributes, the regression's calibration."""
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as _dt
 import logging
 import os
@@ -12,7 +13,9 @@ import numpy as np
 
 from bodyshape_app import __version__
 from bodyshape_app.errors import BodyShapeError
+from bodyshape_app.model import ShapeModel
 from bodyshape_app.model_file import save_model
+from bodyshape_app.regression import calibration_step, identity_calibration
 from bodyshape_app.vocabulary import BY_NAME, MEASUREMENT_NAMES
 # load_corpus: re-exported, the builder's input (model_builder.build.load_corpus).
 from model_builder.corpus.schema import Corpus, load_corpus
@@ -29,8 +32,20 @@ DEMOGRAPHIC = {
     "age": ("year", "Age in years."),
 }
 
+#: Passes of the calibration's fixed point (measure the bodies, ask for the
+#: shortfall): on the bundled models the third pass starts with a mean
+#: shortfall under 0.1 mm.
+CALIBRATION_PASSES = 3
+#: Fewest training bodies per coefficient of the calibration's fit (each
+#: attribute's shortfall on all attributes and an intercept); a model of
+#: fewer is built without a calibration.
+CALIBRATION_MIN_RATIO = 3
+#: Most bodies measured per pass (evenly chosen): the fit has p + 1
+#: coefficients per attribute, which a few hundred bodies determine.
+CALIBRATION_MAX_BODIES = 400
+
 __all__ = ["BuiltModel", "Corpus", "attribute_matrix", "build_model", "default_attributes",
-           "load_corpus", "select_attributes", "write_model"]
+           "fit_calibration", "load_corpus", "select_attributes", "write_model"]
 
 
 @dataclass(frozen=True)
@@ -55,6 +70,8 @@ class BuiltModel:
         The model file's metadata (attributes, provenance, variance shares...).
     explained_variance_ratio : (k,) float64
         Share of the corpus's variance each kept component explains.
+    calibration : (p + 1, p) float64 or None
+        :func:`fit_calibration`'s (None: too few bodies, or not asked for).
     """
 
     mean: np.ndarray
@@ -65,6 +82,7 @@ class BuiltModel:
     train_attributes: np.ndarray
     metadata: dict
     explained_variance_ratio: np.ndarray
+    calibration: np.ndarray | None = None
 
     @property
     def n_components(self) -> int:
@@ -74,9 +92,12 @@ class BuiltModel:
     def arrays(self) -> dict:
         """Keyword arguments of :func:`bodyshape_app.model.save_model` (and
         :meth:`ShapeModel.from_arrays <bodyshape_app.model.ShapeModel.from_arrays>`)."""
-        return {"mean": self.mean, "components": self.components, "stdev": self.stdev,
-                "faces": self.faces, "train_weights": self.train_weights,
-                "train_attributes": self.train_attributes, "metadata": self.metadata}
+        out = {"mean": self.mean, "components": self.components, "stdev": self.stdev,
+               "faces": self.faces, "train_weights": self.train_weights,
+               "train_attributes": self.train_attributes, "metadata": self.metadata}
+        if self.calibration is not None:
+            out["calibration"] = self.calibration
+        return out
 
 
 # Default attributes a corpus may lack for some subjects (age, from a scan
@@ -222,10 +243,71 @@ def _build_date() -> str:
     return when.strftime("%Y-%m-%dT%H:%M:%SZ")
 
 
+def fit_calibration(model: ShapeModel, passes: int = CALIBRATION_PASSES,
+                    max_bodies: int = CALIBRATION_MAX_BODIES) -> tuple[np.ndarray | None, dict]:
+    """What to ask the full regression for, so that its body measures what is wanted.
+
+    The regression's body for a person's attributes is the average shape of
+    people like them, and the girth of an average shape is smaller than
+    the average girth (the waist also moves with the navel).  Over the
+    training people, the bodies the regression makes for their attributes
+    are measured and the shortfall is asked for on top
+    (:func:`bodyshape_app.regression.calibration_step`), ``passes`` times.
+
+    Parameters
+    ----------
+    model : ShapeModel
+        A model without calibration (its regression is asked as is).
+    passes : int
+    max_bodies : int
+        Most training people measured per pass (evenly spread).
+
+    Returns
+    -------
+    calibration : (p + 1, p) float64 or None
+        None when the model has fewer than :data:`CALIBRATION_MIN_RATIO`
+        ``(p + 1)`` training bodies, or no measured attribute.
+    summary : dict
+        ``bodies``, ``passes`` and ``shortfall_rms`` (measurement -> RMS of
+        the last pass's shortfall, SI units, before its correction).
+    """
+    A = model.train_attributes
+    n, p = A.shape
+    names = model.attribute_names
+    cols = [j for j, a in enumerate(model.attributes)
+            if a.measured and a.name in model.measurer.names]
+    if n < CALIBRATION_MIN_RATIO * (p + 1) or not cols:
+        log.info("no calibration: %d training bodies for %d attributes", n, p)
+        return None, {}
+    rows = np.unique(np.linspace(0, n - 1, min(n, max_bodies)).round().astype(int))
+    A1 = np.column_stack([A[rows], np.ones(len(rows))])
+    full = model.regression(tuple(names))
+    C = identity_calibration(p)
+    summary = {}
+    for step in range(passes):
+        U = A1 @ C
+        W = np.column_stack([U, np.ones(len(rows))]) @ full.T
+        measured = np.full((len(rows), p), np.nan)
+        for i, w in enumerate(W):
+            try:
+                vals = model.measurer(model.vertices(w))
+            except BodyShapeError:  # no tape round it: left out of the fit
+                continue
+            measured[i, cols] = [vals[names[j]] for j in cols]
+        short = (A[rows] - measured)[:, cols]
+        rms = np.sqrt(np.nanmean(short ** 2, axis=0))
+        log.info("calibration pass %d/%d: mean shortfall %s", step + 1, passes,
+                 ", ".join(f"{names[j]} {v:+.4f}" for j, v in zip(cols, np.nanmean(short, 0))))
+        summary = {"bodies": int(len(rows)), "passes": int(passes),
+                   "shortfall_rms": {names[j]: float(v) for j, v in zip(cols, rms)}}
+        C = calibration_step(A[rows], measured, C)
+    return C, summary
+
+
 def build_model(corpus: Corpus, sex: str = "all", n_components: int | None = None,
                 variance: float | None = None, attributes: list[str] | None = None,
-                rows: np.ndarray | None = None, population=None, name: str | None = None
-                ) -> BuiltModel:
+                rows: np.ndarray | None = None, population=None, name: str | None = None,
+                calibrate: bool = True) -> BuiltModel:
     """PCA + attribute table of a corpus's subjects, ready for :func:`save_model`.
 
     Parameters
@@ -243,6 +325,10 @@ def build_model(corpus: Corpus, sex: str = "all", n_components: int | None = Non
         Restrict to these subjects (cross-validation).
     population : Population, optional
         Source of the attributes' percentiles for a per-sex model.
+    calibrate : bool
+        Fit the regression's calibration (:func:`fit_calibration`; a few
+        seconds per hundred bodies), so that a synthesized body measures
+        what it was asked for.
 
     Returns
     -------
@@ -282,9 +368,16 @@ def build_model(corpus: Corpus, sex: str = "all", n_components: int | None = Non
             "population": getattr(population, "source", None),
         },
     }
-    return BuiltModel(pca.mean_, pca.components_, np.sqrt(pca.explained_variance_),
-                      corpus.template.faces, pca.weights_, A, meta,
-                      pca.explained_variance_ratio_)
+    built = BuiltModel(pca.mean_, pca.components_, np.sqrt(pca.explained_variance_),
+                       corpus.template.faces, pca.weights_, A, meta,
+                       pca.explained_variance_ratio_)
+    if not calibrate:
+        return built
+    calibration, summary = fit_calibration(ShapeModel.from_arrays(**built.arrays()))
+    if calibration is None:
+        return built
+    return dataclasses.replace(built, calibration=calibration,
+                               metadata=dict(meta, calibration=summary))
 
 
 def write_model(path: str | Path, built: BuiltModel) -> Path:
