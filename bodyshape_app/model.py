@@ -10,11 +10,13 @@ needed:
   Fig. 3a) in measurement space: they take their conditional expectation
   given the requested ones over the training people, and the body is the
   one the full regression makes for that whole vector, asked through the
-  model file's calibration so that it measures it (:meth:`ShapeModel.trend_matrix`;
+  model file's calibration so that it measures it (:meth:`ShapeModel.trend_weights`;
   without a calibration this is the paper's regression on the requested
   attributes alone);
 - holding attributes conditions on them too, at their current values (Fig. 3b);
-- editing an existing body uses the model's linearity: ``w' = w + M (a' - a)``.
+- editing an existing body adds the change of that body between the old
+  and new values: ``w' = w + f(a') - f(a)``, the paper's ``w + M (a' - a)``
+  when ``f`` is its linear regression.
 
 :class:`ShapeModel` is a thin class over the pure functions of
 :mod:`bodyshape_app.regression`; the file it is loaded from is read, checked
@@ -99,7 +101,7 @@ class ShapeModel:
     faces : (F, 3) int64
     train_weights : (n, k) float64
     train_attributes : (n, p) float64
-    calibration : (p + 1, p) float64 or None
+    calibration : (p + 2, p) float64 or None
         What to ask the full regression for so that the body measures the
         attributes wanted (None: a model file from before calibrations).
     attributes : list of Attribute
@@ -122,7 +124,7 @@ class ShapeModel:
         self._by_name = {a.name: i for i, a in enumerate(self.attributes)}
         # Caches by attribute subset: M = W A+, and the attributes' mean and precision.
         self._regressions: dict[tuple[str, ...], np.ndarray] = {}
-        self._trends: dict[tuple[str, ...], np.ndarray] = {}
+        self._conditionals: dict[tuple[str, ...], np.ndarray] = {}
         self._moments: dict[tuple[str, ...], tuple[np.ndarray, np.ndarray]] = {}
         # float32 copies for the hot path: synthesis at slider rate.
         self._mean32 = self.mean.astype(np.float32)
@@ -282,31 +284,33 @@ class ShapeModel:
                 self.train_weights, self.train_attributes[:, cols])
         return self._regressions[key]
 
-    def trend_matrix(self, names: tuple[str, ...] | list[str]) -> np.ndarray:
-        """The body of given values of ``names``, the others following the trend.
+    def trend_weights(self, names: tuple[str, ...] | list[str], values) -> np.ndarray:
+        """Weights (k,) of the body of ``values`` (q,) of ``names``, the others following the trend.
 
         The others take their conditional expectation given ``names`` over
         the training people (:func:`bodyshape_app.regression.conditional_map`),
         and the body is the full regression's for the whole vector, asked
-        through :attr:`calibration` (:func:`bodyshape_app.regression.trend_matrix`).
-        Without a calibration: :meth:`regression` on ``names``, the same
-        body (the full regression at the conditional mean is the regression
+        through :attr:`calibration` (:func:`bodyshape_app.regression.trend_weights`).
+        Without a calibration: :meth:`regression` on ``names`` (the same
+        body: the full regression at the conditional mean is the regression
         on the given attributes).
-
-        Returns
-        -------
-        (k, len(names) + 1) float64
-            Weights are ``M @ [x_1 ... x_q 1]``.
         """
         key = tuple(names)
+        x = np.append(np.asarray(values, np.float64), 1.0)
         if self.calibration is None:
-            return self.regression(key)
-        if key not in self._trends:
-            T = regression.conditional_map(self._attribute_mean, self._attribute_cov,
-                                           [self._index(n) for n in key])
-            self._trends[key] = regression.trend_matrix(
-                self.regression(tuple(self.attribute_names)), self.calibration, T)
-        return self._trends[key]
+            return self.regression(key) @ x
+        if key not in self._conditionals:
+            self._conditionals[key] = regression.conditional_map(
+                self._attribute_mean, self._attribute_cov, [self._index(n) for n in key])
+        mean, precision = self._attribute_moments
+        return regression.trend_weights(self.regression(tuple(self.attribute_names)),
+                                        self.calibration, self._conditionals[key], x[:-1],
+                                        mean, precision)
+
+    @cached_property
+    def _attribute_moments(self) -> tuple[np.ndarray, np.ndarray]:
+        # The calibration's d^2 uses these; the builder fits it with the same.
+        return regression.attribute_moments(self.train_attributes)
 
     @cached_property
     def _attribute_mean(self) -> np.ndarray:
@@ -349,7 +353,7 @@ class ShapeModel:
         others : {"trend", "mean"}
             Attributes not given follow the population trend (their
             conditional expectation given the others, Fig. 3a) or sit at
-            the population mean (Fig. 3b); see :meth:`trend_matrix`.
+            the population mean (Fig. 3b); see :meth:`trend_weights`.
         """
         values = self.check_values(values)
         if others == "trend":
@@ -360,11 +364,15 @@ class ShapeModel:
             x = [values.get(n, a.mean) for n, a in zip(names, self.attributes)]
         else:
             raise ValueError(f"others must be 'trend' or 'mean', not {others!r}")
-        return self.trend_matrix(names) @ np.append(x, 1.0)
+        return self.trend_weights(names, x)
 
     def edit(self, weights: np.ndarray, changes: dict[str, float],
              current: dict[str, float], hold: list[str] | tuple[str, ...] = ()) -> np.ndarray:
-        """Edit a body's attributes by the model's linearity: ``w + M (a' - a)``.
+        """Edit a body's attributes: ``w + f(a') - f(a)`` (the paper's ``w + M (a' - a)``).
+
+        ``f`` is :meth:`trend_weights` on the changed and held attributes: the
+        body gains what the population's body gains between the old and the
+        new values, whatever it started as.
 
         Parameters
         ----------
@@ -386,9 +394,12 @@ class ShapeModel:
         missing = [n for n in names if n not in current]
         if missing:
             raise BodyShapeError(f"current value unknown for {', '.join(missing)}")
-        delta = np.array([changes[n] - current[n] if n in changes else 0.0 for n in names])
-        M = self.trend_matrix(names)
-        return np.asarray(weights, float) + M[:, :-1] @ delta
+        old = np.array([current[n] for n in names])
+        new = np.array([changes.get(n, current[n]) for n in names])
+        if self.calibration is None:
+            return np.asarray(weights, float) + self.regression(names)[:, :-1] @ (new - old)
+        return (np.asarray(weights, float) + self.trend_weights(names, new)
+                - self.trend_weights(names, old))
 
     def predict_attributes(self, weights: np.ndarray) -> dict[str, float]:
         """Attributes predicted from the shape (the inverse regression A ~ W).

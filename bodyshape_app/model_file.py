@@ -12,9 +12,9 @@ Layout (``format_version`` 1), one ``.npy`` member per key:
 - ``faces`` (F, 3) integer: the template's triangles;
 - ``train_weights`` (n, k) and ``train_attributes`` (n, p) float: the
   training bodies, from which the app takes the regression on any subset;
-- optionally ``calibration`` (p + 1, p) float: what to ask the full
+- optionally ``calibration`` (p + 2, p) float: what to ask the full
   regression for so that the body measures the attributes wanted
-  (:func:`bodyshape_app.regression.trend_matrix`); files without it (older
+  (:func:`bodyshape_app.regression.trend_weights`); files without it (older
   builds) synthesize the regression's body as asked.
 
 The builder writes through :func:`save_model`; the app reads through
@@ -298,9 +298,9 @@ def _check_shapes(path: Path, shapes: dict, p: int) -> None:
     if shapes["train_attributes"][1] != (n, p):
         bad(f"'train_attributes' has shape {shapes['train_attributes'][1]}, "
             f"expected ({n}, {p}) for {p} attributes")
-    if "calibration" in shapes and shapes["calibration"][1] != (p + 1, p):
+    if "calibration" in shapes and shapes["calibration"][1] != (p + 2, p):
         bad(f"'calibration' has shape {shapes['calibration'][1]}, "
-            f"expected ({p + 1}, {p}) for {p} attributes")
+            f"expected ({p + 2}, {p}) for {p} attributes")
 
 
 def _check_metadata(path: Path, meta) -> None:
@@ -414,7 +414,7 @@ def validate_model(path: Path, arrays: dict, meta: dict) -> None:
     arrays : dict
         The keys of :data:`ARRAYS`: ``mean`` (3V,), ``components`` (k, 3V),
         ``stdev`` (k,), ``faces`` (F, 3), ``train_weights`` (n, k),
-        ``train_attributes`` (n, p); optionally ``calibration`` (p + 1, p).
+        ``train_attributes`` (n, p); optionally ``calibration`` (p + 2, p).
     meta : dict
         The metadata (p attributes).
 
@@ -468,7 +468,7 @@ def save_model(path: str | Path, *, mean, components, stdev, faces, train_weight
     train_attributes : (n, p) float
     metadata : dict
         As :func:`validate_model` checks it; ``format_version`` is added.
-    calibration : (p + 1, p) float, optional
+    calibration : (p + 2, p) float, optional
 
     Returns
     -------

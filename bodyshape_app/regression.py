@@ -4,7 +4,7 @@ The paper's regression maps attributes ``a = [x_1 ... x_q 1]`` to shape
 weights ``w = M a`` with ``M = W A+`` over the training bodies; it can be
 taken on any subset of the attributes.  The trend of the measurements nobody
 asked for is taken in measurement space instead (:func:`conditional_map`,
-:func:`trend_matrix`): they take their conditional expectation given the
+:func:`trend_weights`): they take their conditional expectation given the
 requested ones, and the body is the full regression's for the whole vector,
 asked through a calibration (:func:`calibration_step`) that makes the
 synthesized body measure what it was asked for.  The rest are the small pieces of
@@ -120,69 +120,99 @@ def conditional_map(mean: np.ndarray, cov: np.ndarray, given) -> np.ndarray:
     return T
 
 
+def calibration_features(attributes: np.ndarray, mean: np.ndarray, precision: np.ndarray
+                         ) -> np.ndarray:
+    """What a calibration is a linear function of: ``[a 1 d^2]``.
+
+    Parameters
+    ----------
+    attributes : (p,) or (n, p) float
+        Attribute vectors ``a``.
+    mean : (p,) float
+    precision : (p, p) float
+        :func:`attribute_moments` of the training people.
+
+    Returns
+    -------
+    (p + 2,) or (n, p + 2) float64
+        ``a``, 1 and ``d^2 = (a - mean)' precision (a - mean)``, the squared
+        Mahalanobis distance from the training mean: the shortfall of the
+        regression's body is, to first order, an even function of how far
+        from the average the vector lies (it is largest at the average, an
+        average of shapes), so its leading curved term is quadratic.
+    """
+    A = np.asarray(attributes, np.float64)
+    d = A - mean
+    d2 = np.einsum("...i,ij,...j->...", d, precision, d)
+    return np.concatenate([A, np.ones(A.shape[:-1] + (1,)), d2[..., None]], axis=-1)
+
+
 def identity_calibration(p: int) -> np.ndarray:
-    """The calibration (p + 1, p) that asks the regression for what is wanted: ``[I; 0]``."""
-    return np.vstack([np.eye(p), np.zeros((1, p))])
+    """The calibration (p + 2, p) that asks the regression for what is wanted: ``[I; 0; 0]``."""
+    return np.vstack([np.eye(p), np.zeros((2, p))])
 
 
-def trend_matrix(full: np.ndarray, calibration: np.ndarray, conditional: np.ndarray
-                 ) -> np.ndarray:
+def trend_weights(full: np.ndarray, calibration: np.ndarray, conditional: np.ndarray,
+                  values: np.ndarray, mean: np.ndarray, precision: np.ndarray) -> np.ndarray:
     """Weights of the body that measures the given values and the others' trend.
 
     The given values ``x`` (q,) stand for the whole attribute vector
     ``a = T [x 1]`` (their conditional expectation); the calibration turns
-    it into what to ask the full regression for, ``u = [a 1] C``, so that
-    the synthesized body measures ``a`` rather than the smaller girths of
-    an average shape; the body is ``w = M [u 1]``.  All of it is linear in
-    ``x``, so an edit stays the paper's ``w + M_x (x' - x)``.
+    it into what to ask the full regression for,
+    ``u = [a 1 d^2] C`` (:func:`calibration_features`), so that the body
+    measures ``a`` rather than the smaller girths of an average of shapes;
+    the body is ``w = M [u 1]``.
 
     Parameters
     ----------
     full : (k, p + 1) float
         :func:`regression_matrix` on every attribute.
-    calibration : (p + 1, p) float
+    calibration : (p + 2, p) float
         ``C`` (:func:`identity_calibration` when there is none).
     conditional : (p, q + 1) float
         :func:`conditional_map` of the given attributes.
+    values : (q,) float
+        ``x``.
+    mean : (p,) float
+    precision : (p, p) float
+        :func:`attribute_moments` of the training people.
 
     Returns
     -------
-    (k, q + 1) float64
-        ``M_x`` with ``w = M_x @ [x_1 ... x_q 1]``.  With the identity
-        calibration this is the regression on the given attributes alone
-        (the paper's Fig. 3a), up to rounding.
+    (k,) float64
+        With the identity calibration, the regression on the given
+        attributes alone (the paper's Fig. 3a) up to rounding: the full
+        regression at the conditional mean is the regression on the given ones.
     """
-    T = np.asarray(conditional, np.float64)
-    p = T.shape[0]
-    T1 = np.vstack([T, np.zeros((1, T.shape[1]))])
-    T1[-1, -1] = 1.0
-    U1 = np.vstack([np.asarray(calibration, np.float64).T @ T1, T1[-1:]])  # [u 1] = U1 [x 1]
-    if U1.shape[0] != p + 1:
-        raise ValueError(f"calibration of {U1.shape[0] - 1} attributes for {p}")
-    return np.asarray(full, np.float64) @ U1
+    a = np.asarray(conditional, np.float64) @ np.append(np.asarray(values, np.float64), 1.0)
+    u = calibration_features(a, mean, precision) @ np.asarray(calibration, np.float64)
+    return np.asarray(full, np.float64) @ np.append(u, 1.0)
 
 
-def calibration_step(attributes: np.ndarray, measured: np.ndarray,
-                     calibration: np.ndarray) -> np.ndarray:
+def calibration_step(attributes: np.ndarray, measured: np.ndarray, calibration: np.ndarray,
+                     mean: np.ndarray, precision: np.ndarray) -> np.ndarray:
     """One fixed-point step of the calibration: ask for more where the body fell short.
 
     Parameters
     ----------
     attributes : (n, p) float
-        The training people's attributes ``a_i``.
+        The attribute vectors ``a_i`` the bodies were made for.
     measured : (n, p) float
-        What the bodies synthesized for them under ``calibration`` measure;
-        NaN where nothing is measured (demographic columns, a body that
-        could not be measured): those columns keep their calibration, those
-        rows are left out.
-    calibration : (p + 1, p) float
-        ``C``, with ``u = [a 1] C`` asked of the full regression.
+        What the bodies made for them under ``calibration`` measure; NaN
+        where nothing is measured (demographic columns, a body that could
+        not be measured): those columns keep their calibration, those rows
+        are left out.
+    calibration : (p + 2, p) float
+        ``C``, with ``u = [a 1 d^2] C`` asked of the full regression.
+    mean : (p,) float
+    precision : (p, p) float
+        :func:`attribute_moments` of the training people.
 
     Returns
     -------
-    (p + 1, p) float64
+    (p + 2, p) float64
         ``C + R`` where ``R`` is the least-squares fit of the shortfall
-        ``a_i - measured_i`` on ``[a_i 1]``: the step of a fixed-point
+        ``a_i - measured_i`` on ``[a_i 1 d_i^2]``: the step of a fixed-point
         iteration that converges because a unit asked for moves the
         regression's body by about a unit.
     """
@@ -190,14 +220,15 @@ def calibration_step(attributes: np.ndarray, measured: np.ndarray,
     m = np.asarray(measured, np.float64)
     C = np.array(calibration, np.float64)
     cols = np.flatnonzero(np.isfinite(m).any(axis=0))
-    rows = np.isfinite(m[:, cols]).all(axis=1)
+    rows = np.isfinite(m[:, cols]).all(axis=1) if len(cols) else np.zeros(len(A), bool)
     if not len(cols) or not rows.any():
         return C
-    X1 = np.column_stack([A[rows], np.ones(int(rows.sum()))])
+    F = calibration_features(A[rows], mean, precision)
     # Standardised columns, as in regression_matrix: kilograms beside metres.
-    scale = np.ones(X1.shape[1])
-    scale[:-1] = np.maximum(A[rows].std(axis=0), _MIN_SCALE)
-    R, *_ = np.linalg.lstsq(X1 / scale, A[rows][:, cols] - m[rows][:, cols], rcond=None)
+    scale = np.maximum(F.std(axis=0), _MIN_SCALE)
+    p = A.shape[1]
+    scale[p] = 1.0
+    R, *_ = np.linalg.lstsq(F / scale, A[rows][:, cols] - m[rows][:, cols], rcond=None)
     C[:, cols] += R / scale[:, None]
     return C
 

@@ -15,7 +15,8 @@ from bodyshape_app import __version__
 from bodyshape_app.errors import BodyShapeError
 from bodyshape_app.model import ShapeModel
 from bodyshape_app.model_file import save_model
-from bodyshape_app.regression import calibration_step, identity_calibration
+from bodyshape_app.regression import (attribute_moments, calibration_features,
+                                      calibration_step, identity_calibration)
 from bodyshape_app.vocabulary import BY_NAME, MEASUREMENT_NAMES
 # load_corpus: re-exported, the builder's input (model_builder.build.load_corpus).
 from model_builder.corpus.schema import Corpus, load_corpus
@@ -70,7 +71,7 @@ class BuiltModel:
         The model file's metadata (attributes, provenance, variance shares...).
     explained_variance_ratio : (k,) float64
         Share of the corpus's variance each kept component explains.
-    calibration : (p + 1, p) float64 or None
+    calibration : (p + 2, p) float64 or None
         :func:`fit_calibration`'s (None: too few bodies, or not asked for).
     """
 
@@ -251,8 +252,11 @@ def fit_calibration(model: ShapeModel, passes: int = CALIBRATION_PASSES,
     people like them, and the girth of an average shape is smaller than
     the average girth (the waist also moves with the navel).  Over the
     training people, the bodies the regression makes for their attributes
-    are measured and the shortfall is asked for on top
-    (:func:`bodyshape_app.regression.calibration_step`), ``passes`` times.
+    are measured and the shortfall is asked for on top, as a linear
+    function of the attributes and of their squared distance from the
+    average (:func:`bodyshape_app.regression.calibration_features`: the
+    shortfall is largest at the average), ``passes`` times
+    (:func:`bodyshape_app.regression.calibration_step`).
 
     Parameters
     ----------
@@ -264,7 +268,7 @@ def fit_calibration(model: ShapeModel, passes: int = CALIBRATION_PASSES,
 
     Returns
     -------
-    calibration : (p + 1, p) float64 or None
+    calibration : (p + 2, p) float64 or None
         None when the model has fewer than :data:`CALIBRATION_MIN_RATIO`
         ``(p + 1)`` training bodies, or no measured attribute.
     summary : dict
@@ -280,12 +284,14 @@ def fit_calibration(model: ShapeModel, passes: int = CALIBRATION_PASSES,
         log.info("no calibration: %d training bodies for %d attributes", n, p)
         return None, {}
     rows = np.unique(np.linspace(0, n - 1, min(n, max_bodies)).round().astype(int))
-    A1 = np.column_stack([A[rows], np.ones(len(rows))])
+    # The moments of every training body, as the runtime takes them.
+    mean, precision = attribute_moments(A)
+    F = calibration_features(A[rows], mean, precision)
     full = model.regression(tuple(names))
     C = identity_calibration(p)
     summary = {}
     for step in range(passes):
-        U = A1 @ C
+        U = F @ C
         W = np.column_stack([U, np.ones(len(rows))]) @ full.T
         measured = np.full((len(rows), p), np.nan)
         for i, w in enumerate(W):
@@ -300,7 +306,7 @@ def fit_calibration(model: ShapeModel, passes: int = CALIBRATION_PASSES,
                  ", ".join(f"{names[j]} {v:+.4f}" for j, v in zip(cols, np.nanmean(short, 0))))
         summary = {"bodies": int(len(rows)), "passes": int(passes),
                    "shortfall_rms": {names[j]: float(v) for j, v in zip(cols, rms)}}
-        C = calibration_step(A[rows], measured, C)
+        C = calibration_step(A[rows], measured, C, mean, precision)
     return C, summary
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import shlex
 import sys
 import tempfile
 import time
@@ -142,7 +143,10 @@ def cmd_default_models(args) -> int:
 
 
 def cmd_evaluate(args) -> int:
-    rep = evaluate(args.model, args.corpus, args.output, holdout=args.holdout, seed=args.seed)
+    survey = {k: v for k, v in (("male", args.ansur_male), ("female", args.ansur_female)) if v}
+    rep = evaluate(args.model, args.corpus, args.output, holdout=args.holdout, seed=args.seed,
+                   survey=survey or None, exact=args.exact, max_people=args.max_people,
+                   command=shlex.join(["bodyshape-build", *sys.argv[1:]]))
     log.info("report in %s (%.0f s)", Path(args.output) / "report.md", rep["run_time_s"])
     return 0
 
@@ -209,6 +213,7 @@ examples:
   bodyshape-build corpus --n-male 20 --n-female 20 -o corpus/
   bodyshape-build model corpus/ --components 20 -o mine.npz
   bodyshape-build evaluate mine.npz corpus/ -o report/
+  bodyshape-build evaluate male.npz --ansur-male ANSUR_II_MALE.csv -o fidelity/
   bodyshape-build simulate-scan body.ply --random-pose -o scan.ply
   bodyshape-build fit scan.ply --markers scan_markers.csv -o fitted.ply
   bodyshape-build model --from-scans scans/ -o scanned.npz
@@ -232,7 +237,9 @@ DESCRIPTIONS = {
     "corpus-report": "Compare a corpus's requested and achieved measurements, and its "
                      "statistics with the population's.",
     "evaluate": "Report a model's compactness, generalization, specificity and measurement "
-                "control on its corpus: Markdown, JSON and plots in a folder.",
+                "control on its corpus and, given the ANSUR II tables, its fidelity on the "
+                "survey's held-out people beside a linear regression: Markdown, JSON and "
+                "plots in a folder.",
     "simulate-scan": "Simulate a whole-body range scan of a body (holes, range noise, "
                      "landmark markers with placement error) for tests and demos.",
     "fit": "Fit the template to a scan with landmark markers (per-vertex affine transforms, "
@@ -324,7 +331,16 @@ def build_parser() -> argparse.ArgumentParser:
                        help="compactness, generalization, specificity and measurement control "
                             "of a model on its corpus (Markdown + JSON report, plots)")
     s.add_argument("model", metavar="MODEL", help="model file (.npz) to evaluate")
-    s.add_argument("corpus", metavar="CORPUS_DIR", help="the corpus it was built from")
+    s.add_argument("corpus", metavar="CORPUS_DIR", nargs="?",
+                   help="the corpus it was built from (optional with --ansur-*)")
+    s.add_argument("--ansur-male", metavar="CSV",
+                   help="ANSUR II male table: synthesize its held-out fifth (fidelity)")
+    s.add_argument("--ansur-female", metavar="CSV",
+                   help="ANSUR II female table: synthesize its held-out fifth (fidelity)")
+    s.add_argument("--exact", action="store_true",
+                   help="fidelity: the held-out people's bodies through the exact solver")
+    s.add_argument("--max-people", type=_positive_int, metavar="N",
+                   help="fidelity: at most N held-out people, evenly spread (a quick run)")
     s.add_argument("-o", "--output", required=True, metavar="REPORT_DIR",
                    help="report folder (an earlier report there is replaced)")
     s.add_argument("--holdout", type=float, default=0.2,

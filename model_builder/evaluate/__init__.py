@@ -5,7 +5,10 @@ built by ``bodyshape-build model`` against the corpus it was built from (the
 subjects of the model's sex): :mod:`~model_builder.evaluate.metrics` computes
 the statistics, :mod:`~model_builder.evaluate.report` renders them as
 ``report.json`` and ``report.md``, :mod:`~model_builder.evaluate.plots` draws
-the PNG plots the Markdown embeds.
+the PNG plots the Markdown embeds.  With ``--ansur-male`` / ``--ansur-female``
+(the corpus is then optional) it also synthesizes the survey's held-out
+people and sets the bodies beside a linear regression on the survey
+(:mod:`~model_builder.evaluate.fidelity`).
 
 The report folder is written in a temporary folder beside it and renamed into
 place at the end, so a failure leaves an older report as it was.
@@ -24,14 +27,16 @@ from bodyshape_app.errors import BodyShapeError
 from bodyshape_app.model import ShapeModel
 from bodyshape_app.output_dir import atomic_dir
 from model_builder.corpus import Corpus, load_corpus
+from model_builder.evaluate.fidelity import fidelity, read_survey
 from model_builder.evaluate.metrics import (DEFAULT_KS, N_SAMPLES, Evaluation, compactness,
                                             fit_line, loo_reconstruction, measurement_control,
                                             pc1_stature, specificity, synthesize_held_out)
 from model_builder.evaluate.plots import PLOTS, write_plots
 from model_builder.evaluate.report import REPORT_JSON, REPORT_MD, json_text, markdown, report_dict
 
-__all__ = ["DEFAULT_KS", "MIN_SUBJECTS", "N_SAMPLES", "evaluate", "fit_line",
-           "loo_reconstruction", "measurement_control", "specificity", "synthesize_held_out"]
+__all__ = ["DEFAULT_KS", "MIN_SUBJECTS", "N_SAMPLES", "evaluate", "fidelity", "fit_line",
+           "loo_reconstruction", "measurement_control", "read_survey", "specificity",
+           "synthesize_held_out"]
 
 log = logging.getLogger(__name__)
 
@@ -96,17 +101,25 @@ def _loo_progress(done: int, total: int) -> None:
         log.info("  leave-one-out %d/%d", done, total)
 
 
+def _fidelity_progress(done: int, total: int) -> None:
+    if done * 10 // total != (done - 1) * 10 // total:
+        log.info("  held-out survey people %d/%d", done, total)
+
+
 def evaluate(model_path, corpus_dir, out_dir, holdout: float = 0.2, seed: int = 0, *,
-             ks=None, n_samples: int = N_SAMPLES) -> dict:
-    """Evaluate a shape model against its corpus; write the report folder.
+             ks=None, n_samples: int = N_SAMPLES, survey: dict | None = None,
+             exact: bool = False, max_people: int | None = None,
+             command: str | None = None) -> dict:
+    """Evaluate a shape model against its corpus and the survey; write the report folder.
 
     Parameters
     ----------
     model_path : path-like
         A model file of ``bodyshape-build model``.
-    corpus_dir : path-like
+    corpus_dir : path-like or None
         The corpus (``bodyshape-build corpus`` output); its subjects of the
-        model's sex are used.
+        model's sex are used.  None: only what needs no corpus's bodies
+        (compactness, the paper's Fig. 2, and the fidelity on ``survey``).
     out_dir : path-like
         Report folder: ``report.md``, ``report.json`` and PNG plots.  An
         earlier report there is replaced at the end; any other non-empty
@@ -120,6 +133,16 @@ def evaluate(model_path, corpus_dir, out_dir, holdout: float = 0.2, seed: int = 
         1, 2, 5, 10, 20, 40 and the model's k, those the corpus allows).
     n_samples : int
         Random bodies per k for specificity.
+    survey : dict, optional
+        ``{"male": csv, "female": csv}``, ANSUR II tables (either may be
+        left out): the model synthesizes their held-out people
+        (:func:`model_builder.evaluate.fidelity.fidelity`).
+    exact : bool
+        The held-out people's bodies go through the exact solver.
+    max_people : int, optional
+        At most this many held-out survey people (a quick run).
+    command : str, optional
+        The command line that ran this, written into the report to rerun it.
 
     Returns
     -------
@@ -133,6 +156,9 @@ def evaluate(model_path, corpus_dir, out_dir, holdout: float = 0.2, seed: int = 
         topology or with too few subjects of the model's sex, a bad holdout.
     """
     t0 = time.monotonic()
+    if corpus_dir is None and not survey:
+        raise BodyShapeError("nothing to evaluate against: give a corpus folder or survey "
+                             "tables (--ansur-male, --ansur-female)")
     if not (isinstance(holdout, (int, float)) and 0.0 < holdout < 1.0):
         raise BodyShapeError(f"holdout must be between 0 and 1 (exclusive), got {holdout}")
     if n_samples < 1:
@@ -141,28 +167,22 @@ def evaluate(model_path, corpus_dir, out_dir, holdout: float = 0.2, seed: int = 
     _check_out_dir(out_dir)
     check_writable(out_dir)
     model, ratio = _load_model(model_path)
-    corpus, rows = _load_corpus(corpus_dir, model)
-    X = corpus.vertices[rows]
-    matches = model.metadata["provenance"].get("corpus_sha256") == corpus.sha256
-    if not matches:
-        log.warning("the model was built from another corpus (sha256 differs); "
-                    "evaluating against %s anyway", corpus_dir)
-    eval_ks = _usable_ks(ks, model.n_components, len(rows))
-    log.info("generalization: leave-one-out over %d subjects, k = %s", len(rows), eval_ks)
-    loo = loo_reconstruction(X, eval_ks, progress=_loo_progress)
-    log.info("specificity: %d samples per k", n_samples)
-    spec = specificity(X, eval_ks, n_samples=n_samples, seed=seed)
-    control = measurement_control(model, corpus, rows, holdout, seed)
+    surveyed = read_survey(survey) if survey else None
+    stats = _corpus_statistics(model, corpus_dir, holdout, seed, ks, n_samples)
+    fid = None
+    if surveyed is not None:
+        log.info("fidelity: synthesizing the held-out survey people%s",
+                 " (exact solver)" if exact else "")
+        fid = fidelity(model, surveyed, exact=exact, max_people=max_people,
+                       progress=_fidelity_progress)
     ev = Evaluation(
         model={"path": str(model_path), "name": model.name, "sex": str(model.metadata["sex"]),
                "k": model.n_components, "n_subjects": int(model.metadata["n_subjects"]),
                "corpus_sha256": model.metadata["provenance"].get("corpus_sha256")},
-        corpus={"path": str(corpus_dir), "sha256": corpus.sha256, "n_subjects": int(len(rows)),
-                "matches_model": bool(matches)},
-        ids=list(corpus.ids[rows]), compactness=compactness(ratio, model.n_components),
-        generalization=loo, specificity=spec, measurement_control=control,
-        pc1_stature=pc1_stature(model))
-    report = report_dict(ev)
+        compactness=compactness(ratio, model.n_components), pc1_stature=pc1_stature(model),
+        **stats)
+    report = report_dict(ev, fid)
+    report["command"] = command
     # Write everything in a folder beside out_dir, then swap it in (an
     # earlier report is replaced, anything else was refused above).
     with atomic_dir(out_dir, force=True, known=[REPORT_JSON, REPORT_MD, *PLOTS.values()]) as tmp:
@@ -175,3 +195,26 @@ def evaluate(model_path, corpus_dir, out_dir, holdout: float = 0.2, seed: int = 
         _check_out_dir(out_dir)
     log.info("wrote %s in %.1f s", out_dir / REPORT_MD, report["run_time_s"])
     return report
+
+
+def _corpus_statistics(model: ShapeModel, corpus_dir, holdout, seed, ks, n_samples) -> dict:
+    """The :class:`Evaluation` fields that need the corpus's bodies (None without one)."""
+    if corpus_dir is None:
+        return {"corpus": None, "ids": [], "generalization": None, "specificity": None,
+                "measurement_control": None}
+    corpus, rows = _load_corpus(corpus_dir, model)
+    X = corpus.vertices[rows]
+    matches = model.metadata["provenance"].get("corpus_sha256") == corpus.sha256
+    if not matches:
+        log.warning("the model was built from another corpus (sha256 differs); "
+                    "evaluating against %s anyway", corpus_dir)
+    eval_ks = _usable_ks(ks, model.n_components, len(rows))
+    log.info("generalization: leave-one-out over %d subjects, k = %s", len(rows), eval_ks)
+    loo = loo_reconstruction(X, eval_ks, progress=_loo_progress)
+    log.info("specificity: %d samples per k", n_samples)
+    spec = specificity(X, eval_ks, n_samples=n_samples, seed=seed)
+    control = measurement_control(model, corpus, rows, holdout, seed)
+    return {"corpus": {"path": str(corpus_dir), "sha256": corpus.sha256,
+                       "n_subjects": int(len(rows)), "matches_model": bool(matches)},
+            "ids": list(corpus.ids[rows]), "generalization": loo, "specificity": spec,
+            "measurement_control": control}

@@ -211,19 +211,21 @@ class Evaluation:
     ----------
     model : dict
         ``path``, ``name``, ``sex``, ``k``, ``n_subjects``, ``corpus_sha256``.
-    corpus : dict
-        ``path``, ``sha256``, ``n_subjects`` (of the model's sex), ``matches_model``.
+    corpus : dict or None
+        ``path``, ``sha256``, ``n_subjects`` (of the model's sex), ``matches_model``;
+        None when no corpus was given: then the statistics that need its
+        bodies (generalization, specificity, measurement control) are None.
     ids : list of str
         The subjects evaluated.
     """
 
     model: dict
-    corpus: dict
+    corpus: dict | None
     ids: list
     compactness: Compactness
-    generalization: Reconstruction
-    specificity: Specificity
-    measurement_control: MeasurementControl
+    generalization: Reconstruction | None
+    specificity: Specificity | None
+    measurement_control: MeasurementControl | None
     pc1_stature: Pc1Stature | None
 
 

@@ -19,6 +19,7 @@ PLOTS = {
     "specificity": "specificity.png",
     "measurement_control": "measurement_control.png",
     "pc1_stature": "pc1_stature.png",
+    "fidelity": "fidelity.png",
 }
 
 
@@ -31,7 +32,7 @@ def write_plots(folder: Path, report: dict, stature: np.ndarray | None = None,
     folder : Path
         Where the PNG files go (:data:`PLOTS`).
     report : dict
-        The rendered report.
+        The rendered report; its ``plots`` name the plots to draw.
     stature, w1 : (n,) float, optional
         The training bodies' stature and first-component weight, for the
         paper's Fig. 2 (drawn when ``report["pc1_stature"]`` is not None).
@@ -39,16 +40,19 @@ def write_plots(folder: Path, report: dict, stature: np.ndarray | None = None,
     comp, gen, spec = report["compactness"], report["generalization"], report["specificity"]
     plot_compactness(folder / PLOTS["compactness"], comp["cumulative_all"],
                      report["model"]["k"], comp["k"])
-    plot_curve(folder / PLOTS["generalization"], gen["k"],
-               [("mean", gen["mean_mm"], "o-"), ("95th percentile", gen["p95_mm"], "s--")],
-               "per-vertex error (mm)", "Generalization (leave-one-out)")
-    plot_curve(folder / PLOTS["specificity"], spec["k"],
-               [("mean ± std over samples", spec["mean_mm"], "o-", spec["std_mm"])],
-               "distance to nearest training body (mm)", "Specificity")
-    plot_measurement_control(folder / PLOTS["measurement_control"],
-                             report["measurement_control"]["measurements"])
+    if "generalization" in report["plots"]:
+        plot_curve(folder / PLOTS["generalization"], gen["k"],
+                   [("mean", gen["mean_mm"], "o-"), ("95th percentile", gen["p95_mm"], "s--")],
+                   "per-vertex error (mm)", "Generalization (leave-one-out)")
+        plot_curve(folder / PLOTS["specificity"], spec["k"],
+                   [("mean ± std over samples", spec["mean_mm"], "o-", spec["std_mm"])],
+                   "distance to nearest training body (mm)", "Specificity")
+        plot_measurement_control(folder / PLOTS["measurement_control"],
+                                 report["measurement_control"]["measurements"])
     if report["pc1_stature"] is not None:
         plot_pc1(folder / PLOTS["pc1_stature"], stature, w1, report["pc1_stature"])
+    if report.get("fidelity") is not None:
+        plot_fidelity(folder / PLOTS["fidelity"], report["fidelity"])
 
 
 def _figure(width=6.0, height=4.0):
@@ -134,6 +138,32 @@ def plot_measurement_control(path, rows):
         if unit == "mm":
             ax.legend(fontsize=8)
     fig.suptitle("Measurement control on held-out subjects")
+    fig.savefig(path)
+
+
+def plot_fidelity(path, fidelity):
+    """Per measurement not given, the body's MAE over the linear limit's, case by case."""
+    cases = fidelity["cases"]
+    names = [r["name"] for r in cases[0]["measurements"]]
+    fig = _figure(max(6.0, 0.3 * len(names) + 2), 4.5)
+    ax = fig.add_subplot()
+    x = np.arange(len(names))
+    width = 0.8 / len(cases)
+    for i, case in enumerate(cases):
+        ratio = [np.nan if r["ratio"] is None else r["ratio"] for r in case["measurements"]]
+        ax.bar(x + (i - (len(cases) - 1) / 2) * width, ratio, width,
+               label=f"({case['key']}) given {case['label']}")
+    ax.axhline(1.0, color="0.3", lw=1)
+    ax.axhline(fidelity["targets"]["ratio"], color="C3", ls="--", lw=1, label="target")
+    ax.set_xticks(x)
+    ax.set_xticklabels([n.replace("_", " ") for n in names], rotation=60, ha="right",
+                       fontsize=8)
+    ax.set_ylabel("MAE / linear limit's MAE")
+    ax.set_ylim(0.8, max(1.3, 1.05 * max([r["ratio"] for c in cases for r in c["measurements"]
+                                          if r["ratio"] is not None] + [1.0])))
+    ax.grid(alpha=0.3, axis="y")
+    ax.legend(fontsize=8)
+    ax.set_title("Fidelity on held-out survey people")
     fig.savefig(path)
 
 
