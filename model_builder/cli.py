@@ -142,11 +142,23 @@ def cmd_default_models(args) -> int:
     return 0
 
 
+def _evaluate_command(args) -> str:
+    """The command line of this evaluation, written into the report to rerun it."""
+    words = ["bodyshape-build", "evaluate", args.model, *([args.corpus] if args.corpus else [])]
+    for flag, value in (("--ansur-male", args.ansur_male), ("--ansur-female", args.ansur_female),
+                        ("--max-people", args.max_people)):
+        words += [flag, str(value)] if value is not None else []
+    words += ["--exact"] if args.exact else []
+    if args.corpus:
+        words += ["--holdout", str(args.holdout), "--seed", str(args.seed)]
+    return shlex.join(words + ["-o", args.output])
+
+
 def cmd_evaluate(args) -> int:
     survey = {k: v for k, v in (("male", args.ansur_male), ("female", args.ansur_female)) if v}
     rep = evaluate(args.model, args.corpus, args.output, holdout=args.holdout, seed=args.seed,
                    survey=survey or None, exact=args.exact, max_people=args.max_people,
-                   command=shlex.join(["bodyshape-build", *sys.argv[1:]]))
+                   command=_evaluate_command(args))
     log.info("report in %s (%.0f s)", Path(args.output) / "report.md", rep["run_time_s"])
     return 0
 

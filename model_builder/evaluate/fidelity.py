@@ -121,6 +121,11 @@ class Case:
     synthesized, linear : (n_test, m) float
         The measurements of the synthesized body (NaN for a person whose
         body could not be measured), and the linear limit's predictions.
+    corpus : (n_test, m) float
+        The corpus's conditional expectation (the model's training
+        attributes, :meth:`ShapeModel.conditional`): what the body was
+        asked to measure.  ``corpus - linear`` is the corpus's share of an
+        error, ``synthesized - corpus`` the synthesis's.
     failed : list of int
         Held-out people whose body could not be measured.
     """
@@ -130,6 +135,7 @@ class Case:
     inputs: list
     synthesized: np.ndarray
     linear: np.ndarray
+    corpus: np.ndarray
     failed: list
 
 
@@ -271,11 +277,14 @@ def fidelity(model: ShapeModel, survey: Survey, exact: bool = False,
                                    rcond=None)
         linear = _design(test, test_male, gcols, with_sex) @ coef
         synth = np.full(test.shape, np.nan)
+        expected = np.empty(test.shape)
         failed = []
+        at = [model.attribute_names.index(n) for n in names]
         for i in range(len(test)):
             values = {n: float(test[i, j]) for n, j in zip(inputs, gcols)}
             if with_sex:
                 values["sex"] = float(test_male[i])
+            expected[i] = model.conditional(values)[0][at]
             try:
                 body = synthesize(model, values, exact=exact)
                 synth[i] = [body.achieved[n] for n in names]
@@ -286,7 +295,7 @@ def fidelity(model: ShapeModel, survey: Survey, exact: bool = False,
             if progress:
                 progress(done, total)
         cases.append(Case(key, label, inputs + (["sex"] if with_sex else []), synth, linear,
-                          failed))
+                          expected, failed))
     corpus = model.train_attributes[:, [model.attribute_names.index(n) for n in names]]
     moments = Moments(corpus.mean(0), corpus.std(0, ddof=1), np.corrcoef(corpus, rowvar=False),
                       train.mean(0), train.std(0, ddof=1), np.corrcoef(train, rowvar=False))

@@ -219,14 +219,22 @@ def _case_rows(fid: Fidelity, case, factors) -> list[dict]:
         err = f * (case.synthesized[ok, j] - truth)
         lin = f * (case.linear[ok, j] - truth)
         mean = f * (fid.mean[j] - truth)
+        corpus = f * (case.corpus[ok, j] - case.linear[ok, j])
         mae, lin_mae = float(np.abs(err).mean()), float(np.abs(lin).mean())
+        # Given: both meet it (nearly) exactly, a ratio would be noise.
+        free = name not in case.inputs and lin_mae > 0
         rows.append({"name": name, "unit": _unit(fid.units[j])[0], "kind": fid.kinds[j],
                      "given": name in case.inputs,
                      "mae": mae, "bias": float(err.mean()),
+                     "bias_corpus": float(corpus.mean()),
+                     "bias_synthesis": float((err - lin - corpus).mean()),
                      "linear_mae": lin_mae, "linear_bias": float(lin.mean()),
                      "mean_mae": float(np.abs(mean).mean()), "mean_bias": float(mean.mean()),
-                     # Given: both meet it (nearly) exactly, a ratio would be noise.
-                     "ratio": None if name in case.inputs or lin_mae <= 0 else mae / lin_mae})
+                     "ratio": mae / lin_mae if free else None,
+                     # The body with the corpus's conditional error taken out:
+                     # what a corpus of the survey's own people would give.
+                     "ratio_survey_conditional": float(np.abs(err - corpus).mean()) / lin_mae
+                     if free else None})
     return rows
 
 
@@ -283,22 +291,29 @@ def fidelity_markdown(fd: dict, plot: str) -> list[str]:
            + ", and measured.  Beside it: a linear regression on the same inputs fitted "
            f"on the survey's {fd['n_train']} training people of that sex (the linear "
            "limit), and the training mean.  MAE: mean absolute error; bias: mean of "
-           "(value - truth); ratio: the body's MAE over the linear limit's.  mm, kg "
-           "for weight.", ""]
+           "(value - truth), split into the corpus's share (its conditional expectation, "
+           "what the body is asked to measure, minus the survey's) and the synthesis's "
+           "(the body's measurement minus that expectation), the rest being the linear "
+           "limit's own bias; ratio: the body's MAE over the linear limit's; ratio*: the "
+           "same with the corpus's share taken out of each person's error (an estimate of "
+           "what a corpus of the survey's own people would give).  mm, kg for weight.", ""]
     if fd["overlap"]:
         out += [f"> **Note:** {fd['overlap']} of the model's subject ids name held-out "
                 "survey people: the model has seen some of the people it is tested on.", ""]
     t = fd["targets"]
     for case in fd["cases"]:
         out += [f"### ({case['key']}) given {case['label']}", "",
-                "| measurement | MAE | bias | linear MAE | linear bias | mean-only MAE "
-                "| ratio |", "|---|---:|---:|---:|---:|---:|---:|"]
+                "| measurement | MAE | bias | of it: corpus | of it: synthesis | linear MAE "
+                "| linear bias | mean-only MAE | ratio | ratio* |",
+                "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
         for r in case["measurements"]:
             mark = " (given)" if r["given"] else ""
-            ratio = "-" if r["ratio"] is None else f"{r['ratio']:.3f}"
+            ratio, star = ("-" if r[k] is None else f"{r[k]:.3f}"
+                           for k in ("ratio", "ratio_survey_conditional"))
             out.append(f"| {r['name']}{mark} | {r['mae']:.2f} | {r['bias']:+.2f} "
+                       f"| {r['bias_corpus']:+.2f} | {r['bias_synthesis']:+.2f} "
                        f"| {r['linear_mae']:.2f} | {r['linear_bias']:+.2f} "
-                       f"| {r['mean_mae']:.2f} | {ratio} |")
+                       f"| {r['mean_mae']:.2f} | {ratio} | {star} |")
         v = case["targets"]
         if v is not None:
             misses = ([f"ratio over: {', '.join(v['ratio_over'])}"] if v["ratio_over"] else []) \
