@@ -1,6 +1,6 @@
 """Slider-to-frame time of the real window, base and fine mesh, under a display.
 
-    xvfb-run -a -s "-screen 0 1400x1000x24" python benchmarks/bench_frame.py
+    xvfb-run -a -s "-screen 0 1400x1000x24" python benchmarks/bench_frame.py [--model male]
 
 Drags the stature slider through 40 positions (holding weight) and prints the
 median frame and its parts: finding the body (regression, or the exact solver
@@ -13,6 +13,7 @@ llvmpipe): the render share is what a GPU removes.
 
 from __future__ import annotations
 
+import argparse
 import os
 import platform
 import time
@@ -55,11 +56,14 @@ def run(win, app, resolution: str, exact: bool, steps: int = 40) -> dict:
 
 
 def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--model", default="male", help="bundled model name or model file")
+    args = ap.parse_args()
     app = QtWidgets.QApplication.instance() or QtWidgets.QApplication([])
     from bodyshape_app.model import ShapeModel
     from bodyshape_app.qt.main_window import MainWindow
 
-    win = MainWindow(ShapeModel.load("male"))
+    win = MainWindow(ShapeModel.load(args.model))
     win.show()
     for _ in range(20):
         app.processEvents()

@@ -101,7 +101,7 @@ class ShapeModel:
     faces : (F, 3) int64
     train_weights : (n, k) float64
     train_attributes : (n, p) float64
-    calibration : (p + 2, p) float64 or None
+    calibration : (rows, p) float64 or None
         What to ask the full regression for so that the body measures the
         attributes wanted (None: a model file from before calibrations).
     attributes : list of Attribute
@@ -302,15 +302,14 @@ class ShapeModel:
         if key not in self._conditionals:
             self._conditionals[key] = regression.conditional_map(
                 self._attribute_mean, self._attribute_cov, [self._index(n) for n in key])
-        mean, precision = self._attribute_moments
         return regression.trend_weights(self.regression(tuple(self.attribute_names)),
                                         self.calibration, self._conditionals[key], x[:-1],
-                                        mean, precision)
+                                        self.calibration_basis)
 
     @cached_property
-    def _attribute_moments(self) -> tuple[np.ndarray, np.ndarray]:
-        # The calibration's d^2 uses these; the builder fits it with the same.
-        return regression.attribute_moments(self.train_attributes)
+    def calibration_basis(self) -> regression.CalibrationBasis:
+        """What :attr:`calibration` is a linear function of (the builder fits it on the same)."""
+        return regression.CalibrationBasis.of(self.train_attributes, self.attribute_names)
 
     @cached_property
     def _attribute_mean(self) -> np.ndarray:

@@ -12,7 +12,8 @@ Layout (``format_version`` 1), one ``.npy`` member per key:
 - ``faces`` (F, 3) integer: the template's triangles;
 - ``train_weights`` (n, k) and ``train_attributes`` (n, p) float: the
   training bodies, from which the app takes the regression on any subset;
-- optionally ``calibration`` (p + 2, p) float: what to ask the full
+- optionally ``calibration`` (p + 2, p) float, (2 (p + 2), p) with a ``sex``
+  attribute (:func:`bodyshape_app.regression.calibration_rows`): what to ask the full
   regression for so that the body measures the attributes wanted
   (:func:`bodyshape_app.regression.trend_weights`); files without it (older
   builds) synthesize the regression's body as asked.
@@ -36,6 +37,7 @@ from numpy.lib import format as npformat
 from .atomic import atomic_path
 from .errors import BodyShapeError
 from .readers import is_number, loads_json, open_regular
+from .regression import calibration_rows
 from .vocabulary import BY_NAME
 
 #: Version of the layout written by :func:`save_model`; readers accept up to it.
@@ -158,7 +160,7 @@ def _read_model_file(path: Path) -> tuple[dict, dict]:
                 keys = [*ARRAYS, *(k for k in OPTIONAL_ARRAYS if k in members)]
                 headers = {k: _header(path, zf, members[k]) for k in keys}
                 _check_shapes(path, {k: h[:2] for k, h in headers.items()},
-                              len(metadata["attributes"]))
+                              [a["name"] for a in metadata["attributes"]])
                 arrays = {k: _read_member(path, zf, members[k], None, None, headers[k])
                           for k in keys}
             except BodyShapeError:
@@ -259,15 +261,16 @@ def _read_member(path: Path, zf: zipfile.ZipFile, info: zipfile.ZipInfo, kinds, 
     return a
 
 
-def _check_shapes(path: Path, shapes: dict, p: int) -> None:
+def _check_shapes(path: Path, shapes: dict, names: list) -> None:
     """Each array's dtype kind, dimensions and agreement with the others and the caps.
 
     ``shapes`` maps each key of ``ARRAYS`` (and those of ``OPTIONAL_ARRAYS``
-    present) to ``(dtype, shape)``; ``p`` is the number of attributes in the
-    metadata.
+    present) to ``(dtype, shape)``; ``names`` are the metadata's attributes.
     """
     def bad(msg):
         raise BodyShapeError(f"{path}: {msg}")
+
+    p, rows = len(names), calibration_rows(names)
 
     for key, (kinds, ndim) in {**ARRAYS, **OPTIONAL_ARRAYS}.items():
         if key not in shapes and key in OPTIONAL_ARRAYS:
@@ -298,9 +301,9 @@ def _check_shapes(path: Path, shapes: dict, p: int) -> None:
     if shapes["train_attributes"][1] != (n, p):
         bad(f"'train_attributes' has shape {shapes['train_attributes'][1]}, "
             f"expected ({n}, {p}) for {p} attributes")
-    if "calibration" in shapes and shapes["calibration"][1] != (p + 2, p):
+    if "calibration" in shapes and shapes["calibration"][1] != (rows, p):
         bad(f"'calibration' has shape {shapes['calibration'][1]}, "
-            f"expected ({p + 2}, {p}) for {p} attributes")
+            f"expected ({rows}, {p}) for these {p} attributes")
 
 
 def _check_metadata(path: Path, meta) -> None:
@@ -414,7 +417,7 @@ def validate_model(path: Path, arrays: dict, meta: dict) -> None:
     arrays : dict
         The keys of :data:`ARRAYS`: ``mean`` (3V,), ``components`` (k, 3V),
         ``stdev`` (k,), ``faces`` (F, 3), ``train_weights`` (n, k),
-        ``train_attributes`` (n, p); optionally ``calibration`` (p + 2, p).
+        ``train_attributes`` (n, p); optionally ``calibration`` (rows, p).
     meta : dict
         The metadata (p attributes).
 
@@ -429,7 +432,7 @@ def validate_model(path: Path, arrays: dict, meta: dict) -> None:
     _check_metadata(path, meta)
     known = {**ARRAYS, **OPTIONAL_ARRAYS}
     _check_shapes(path, {k: (a.dtype, a.shape) for k, a in arrays.items() if k in known},
-                  len(meta["attributes"]))
+                  [a["name"] for a in meta["attributes"]])
     for key, (kinds, _) in known.items():
         if key in arrays and kinds == "f" and not np.isfinite(arrays[key]).all():
             bad(f"'{key}' contains NaN or infinity")
@@ -468,7 +471,7 @@ def save_model(path: str | Path, *, mean, components, stdev, faces, train_weight
     train_attributes : (n, p) float
     metadata : dict
         As :func:`validate_model` checks it; ``format_version`` is added.
-    calibration : (p + 2, p) float, optional
+    calibration : (rows, p) float, optional
 
     Returns
     -------

@@ -120,62 +120,93 @@ def conditional_map(mean: np.ndarray, cov: np.ndarray, given) -> np.ndarray:
     return T
 
 
-def calibration_features(attributes: np.ndarray, mean: np.ndarray, precision: np.ndarray
-                         ) -> np.ndarray:
-    """What a calibration is a linear function of: ``[a 1 d^2]``.
+#: The attribute a calibration also varies with: a combined model's sex (its
+#: two groups' shortfalls differ in how they grow, not only in level).
+CALIBRATION_BY = "sex"
 
-    Parameters
+
+def calibration_rows(names) -> int:
+    """Rows of the calibration of a model with these attributes (p + 2, doubled with sex)."""
+    return (len(names) + 2) * (2 if CALIBRATION_BY in names else 1)
+
+
+@dataclass(frozen=True)
+class CalibrationBasis:
+    """What a calibration is a linear function of (see :meth:`features`).
+
+    Attributes
     ----------
-    attributes : (p,) or (n, p) float
-        Attribute vectors ``a``.
     mean : (p,) float
     precision : (p, p) float
         :func:`attribute_moments` of the training people.
-
-    Returns
-    -------
-    (p + 2,) or (n, p + 2) float64
-        ``a``, 1 and ``d^2 = (a - mean)' precision (a - mean)``, the squared
-        Mahalanobis distance from the training mean: the shortfall of the
-        regression's body is, to first order, an even function of how far
-        from the average the vector lies (it is largest at the average, an
-        average of shapes), so its leading curved term is quadratic.
+    by : int or None
+        Index of :data:`CALIBRATION_BY` among the attributes, if there.
     """
-    A = np.asarray(attributes, np.float64)
-    d = A - mean
-    d2 = np.einsum("...i,ij,...j->...", d, precision, d)
-    return np.concatenate([A, np.ones(A.shape[:-1] + (1,)), d2[..., None]], axis=-1)
 
+    mean: np.ndarray
+    precision: np.ndarray
+    by: int | None = None
 
-def identity_calibration(p: int) -> np.ndarray:
-    """The calibration (p + 2, p) that asks the regression for what is wanted: ``[I; 0; 0]``."""
-    return np.vstack([np.eye(p), np.zeros((2, p))])
+    @classmethod
+    def of(cls, attributes: np.ndarray, names) -> "CalibrationBasis":
+        """The basis of a model's training attributes (n, p) named ``names``."""
+        mean, precision = attribute_moments(attributes)
+        names = list(names)
+        return cls(mean, precision, names.index(CALIBRATION_BY) if CALIBRATION_BY in names
+                   else None)
+
+    def features(self, attributes: np.ndarray) -> np.ndarray:
+        """``[a 1 d^2]`` of attribute vectors (p,) or (n, p), times ``[1 a_by]``.
+
+        ``d^2 = (a - mean)' precision (a - mean)`` is the squared Mahalanobis
+        distance from the training mean: the shortfall of the regression's
+        body is, to first order, an even function of how far from the
+        average the vector lies (it is largest at the average, an average
+        of shapes), so its leading curved term is quadratic.
+
+        Returns
+        -------
+        (..., rows) float64
+            :func:`calibration_rows` columns.
+        """
+        A = np.asarray(attributes, np.float64)
+        d = A - self.mean
+        d2 = np.einsum("...i,ij,...j->...", d, self.precision, d)
+        F = np.concatenate([A, np.ones(A.shape[:-1] + (1,)), d2[..., None]], axis=-1)
+        if self.by is None:
+            return F
+        return np.concatenate([F, F * A[..., self.by:self.by + 1]], axis=-1)
+
+    def identity(self) -> np.ndarray:
+        """The calibration (rows, p) that asks the regression for what is wanted."""
+        p = len(self.mean)
+        C = np.zeros(((p + 2) * (1 if self.by is None else 2), p))
+        C[:p] = np.eye(p)
+        return C
 
 
 def trend_weights(full: np.ndarray, calibration: np.ndarray, conditional: np.ndarray,
-                  values: np.ndarray, mean: np.ndarray, precision: np.ndarray) -> np.ndarray:
+                  values: np.ndarray, basis: CalibrationBasis) -> np.ndarray:
     """Weights of the body that measures the given values and the others' trend.
 
     The given values ``x`` (q,) stand for the whole attribute vector
     ``a = T [x 1]`` (their conditional expectation); the calibration turns
-    it into what to ask the full regression for,
-    ``u = [a 1 d^2] C`` (:func:`calibration_features`), so that the body
-    measures ``a`` rather than the smaller girths of an average of shapes;
-    the body is ``w = M [u 1]``.
+    it into what to ask the full regression for, ``u = features(a) C``
+    (:meth:`CalibrationBasis.features`), so that the body measures ``a``
+    rather than the smaller girths of an average of shapes; the body is
+    ``w = M [u 1]``.
 
     Parameters
     ----------
     full : (k, p + 1) float
         :func:`regression_matrix` on every attribute.
-    calibration : (p + 2, p) float
-        ``C`` (:func:`identity_calibration` when there is none).
+    calibration : (rows, p) float
+        ``C`` (:meth:`CalibrationBasis.identity` when there is none).
     conditional : (p, q + 1) float
         :func:`conditional_map` of the given attributes.
     values : (q,) float
         ``x``.
-    mean : (p,) float
-    precision : (p, p) float
-        :func:`attribute_moments` of the training people.
+    basis : CalibrationBasis
 
     Returns
     -------
@@ -185,12 +216,12 @@ def trend_weights(full: np.ndarray, calibration: np.ndarray, conditional: np.nda
         regression at the conditional mean is the regression on the given ones.
     """
     a = np.asarray(conditional, np.float64) @ np.append(np.asarray(values, np.float64), 1.0)
-    u = calibration_features(a, mean, precision) @ np.asarray(calibration, np.float64)
+    u = basis.features(a) @ np.asarray(calibration, np.float64)
     return np.asarray(full, np.float64) @ np.append(u, 1.0)
 
 
 def calibration_step(attributes: np.ndarray, measured: np.ndarray, calibration: np.ndarray,
-                     mean: np.ndarray, precision: np.ndarray) -> np.ndarray:
+                     basis: CalibrationBasis) -> np.ndarray:
     """One fixed-point step of the calibration: ask for more where the body fell short.
 
     Parameters
@@ -202,17 +233,15 @@ def calibration_step(attributes: np.ndarray, measured: np.ndarray, calibration: 
         where nothing is measured (demographic columns, a body that could
         not be measured): those columns keep their calibration, those rows
         are left out.
-    calibration : (p + 2, p) float
-        ``C``, with ``u = [a 1 d^2] C`` asked of the full regression.
-    mean : (p,) float
-    precision : (p, p) float
-        :func:`attribute_moments` of the training people.
+    calibration : (rows, p) float
+        ``C``, with ``u = features(a) C`` asked of the full regression.
+    basis : CalibrationBasis
 
     Returns
     -------
-    (p + 2, p) float64
+    (rows, p) float64
         ``C + R`` where ``R`` is the least-squares fit of the shortfall
-        ``a_i - measured_i`` on ``[a_i 1 d_i^2]``: the step of a fixed-point
+        ``a_i - measured_i`` on ``features(a_i)``: the step of a fixed-point
         iteration that converges because a unit asked for moves the
         regression's body by about a unit.
     """
@@ -223,11 +252,12 @@ def calibration_step(attributes: np.ndarray, measured: np.ndarray, calibration: 
     rows = np.isfinite(m[:, cols]).all(axis=1) if len(cols) else np.zeros(len(A), bool)
     if not len(cols) or not rows.any():
         return C
-    F = calibration_features(A[rows], mean, precision)
-    # Standardised columns, as in regression_matrix: kilograms beside metres.
-    scale = np.maximum(F.std(axis=0), _MIN_SCALE)
-    p = A.shape[1]
-    scale[p] = 1.0
+    F = basis.features(A[rows])
+    # Standardised columns, as in regression_matrix (kilograms beside metres);
+    # a constant column (the intercept, sex times it in a one-sex subset)
+    # keeps its scale.
+    sd = F.std(axis=0)
+    scale = np.where(sd > _MIN_SCALE, sd, 1.0)
     R, *_ = np.linalg.lstsq(F / scale, A[rows][:, cols] - m[rows][:, cols], rcond=None)
     C[:, cols] += R / scale[:, None]
     return C

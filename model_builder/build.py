@@ -15,8 +15,7 @@ from bodyshape_app import __version__
 from bodyshape_app.errors import BodyShapeError
 from bodyshape_app.model import ShapeModel
 from bodyshape_app.model_file import save_model
-from bodyshape_app.regression import (attribute_moments, calibration_features,
-                                      calibration_step, identity_calibration)
+from bodyshape_app.regression import CalibrationBasis, calibration_step
 from bodyshape_app.vocabulary import BY_NAME, MEASUREMENT_NAMES
 # load_corpus: re-exported, the builder's input (model_builder.build.load_corpus).
 from model_builder.corpus.schema import Corpus, load_corpus
@@ -37,9 +36,9 @@ DEMOGRAPHIC = {
 #: shortfall): on the bundled models the third pass starts with a mean
 #: shortfall under 0.1 mm.
 CALIBRATION_PASSES = 3
-#: Fewest training bodies per coefficient of the calibration's fit (each
-#: attribute's shortfall on all attributes and an intercept); a model of
-#: fewer is built without a calibration.
+#: Fewest bodies measured per coefficient of the calibration's fit (each
+#: attribute's shortfall on the calibration's features); a model of fewer
+#: training bodies is built without a calibration.
 CALIBRATION_MIN_RATIO = 3
 #: Most bodies measured per pass (evenly chosen): the fit has p + 1
 #: coefficients per attribute, which a few hundred bodies determine.
@@ -71,7 +70,7 @@ class BuiltModel:
         The model file's metadata (attributes, provenance, variance shares...).
     explained_variance_ratio : (k,) float64
         Share of the corpus's variance each kept component explains.
-    calibration : (p + 2, p) float64 or None
+    calibration : (rows, p) float64 or None
         :func:`fit_calibration`'s (None: too few bodies, or not asked for).
     """
 
@@ -254,8 +253,9 @@ def fit_calibration(model: ShapeModel, passes: int = CALIBRATION_PASSES,
     training people, the bodies the regression makes for their attributes
     are measured and the shortfall is asked for on top, as a linear
     function of the attributes and of their squared distance from the
-    average (:func:`bodyshape_app.regression.calibration_features`: the
-    shortfall is largest at the average), ``passes`` times
+    average, and for a combined model of the sex too
+    (:class:`bodyshape_app.regression.CalibrationBasis`: the shortfall is
+    largest at the average), ``passes`` times
     (:func:`bodyshape_app.regression.calibration_step`).
 
     Parameters
@@ -268,9 +268,9 @@ def fit_calibration(model: ShapeModel, passes: int = CALIBRATION_PASSES,
 
     Returns
     -------
-    calibration : (p + 2, p) float64 or None
-        None when the model has fewer than :data:`CALIBRATION_MIN_RATIO`
-        ``(p + 1)`` training bodies, or no measured attribute.
+    calibration : (rows, p) float64 or None
+        None when fewer than :data:`CALIBRATION_MIN_RATIO` bodies per row of
+        the calibration would be measured, or no attribute is measured.
     summary : dict
         ``bodies``, ``passes`` and ``shortfall_rms`` (measurement -> RMS of
         the last pass's shortfall, SI units, before its correction).
@@ -280,33 +280,32 @@ def fit_calibration(model: ShapeModel, passes: int = CALIBRATION_PASSES,
     names = model.attribute_names
     cols = [j for j, a in enumerate(model.attributes)
             if a.measured and a.name in model.measurer.names]
-    if n < CALIBRATION_MIN_RATIO * (p + 1) or not cols:
+    basis = model.calibration_basis   # as the runtime takes it: every training body's
+    if min(n, max_bodies) < CALIBRATION_MIN_RATIO * len(basis.identity()) or not cols:
         log.info("no calibration: %d training bodies for %d attributes", n, p)
         return None, {}
-    rows = np.unique(np.linspace(0, n - 1, min(n, max_bodies)).round().astype(int))
-    # The moments of every training body, as the runtime takes them.
-    mean, precision = attribute_moments(A)
-    F = calibration_features(A[rows], mean, precision)
+    picked = np.unique(np.linspace(0, n - 1, min(n, max_bodies)).round().astype(int))
+    F = basis.features(A[picked])
     full = model.regression(tuple(names))
-    C = identity_calibration(p)
+    C = basis.identity()
     summary = {}
     for step in range(passes):
         U = F @ C
-        W = np.column_stack([U, np.ones(len(rows))]) @ full.T
-        measured = np.full((len(rows), p), np.nan)
+        W = np.column_stack([U, np.ones(len(picked))]) @ full.T
+        measured = np.full((len(picked), p), np.nan)
         for i, w in enumerate(W):
             try:
                 vals = model.measurer(model.vertices(w))
             except BodyShapeError:  # no tape round it: left out of the fit
                 continue
             measured[i, cols] = [vals[names[j]] for j in cols]
-        short = (A[rows] - measured)[:, cols]
+        short = (A[picked] - measured)[:, cols]
         rms = np.sqrt(np.nanmean(short ** 2, axis=0))
         log.info("calibration pass %d/%d: mean shortfall %s", step + 1, passes,
                  ", ".join(f"{names[j]} {v:+.4f}" for j, v in zip(cols, np.nanmean(short, 0))))
-        summary = {"bodies": int(len(rows)), "passes": int(passes),
+        summary = {"bodies": int(len(picked)), "passes": int(passes),
                    "shortfall_rms": {names[j]: float(v) for j, v in zip(cols, rms)}}
-        C = calibration_step(A[rows], measured, C, mean, precision)
+        C = calibration_step(A[picked], measured, C, basis)
     return C, summary
 
 

@@ -33,7 +33,8 @@ def plain():
 def calibrated(plain):
     """The same model, calibrated on 60 of its training bodies (two passes: quick)."""
     calibration, summary = fit_calibration(plain, passes=2, max_bodies=60)
-    assert calibration.shape == (len(plain.attribute_names) + 2, len(plain.attribute_names))
+    assert calibration.shape == (regression.calibration_rows(plain.attribute_names),
+                                 len(plain.attribute_names))
     assert summary["bodies"] == 60
     return ShapeModel.from_arrays(**_arrays(plain, calibration=calibration))
 
@@ -56,7 +57,7 @@ def test_without_calibration_the_trend_is_the_papers_regression(plain):
     # reproduces the paper's Fig. 3a.
     names = plain.attribute_names
     identity = ShapeModel.from_arrays(
-        **_arrays(plain, calibration=regression.identity_calibration(len(names))))
+        **_arrays(plain, calibration=plain.calibration_basis.identity()))
     for given in (["stature"], ["stature", "weight"], names[:7]):
         x = [plain.attribute(n).percentile(75) for n in given]
         np.testing.assert_allclose(identity.trend_weights(given, x),
@@ -151,3 +152,21 @@ def test_too_few_bodies_for_a_calibration(plain):
     few = ShapeModel.from_arrays(**_arrays(plain, train_weights=plain.train_weights[:20],
                                            train_attributes=plain.train_attributes[:20]))
     assert fit_calibration(few) == (None, {})
+
+
+def test_a_combined_models_calibration_varies_with_sex():
+    # Two groups whose shortfalls grow differently: the features repeat, times sex.
+    rng = np.random.default_rng(2)
+    A = np.column_stack([rng.normal(1.7, 0.1, 40), rng.integers(0, 2, 40).astype(float)])
+    names = ["stature", "sex"]
+    basis = regression.CalibrationBasis.of(A, names)
+    F = basis.features(A)
+    assert F.shape == (40, regression.calibration_rows(names)) == (40, 8)
+    np.testing.assert_array_equal(F[A[:, 1] == 0, 4:], 0.0)
+    np.testing.assert_allclose(F[A[:, 1] == 1, 4:], F[A[:, 1] == 1, :4])
+    assert regression.calibration_rows(["stature"]) == 3
+    np.testing.assert_array_equal(basis.identity()[:2], np.eye(2))
+    # A shortfall that only one group has is fitted exactly in one step.
+    measured = A - np.column_stack([0.01 * A[:, 1] * (A[:, 0] - 1.7), np.full(40, np.nan)])
+    C = regression.calibration_step(A, measured, basis.identity(), basis)
+    np.testing.assert_allclose(F @ C[:, :1] - A[:, :1], (A - measured)[:, :1], atol=1e-12)
