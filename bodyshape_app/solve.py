@@ -213,8 +213,9 @@ def solve_exact(model, targets: dict[str, float], start: np.ndarray,
             err = np.max(np.abs(r))
             for _ in range(8):  # halve the step until the misfit shrinks
                 z_new = z + step
-                v_new, vals_new, _ = evaluate(z_new, jacobian=False)
-                if np.max(np.abs((goal - vals_new) / tol)) < err:
+                got = _trial(evaluate, z_new)
+                if got is not None and np.max(np.abs((goal - got[1]) / tol)) < err:
+                    v_new, vals_new, _ = got
                     break
                 step = step / 2
             else:
@@ -282,6 +283,15 @@ def solve_exact(model, targets: dict[str, float], start: np.ndarray,
     return SolveResult(w, v, achieved, unmet, iterations)
 
 
+def _trial(evaluate, z):
+    """``evaluate(z, jacobian=False)``, or None for a body a tape cannot be put
+    round (a trial step gone too far: rejected like any other worse step)."""
+    try:
+        return evaluate(z, jacobian=False)
+    except BodyShapeError:
+        return None
+
+
 def _miss(vals, t, tol, held):
     """Sum of squared scaled misses of the requested (not held) measurements."""
     r = ((vals - t) / tol)[~held]
@@ -336,8 +346,11 @@ def _refine(z, v, vals, t, tol, met, held, lo, hi, evaluate, beyond, zr, radius,
                 A.append(ident[boxed])
                 b.append(np.sign(d[boxed]) * l_in[boxed] - d[boxed])
             dz = np.linalg.lstsq(np.vstack(A), np.concatenate(b), rcond=1e-10)[0]
+            got = _trial(evaluate, z + dz)
+            if got is None:
+                return z, v, vals, False
             z = z + dz
-            v, vals, _ = evaluate(z, jacobian=False)
+            v, vals, _ = got
         return z, v, vals, False
 
     F = _miss(vals, t, tol, held)
@@ -374,7 +387,11 @@ def _refine(z, v, vals, t, tol, met, held, lo, hi, evaluate, beyond, zr, radius,
         steps += 1
         for _ in range(6):  # halve the step until the result is plausible and closer
             trial = z + step
-            v_t, vals_t, _ = evaluate(trial, jacobian=False)
+            got = _trial(evaluate, trial)
+            if got is None:
+                step = step / 2
+                continue
+            v_t, vals_t, _ = got
             trial, v_t, vals_t, ok = correct(trial, v_t, vals_t, J)
             F_t = _miss(vals_t, t, tol, held)
             if ok and beyond(trial) <= 0 and F_t < F:

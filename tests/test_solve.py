@@ -106,3 +106,29 @@ def test_cli_exact(tmp_path):
     assert m["stature"] == pytest.approx(1.82, abs=1e-3)
     assert m["waist_circumference"] == pytest.approx(0.85, abs=1e-3)
     assert m["weight"] == pytest.approx(78, abs=0.1)
+
+
+def test_a_trial_body_no_tape_goes_round_is_a_rejected_step(female, monkeypatch):
+    # A trial step can go so far that a cross-section loses its loop (seen
+    # on held-out survey women asked for all twelve): that step is rejected
+    # and halved like any worse one, not an error for the user.
+    from bodyshape_app.errors import BodyShapeError
+
+    req = {"stature": 1.70, "weight": 75.0, "waist_circumference": 0.90}
+    measurer = female.measurer
+    real = type(measurer).evaluate
+    calls = {"trials": 0}
+
+    def flaky(self, v, jacobian=True, names=None):
+        if not jacobian:
+            calls["trials"] += 1
+            if calls["trials"] % 3 == 1:  # every third trial fails
+                raise BodyShapeError("hip_circumference: no cross-section loop of the "
+                                     "expected kind")
+        return real(self, v, jacobian=jacobian, names=names)
+
+    monkeypatch.setattr(type(measurer), "evaluate", flaky)
+    res = solve_exact(female, req, female.predict_weights(req))
+    assert calls["trials"] > 1
+    for k, v in req.items():
+        assert res.achieved[k] == pytest.approx(v, abs=0.1 if k == "weight" else 1e-3), k
