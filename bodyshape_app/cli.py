@@ -385,7 +385,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = _sub(sub, "predict", "the typical values of every attribute given some",
              "Given some attributes, print the expected value and standard deviation of "
-             "every other one in the model's population (optionally the survey's own).")
+             "every other one in the model's population (optionally the survey's own): "
+             "what 'synth' makes the others measure.")
     _add_model_options(s)
     s.add_argument("--population", action="store_true",
                    help="also print the survey's own conditional statistics (per-sex models)")
