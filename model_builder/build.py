@@ -44,8 +44,9 @@ CALIBRATION_MIN_RATIO = 3
 #: coefficients per attribute, which a few hundred bodies determine.
 CALIBRATION_MAX_BODIES = 400
 
-__all__ = ["BuiltModel", "Corpus", "attribute_matrix", "build_model", "default_attributes",
-           "fit_calibration", "load_corpus", "select_attributes", "write_model"]
+__all__ = ["BuiltModel", "Corpus", "attribute_matrix", "build_model", "calibrate_model_file",
+           "default_attributes", "fit_calibration", "load_corpus", "select_attributes",
+           "write_model"]
 
 
 @dataclass(frozen=True)
@@ -388,3 +389,32 @@ def build_model(corpus: Corpus, sex: str = "all", n_components: int | None = Non
 def write_model(path: str | Path, built: BuiltModel) -> Path:
     """Save the result of :func:`build_model` as a model file."""
     return save_model(path, **built.arrays())
+
+
+def calibrate_model_file(path: str | Path, out: str | Path, **options) -> Path:
+    """Write ``out``: the model file ``path`` with a calibration fitted afresh.
+
+    For a model built before calibrations (the file holds everything the fit
+    needs: its PCA, training weights and attributes); ``options`` go to
+    :func:`fit_calibration`.
+
+    Raises
+    ------
+    BodyShapeError
+        An unreadable model, or too few training bodies for a calibration.
+    """
+    model = ShapeModel.load(path)
+    plain = ShapeModel.from_arrays(mean=model.mean, components=model.components,
+                                   stdev=model.stdev, faces=model.faces,
+                                   train_weights=model.train_weights,
+                                   train_attributes=model.train_attributes,
+                                   metadata=model.metadata)
+    calibration, summary = fit_calibration(plain, **options)
+    if calibration is None:
+        raise BodyShapeError(f"{path}: {len(model.train_weights)} training bodies are too few "
+                             "for a calibration")
+    return save_model(out, mean=model.mean, components=model.components, stdev=model.stdev,
+                      faces=model.faces, train_weights=model.train_weights,
+                      train_attributes=model.train_attributes,
+                      metadata=dict(model.metadata, calibration=summary),
+                      calibration=calibration)

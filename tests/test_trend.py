@@ -170,3 +170,15 @@ def test_a_combined_models_calibration_varies_with_sex():
     measured = A - np.column_stack([0.01 * A[:, 1] * (A[:, 0] - 1.7), np.full(40, np.nan)])
     C = regression.calibration_step(A, measured, basis.identity(), basis)
     np.testing.assert_allclose(F @ C[:, :1] - A[:, :1], (A - measured)[:, :1], atol=1e-12)
+
+
+def test_an_older_model_file_can_be_calibrated(tmp_path):
+    from bodyshape_app.model import resolve_model_path
+    from model_builder.build import calibrate_model_file
+
+    out = calibrate_model_file(resolve_model_path("female"), tmp_path / "f.npz", passes=1,
+                               max_bodies=45)
+    model = ShapeModel.load(out)
+    assert model.calibration is not None and model.metadata["calibration"]["bodies"] == 45
+    np.testing.assert_array_equal(model.train_attributes,
+                                  ShapeModel.load("female").train_attributes)
