@@ -40,9 +40,11 @@ CALIBRATION_PASSES = 3
 #: attribute's shortfall on the calibration's features); a model of fewer
 #: training bodies is built without a calibration.
 CALIBRATION_MIN_RATIO = 3
-#: Most bodies measured per pass (evenly chosen): the fit has p + 1
-#: coefficients per attribute, which a few hundred bodies determine.
+#: Most bodies measured per pass (evenly chosen), unless the calibration has
+#: so many rows that :data:`CALIBRATION_BODIES_PER_ROW` need more: a few
+#: hundred bodies determine the fit's coefficients.
 CALIBRATION_MAX_BODIES = 400
+CALIBRATION_BODIES_PER_ROW = 6
 
 __all__ = ["BuiltModel", "Corpus", "attribute_matrix", "build_model", "calibrate_model_file",
            "default_attributes", "fit_calibration", "load_corpus", "select_attributes",
@@ -245,7 +247,7 @@ def _build_date() -> str:
 
 
 def fit_calibration(model: ShapeModel, passes: int = CALIBRATION_PASSES,
-                    max_bodies: int = CALIBRATION_MAX_BODIES) -> tuple[np.ndarray | None, dict]:
+                    max_bodies: int | None = None) -> tuple[np.ndarray | None, dict]:
     """What to ask the full regression for, so that its body measures what is wanted.
 
     The regression's body for a person's attributes is the average shape of
@@ -264,8 +266,10 @@ def fit_calibration(model: ShapeModel, passes: int = CALIBRATION_PASSES,
     model : ShapeModel
         A model without calibration (its regression is asked as is).
     passes : int
-    max_bodies : int
-        Most training people measured per pass (evenly spread).
+    max_bodies : int, optional
+        Most training people measured per pass (evenly spread); default
+        :data:`CALIBRATION_MAX_BODIES`, or :data:`CALIBRATION_BODIES_PER_ROW`
+        per row of the calibration where that is more.
 
     Returns
     -------
@@ -282,7 +286,10 @@ def fit_calibration(model: ShapeModel, passes: int = CALIBRATION_PASSES,
     cols = [j for j, a in enumerate(model.attributes)
             if a.measured and a.name in model.measurer.names]
     basis = model.calibration_basis   # as the runtime takes it: every training body's
-    if min(n, max_bodies) < CALIBRATION_MIN_RATIO * len(basis.identity()) or not cols:
+    n_rows = len(basis.identity())
+    if max_bodies is None:
+        max_bodies = max(CALIBRATION_MAX_BODIES, CALIBRATION_BODIES_PER_ROW * n_rows)
+    if min(n, max_bodies) < CALIBRATION_MIN_RATIO * n_rows or not cols:
         log.info("no calibration: %d training bodies for %d attributes", n, p)
         return None, {}
     picked = np.unique(np.linspace(0, n - 1, min(n, max_bodies)).round().astype(int))
