@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import shlex
 import sys
 import tempfile
 import time
@@ -142,23 +141,10 @@ def cmd_default_models(args) -> int:
     return 0
 
 
-def _evaluate_command(args) -> str:
-    """The command line of this evaluation, written into the report to rerun it."""
-    words = ["bodyshape-build", "evaluate", args.model, *([args.corpus] if args.corpus else [])]
-    for flag, value in (("--ansur-male", args.ansur_male), ("--ansur-female", args.ansur_female),
-                        ("--max-people", args.max_people)):
-        words += [flag, str(value)] if value is not None else []
-    words += ["--exact"] if args.exact else []
-    if args.corpus:
-        words += ["--holdout", str(args.holdout), "--seed", str(args.seed)]
-    return shlex.join(words + ["-o", args.output])
-
-
 def cmd_evaluate(args) -> int:
     survey = {k: v for k, v in (("male", args.ansur_male), ("female", args.ansur_female)) if v}
     rep = evaluate(args.model, args.corpus, args.output, holdout=args.holdout, seed=args.seed,
-                   survey=survey or None, exact=args.exact, max_people=args.max_people,
-                   command=_evaluate_command(args))
+                   survey=survey or None, exact=args.exact, max_people=args.max_people)
     log.info("report in %s (%.0f s)", Path(args.output) / "report.md", rep["run_time_s"])
     return 0
 
@@ -249,9 +235,8 @@ DESCRIPTIONS = {
     "corpus-report": "Compare a corpus's requested and achieved measurements, and its "
                      "statistics with the population's.",
     "evaluate": "Report a model's compactness, generalization, specificity and measurement "
-                "control on its corpus and, given the ANSUR II tables, its fidelity on the "
-                "survey's held-out people beside a linear regression: Markdown, JSON and "
-                "plots in a folder.",
+                "control on its corpus, and its fidelity on ANSUR II's held-out people: "
+                "Markdown, JSON and plots in a folder.",
     "simulate-scan": "Simulate a whole-body range scan of a body (holes, range noise, "
                      "landmark markers with placement error) for tests and demos.",
     "fit": "Fit the template to a scan with landmark markers (per-vertex affine transforms, "
@@ -345,10 +330,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("model", metavar="MODEL", help="model file (.npz) to evaluate")
     s.add_argument("corpus", metavar="CORPUS_DIR", nargs="?",
                    help="the corpus it was built from (optional with --ansur-*)")
-    s.add_argument("--ansur-male", metavar="CSV",
-                   help="ANSUR II male table: synthesize its held-out fifth (fidelity)")
-    s.add_argument("--ansur-female", metavar="CSV",
-                   help="ANSUR II female table: synthesize its held-out fifth (fidelity)")
+    for sex in ("male", "female"):
+        s.add_argument(f"--ansur-{sex}", metavar="CSV",
+                       help=f"ANSUR II {sex} table: synthesize its held-out fifth (fidelity)")
     s.add_argument("--exact", action="store_true",
                    help="fidelity: the held-out people's bodies through the exact solver")
     s.add_argument("--max-people", type=_positive_int, metavar="N",

@@ -17,6 +17,7 @@ place at the end, so a failure leaves an older report as it was.
 from __future__ import annotations
 
 import logging
+import shlex
 import time
 from pathlib import Path
 
@@ -108,8 +109,7 @@ def _fidelity_progress(done: int, total: int) -> None:
 
 def evaluate(model_path, corpus_dir, out_dir, holdout: float = 0.2, seed: int = 0, *,
              ks=None, n_samples: int = N_SAMPLES, survey: dict | None = None,
-             exact: bool = False, max_people: int | None = None,
-             command: str | None = None) -> dict:
+             exact: bool = False, max_people: int | None = None) -> dict:
     """Evaluate a shape model against its corpus and the survey; write the report folder.
 
     Parameters
@@ -141,8 +141,6 @@ def evaluate(model_path, corpus_dir, out_dir, holdout: float = 0.2, seed: int = 
         The held-out people's bodies go through the exact solver.
     max_people : int, optional
         At most this many held-out survey people (a quick run).
-    command : str, optional
-        The command line that ran this, written into the report to rerun it.
 
     Returns
     -------
@@ -182,7 +180,8 @@ def evaluate(model_path, corpus_dir, out_dir, holdout: float = 0.2, seed: int = 
         compactness=compactness(ratio, model.n_components), pc1_stature=pc1_stature(model),
         **stats)
     report = report_dict(ev, fid)
-    report["command"] = command
+    report["command"] = _command(model_path, corpus_dir, out_dir, holdout, seed, survey,
+                                 exact, max_people)
     # Write everything in a folder beside out_dir, then swap it in (an
     # earlier report is replaced, anything else was refused above).
     with atomic_dir(out_dir, force=True, known=[REPORT_JSON, REPORT_MD, *PLOTS.values()]) as tmp:
@@ -195,6 +194,18 @@ def evaluate(model_path, corpus_dir, out_dir, holdout: float = 0.2, seed: int = 
         _check_out_dir(out_dir)
     log.info("wrote %s in %.1f s", out_dir / REPORT_MD, report["run_time_s"])
     return report
+
+
+def _command(model_path, corpus_dir, out_dir, holdout, seed, survey, exact, max_people) -> str:
+    """The ``bodyshape-build evaluate`` command line that reruns this evaluation."""
+    words = ["bodyshape-build", "evaluate", str(model_path)]
+    if corpus_dir is not None:
+        words += [str(corpus_dir), "--holdout", f"{holdout:g}", "--seed", str(seed)]
+    for sex, path in (survey or {}).items():
+        words += [f"--ansur-{sex}", str(path)]
+    words += ["--exact"] * bool(exact)
+    words += ["--max-people", str(max_people)] if max_people is not None else []
+    return shlex.join(words + ["-o", str(out_dir)])
 
 
 def _corpus_statistics(model: ShapeModel, corpus_dir, holdout, seed, ks, n_samples) -> dict:
