@@ -11,7 +11,12 @@ Layout (``format_version`` 1), one ``.npy`` member per key:
 - ``mean`` (3V,), ``components`` (k, 3V), ``stdev`` (k,) float: the PCA;
 - ``faces`` (F, 3) integer: the template's triangles;
 - ``train_weights`` (n, k) and ``train_attributes`` (n, p) float: the
-  training bodies, from which the app takes the regression on any subset.
+  training bodies, from which the app takes the regression on any subset;
+- optionally ``calibration`` (p + 2, p) float, (2 (p + 2), p) with a ``sex``
+  attribute (:func:`bodyshape_app.regression.calibration_rows`): what to ask the full
+  regression for so that the body measures the attributes wanted
+  (:func:`bodyshape_app.regression.trend_weights`); files without it (older
+  builds) synthesize the regression's body as asked.
 
 The builder writes through :func:`save_model`; the app reads through
 :func:`read_model`.  Both run the same checks (:func:`validate_model`).
@@ -32,6 +37,7 @@ from numpy.lib import format as npformat
 from .atomic import atomic_path
 from .errors import BodyShapeError
 from .readers import is_number, loads_json, open_regular
+from .regression import calibration_rows
 from .vocabulary import BY_NAME
 
 #: Version of the layout written by :func:`save_model`; readers accept up to it.
@@ -45,6 +51,10 @@ ARRAYS = {
     "faces": ("iu", 2),
     "train_weights": ("f", 2),
     "train_attributes": ("f", 2),
+}
+#: Arrays a model file may hold (newer builds), with the same checks when present.
+OPTIONAL_ARRAYS = {
+    "calibration": ("f", 2),
 }
 #: Largest model file and largest sum of its members, uncompressed: the
 #: bundled models are 7 MB; 100k vertices x 400 components of float32 is 0.5 GB.
@@ -147,11 +157,12 @@ def _read_model_file(path: Path) -> tuple[dict, dict]:
                 _check_metadata(path, metadata)
                 # Headers first: every shape is checked against the others
                 # before any array data is read.
-                headers = {k: _header(path, zf, members[k]) for k in ARRAYS}
+                keys = [*ARRAYS, *(k for k in OPTIONAL_ARRAYS if k in members)]
+                headers = {k: _header(path, zf, members[k]) for k in keys}
                 _check_shapes(path, {k: h[:2] for k, h in headers.items()},
-                              len(metadata["attributes"]))
+                              [a["name"] for a in metadata["attributes"]])
                 arrays = {k: _read_member(path, zf, members[k], None, None, headers[k])
-                          for k in ARRAYS}
+                          for k in keys}
             except BodyShapeError:
                 raise
             except Exception as exc:
@@ -250,16 +261,20 @@ def _read_member(path: Path, zf: zipfile.ZipFile, info: zipfile.ZipInfo, kinds, 
     return a
 
 
-def _check_shapes(path: Path, shapes: dict, p: int) -> None:
+def _check_shapes(path: Path, shapes: dict, names: list) -> None:
     """Each array's dtype kind, dimensions and agreement with the others and the caps.
 
-    ``shapes`` maps each key of ``ARRAYS`` to ``(dtype, shape)``; ``p`` is the
-    number of attributes in the metadata.
+    ``shapes`` maps each key of ``ARRAYS`` (and those of ``OPTIONAL_ARRAYS``
+    present) to ``(dtype, shape)``; ``names`` are the metadata's attributes.
     """
     def bad(msg):
         raise BodyShapeError(f"{path}: {msg}")
 
-    for key, (kinds, ndim) in ARRAYS.items():
+    p, rows = len(names), calibration_rows(names)
+
+    for key, (kinds, ndim) in {**ARRAYS, **OPTIONAL_ARRAYS}.items():
+        if key not in shapes and key in OPTIONAL_ARRAYS:
+            continue
         dtype, shape = shapes[key]
         if dtype.kind not in kinds or dtype.itemsize > 8:
             bad(f"'{key}' has dtype {dtype}, expected {_KIND_WORDS[kinds]}")
@@ -286,6 +301,9 @@ def _check_shapes(path: Path, shapes: dict, p: int) -> None:
     if shapes["train_attributes"][1] != (n, p):
         bad(f"'train_attributes' has shape {shapes['train_attributes'][1]}, "
             f"expected ({n}, {p}) for {p} attributes")
+    if "calibration" in shapes and shapes["calibration"][1] != (rows, p):
+        bad(f"'calibration' has shape {shapes['calibration'][1]}, "
+            f"expected ({rows}, {p}) for these {p} attributes")
 
 
 def _check_metadata(path: Path, meta) -> None:
@@ -399,7 +417,7 @@ def validate_model(path: Path, arrays: dict, meta: dict) -> None:
     arrays : dict
         The keys of :data:`ARRAYS`: ``mean`` (3V,), ``components`` (k, 3V),
         ``stdev`` (k,), ``faces`` (F, 3), ``train_weights`` (n, k),
-        ``train_attributes`` (n, p).
+        ``train_attributes`` (n, p); optionally ``calibration`` (rows, p).
     meta : dict
         The metadata (p attributes).
 
@@ -412,10 +430,11 @@ def validate_model(path: Path, arrays: dict, meta: dict) -> None:
         raise BodyShapeError(f"{path}: {msg}")
 
     _check_metadata(path, meta)
-    _check_shapes(path, {k: (a.dtype, a.shape) for k, a in arrays.items() if k in ARRAYS},
-                  len(meta["attributes"]))
-    for key, (kinds, _) in ARRAYS.items():
-        if kinds == "f" and not np.isfinite(arrays[key]).all():
+    known = {**ARRAYS, **OPTIONAL_ARRAYS}
+    _check_shapes(path, {k: (a.dtype, a.shape) for k, a in arrays.items() if k in known},
+                  [a["name"] for a in meta["attributes"]])
+    for key, (kinds, _) in known.items():
+        if key in arrays and kinds == "f" and not np.isfinite(arrays[key]).all():
             bad(f"'{key}' contains NaN or infinity")
     if np.any(arrays["stdev"] <= 0):
         bad("'stdev' must be positive")
@@ -438,7 +457,7 @@ def check_model_path(path: str | Path) -> None:
 
 
 def save_model(path: str | Path, *, mean, components, stdev, faces, train_weights,
-               train_attributes, metadata: dict) -> Path:
+               train_attributes, metadata: dict, calibration=None) -> Path:
     """Write a model file atomically (float32 shape data, float64 attributes).
 
     Parameters
@@ -452,6 +471,7 @@ def save_model(path: str | Path, *, mean, components, stdev, faces, train_weight
     train_attributes : (n, p) float
     metadata : dict
         As :func:`validate_model` checks it; ``format_version`` is added.
+    calibration : (rows, p) float, optional
 
     Returns
     -------
@@ -467,6 +487,8 @@ def save_model(path: str | Path, *, mean, components, stdev, faces, train_weight
         "train_weights": np.asarray(train_weights, np.float32),
         "train_attributes": np.asarray(train_attributes, np.float64),
     }
+    if calibration is not None:
+        arrays["calibration"] = np.asarray(calibration, np.float64)
     meta = dict(metadata, format_version=FORMAT_VERSION)
     check_model_path(path)
     validate_model(Path(path), arrays, meta)
