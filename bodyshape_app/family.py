@@ -138,13 +138,17 @@ def make_member(point: KeyPoint, model: ShapeModel, population: Population,
                 exact: bool = True) -> Member:
     """The manikin at ``point``: its requested values made into a body of ``model``.
 
-    Every requested value the model has an attribute for is asked of the
-    regression; with ``exact`` the measured ones are then met on the mesh
-    (:func:`bodyshape_app.solve.solve_exact`), the key dimensions as hard
-    constraints.  A combined model is asked for the point's sex as well.
+    The key dimensions are asked of the model (with ``exact``, met on the
+    mesh by :func:`bodyshape_app.solve.solve_exact`); every other
+    measurement follows the model's trend in measurement space, the
+    conditional expectation given the key ones over its training people.
+    ``requested`` records the population's conditional expectation beside
+    it.  Asking the solver for all ~60 at once would make it trade the key
+    dimensions against measurements the mesh cannot carry.  A combined
+    model is asked for the point's sex as well.
     """
     requested = member_request(population, point.sex, point.values)
-    values = {n: v for n, v in requested.items() if n in model.attribute_names}
+    values = {n: v for n, v in point.values.items() if n in model.attribute_names}
     if "sex" in model.attribute_names:
         values["sex"] = 1.0 if point.sex == "male" else 0.0
     body = synthesize(model, values, exact=exact, hold=tuple(point.values))
