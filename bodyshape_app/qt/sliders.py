@@ -252,7 +252,7 @@ class SliderPanel(QtWidgets.QScrollArea):
         super().__init__(parent)
         self.state = state
         self.setWidgetResizable(True)
-        self.setMinimumWidth(380)
+        self.setMinimumWidth(430)  # the grouped rows are indented: room for the hold box
         self.rows: dict[str, AttributeRow] = {}
         self.sections: dict[str, GroupSection] = {}
         self.filter_text = ""
