@@ -140,7 +140,10 @@ def read_ansur_table(path: str | Path) -> dict[str, np.ndarray]:
         else:
             index[col] = i
     if missing:
-        cols = ", ".join(repr(c) for c in missing)
+        # A table of some other survey lacks dozens: name a few and count the rest.
+        cols = ", ".join(repr(c) for c in missing[:6])
+        if len(missing) > 6:
+            cols += f" and {len(missing) - 6} more"
         word = "column" if len(missing) == 1 else "columns"
         raise BodyShapeError(f"ANSUR table {path} lacks the {word} {cols}")
 

@@ -28,7 +28,10 @@ def test_synthesize_and_export(tmp_path):
     base = measure(read_mesh(tmp_path / "body.obj")[0])
     assert base["stature"] == pytest.approx(1.70, abs=1e-3)
     assert base["hip_circumference"] == pytest.approx(1.00, abs=1e-3)
-    assert len(read_mesh(tmp_path / "body_fine.glb")[0]) == 53514
+    # The fine GLB: the 53,514 subdivided vertices, then the copies its UV
+    # seams need (a vertex with two texture coordinates is stored twice).
+    fine = read_mesh(tmp_path / "body_fine.glb")[0]
+    assert 53514 < len(fine) < 1.1 * 53514
     assert measure(read_body(tmp_path / "body_fine.glb"))["weight"] == pytest.approx(65, abs=0.1)
 
 
