@@ -23,23 +23,10 @@ from pathlib import Path
 import numpy as np
 
 from bodyshape_app import load_model, synthesize
+from bodyshape_app.geometry import winding_number
 from bodyshape_app.poses import pose_body, seat_height
 from bodyshape_app.rig import RIG_NAMES, load_rig
 from bodyshape_app.template import load_template
-
-
-def winding_number(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """(P,) generalized winding number of each point (1 inside a closed mesh, 0 outside)."""
-    out = np.empty(len(points))
-    for i in range(0, len(points), 16):
-        p = points[i:i + 16, None, :]
-        a, b, c = (vertices[faces[:, k]][None] - p for k in range(3))
-        la, lb, lc = (np.linalg.norm(x, axis=2) for x in (a, b, c))
-        det = np.einsum("pfi,pfi->pf", a, np.cross(b, c))
-        den = (la * lb * lc + np.einsum("pfi,pfi->pf", a, b) * lc
-               + np.einsum("pfi,pfi->pf", b, c) * la + np.einsum("pfi,pfi->pf", c, a) * lb)
-        out[i:i + 16] = np.arctan2(det, den).sum(axis=1) / (2 * np.pi)
-    return out
 
 
 def extreme_bodies() -> dict[str, np.ndarray]:

@@ -84,3 +84,30 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray,
     n = np.asarray(incidence @ face_cross_products(v, faces), dtype=dtype)
     length = np.linalg.norm(n, axis=1, keepdims=True)
     return n / np.where(length > 0, length, 1)
+
+
+def winding_number(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Generalized winding number of each point: 1 inside a closed mesh, 0 outside.
+
+    Parameters
+    ----------
+    points : (P, 3) float
+    vertices : (V, 3) float
+    faces : (F, 3) int
+
+    Returns
+    -------
+    (P,) float64
+        The solid angle the surface subtends at each point over 4 pi
+        (van Oosterom and Strackee's triangle formula), 16 points at a time.
+    """
+    out = np.empty(len(points))
+    for i in range(0, len(points), 16):
+        p = points[i:i + 16, None, :]
+        a, b, c = (vertices[faces[:, k]][None] - p for k in range(3))
+        la, lb, lc = (np.linalg.norm(x, axis=2) for x in (a, b, c))
+        det = np.einsum("pfi,pfi->pf", a, np.cross(b, c))
+        den = (la * lb * lc + np.einsum("pfi,pfi->pf", a, b) * lc
+               + np.einsum("pfi,pfi->pf", b, c) * la + np.einsum("pfi,pfi->pf", c, a) * lb)
+        out[i:i + 16] = np.arctan2(det, den).sum(axis=1) / (2 * np.pi)
+    return out

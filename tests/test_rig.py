@@ -11,6 +11,7 @@ import pytest
 
 from bodyshape_app.cli import main
 from bodyshape_app.errors import BodyShapeError
+from bodyshape_app.geometry import winding_number
 from bodyshape_app.meshes import read_body, write_mesh
 from bodyshape_app.model import ShapeModel
 from bodyshape_app.poses import POSE_NAMES, parse_pose, pose_body, read_pose, seat_height
@@ -19,20 +20,6 @@ from bodyshape_app.rig import RIG_NAMES, load_rig
 from bodyshape_app.skinning import quaternion_matrix, rigid
 from bodyshape_app.synth import synthesize
 from bodyshape_app.template import load_template
-
-
-def winding_number(points, vertices, faces):
-    """(P,) generalized winding number: 1 inside a closed mesh, 0 outside."""
-    out = np.empty(len(points))
-    for i in range(0, len(points), 16):
-        p = points[i:i + 16, None, :]
-        a, b, c = (vertices[faces[:, k]][None] - p for k in range(3))
-        la, lb, lc = (np.linalg.norm(x, axis=2) for x in (a, b, c))
-        det = np.einsum("pfi,pfi->pf", a, np.cross(b, c))
-        den = (la * lb * lc + np.einsum("pfi,pfi->pf", a, b) * lc
-               + np.einsum("pfi,pfi->pf", b, c) * la + np.einsum("pfi,pfi->pf", c, a) * lb)
-        out[i:i + 16] = np.arctan2(det, den).sum(axis=1) / (2 * np.pi)
-    return out
 
 
 def body_bones(rig):
