@@ -6,17 +6,15 @@ model file keeps the training bodies' weights W (n, k) and attributes A
 ``a_i = [x_1 ... x_p 1]``, can be taken on any subset of attributes when it is
 needed:
 
-- the attributes nobody asked for follow the population trend (the paper's
-  Fig. 3a) in measurement space: they take their conditional expectation
-  given the requested ones over the training people, and the body is the
-  one the full regression makes for that whole vector, asked through the
-  model file's calibration so that it measures it (:meth:`ShapeModel.trend_weights`;
-  without a calibration this is the paper's regression on the requested
-  attributes alone);
-- holding attributes conditions on them too, at their current values (Fig. 3b);
-- editing an existing body adds the change of that body between the old
-  and new values: ``w' = w + f(a') - f(a)``, the paper's ``w + M (a' - a)``
-  when ``f`` is its linear regression.
+- regressing on the requested attributes alone lets the others follow the
+  population trend (the paper's Fig. 3a); the body is then shifted by
+  :meth:`ShapeModel.gap_shift` so that it measures what the people with the
+  requested values measure on average (their conditional expectation,
+  :meth:`ShapeModel.conditional`), not the smaller girths of their average
+  shape;
+- regressing on the requested *and* held attributes, with the held ones at
+  their current values, keeps those fixed (Fig. 3b);
+- editing an existing body uses the model's linearity: ``w' = w + M (a' - a)``.
 
 :class:`ShapeModel` is a thin class over the pure functions of
 :mod:`bodyshape_app.regression`; the file it is loaded from is read, checked
@@ -40,9 +38,15 @@ from .model_file import ATTRIBUTE_KEYS, read_model, short_repr, validate_model
 from .readers import parse_number
 from .resolution import fine_operator
 from .template import Template
+from .vocabulary import BY_NAME
 
 #: The bundled models, by name, in ``assets/models/``.
 BUNDLED = ("male", "female", "all")
+
+#: Fewest training bodies per attribute (and intercept) for the average of
+#: their measurements to correct the regression's body (:meth:`ShapeModel.gap_shift`):
+#: a handful of bodies' mean would move it by noise.
+MIN_BODIES_PER_ATTRIBUTE = 3
 
 
 
@@ -101,9 +105,10 @@ class ShapeModel:
     faces : (F, 3) int64
     train_weights : (n, k) float64
     train_attributes : (n, p) float64
-    calibration : (rows, p) float64 or None
-        What to ask the full regression for so that the body measures the
-        attributes wanted (None: a model file from before calibrations).
+    curvature : (m, k, k) float64 or None
+        The m measured attributes' Hessians in the weights (standard
+        deviations) at the average body (None: a model file from before
+        them; :meth:`gap_shift` then assumes no shape direction curves more).
     attributes : list of Attribute
     metadata : dict
     """
@@ -117,14 +122,14 @@ class ShapeModel:
         self.faces = arrays["faces"].astype(np.int64)
         self.train_weights = arrays["train_weights"].astype(np.float64)
         self.train_attributes = arrays["train_attributes"].astype(np.float64)
-        cal = arrays.get("calibration")
-        self.calibration = None if cal is None else cal.astype(np.float64)
+        curvature = arrays.get("curvature")
+        self.curvature = None if curvature is None else curvature.astype(np.float64)
         self.attributes = [Attribute(**{k: a[k] for k in ATTRIBUTE_KEYS}) for a in metadata["attributes"]]
         self.attribute_names = [a.name for a in self.attributes]
         self._by_name = {a.name: i for i, a in enumerate(self.attributes)}
         # Caches by attribute subset: M = W A+, and the attributes' mean and precision.
         self._regressions: dict[tuple[str, ...], np.ndarray] = {}
-        self._conditionals: dict[tuple[str, ...], np.ndarray] = {}
+        self._shifts: dict[tuple[str, ...], np.ndarray] = {}
         self._moments: dict[tuple[str, ...], tuple[np.ndarray, np.ndarray]] = {}
         # float32 copies for the hot path: synthesis at slider rate.
         self._mean32 = self.mean.astype(np.float32)
@@ -148,15 +153,15 @@ class ShapeModel:
 
     @classmethod
     def from_arrays(cls, *, mean, components, stdev, faces, train_weights, train_attributes,
-                    metadata: dict, calibration=None, **_ignored) -> "ShapeModel":
+                    metadata: dict, curvature=None, **_ignored) -> "ShapeModel":
         """A model from in-memory arrays (as :func:`save_model` takes them), validated."""
         arrays = {"mean": np.asarray(mean, np.float64),
                   "components": np.asarray(components, np.float64),
                   "stdev": np.asarray(stdev, np.float64), "faces": np.asarray(faces),
                   "train_weights": np.asarray(train_weights, np.float64),
                   "train_attributes": np.asarray(train_attributes, np.float64)}
-        if calibration is not None:
-            arrays["calibration"] = np.asarray(calibration, np.float64)
+        if curvature is not None:
+            arrays["curvature"] = np.asarray(curvature, np.float64)
         validate_model(Path("<memory>"), arrays, metadata)
         return cls(arrays, metadata)
 
@@ -284,32 +289,56 @@ class ShapeModel:
                 self.train_weights, self.train_attributes[:, cols])
         return self._regressions[key]
 
-    def trend_weights(self, names: tuple[str, ...] | list[str], values) -> np.ndarray:
-        """Weights (k,) of the body of ``values`` (q,) of ``names``, the others following the trend.
-
-        The others take their conditional expectation given ``names`` over
-        the training people (:func:`bodyshape_app.regression.conditional_map`),
-        and the body is the full regression's for the whole vector, asked
-        through :attr:`calibration` (:func:`bodyshape_app.regression.trend_weights`).
-        Without a calibration: :meth:`regression` on ``names`` (the same
-        body: the full regression at the conditional mean is the regression
-        on the given attributes).
-        """
-        key = tuple(names)
-        x = np.append(np.asarray(values, np.float64), 1.0)
-        if self.calibration is None:
-            return self.regression(key) @ x
-        if key not in self._conditionals:
-            self._conditionals[key] = regression.conditional_map(
-                self._attribute_mean, self._attribute_cov, [self._index(n) for n in key])
-        return regression.trend_weights(self.regression(tuple(self.attribute_names)),
-                                        self.calibration, self._conditionals[key], x[:-1],
-                                        self.calibration_basis)
+    @cached_property
+    def gap_measurements(self) -> list[str]:
+        """The measured attributes :meth:`gap_shift` (and :attr:`curvature`) covers, in order."""
+        return [a.name for a in self.attributes if a.measured]
 
     @cached_property
-    def calibration_basis(self) -> regression.CalibrationBasis:
-        """What :attr:`calibration` is a linear function of (the builder fits it on the same)."""
-        return regression.CalibrationBasis.of(self.train_attributes, self.attribute_names)
+    def _gap_at_mean(self) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """(gap (m,), Jacobian (m, k) in standard deviations, scales (m,)) at the
+        average body; None with too few training bodies for a mean to speak for."""
+        names = self.gap_measurements
+        n, p = self.train_attributes.shape
+        if not names or n < MIN_BODIES_PER_ATTRIBUTE * (p + 1):
+            return None
+        vals, jac = self.measurer.evaluate(self.vertices(np.zeros(self.n_components)),
+                                           jacobian=True, names=names)
+        J = jac.reshape(len(names), -1) @ (self.components * self.stdev[:, None]).T
+        mean = self.train_attributes[:, [self._index(x) for x in names]].mean(axis=0)
+        scale = np.array([BY_NAME[x].tolerance.exact for x in names])
+        return mean - vals, J, scale
+
+    def gap_shift(self, names: tuple[str, ...] | list[str]) -> np.ndarray:
+        """Weights (k,) added to the regression's body on ``names``.
+
+        The regression's body is the average shape of the training people
+        with the given values, and measures less than they do on average
+        (a girth of an average of shapes is smaller than the average girth;
+        the waist also moves with the navel).  The shift adds that gap
+        (:func:`bodyshape_app.regression.average_gap`: the average body's,
+        known exactly from the training people, shrunk as the given values
+        pin the shape) to the measurements not given, by the smallest change
+        of shape that leaves the given ones as the regression made them
+        (:func:`bodyshape_app.regression.gap_step`).  It depends only on
+        which attributes are given, so edits stay the paper's linear update.
+        Zero when there are too few training bodies.
+        """
+        key = tuple(names)
+        if key not in self._shifts:
+            at_mean = self._gap_at_mean
+            if at_mean is None:
+                self._shifts[key] = np.zeros(self.n_components)
+            else:
+                gap, J, scale = at_mean
+                Z = self.train_weights / self.stdev
+                cond = regression.residual_cov(Z, self.train_attributes,
+                                               [self._index(x) for x in key])
+                full = regression.residual_cov(Z, self.train_attributes, [])
+                given = np.array([x in key for x in self.gap_measurements])
+                self._shifts[key] = self.stdev * regression.gap_step(
+                    J, regression.average_gap(gap, cond, full, self.curvature), scale, given)
+        return self._shifts[key]
 
     @cached_property
     def _attribute_mean(self) -> np.ndarray:
@@ -323,8 +352,8 @@ class ShapeModel:
         """Mean (p,) and covariance (p, p) of every attribute given ``values``.
 
         The Gaussian conditional of the training people's attributes: what
-        the model expects of a person with these values, and what
-        :meth:`predict_weights` makes the others measure.
+        the model expects of a person with these values, and what the body
+        :meth:`predict_weights` makes of them measures.
         """
         values = self.check_values(values)
         return regression.gaussian_conditional(
@@ -350,9 +379,11 @@ class ShapeModel:
         values : dict
             Attribute name -> value (SI units).
         others : {"trend", "mean"}
-            Attributes not given follow the population trend (their
-            conditional expectation given the others, Fig. 3a) or sit at
-            the population mean (Fig. 3b); see :meth:`trend_weights`.
+            Attributes not given follow the population trend (regression on
+            the given ones alone, Fig. 3a) or sit at the population mean
+            (regression on all attributes, Fig. 3b).  Either way the body is
+            shifted by :meth:`gap_shift` to measure what the people it
+            stands for measure.
         """
         values = self.check_values(values)
         if others == "trend":
@@ -363,15 +394,12 @@ class ShapeModel:
             x = [values.get(n, a.mean) for n, a in zip(names, self.attributes)]
         else:
             raise ValueError(f"others must be 'trend' or 'mean', not {others!r}")
-        return self.trend_weights(names, x)
+        return self.regression(names) @ np.append(x, 1.0) + self.gap_shift(names)
 
     def edit(self, weights: np.ndarray, changes: dict[str, float],
-             current: dict[str, float], hold: list[str] | tuple[str, ...] = ()) -> np.ndarray:
-        """Edit a body's attributes: ``w + f(a') - f(a)`` (the paper's ``w + M (a' - a)``).
-
-        ``f`` is :meth:`trend_weights` on the changed and held attributes: the
-        body gains what the population's body gains between the old and the
-        new values, whatever it started as.
+             current: dict[str, float], hold: list[str] | tuple[str, ...] = (),
+             prior: tuple[str, ...] | list[str] | None = None) -> np.ndarray:
+        """Edit a body's attributes by the model's linearity: ``w + M (a' - a)``.
 
         Parameters
         ----------
@@ -384,6 +412,12 @@ class ShapeModel:
         hold : sequence of str
             Attributes kept at their current values; the others not changed
             follow the population trend.
+        prior : sequence of str, optional
+            The attributes a body made by the model was made for (``()``:
+            the average body): its :meth:`gap_shift` gives way to the one
+            for what is changed and held now, so a drag from the average
+            body ends where a body synthesized for its values starts.
+            None (an individual): the body keeps its own girths.
         """
         changes = self.check_values(changes)
         hold = [h for h in hold if h not in changes]
@@ -393,12 +427,13 @@ class ShapeModel:
         missing = [n for n in names if n not in current]
         if missing:
             raise BodyShapeError(f"current value unknown for {', '.join(missing)}")
-        old = np.array([current[n] for n in names])
-        new = np.array([changes.get(n, current[n]) for n in names])
-        if self.calibration is None:
-            return np.asarray(weights, float) + self.regression(names)[:, :-1] @ (new - old)
-        return (np.asarray(weights, float) + self.trend_weights(names, new)
-                - self.trend_weights(names, old))
+        delta = np.array([changes[n] - current[n] if n in changes else 0.0 for n in names])
+        M = self.regression(names)
+        w = np.asarray(weights, float) + M[:, :-1] @ delta
+        if prior is not None:
+            w = w + self.gap_shift(names) - self.gap_shift(
+                [n for n in self.attribute_names if n in prior])
+        return w
 
     def predict_attributes(self, weights: np.ndarray) -> dict[str, float]:
         """Attributes predicted from the shape (the inverse regression A ~ W).

@@ -12,11 +12,9 @@ Layout (``format_version`` 1), one ``.npy`` member per key:
 - ``faces`` (F, 3) integer: the template's triangles;
 - ``train_weights`` (n, k) and ``train_attributes`` (n, p) float: the
   training bodies, from which the app takes the regression on any subset;
-- optionally ``calibration`` (p + 2, p) float, (2 (p + 2), p) with a ``sex``
-  attribute (:func:`bodyshape_app.regression.calibration_rows`): what to ask the full
-  regression for so that the body measures the attributes wanted
-  (:func:`bodyshape_app.regression.trend_weights`); files without it (older
-  builds) synthesize the regression's body as asked.
+- optionally ``curvature`` (m, k, k) float: the m measured attributes'
+  Hessians in the weights (standard deviations) at the average body, for
+  :meth:`bodyshape_app.model.ShapeModel.gap_shift`; older files have none.
 
 The builder writes through :func:`save_model`; the app reads through
 :func:`read_model`.  Both run the same checks (:func:`validate_model`).
@@ -37,7 +35,6 @@ from numpy.lib import format as npformat
 from .atomic import atomic_path
 from .errors import BodyShapeError
 from .readers import is_number, loads_json, open_regular
-from .regression import calibration_rows
 from .vocabulary import BY_NAME
 
 #: Version of the layout written by :func:`save_model`; readers accept up to it.
@@ -54,7 +51,7 @@ ARRAYS = {
 }
 #: Arrays a model file may hold (newer builds), with the same checks when present.
 OPTIONAL_ARRAYS = {
-    "calibration": ("f", 2),
+    "curvature": ("f", 3),
 }
 #: Largest model file and largest sum of its members, uncompressed: the
 #: bundled models are 7 MB; 100k vertices x 400 components of float32 is 0.5 GB.
@@ -160,7 +157,7 @@ def _read_model_file(path: Path) -> tuple[dict, dict]:
                 keys = [*ARRAYS, *(k for k in OPTIONAL_ARRAYS if k in members)]
                 headers = {k: _header(path, zf, members[k]) for k in keys}
                 _check_shapes(path, {k: h[:2] for k, h in headers.items()},
-                              [a["name"] for a in metadata["attributes"]])
+                              *_counts(metadata))
                 arrays = {k: _read_member(path, zf, members[k], None, None, headers[k])
                           for k in keys}
             except BodyShapeError:
@@ -261,16 +258,14 @@ def _read_member(path: Path, zf: zipfile.ZipFile, info: zipfile.ZipInfo, kinds, 
     return a
 
 
-def _check_shapes(path: Path, shapes: dict, names: list) -> None:
+def _check_shapes(path: Path, shapes: dict, p: int, m: int) -> None:
     """Each array's dtype kind, dimensions and agreement with the others and the caps.
 
-    ``shapes`` maps each key of ``ARRAYS`` (and those of ``OPTIONAL_ARRAYS``
-    present) to ``(dtype, shape)``; ``names`` are the metadata's attributes.
+    ``shapes`` maps the keys of ``ARRAYS`` and ``OPTIONAL_ARRAYS`` present to
+    ``(dtype, shape)``; the metadata has ``p`` attributes, ``m`` measured.
     """
     def bad(msg):
         raise BodyShapeError(f"{path}: {msg}")
-
-    p, rows = len(names), calibration_rows(names)
 
     for key, (kinds, ndim) in {**ARRAYS, **OPTIONAL_ARRAYS}.items():
         if key not in shapes and key in OPTIONAL_ARRAYS:
@@ -301,9 +296,14 @@ def _check_shapes(path: Path, shapes: dict, names: list) -> None:
     if shapes["train_attributes"][1] != (n, p):
         bad(f"'train_attributes' has shape {shapes['train_attributes'][1]}, "
             f"expected ({n}, {p}) for {p} attributes")
-    if "calibration" in shapes and shapes["calibration"][1] != (rows, p):
-        bad(f"'calibration' has shape {shapes['calibration'][1]}, "
-            f"expected ({rows}, {p}) for these {p} attributes")
+    if "curvature" in shapes and shapes["curvature"][1] != (m, k, k):
+        bad(f"'curvature' has shape {shapes['curvature'][1]}, "
+            f"expected ({m}, {k}, {k}) for {m} measurements and {k} components")
+
+
+def _counts(meta: dict) -> tuple[int, int]:
+    """How many attributes the (checked) metadata has, and how many are measured."""
+    return len(meta["attributes"]), sum(a["kind"] != "demographic" for a in meta["attributes"])
 
 
 def _check_metadata(path: Path, meta) -> None:
@@ -417,7 +417,7 @@ def validate_model(path: Path, arrays: dict, meta: dict) -> None:
     arrays : dict
         The keys of :data:`ARRAYS`: ``mean`` (3V,), ``components`` (k, 3V),
         ``stdev`` (k,), ``faces`` (F, 3), ``train_weights`` (n, k),
-        ``train_attributes`` (n, p); optionally ``calibration`` (rows, p).
+        ``train_attributes`` (n, p); optionally ``curvature`` (m, k, k).
     meta : dict
         The metadata (p attributes).
 
@@ -432,7 +432,7 @@ def validate_model(path: Path, arrays: dict, meta: dict) -> None:
     _check_metadata(path, meta)
     known = {**ARRAYS, **OPTIONAL_ARRAYS}
     _check_shapes(path, {k: (a.dtype, a.shape) for k, a in arrays.items() if k in known},
-                  [a["name"] for a in meta["attributes"]])
+                  *_counts(meta))
     for key, (kinds, _) in known.items():
         if key in arrays and kinds == "f" and not np.isfinite(arrays[key]).all():
             bad(f"'{key}' contains NaN or infinity")
@@ -457,7 +457,7 @@ def check_model_path(path: str | Path) -> None:
 
 
 def save_model(path: str | Path, *, mean, components, stdev, faces, train_weights,
-               train_attributes, metadata: dict, calibration=None) -> Path:
+               train_attributes, metadata: dict, curvature=None) -> Path:
     """Write a model file atomically (float32 shape data, float64 attributes).
 
     Parameters
@@ -471,7 +471,7 @@ def save_model(path: str | Path, *, mean, components, stdev, faces, train_weight
     train_attributes : (n, p) float
     metadata : dict
         As :func:`validate_model` checks it; ``format_version`` is added.
-    calibration : (rows, p) float, optional
+    curvature : (m, k, k) float, optional
 
     Returns
     -------
@@ -487,8 +487,8 @@ def save_model(path: str | Path, *, mean, components, stdev, faces, train_weight
         "train_weights": np.asarray(train_weights, np.float32),
         "train_attributes": np.asarray(train_attributes, np.float64),
     }
-    if calibration is not None:
-        arrays["calibration"] = np.asarray(calibration, np.float64)
+    if curvature is not None:
+        arrays["curvature"] = np.asarray(curvature, np.float32)
     meta = dict(metadata, format_version=FORMAT_VERSION)
     check_model_path(path)
     validate_model(Path(path), arrays, meta)

@@ -2,12 +2,11 @@
 
 The paper's regression maps attributes ``a = [x_1 ... x_q 1]`` to shape
 weights ``w = M a`` with ``M = W A+`` over the training bodies; it can be
-taken on any subset of the attributes.  The trend of the measurements nobody
-asked for is taken in measurement space instead (:func:`conditional_map`,
-:func:`trend_weights`): they take their conditional expectation given the
-requested ones, and the body is the full regression's for the whole vector,
-asked through a calibration (:func:`calibration_step`) that makes the
-synthesized body measure what it was asked for.  The rest are the small pieces of
+taken on any subset of the attributes.  Its body is the average shape of
+the people with the requested values, whose girths are smaller than theirs
+on average; :func:`average_gap` and :func:`gap_step` give the shift that
+makes the body measure what those people measure (the trend of the
+measurements nobody asked for, in measurement space).  The rest are the small pieces of
 statistics the model, the explorer and the population statistics share: the
 conditional of a multivariate normal, a least-squares line, Mahalanobis
 distances and the chi-square share of the population nearer the mean.
@@ -83,184 +82,97 @@ def predict_attributes(coef: np.ndarray, weights: np.ndarray) -> np.ndarray:
     return np.append(np.asarray(weights, float), 1.0) @ coef
 
 
-def conditional_map(mean: np.ndarray, cov: np.ndarray, given) -> np.ndarray:
-    """The linear conditional expectation of every attribute given some, as a matrix.
+def residual_cov(weights: np.ndarray, attributes: np.ndarray, given) -> np.ndarray:
+    """Covariance of the shapes of people who share the ``given`` attributes.
 
     Parameters
     ----------
-    mean : (p,) float
-    cov : (p, p) float
-        The attributes' mean and covariance (the training people's).
-    given : sequence of int
-        The q given attributes' indices, in the order their values come.
-
-    Returns
-    -------
-    (p, q + 1) float64
-        ``T`` with ``E[a | a_given = x] = T @ [x_1 ... x_q 1]`` (the
-        Gaussian conditional, i.e. the least-squares regression of each
-        attribute on the given ones over the training people); the given
-        rows reproduce their values exactly.
-    """
-    mu = np.asarray(mean, np.float64)
-    cov = np.asarray(cov, np.float64)
-    b = np.asarray(list(given), dtype=int)
-    T = np.zeros((len(mu), len(b) + 1))
-    T[:, -1] = mu
-    if len(b) == 0:
-        return T
-    s_bb, s_pb = cov[np.ix_(b, b)], cov[:, b]
-    try:
-        gain = np.linalg.solve(s_bb, s_pb.T).T
-    except np.linalg.LinAlgError:  # a singular given block: least squares
-        gain = s_pb @ np.linalg.pinv(s_bb)
-    gain[b] = np.eye(len(b))
-    T[:, :-1] = gain
-    T[:, -1] = mu - gain @ mu[b]
-    return T
-
-
-#: The attribute a calibration also varies with: a combined model's sex (its
-#: two groups' shortfalls differ in how they grow, not only in level).
-CALIBRATION_BY = "sex"
-
-
-def calibration_rows(names) -> int:
-    """Rows of the calibration of a model with these attributes (p + 2, doubled with sex)."""
-    return (len(names) + 2) * (2 if CALIBRATION_BY in names else 1)
-
-
-@dataclass(frozen=True)
-class CalibrationBasis:
-    """What a calibration is a linear function of (see :meth:`features`).
-
-    Attributes
-    ----------
-    mean : (p,) float
-    precision : (p, p) float
-        :func:`attribute_moments` of the training people.
-    by : int or None
-        Index of :data:`CALIBRATION_BY` among the attributes, if there.
-    """
-
-    mean: np.ndarray
-    precision: np.ndarray
-    by: int | None = None
-
-    @classmethod
-    def of(cls, attributes: np.ndarray, names) -> "CalibrationBasis":
-        """The basis of a model's training attributes (n, p) named ``names``."""
-        mean, precision = attribute_moments(attributes)
-        names = list(names)
-        return cls(mean, precision, names.index(CALIBRATION_BY) if CALIBRATION_BY in names
-                   else None)
-
-    def features(self, attributes: np.ndarray) -> np.ndarray:
-        """``[a 1 d^2]`` of attribute vectors (p,) or (n, p), times ``[1 a_by]``.
-
-        ``d^2 = (a - mean)' precision (a - mean)`` is the squared Mahalanobis
-        distance from the training mean: the shortfall of the regression's
-        body is, to first order, an even function of how far from the
-        average the vector lies (it is largest at the average, an average
-        of shapes), so its leading curved term is quadratic.
-
-        Returns
-        -------
-        (..., rows) float64
-            :func:`calibration_rows` columns.
-        """
-        A = np.asarray(attributes, np.float64)
-        d = A - self.mean
-        d2 = np.einsum("...i,ij,...j->...", d, self.precision, d)
-        F = np.concatenate([A, np.ones(A.shape[:-1] + (1,)), d2[..., None]], axis=-1)
-        if self.by is None:
-            return F
-        return np.concatenate([F, F * A[..., self.by:self.by + 1]], axis=-1)
-
-    def identity(self) -> np.ndarray:
-        """The calibration (rows, p) that asks the regression for what is wanted."""
-        p = len(self.mean)
-        C = np.zeros(((p + 2) * (1 if self.by is None else 2), p))
-        C[:p] = np.eye(p)
-        return C
-
-
-def trend_weights(full: np.ndarray, calibration: np.ndarray, conditional: np.ndarray,
-                  values: np.ndarray, basis: CalibrationBasis) -> np.ndarray:
-    """Weights of the body that measures the given values and the others' trend.
-
-    The given values ``x`` (q,) stand for the whole attribute vector
-    ``a = T [x 1]`` (their conditional expectation); the calibration turns
-    it into what to ask the full regression for, ``u = features(a) C``
-    (:meth:`CalibrationBasis.features`), so that the body measures ``a``
-    rather than the smaller girths of an average of shapes; the body is
-    ``w = M [u 1]``.
-
-    Parameters
-    ----------
-    full : (k, p + 1) float
-        :func:`regression_matrix` on every attribute.
-    calibration : (rows, p) float
-        ``C`` (:meth:`CalibrationBasis.identity` when there is none).
-    conditional : (p, q + 1) float
-        :func:`conditional_map` of the given attributes.
-    values : (q,) float
-        ``x``.
-    basis : CalibrationBasis
-
-    Returns
-    -------
-    (k,) float64
-        With the identity calibration, the regression on the given
-        attributes alone (the paper's Fig. 3a) up to rounding: the full
-        regression at the conditional mean is the regression on the given ones.
-    """
-    a = np.asarray(conditional, np.float64) @ np.append(np.asarray(values, np.float64), 1.0)
-    u = basis.features(a) @ np.asarray(calibration, np.float64)
-    return np.asarray(full, np.float64) @ np.append(u, 1.0)
-
-
-def calibration_step(attributes: np.ndarray, measured: np.ndarray, calibration: np.ndarray,
-                     basis: CalibrationBasis) -> np.ndarray:
-    """One fixed-point step of the calibration: ask for more where the body fell short.
-
-    Parameters
-    ----------
+    weights : (n, k) float
+        The training bodies' weights (in standard deviations, ``w / stdev``).
     attributes : (n, p) float
-        The attribute vectors ``a_i`` the bodies were made for.
-    measured : (n, p) float
-        What the bodies made for them under ``calibration`` measure; NaN
-        where nothing is measured (demographic columns, a body that could
-        not be measured): those columns keep their calibration, those rows
-        are left out.
-    calibration : (rows, p) float
-        ``C``, with ``u = features(a) C`` asked of the full regression.
-    basis : CalibrationBasis
+    given : sequence of int
+        The given attributes' columns.
 
     Returns
     -------
-    (rows, p) float64
-        ``C + R`` where ``R`` is the least-squares fit of the shortfall
-        ``a_i - measured_i`` on ``features(a_i)``: the step of a fixed-point
-        iteration that converges because a unit asked for moves the
-        regression's body by about a unit.
+    (k, k) float64
+        ``S_zz - S_zg S_gg^+ S_gz``: what the linear regression on the given
+        attributes leaves of the shapes' covariance.
     """
-    A = np.asarray(attributes, np.float64)
-    m = np.asarray(measured, np.float64)
-    C = np.array(calibration, np.float64)
-    cols = np.flatnonzero(np.isfinite(m).any(axis=0))
-    rows = np.isfinite(m[:, cols]).all(axis=1) if len(cols) else np.zeros(len(A), bool)
-    if not len(cols) or not rows.any():
-        return C
-    F = basis.features(A[rows])
-    # Standardised columns, as in regression_matrix (kilograms beside metres);
-    # a constant column (the intercept, sex times it in a one-sex subset)
-    # keeps its scale.
-    sd = F.std(axis=0)
-    scale = np.where(sd > _MIN_SCALE, sd, 1.0)
-    R, *_ = np.linalg.lstsq(F / scale, A[rows][:, cols] - m[rows][:, cols], rcond=None)
-    C[:, cols] += R / scale[:, None]
-    return C
+    Z = np.asarray(weights, np.float64)
+    Z = Z - Z.mean(axis=0)
+    s_zz = Z.T @ Z / max(len(Z) - 1, 1)
+    g = list(given)
+    if not g:
+        return s_zz
+    G = np.asarray(attributes, np.float64)[:, g]
+    G = G - G.mean(axis=0)
+    s_zg, s_gg = Z.T @ G / max(len(Z) - 1, 1), G.T @ G / max(len(Z) - 1, 1)
+    return s_zz - s_zg @ np.linalg.pinv(s_gg) @ s_zg.T
+
+
+def average_gap(gap_at_mean: np.ndarray, cond_cov: np.ndarray, full_cov: np.ndarray,
+                curvature: np.ndarray | None = None) -> np.ndarray:
+    """How much less the regression's body measures than the people it stands for.
+
+    The regression's body is the average shape of the people who share the
+    given values, and a girth of an average of shapes is smaller than the
+    average of their girths (the waist also moves with the navel): by
+    ``1/2 tr(H S)`` to second order, ``H`` a measurement's curvature in the
+    shape and ``S`` the people's remaining shape covariance.  The gap of the
+    average body (nothing given) is known exactly from the training people;
+    it shrinks as the given values pin the shape, by the share
+    ``tr(H S_given) / tr(H S_all)`` (the share of shape variance left,
+    ``tr(S_given) / tr(S_all)``, where there is no curvature or the share is
+    not between 0 and 1).
+
+    Parameters
+    ----------
+    gap_at_mean : (m,) float
+        The training people's mean measurements minus the average body's.
+    cond_cov, full_cov : (k, k) float
+        :func:`residual_cov` given the attributes and given none.
+    curvature : (m, k, k) float, optional
+        Each measurement's Hessian in the shape weights (standard deviations).
+
+    Returns
+    -------
+    (m,) float64
+    """
+    iso = float(np.trace(cond_cov) / np.trace(full_cov)) if np.trace(full_cov) > 0 else 0.0
+    share = np.full(len(gap_at_mean), iso)
+    if curvature is not None:
+        left = np.einsum("jab,ab->j", curvature, cond_cov)
+        whole = np.einsum("jab,ab->j", curvature, full_cov)
+        ok = np.abs(whole) > 1e-12
+        rho = np.where(ok, left / np.where(ok, whole, 1.0), iso)
+        share = np.where((rho >= 0.0) & (rho <= 1.0), rho, iso)
+    return np.asarray(gap_at_mean, np.float64) * share
+
+
+def gap_step(jacobian: np.ndarray, gap: np.ndarray, scale: np.ndarray,
+             fixed: np.ndarray | None = None) -> np.ndarray:
+    """The smallest change of shape (k,), in standard deviations, that adds ``gap`` (m,).
+
+    ``jacobian`` (m, k) is the measurements' derivative in the weights
+    (standard deviations) and ``scale`` (m,) their residual scales (a
+    kilogram beside a millimetre); with more measurements than components
+    the change is the least-squares compromise.  The ``fixed`` ones (m,)
+    bool (the requested measurements) do not change, to first order.
+    """
+    J = np.asarray(jacobian, np.float64) / scale[:, None]
+    g = np.asarray(gap, np.float64) / scale
+    fixed = np.zeros(len(g), bool) if fixed is None else np.asarray(fixed, bool)
+    basis = np.eye(J.shape[1])
+    if fixed.any():
+        # The changes that leave the fixed measurements alone: J_fixed's null space.
+        _, sv, vt = np.linalg.svd(J[fixed])
+        rank = int(np.sum(sv > 1e-10 * max(sv.max(initial=0.0), 1e-300)))
+        basis = vt[rank:].T
+    if basis.shape[1] == 0 or fixed.all():
+        return np.zeros(J.shape[1])
+    y = np.linalg.lstsq(J[~fixed] @ basis, g[~fixed], rcond=1e-8)[0]
+    return basis @ y
 
 
 def gaussian_conditional(mean: np.ndarray, cov: np.ndarray, given: dict[int, float]

@@ -303,7 +303,10 @@ class AppState:
         # w' = w + M (a' - a) then chains exactly along a drag.
         current = dict(self.measured)
         current.update({k: v for k, v in self.requested.items() if k in current})
-        w = self.model.edit(self.weights, changes, current, hold=hold)
+        # A body made from measurements stands for what was asked (its
+        # shift follows); a loaded individual keeps its own shape.
+        prior = tuple(self.requested) if self.offset is None else None
+        w = self.model.edit(self.weights, changes, current, hold=hold, prior=prior)
         old_message, self.message = self.message, ""
         if self.exact:
             # Held values are hard constraints: what was asked for where the

@@ -1,4 +1,4 @@
-"""Corpus -> shape model file: PCA of the bodies, their attributes, the regression's calibration."""
+"""Corpus -> shape model file: PCA of the bodies, their attributes, the measurements' curvature."""
 
 from __future__ import annotations
 
@@ -15,7 +15,6 @@ from bodyshape_app import __version__
 from bodyshape_app.errors import BodyShapeError
 from bodyshape_app.model import ShapeModel
 from bodyshape_app.model_file import save_model
-from bodyshape_app.regression import CalibrationBasis, calibration_step
 from bodyshape_app.vocabulary import BY_NAME, MEASUREMENT_NAMES
 # load_corpus: re-exported, the builder's input (model_builder.build.load_corpus).
 from model_builder.corpus.schema import Corpus, load_corpus
@@ -32,22 +31,13 @@ DEMOGRAPHIC = {
     "age": ("year", "Age in years."),
 }
 
-#: Passes of the calibration's fixed point (measure the bodies, ask for the
-#: shortfall): on the bundled models the third pass starts with a mean
-#: shortfall under 0.1 mm.
-CALIBRATION_PASSES = 3
-#: Fewest bodies measured per coefficient of the calibration's fit (each
-#: attribute's shortfall on the calibration's features); a model of fewer
-#: training bodies is built without a calibration.
-CALIBRATION_MIN_RATIO = 3
-#: Most bodies measured per pass (evenly chosen), unless the calibration has
-#: so many rows that :data:`CALIBRATION_BODIES_PER_ROW` need more: a few
-#: hundred bodies determine the fit's coefficients.
-CALIBRATION_MAX_BODIES = 400
-CALIBRATION_BODIES_PER_ROW = 6
+#: Step of the curvature's finite differences, in standard deviations of
+#: each component: a secant over the population's spread, which a tape's
+#: kinks (a section's loop, a convex hull's corners) do not upset.
+CURVATURE_STEP = 1.0
 
-__all__ = ["BuiltModel", "Corpus", "attribute_matrix", "build_model", "calibrate_model_file",
-           "default_attributes", "fit_calibration", "load_corpus", "select_attributes",
+__all__ = ["BuiltModel", "Corpus", "attribute_matrix", "build_model", "curvature",
+           "curvature_model_file", "default_attributes", "load_corpus", "select_attributes",
            "write_model"]
 
 
@@ -73,8 +63,8 @@ class BuiltModel:
         The model file's metadata (attributes, provenance, variance shares...).
     explained_variance_ratio : (k,) float64
         Share of the corpus's variance each kept component explains.
-    calibration : (rows, p) float64 or None
-        :func:`fit_calibration`'s (None: too few bodies, or not asked for).
+    curvature : (m, k, k) float64 or None
+        :func:`curvature` of the model (None: not asked for).
     """
 
     mean: np.ndarray
@@ -85,7 +75,7 @@ class BuiltModel:
     train_attributes: np.ndarray
     metadata: dict
     explained_variance_ratio: np.ndarray
-    calibration: np.ndarray | None = None
+    curvature: np.ndarray | None = None
 
     @property
     def n_components(self) -> int:
@@ -98,9 +88,7 @@ class BuiltModel:
         out = {"mean": self.mean, "components": self.components, "stdev": self.stdev,
                "faces": self.faces, "train_weights": self.train_weights,
                "train_attributes": self.train_attributes, "metadata": self.metadata}
-        if self.calibration is not None:
-            out["calibration"] = self.calibration
-        return out
+        return out if self.curvature is None else dict(out, curvature=self.curvature)
 
 
 # Default attributes a corpus may lack for some subjects (age, from a scan
@@ -246,81 +234,50 @@ def _build_date() -> str:
     return when.strftime("%Y-%m-%dT%H:%M:%SZ")
 
 
-def fit_calibration(model: ShapeModel, passes: int = CALIBRATION_PASSES,
-                    max_bodies: int | None = None) -> tuple[np.ndarray | None, dict]:
-    """What to ask the full regression for, so that its body measures what is wanted.
+def curvature(model: ShapeModel, step: float = CURVATURE_STEP) -> np.ndarray:
+    """The measured attributes' Hessians in the weights at the average body.
 
-    The regression's body for a person's attributes is the average shape of
-    people like them, and the girth of an average shape is smaller than
-    the average girth (the waist also moves with the navel).  Over the
-    training people, the bodies the regression makes for their attributes
-    are measured and the shortfall is asked for on top, as a linear
-    function of the attributes and of their squared distance from the
-    average, and for a combined model of the sex too
-    (:class:`bodyshape_app.regression.CalibrationBasis`: the shortfall is
-    largest at the average), ``passes`` times
-    (:func:`bodyshape_app.regression.calibration_step`).
-
-    Parameters
-    ----------
-    model : ShapeModel
-        A model without calibration (its regression is asked as is).
-    passes : int
-    max_bodies : int, optional
-        Most training people measured per pass (evenly spread); default
-        :data:`CALIBRATION_MAX_BODIES`, or :data:`CALIBRATION_BODIES_PER_ROW`
-        per row of the calibration where that is more.
+    Central differences of their analytic Jacobians, ``step`` standard
+    deviations along each component (2 k measurements with Jacobians).  The
+    runtime uses them to tell how much of the average body's shortfall a
+    request leaves (:meth:`bodyshape_app.model.ShapeModel.gap_shift`).
 
     Returns
     -------
-    calibration : (rows, p) float64 or None
-        None when fewer than :data:`CALIBRATION_MIN_RATIO` bodies per row of
-        the calibration would be measured, or no attribute is measured.
-    summary : dict
-        ``bodies``, ``passes`` and ``shortfall_rms`` (measurement -> RMS of
-        the last pass's shortfall, SI units, before its correction).
+    (m, k, k) float64
+        Symmetric, in the units of each measurement per squared standard
+        deviation, for :attr:`~bodyshape_app.model.ShapeModel.gap_measurements`.
     """
-    A = model.train_attributes
-    n, p = A.shape
-    names = model.attribute_names
-    cols = [j for j, a in enumerate(model.attributes)
-            if a.measured and a.name in model.measurer.names]
-    basis = model.calibration_basis   # as the runtime takes it: every training body's
-    n_rows = len(basis.identity())
-    if max_bodies is None:
-        max_bodies = max(CALIBRATION_MAX_BODIES, CALIBRATION_BODIES_PER_ROW * n_rows)
-    if min(n, max_bodies) < CALIBRATION_MIN_RATIO * n_rows or not cols:
-        log.info("no calibration: %d training bodies for %d attributes", n, p)
-        return None, {}
-    picked = np.unique(np.linspace(0, n - 1, min(n, max_bodies)).round().astype(int))
-    F = basis.features(A[picked])
-    full = model.regression(tuple(names))
-    C = basis.identity()
-    summary = {}
-    for step in range(passes):
-        U = F @ C
-        W = np.column_stack([U, np.ones(len(picked))]) @ full.T
-        measured = np.full((len(picked), p), np.nan)
-        for i, w in enumerate(W):
-            try:
-                vals = model.measurer(model.vertices(w))
-            except BodyShapeError:  # no tape round it: left out of the fit
-                continue
-            measured[i, cols] = [vals[names[j]] for j in cols]
-        short = (A[picked] - measured)[:, cols]
-        rms = np.sqrt(np.nanmean(short ** 2, axis=0))
-        log.info("calibration pass %d/%d: mean shortfall %s", step + 1, passes,
-                 ", ".join(f"{names[j]} {v:+.4f}" for j, v in zip(cols, np.nanmean(short, 0))))
-        summary = {"bodies": int(len(picked)), "passes": int(passes),
-                   "shortfall_rms": {names[j]: float(v) for j, v in zip(cols, rms)}}
-        C = calibration_step(A[picked], measured, C, basis)
-    return C, summary
+    names = model.gap_measurements
+    sigma = model.stdev
+    k = len(sigma)
+    to_z = (model.components * sigma[:, None]).T
+
+    def jacobian(z):
+        _, jac = model.measurer.evaluate(model.vertices(z * sigma), jacobian=True, names=names)
+        return jac.reshape(len(names), -1) @ to_z
+
+    H = np.empty((len(names), k, k))
+    for c in range(k):
+        e = np.zeros(k)
+        e[c] = step
+        H[:, :, c] = (jacobian(e) - jacobian(-e)) / (2 * step)
+    return 0.5 * (H + H.transpose(0, 2, 1))
+
+
+def curvature_model_file(path: str | Path, out: str | Path) -> Path:
+    """Write ``out``: the model file ``path`` with its :func:`curvature` (an older build's)."""
+    model = ShapeModel.load(path)
+    return save_model(out, mean=model.mean, components=model.components, stdev=model.stdev,
+                      faces=model.faces, train_weights=model.train_weights,
+                      train_attributes=model.train_attributes, metadata=model.metadata,
+                      curvature=curvature(model))
 
 
 def build_model(corpus: Corpus, sex: str = "all", n_components: int | None = None,
                 variance: float | None = None, attributes: list[str] | None = None,
                 rows: np.ndarray | None = None, population=None, name: str | None = None,
-                calibrate: bool = True) -> BuiltModel:
+                with_curvature: bool = True) -> BuiltModel:
     """PCA + attribute table of a corpus's subjects, ready for :func:`save_model`.
 
     Parameters
@@ -338,10 +295,10 @@ def build_model(corpus: Corpus, sex: str = "all", n_components: int | None = Non
         Restrict to these subjects (cross-validation).
     population : Population, optional
         Source of the attributes' percentiles for a per-sex model.
-    calibrate : bool
-        Fit the regression's calibration (:func:`fit_calibration`; a few
-        seconds per hundred bodies), so that a synthesized body measures
-        what it was asked for.
+    with_curvature : bool
+        Compute the measurements' :func:`curvature` (2 k measurements of the
+        average body), which sharpens how the runtime corrects the
+        regression's body for the girths of an average of shapes.
 
     Returns
     -------
@@ -384,44 +341,12 @@ def build_model(corpus: Corpus, sex: str = "all", n_components: int | None = Non
     built = BuiltModel(pca.mean_, pca.components_, np.sqrt(pca.explained_variance_),
                        corpus.template.faces, pca.weights_, A, meta,
                        pca.explained_variance_ratio_)
-    if not calibrate:
+    if not with_curvature or not any(a["kind"] != "demographic" for a in meta["attributes"]):
         return built
-    calibration, summary = fit_calibration(ShapeModel.from_arrays(**built.arrays()))
-    if calibration is None:
-        return built
-    return dataclasses.replace(built, calibration=calibration,
-                               metadata=dict(meta, calibration=summary))
+    return dataclasses.replace(built, curvature=curvature(ShapeModel.from_arrays(
+        **built.arrays())))
 
 
 def write_model(path: str | Path, built: BuiltModel) -> Path:
     """Save the result of :func:`build_model` as a model file."""
     return save_model(path, **built.arrays())
-
-
-def calibrate_model_file(path: str | Path, out: str | Path, **options) -> Path:
-    """Write ``out``: the model file ``path`` with a calibration fitted afresh.
-
-    For a model built before calibrations (the file holds everything the fit
-    needs: its PCA, training weights and attributes); ``options`` go to
-    :func:`fit_calibration`.
-
-    Raises
-    ------
-    BodyShapeError
-        An unreadable model, or too few training bodies for a calibration.
-    """
-    model = ShapeModel.load(path)
-    plain = ShapeModel.from_arrays(mean=model.mean, components=model.components,
-                                   stdev=model.stdev, faces=model.faces,
-                                   train_weights=model.train_weights,
-                                   train_attributes=model.train_attributes,
-                                   metadata=model.metadata)
-    calibration, summary = fit_calibration(plain, **options)
-    if calibration is None:
-        raise BodyShapeError(f"{path}: {len(model.train_weights)} training bodies are too few "
-                             "for a calibration")
-    return save_model(out, mean=model.mean, components=model.components, stdev=model.stdev,
-                      faces=model.faces, train_weights=model.train_weights,
-                      train_attributes=model.train_attributes,
-                      metadata=dict(model.metadata, calibration=summary),
-                      calibration=calibration)

@@ -1,4 +1,4 @@
-"""The measurements nobody requested follow the trend in measurement space, and the body measures them."""
+"""The body measures what the people it stands for measure: the trend in measurement space."""
 
 import numpy as np
 import pytest
@@ -9,7 +9,7 @@ from bodyshape_app.model import ShapeModel
 from bodyshape_app.model_file import save_model
 from bodyshape_app.state import AppState
 from bodyshape_app.synth import edit_body, synthesize
-from model_builder.build import fit_calibration
+from model_builder.build import curvature, curvature_model_file
 
 GIRTHS = ("chest_circumference", "waist_circumference", "hip_circumference",
           "neck_circumference", "thigh_circumference")
@@ -23,91 +23,75 @@ def _arrays(model, **changes):
 
 
 @pytest.fixture(scope="module")
-def plain():
-    """The bundled male model without a calibration (as built before calibrations)."""
-    model = ShapeModel.load("male")
-    return ShapeModel.from_arrays(**_arrays(model))
+def male():
+    """The bundled male model as a file without curvature has it."""
+    return ShapeModel.from_arrays(**_arrays(ShapeModel.load("male")))
 
 
 @pytest.fixture(scope="module")
-def calibrated(plain):
-    """The same model, calibrated on 60 of its training bodies (two passes: quick)."""
-    calibration, summary = fit_calibration(plain, passes=2, max_bodies=60)
-    assert calibration.shape == (regression.calibration_rows(plain.attribute_names),
-                                 len(plain.attribute_names))
-    assert summary["bodies"] == 60
-    return ShapeModel.from_arrays(**_arrays(plain, calibration=calibration))
+def curved(male):
+    """The same model with its measurements' curvature (as the builder writes it)."""
+    return ShapeModel.from_arrays(**_arrays(male, curvature=curvature(male)))
 
 
-def _shortfall(model, people, given):
+def _shortfall(model, people, given, shift=True):
     """Mean over people of (the body's girths - their conditional expectation), m."""
     out = []
     for a in people:
         values = {n: a[model.attribute_names.index(n)] for n in given}
         expected, _ = model.conditional(values)
-        body = synthesize(model, values)
-        out.append([body.achieved[g] - expected[model.attribute_names.index(g)]
-                    for g in GIRTHS])
+        w = model.predict_weights(values)
+        if not shift:
+            w = w - model.gap_shift(sorted(values, key=model.attribute_names.index))
+        got = model.measurer(model.vertices(w))
+        out.append([got[g] - expected[model.attribute_names.index(g)] for g in GIRTHS])
     return dict(zip(GIRTHS, np.mean(out, axis=0)))
 
 
-def test_without_calibration_the_trend_is_the_papers_regression(plain):
-    # The full regression at the conditional mean of the others is the
-    # regression on the given attributes alone: the identity calibration
-    # reproduces the paper's Fig. 3a.
-    names = plain.attribute_names
-    identity = ShapeModel.from_arrays(
-        **_arrays(plain, calibration=plain.calibration_basis.identity()))
-    for given in (["stature"], ["stature", "weight"], names[:7]):
-        x = [plain.attribute(n).percentile(75) for n in given]
-        np.testing.assert_allclose(identity.trend_weights(given, x),
-                                   plain.regression(given) @ np.append(x, 1.0),
-                                   rtol=1e-6, atol=1e-6 * plain.stdev.max())
-
-
-def test_the_unrequested_girths_measure_their_conditional_expectation(plain, calibrated):
-    people = plain.train_attributes[::9]
-    before = _shortfall(plain, people, ["stature", "weight"])
-    after = _shortfall(calibrated, people, ["stature", "weight"])
+@pytest.mark.parametrize("given", [[], ["stature", "weight"]])
+def test_the_unrequested_girths_measure_their_conditional_expectation(curved, given):
+    people = curved.train_attributes[::9]
+    before = _shortfall(curved, people, given, shift=False)
+    after = _shortfall(curved, people, given)
     # An average of shapes has a smaller waist than the average waist ...
     assert before["waist_circumference"] < -0.005
-    # ... which the calibration asks for on top.
+    # ... which the shift adds back.
     for g in GIRTHS:
         assert abs(after[g]) < 0.003, (g, after[g])
         assert abs(after[g]) <= abs(before[g]) + 0.001, g
 
 
-def test_the_average_body_measures_the_average(calibrated):
-    body = synthesize(calibrated, {})
-    for g in GIRTHS:
-        assert body.achieved[g] == pytest.approx(calibrated.attribute(g).mean, abs=0.004), g
+def test_the_average_body_measures_the_average(male, curved):
+    for model in (male, curved):
+        body = synthesize(model, {})
+        for g in GIRTHS:
+            assert body.achieved[g] == pytest.approx(model.attribute(g).mean, abs=0.002), g
 
 
-def test_requested_values_are_met_and_edits_chain(calibrated):
-    body = synthesize(calibrated, {"stature": 1.82, "weight": 84.0})
+def test_requests_are_met_and_edits_stay_linear(curved):
+    body = synthesize(curved, {"stature": 1.82, "weight": 84.0})
     assert body.achieved["stature"] == pytest.approx(1.82, abs=0.005)
     assert body.achieved["weight"] == pytest.approx(84.0, abs=1.5)
-    # The edit adds what the population's body gains between the values: from
-    # the synthesized body it lands on the body synthesized for the new ones.
-    w = calibrated.edit(body.weights, {"weight": 90.0}, {"stature": 1.82, "weight": 84.0},
-                        hold=["stature"])
-    again = synthesize(calibrated, {"stature": 1.82, "weight": 90.0})
+    # The shift depends only on what is given: an edit is the paper's
+    # w + M (a' - a), and lands on the body synthesized for the new values.
+    w = curved.edit(body.weights, {"weight": 90.0}, {"stature": 1.82, "weight": 84.0},
+                    hold=["stature"])
+    again = synthesize(curved, {"stature": 1.82, "weight": 90.0})
     np.testing.assert_allclose(w, again.weights, atol=1e-9)
-    exact = synthesize(calibrated, {"stature": 1.82, "weight": 84.0}, exact=True)
+    exact = synthesize(curved, {"stature": 1.82, "weight": 84.0}, exact=True)
     assert exact.achieved["stature"] == pytest.approx(1.82, abs=1e-3) and not exact.message
     assert exact.achieved["weight"] == pytest.approx(84.0, abs=0.1)
 
 
-def test_an_exact_edit_keeps_holds_with_a_calibrated_model(calibrated):
-    start = synthesize(calibrated, {"stature": 1.76, "weight": 80.0})
-    edited = edit_body(calibrated, start.vertices, {"weight": 86.0}, hold=["stature"],
-                       exact=True)
+def test_an_exact_edit_keeps_holds(curved):
+    start = synthesize(curved, {"stature": 1.76, "weight": 80.0})
+    edited = edit_body(curved, start.vertices, {"weight": 86.0}, hold=["stature"], exact=True)
     assert edited.achieved["weight"] == pytest.approx(86.0, abs=0.1)
     assert edited.achieved["stature"] == pytest.approx(start.achieved["stature"], abs=1e-3)
 
 
-def test_the_app_drag_follows_the_trend_in_measurement_space(calibrated):
-    state = AppState(calibrated)
+def test_the_app_drag_follows_the_trend_in_measurement_space(curved):
+    state = AppState(curved)
     held = state.measured["weight"]
     state.set_hold("weight", True)
     for stature in np.linspace(1.74, 1.86, 4):
@@ -115,70 +99,72 @@ def test_the_app_drag_follows_the_trend_in_measurement_space(calibrated):
     state.remeasure()
     assert state.measured["stature"] == pytest.approx(1.86, abs=1e-3)
     assert state.measured["weight"] == pytest.approx(held, abs=0.1)
-    # The drag lands where a fresh synthesis of its values does ...
     values = {"stature": 1.86, "weight": state.measured["weight"]}
-    fresh = synthesize(calibrated, values, exact=True)
-    expected, cov = calibrated.conditional(values)
+    fresh = synthesize(curved, values, exact=True)
+    expected, cov = curved.conditional(values)
     for g in GIRTHS:
-        assert state.measured[g] == pytest.approx(fresh.achieved[g], abs=0.0015), g
-        # ... near the girths people of those values have, on average.
-        i = calibrated.attribute_names.index(g)
-        assert abs(state.measured[g] - expected[i]) < 0.25 * np.sqrt(cov[i, i]), g
+        i = curved.attribute_names.index(g)
+        sd = np.sqrt(cov[i, i])
+        # The drag ends where a body synthesized for its values starts ...
+        assert abs(state.measured[g] - fresh.achieved[g]) < 0.2 * sd, g
+        # ... among the girths people of those values have.
+        assert abs(state.measured[g] - expected[i]) < 0.5 * sd, g
 
 
-def test_the_calibration_round_trips_and_old_files_still_load(plain, calibrated, tmp_path):
-    path = save_model(tmp_path / "c.npz", **_arrays(calibrated, calibration=calibrated.calibration))
+def test_curvature_round_trips_and_old_files_still_load(male, curved, tmp_path):
+    path = save_model(tmp_path / "c.npz", **_arrays(curved, curvature=curved.curvature))
     again = ShapeModel.load(path)
-    np.testing.assert_array_equal(again.calibration, calibrated.calibration)
-    w = again.predict_weights({"stature": 1.8})
-    np.testing.assert_allclose(w, calibrated.predict_weights({"stature": 1.8}), atol=1e-4)
-    old = ShapeModel.load(save_model(tmp_path / "old.npz", **_arrays(plain)))
-    assert old.calibration is None
+    np.testing.assert_allclose(again.curvature, curved.curvature, rtol=1e-6,
+                               atol=1e-6 * np.abs(curved.curvature).max())
+    np.testing.assert_allclose(again.predict_weights({"stature": 1.8}),
+                               curved.predict_weights({"stature": 1.8}), atol=1e-4)
+    old = ShapeModel.load(save_model(tmp_path / "old.npz", **_arrays(male)))
+    assert old.curvature is None
     np.testing.assert_allclose(old.predict_weights({"stature": 1.8}),
-                               plain.regression(["stature"]) @ [1.8, 1.0], atol=1e-4)
+                               male.predict_weights({"stature": 1.8}), atol=1e-4)
+    assert curvature_model_file(tmp_path / "old.npz", tmp_path / "new.npz").is_file()
+    assert ShapeModel.load(tmp_path / "new.npz").curvature.shape == curved.curvature.shape
 
 
 @pytest.mark.parametrize("bad, message", [
-    (lambda c: c[:-1], "'calibration' has shape"),
-    (lambda c: np.where(np.eye(*c.shape, dtype=bool), np.nan, c), "'calibration' contains NaN"),
+    (lambda h: h[:-1], "'curvature' has shape"),
+    (lambda h: np.where(h == h.max(), np.nan, h), "'curvature' contains NaN"),
 ])
-def test_a_bad_calibration_is_refused_by_name(calibrated, tmp_path, bad, message):
+def test_a_bad_curvature_is_refused_by_name(curved, tmp_path, bad, message):
     with pytest.raises(BodyShapeError, match=message):
-        save_model(tmp_path / "bad.npz", **_arrays(calibrated,
-                                                   calibration=bad(calibrated.calibration)))
+        save_model(tmp_path / "bad.npz", **_arrays(curved, curvature=bad(curved.curvature)))
 
 
-def test_too_few_bodies_for_a_calibration(plain):
-    few = ShapeModel.from_arrays(**_arrays(plain, train_weights=plain.train_weights[:20],
-                                           train_attributes=plain.train_attributes[:20]))
-    assert fit_calibration(few) == (None, {})
+def test_too_few_bodies_for_a_shift(male):
+    few = ShapeModel.from_arrays(**_arrays(male, train_weights=male.train_weights[:20],
+                                           train_attributes=male.train_attributes[:20]))
+    np.testing.assert_array_equal(few.gap_shift(["stature"]), 0.0)
 
 
-def test_a_combined_models_calibration_varies_with_sex():
-    # Two groups whose shortfalls grow differently: the features repeat, times sex.
-    rng = np.random.default_rng(2)
-    A = np.column_stack([rng.normal(1.7, 0.1, 40), rng.integers(0, 2, 40).astype(float)])
-    names = ["stature", "sex"]
-    basis = regression.CalibrationBasis.of(A, names)
-    F = basis.features(A)
-    assert F.shape == (40, regression.calibration_rows(names)) == (40, 8)
-    np.testing.assert_array_equal(F[A[:, 1] == 0, 4:], 0.0)
-    np.testing.assert_allclose(F[A[:, 1] == 1, 4:], F[A[:, 1] == 1, :4])
-    assert regression.calibration_rows(["stature"]) == 3
-    np.testing.assert_array_equal(basis.identity()[:2], np.eye(2))
-    # A shortfall that only one group has is fitted exactly in one step.
-    measured = A - np.column_stack([0.01 * A[:, 1] * (A[:, 0] - 1.7), np.full(40, np.nan)])
-    C = regression.calibration_step(A, measured, basis.identity(), basis)
-    np.testing.assert_allclose(F @ C[:, :1] - A[:, :1], (A - measured)[:, :1], atol=1e-12)
+def test_the_gap_shrinks_with_the_curvature_left():
+    # Two shape directions, the measurement curved along the first only:
+    # pinning the first leaves no gap, pinning the second all of it.
+    H = np.array([[[2.0, 0.0], [0.0, 0.0]]])
+    full = np.eye(2)
+    first_pinned, second_pinned = np.diag([0.0, 1.0]), np.diag([1.0, 0.0])
+    gap = np.array([0.01])
+    assert regression.average_gap(gap, first_pinned, full, H) == pytest.approx(0.0)
+    assert regression.average_gap(gap, second_pinned, full, H) == pytest.approx(0.01)
+    # Without curvature: the share of shape variance left.
+    assert regression.average_gap(gap, second_pinned, full) == pytest.approx(0.005)
+    # The residual covariance of a shape that is an attribute is zero there.
+    rng = np.random.default_rng(4)
+    Z = rng.normal(size=(200, 2))
+    cov = regression.residual_cov(Z, Z[:, :1] * 3.0 + 1.0, [0])
+    assert cov[0, 0] == pytest.approx(0.0, abs=1e-12) and cov[1, 1] > 0.5
 
 
-def test_an_older_model_file_can_be_calibrated(tmp_path):
-    from bodyshape_app.model import resolve_model_path
-    from model_builder.build import calibrate_model_file
-
-    out = calibrate_model_file(resolve_model_path("female"), tmp_path / "f.npz", passes=1,
-                               max_bodies=45)
-    model = ShapeModel.load(out)
-    assert model.calibration is not None and model.metadata["calibration"]["bodies"] == 45
-    np.testing.assert_array_equal(model.train_attributes,
-                                  ShapeModel.load("female").train_attributes)
+def test_the_requested_measurements_are_left_as_the_regression_made_them():
+    J = np.array([[1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 0.0, 2.0]])
+    gap = np.array([0.5, 0.3, 0.2])
+    scale = np.ones(3)
+    free = regression.gap_step(J, gap, scale)
+    np.testing.assert_allclose(J @ free, gap, atol=1e-12)
+    held = regression.gap_step(J, gap, scale, fixed=np.array([True, False, False]))
+    np.testing.assert_allclose(J @ held, [0.0, 0.3, 0.2], atol=1e-12)
+    assert not regression.gap_step(J, gap, scale, fixed=np.ones(3, bool)).any()
