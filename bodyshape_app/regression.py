@@ -27,6 +27,12 @@ from scipy.special import chdtr
 #: Smallest column scale when standardising attributes: a constant column
 #: (sex in a one-sex subset) must not divide by zero.
 _MIN_SCALE = 1e-12
+#: Shape directions that move the measurements less than this share of the
+#: strongest are left out of :func:`gap_step`: with more measurements than
+#: the model can follow, the least-squares compromise would push far along
+#: them (2.5 standard deviations on a 58-measurement model), where the
+#: average body's Jacobian no longer holds.
+GAP_RCOND = 0.1
 
 
 def regression_matrix(weights: np.ndarray, attributes: np.ndarray) -> np.ndarray:
@@ -150,18 +156,22 @@ def average_gap(gap_at_mean: np.ndarray, cond_cov: np.ndarray, full_cov: np.ndar
     return np.asarray(gap_at_mean, np.float64) * share
 
 
-def gap_step(jacobian: np.ndarray, gap: np.ndarray, scale: np.ndarray,
+def gap_step(jacobian: np.ndarray, gap: np.ndarray,
              fixed: np.ndarray | None = None) -> np.ndarray:
     """The smallest change of shape (k,), in standard deviations, that adds ``gap`` (m,).
 
     ``jacobian`` (m, k) is the measurements' derivative in the weights
-    (standard deviations) and ``scale`` (m,) their residual scales (a
-    kilogram beside a millimetre); with more measurements than components
-    the change is the least-squares compromise.  The ``fixed`` ones (m,)
+    (standard deviations).  Each measurement counts in its own unit of
+    change per standard deviation of shape (a kilogram beside a
+    millimetre); with more measurements than components the change is the
+    least-squares compromise, in the directions that move them at least
+    :data:`GAP_RCOND` as much as the strongest.  The ``fixed`` ones (m,)
     bool (the requested measurements) do not change, to first order.
     """
-    J = np.asarray(jacobian, np.float64) / scale[:, None]
-    g = np.asarray(gap, np.float64) / scale
+    J = np.asarray(jacobian, np.float64)
+    norm = np.linalg.norm(J, axis=1)
+    norm = np.where(norm > 0, norm, 1.0)
+    J, g = J / norm[:, None], np.asarray(gap, np.float64) / norm
     fixed = np.zeros(len(g), bool) if fixed is None else np.asarray(fixed, bool)
     basis = np.eye(J.shape[1])
     if fixed.any():
@@ -171,7 +181,7 @@ def gap_step(jacobian: np.ndarray, gap: np.ndarray, scale: np.ndarray,
         basis = vt[rank:].T
     if basis.shape[1] == 0 or fixed.all():
         return np.zeros(J.shape[1])
-    y = np.linalg.lstsq(J[~fixed] @ basis, g[~fixed], rcond=1e-8)[0]
+    y = np.linalg.lstsq(J[~fixed] @ basis, g[~fixed], rcond=GAP_RCOND)[0]
     return basis @ y
 
 
