@@ -38,6 +38,7 @@ from .model_file import ATTRIBUTE_KEYS, read_model, short_repr, validate_model
 from .readers import parse_number
 from .resolution import fine_operator
 from .template import Template
+from .vocabulary import BY_NAME
 
 #: The bundled models, by name, in ``assets/models/``.
 BUNDLED = ("male", "female", "all")
@@ -294,9 +295,9 @@ class ShapeModel:
         return [a.name for a in self.attributes if a.measured]
 
     @cached_property
-    def _gap_at_mean(self) -> tuple[np.ndarray, np.ndarray] | None:
-        """(gap (m,), Jacobian (m, k) in standard deviations) at the average
-        body; None with too few training bodies for a mean to speak for."""
+    def _gap_at_mean(self) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """(gap (m,), Jacobian (m, k) in standard deviations, scales (m,)) at the
+        average body; None with too few training bodies for a mean to speak for."""
         names = self.gap_measurements
         n, p = self.train_attributes.shape
         if not names or n < MIN_BODIES_PER_ATTRIBUTE * (p + 1):
@@ -305,7 +306,8 @@ class ShapeModel:
                                            jacobian=True, names=names)
         J = jac.reshape(len(names), -1) @ (self.components * self.stdev[:, None]).T
         mean = self.train_attributes[:, [self._index(x) for x in names]].mean(axis=0)
-        return mean - vals, J
+        scale = np.array([BY_NAME[x].tolerance.exact for x in names])
+        return mean - vals, J, scale
 
     def gap_shift(self, names: tuple[str, ...] | list[str]) -> np.ndarray:
         """Weights (k,) added to the regression's body on ``names``.
@@ -328,14 +330,14 @@ class ShapeModel:
             if at_mean is None:
                 self._shifts[key] = np.zeros(self.n_components)
             else:
-                gap, J = at_mean
+                gap, J, scale = at_mean
                 Z = self.train_weights / self.stdev
                 cond = regression.residual_cov(Z, self.train_attributes,
                                                [self._index(x) for x in key])
                 full = regression.residual_cov(Z, self.train_attributes, [])
                 given = np.array([x in key for x in self.gap_measurements])
                 self._shifts[key] = self.stdev * regression.gap_step(
-                    J, regression.average_gap(gap, cond, full, self.curvature), given)
+                    J, regression.average_gap(gap, cond, full, self.curvature), scale, given)
         return self._shifts[key]
 
     @cached_property

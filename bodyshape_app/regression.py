@@ -30,8 +30,8 @@ _MIN_SCALE = 1e-12
 #: Shape directions that move the measurements less than this share of the
 #: strongest are left out of :func:`gap_step`: with more measurements than
 #: the model can follow, the least-squares compromise would push far along
-#: them (2.5 standard deviations on a 58-measurement model), where the
-#: average body's Jacobian no longer holds.
+#: them (2.5 standard deviations on a 58-measurement model, the vertical
+#: trunk girth 24 mm worse), where the average body's Jacobian no longer holds.
 GAP_RCOND = 0.1
 
 
@@ -156,22 +156,20 @@ def average_gap(gap_at_mean: np.ndarray, cond_cov: np.ndarray, full_cov: np.ndar
     return np.asarray(gap_at_mean, np.float64) * share
 
 
-def gap_step(jacobian: np.ndarray, gap: np.ndarray,
+def gap_step(jacobian: np.ndarray, gap: np.ndarray, scale: np.ndarray,
              fixed: np.ndarray | None = None) -> np.ndarray:
     """The smallest change of shape (k,), in standard deviations, that adds ``gap`` (m,).
 
     ``jacobian`` (m, k) is the measurements' derivative in the weights
-    (standard deviations).  Each measurement counts in its own unit of
-    change per standard deviation of shape (a kilogram beside a
-    millimetre); with more measurements than components the change is the
-    least-squares compromise, in the directions that move them at least
-    :data:`GAP_RCOND` as much as the strongest.  The ``fixed`` ones (m,)
-    bool (the requested measurements) do not change, to first order.
+    (standard deviations) and ``scale`` (m,) their residual scales (a
+    kilogram beside a millimetre); with more measurements than components
+    the change is the least-squares compromise, in the directions that
+    move the (scaled) measurements at least :data:`GAP_RCOND` as much as
+    the strongest.  The ``fixed`` ones (m,) bool (the requested
+    measurements) do not change, to first order.
     """
-    J = np.asarray(jacobian, np.float64)
-    norm = np.linalg.norm(J, axis=1)
-    norm = np.where(norm > 0, norm, 1.0)
-    J, g = J / norm[:, None], np.asarray(gap, np.float64) / norm
+    J = np.asarray(jacobian, np.float64) / scale[:, None]
+    g = np.asarray(gap, np.float64) / scale
     fixed = np.zeros(len(g), bool) if fixed is None else np.asarray(fixed, bool)
     basis = np.eye(J.shape[1])
     if fixed.any():

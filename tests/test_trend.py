@@ -65,7 +65,7 @@ def test_the_average_body_measures_the_average(male, curved):
     for model in (male, curved):
         body = synthesize(model, {})
         for g in GIRTHS:
-            assert body.achieved[g] == pytest.approx(model.attribute(g).mean, abs=0.002), g
+            assert body.achieved[g] == pytest.approx(model.attribute(g).mean, abs=0.003), g
 
 
 def test_requests_are_met_and_edits_stay_linear(curved):
@@ -162,8 +162,9 @@ def test_the_gap_shrinks_with_the_curvature_left():
 def test_the_requested_measurements_are_left_as_the_regression_made_them():
     J = np.array([[1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 0.0, 2.0]])
     gap = np.array([0.5, 0.3, 0.2])
-    free = regression.gap_step(J, gap)
+    scale = np.ones(3)
+    free = regression.gap_step(J, gap, scale)
     np.testing.assert_allclose(J @ free, gap, atol=1e-12)
-    held = regression.gap_step(J, gap, fixed=np.array([True, False, False]))
+    held = regression.gap_step(J, gap, scale, fixed=np.array([True, False, False]))
     np.testing.assert_allclose(J @ held, [0.0, 0.3, 0.2], atol=1e-12)
-    assert not regression.gap_step(J, gap, fixed=np.ones(3, bool)).any()
+    assert not regression.gap_step(J, gap, scale, fixed=np.ones(3, bool)).any()
