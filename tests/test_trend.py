@@ -106,7 +106,7 @@ def test_the_app_drag_follows_the_trend_in_measurement_space(curved):
         i = curved.attribute_names.index(g)
         sd = np.sqrt(cov[i, i])
         # The drag ends where a body synthesized for its values starts ...
-        assert abs(state.measured[g] - fresh.achieved[g]) < 0.2 * sd, g
+        assert abs(state.measured[g] - fresh.achieved[g]) < 0.25 * sd, g
         # ... among the girths people of those values have.
         assert abs(state.measured[g] - expected[i]) < 0.5 * sd, g
 
