@@ -318,9 +318,9 @@ class ShapeModel:
         the waist also moves with the navel).  The shift adds that gap
         (:func:`bodyshape_app.regression.average_gap`: the average body's,
         known exactly from the training people, shrunk as the given values
-        pin the shape) to the measurements not given, by the smallest change
-        of shape that leaves the given ones as the regression made them
-        (:func:`bodyshape_app.regression.gap_step`).  It depends only on
+        pin the shape) by the smallest change of shape
+        (:func:`bodyshape_app.regression.gap_step`): to the measurements not
+        given, and to the given ones, which the average shape also misses.  It depends only on
         which attributes are given, so edits stay the paper's linear update.
         Zero when there are too few training bodies.
         """
@@ -335,9 +335,8 @@ class ShapeModel:
                 cond = regression.residual_cov(Z, self.train_attributes,
                                                [self._index(x) for x in key])
                 full = regression.residual_cov(Z, self.train_attributes, [])
-                given = np.array([x in key for x in self.gap_measurements])
                 self._shifts[key] = self.stdev * regression.gap_step(
-                    J, regression.average_gap(gap, cond, full, self.curvature), scale, given)
+                    J, regression.average_gap(gap, cond, full, self.curvature), scale)
         return self._shifts[key]
 
     @cached_property

@@ -156,8 +156,7 @@ def average_gap(gap_at_mean: np.ndarray, cond_cov: np.ndarray, full_cov: np.ndar
     return np.asarray(gap_at_mean, np.float64) * share
 
 
-def gap_step(jacobian: np.ndarray, gap: np.ndarray, scale: np.ndarray,
-             fixed: np.ndarray | None = None) -> np.ndarray:
+def gap_step(jacobian: np.ndarray, gap: np.ndarray, scale: np.ndarray) -> np.ndarray:
     """The smallest change of shape (k,), in standard deviations, that adds ``gap`` (m,).
 
     ``jacobian`` (m, k) is the measurements' derivative in the weights
@@ -165,22 +164,11 @@ def gap_step(jacobian: np.ndarray, gap: np.ndarray, scale: np.ndarray,
     kilogram beside a millimetre); with more measurements than components
     the change is the least-squares compromise, in the directions that
     move the (scaled) measurements at least :data:`GAP_RCOND` as much as
-    the strongest.  The ``fixed`` ones (m,) bool (the requested
-    measurements) do not change, to first order.
+    the strongest.
     """
     J = np.asarray(jacobian, np.float64) / scale[:, None]
     g = np.asarray(gap, np.float64) / scale
-    fixed = np.zeros(len(g), bool) if fixed is None else np.asarray(fixed, bool)
-    basis = np.eye(J.shape[1])
-    if fixed.any():
-        # The changes that leave the fixed measurements alone: J_fixed's null space.
-        _, sv, vt = np.linalg.svd(J[fixed])
-        rank = int(np.sum(sv > 1e-10 * max(sv.max(initial=0.0), 1e-300)))
-        basis = vt[rank:].T
-    if basis.shape[1] == 0 or fixed.all():
-        return np.zeros(J.shape[1])
-    y = np.linalg.lstsq(J[~fixed] @ basis, g[~fixed], rcond=GAP_RCOND)[0]
-    return basis @ y
+    return np.linalg.lstsq(J, g, rcond=GAP_RCOND)[0]
 
 
 def gaussian_conditional(mean: np.ndarray, cov: np.ndarray, given: dict[int, float]

@@ -159,12 +159,10 @@ def test_the_gap_shrinks_with_the_curvature_left():
     assert cov[0, 0] == pytest.approx(0.0, abs=1e-12) and cov[1, 1] > 0.5
 
 
-def test_the_requested_measurements_are_left_as_the_regression_made_them():
-    J = np.array([[1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 0.0, 2.0]])
+def test_the_gap_step_adds_the_gap_in_the_strong_directions():
+    J = np.array([[1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 0.0, 0.001]])
     gap = np.array([0.5, 0.3, 0.2])
-    scale = np.ones(3)
-    free = regression.gap_step(J, gap, scale)
-    np.testing.assert_allclose(J @ free, gap, atol=1e-12)
-    held = regression.gap_step(J, gap, scale, fixed=np.array([True, False, False]))
-    np.testing.assert_allclose(J @ held, [0.0, 0.3, 0.2], atol=1e-12)
-    assert not regression.gap_step(J, gap, scale, fixed=np.ones(3, bool)).any()
+    step = regression.gap_step(J, gap, np.ones(3))
+    # The first two are met; the third moves with a direction too weak to use.
+    np.testing.assert_allclose((J @ step)[:2], gap[:2], atol=1e-12)
+    assert step[2] == 0.0
