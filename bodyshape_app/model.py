@@ -38,7 +38,6 @@ from .model_file import ATTRIBUTE_KEYS, read_model, short_repr, validate_model
 from .readers import parse_number
 from .resolution import fine_operator
 from .template import Template
-from .vocabulary import BY_NAME
 
 #: The bundled models, by name, in ``assets/models/``.
 BUNDLED = ("male", "female", "all")
@@ -296,8 +295,9 @@ class ShapeModel:
 
     @cached_property
     def _gap_at_mean(self) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-        """(gap (m,), Jacobian (m, k) in standard deviations, scales (m,)) at the
-        average body; None with too few training bodies for a mean to speak for."""
+        """(gap (m,), Jacobian (m, k) in standard deviations, the people's
+        spreads (m,)) at the average body; None with too few training bodies
+        for a mean to speak for."""
         names = self.gap_measurements
         n, p = self.train_attributes.shape
         if not names or n < MIN_BODIES_PER_ATTRIBUTE * (p + 1):
@@ -305,9 +305,11 @@ class ShapeModel:
         vals, jac = self.measurer.evaluate(self.vertices(np.zeros(self.n_components)),
                                            jacobian=True, names=names)
         J = jac.reshape(len(names), -1) @ (self.components * self.stdev[:, None]).T
-        mean = self.train_attributes[:, [self._index(x) for x in names]].mean(axis=0)
-        scale = np.array([BY_NAME[x].tolerance.exact for x in names])
-        return mean - vals, J, scale
+        people = self.train_attributes[:, [self._index(x) for x in names]]
+        # Gaps weigh in each measurement's spread (the tolerances would let
+        # weight, in tens of grams, outweigh every girth).
+        scale = np.maximum(people.std(axis=0), 1e-12)
+        return people.mean(axis=0) - vals, J, scale
 
     def gap_shift(self, names: tuple[str, ...] | list[str]) -> np.ndarray:
         """Weights (k,) added to the regression's body on ``names``.

@@ -28,11 +28,10 @@ from scipy.special import chdtr
 #: (sex in a one-sex subset) must not divide by zero.
 _MIN_SCALE = 1e-12
 #: Shape directions that move the measurements less than this share of the
-#: strongest are left out of :func:`gap_step`: with more measurements than
-#: the model can follow, the least-squares compromise would push far along
-#: them (2.5 standard deviations on a 58-measurement model, the vertical
-#: trunk girth 24 mm worse), where the average body's Jacobian no longer holds.
-GAP_RCOND = 0.1
+#: strongest are left out of :func:`gap_step`: the least-squares compromise
+#: must not push far along directions nothing measures, where the average
+#: body's Jacobian no longer holds.
+GAP_RCOND = 1e-3
 
 
 def regression_matrix(weights: np.ndarray, attributes: np.ndarray) -> np.ndarray:
@@ -160,11 +159,11 @@ def gap_step(jacobian: np.ndarray, gap: np.ndarray, scale: np.ndarray) -> np.nda
     """The smallest change of shape (k,), in standard deviations, that adds ``gap`` (m,).
 
     ``jacobian`` (m, k) is the measurements' derivative in the weights
-    (standard deviations) and ``scale`` (m,) their residual scales (a
-    kilogram beside a millimetre); with more measurements than components
-    the change is the least-squares compromise, in the directions that
-    move the (scaled) measurements at least :data:`GAP_RCOND` as much as
-    the strongest.
+    (standard deviations) and ``scale`` (m,) their spreads over the people
+    (so a kilogram counts beside a millimetre as the population varies in
+    each); with more measurements than components the change is the
+    least-squares compromise, in the directions that move the (scaled)
+    measurements at least :data:`GAP_RCOND` as much as the strongest.
     """
     J = np.asarray(jacobian, np.float64) / scale[:, None]
     g = np.asarray(gap, np.float64) / scale
