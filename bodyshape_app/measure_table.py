@@ -26,8 +26,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: A weighted mean of landmarks: ((name, weight), ...), weights summing to 1.
-Point = tuple[tuple[str, float], ...]
+#: A weighted mean of landmarks: ((name, weight), ...), weights summing to 1;
+#: a weight may be per axis (x, y, z), each axis's weights summing to 1.
+Point = tuple[tuple[str, float | tuple[float, float, float]], ...]
 
 
 def at(*names: str) -> Point:
@@ -38,6 +39,11 @@ def at(*names: str) -> Point:
 def between(a: str, b: str, f: float) -> Point:
     """The point a share ``f`` of the way from landmark ``a`` to ``b``."""
     return ((a, 1.0 - f), (b, f))
+
+
+def level_with(a: str, b: str) -> Point:
+    """Landmark ``a`` moved to the height of landmark ``b``: its x and z, b's y."""
+    return ((a, (1.0, 0.0, 1.0)), (b, (0.0, 1.0, 0.0)))
 
 
 def landmarks_of(point: Point) -> tuple[str, ...]:
@@ -215,6 +221,11 @@ def _along_arm(a: str, b: str) -> SurfacePath:
                        _SLEEVE_OUT, "left_arm")
 
 
+# The back's midline at the navel's height: the waist back vertex follows
+# the back, the navel's height follows the navel (which a body may carry
+# higher or lower than the template's, e.g. MakeHuman's navel target).
+_WAIST_BACK = level_with("waist_back", "omphalion")
+
 # Each path is one or more pieces, summed.
 PATHS: dict[str, SurfacePath | tuple[SurfacePath, ...]] = {
     "shoulder_length": SurfacePath(
@@ -225,13 +236,13 @@ PATHS: dict[str, SurfacePath | tuple[SurfacePath, ...]] = {
     "sleeve_outseam": (_along_arm("acromion_left", "radiale_left"),
                        _along_arm("radiale_left", "stylion_left")),
     "waist_back_length": SurfacePath(
-        _midsagittal("cervicale", "waist_back"), (at("cervicale"), at("waist_back")),
+        _midsagittal("cervicale", "waist_back"), (at("cervicale"), _WAIST_BACK),
         BACK, "trunk", "height"),
     "crotch_length_omphalion": SurfacePath(
-        _midsagittal("omphalion", "waist_back"), (at("omphalion"), at("waist_back")),
+        _midsagittal("omphalion", "waist_back"), (at("omphalion"), _WAIST_BACK),
         DOWN, "trunk", "none"),
     "crotch_length_posterior_omphalion": SurfacePath(
-        _midsagittal("crotch", "waist_back"), (at("crotch"), at("waist_back")),
+        _midsagittal("crotch", "waist_back"), (at("crotch"), _WAIST_BACK),
         BACK, "trunk", "height"),
 }
 

@@ -49,16 +49,16 @@ class Cut:
 
 
 def point_position(v: np.ndarray, lm: dict, point: Point) -> np.ndarray:
-    """A weighted mean of landmarks on body ``v``, (3,)."""
-    if len(point) == 1:
-        return v[lm[point[0][0]]].copy()
-    return sum(w * v[lm[n]] for n, w in point)
+    """A weighted mean of landmarks on body ``v``, (3,) (a weight may be per axis)."""
+    if len(point) == 1 and np.ndim(point[0][1]) == 0:
+        return v[lm[point[0][0]]] * point[0][1]
+    return sum(np.asarray(w) * v[lm[n]] for n, w in point)
 
 
 def add_point_grad(g: np.ndarray, lm: dict, point: Point, grad: np.ndarray) -> None:
     """Scatter d value / d point onto the point's landmarks (in place)."""
     for n, w in point:
-        g[lm[n]] += w * grad
+        g[lm[n]] += np.asarray(w) * grad
 
 
 def place(v: np.ndarray, lm: dict, plane: Plane) -> Frame:

@@ -175,17 +175,17 @@ def _expected_path(name):
     cone = np.hypot(R, 0.01)        # from the rim to the cap's centre
     s.pos["crotch"] = np.array([0.0, bottom - 0.5, 0.0])    # the trunk: all of the prism
     h = 1.1
+    # The back's end is at the navel's height, wherever the back waist
+    # vertex is: here 5 cm above the navel.
+    s.place("omphalion", (0.0, h, R))
+    s.place("waist_back", (0.0, h + 0.05, -R))
     if name == "waist_back_length":      # straight down the back
         s.place("cervicale", (0.0, 1.25, -R))
-        s.place("waist_back", (0.0, h, -R))
         return s, 1.25 - h
     if name == "crotch_length_omphalion":    # down the front, under, up the back
-        s.place("omphalion", (0.0, h, R))
-        s.place("waist_back", (0.0, h, -R))
         return s, 2 * (h - rim) + 2 * cone
     assert name == "crotch_length_posterior_omphalion"
     s.place("crotch", (0.0, bottom, 0.0))   # the cap's centre
-    s.place("waist_back", (0.0, h, -R))
     return s, cone + (h - rim)
 
 

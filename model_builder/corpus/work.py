@@ -49,7 +49,8 @@ LOCK = ".lock"
 #: Modules whose source decides a body (by name: the package ``bodyshape_app``
 #: exports a function called ``measure``, which hides its module).
 CODE = ("model_builder.corpus.solver", "model_builder.corpus.controls",
-        "model_builder.makehuman.blend", "bodyshape_app.measure", "bodyshape_app.vocabulary")
+        "model_builder.makehuman.blend", "bodyshape_app.measure", "bodyshape_app.measure_table",
+        "bodyshape_app.sections", "bodyshape_app.vocabulary")
 
 
 def work_folder_for(output: str | Path) -> Path:

@@ -182,10 +182,16 @@ def pick_landmarks(body) -> list[dict]:
     back = np.where(mid & (np.abs(y - nk[1]) < 0.02) & (z < nk[2]))[0]
     out["cervicale"] = int(back[np.argmin(z[back])])
     front = np.where(mid & (y > nk[1] - 0.07) & (y < nk[1] + 0.01) & (z > nk[2]))[0]
-    # The notch is the deepest (least anterior) front point just above the chest.
-    out["suprasternale"] = int(front[np.argmin(z[front] - 0.5 * (y[front] - nk[1]))])
-    neck_col = np.where(mid & (z > nk[2]) & (y > y[out["suprasternale"]] + 0.03)
-                        & (y < y[out["suprasternale"]] + 0.05))[0]
+    # The notch is the concave corner of the front profile where the neck
+    # meets the chest coming forward below it: the front point least
+    # anterior once lower points are favoured (z + y / 2 least; the neck's
+    # own hollow, a few centimetres higher, is not the breastbone's top).
+    out["suprasternale"] = int(front[np.argmin(z[front] + 0.5 * (y[front] - nk[1]))])
+    # The neck girth's front point, 3-5 cm above the neck's lower front (the
+    # front point least anterior once higher points are favoured).
+    low_neck = front[np.argmin(z[front] - 0.5 * (y[front] - nk[1]))]
+    neck_col = np.where(mid & (z > nk[2]) & (y > y[low_neck] + 0.03)
+                        & (y < y[low_neck] + 0.05))[0]
     out["neck_front"] = int(neck_col[np.argmin(y[neck_col])])
 
     # Navel and nipples: the vertices their own targets move the most.
