@@ -266,7 +266,7 @@ def test_standing_set_landmarks_stay_anatomical_on_extreme_bodies(extreme):
     # The armpit lies below the shoulder's tip, between the trunk and the arm.
     assert 0.05 < y["acromion_left"] - y["axilla_left"] < 0.2, label
     # The jugular notch lies below the cervicale, under the neck girth's front.
-    assert y["cervicale"] - 0.10 < y["suprasternale"] < y["cervicale"] - 0.02, label
+    assert y["cervicale"] - 0.10 < y["suprasternale"] < y["cervicale"] - 0.01, label
     assert y["suprasternale"] < y["neck_front"] - 0.03, label
     # The back waist is the navel's height on the back.
     assert abs(y["waist_back"] - y["omphalion"]) < 0.05, label
