@@ -341,6 +341,18 @@ class ShapeModel:
                     J, regression.average_gap(gap, cond, full, self.curvature), scale)
         return self._shifts[key]
 
+    def follow_factor(self, names: tuple[str, ...] | list[str]) -> np.ndarray:
+        """(k, k) factor of the exact solver's metric given ``names``
+        (:func:`bodyshape_app.regression.follow_factor`: the other measured
+        attributes follow the trend)."""
+        key = ("follow",) + tuple(names)
+        if key not in self._shifts:
+            slopes = (self._inverse[:-1] * self.stdev[:, None]).T
+            self._shifts[key] = regression.follow_factor(
+                slopes, self._attribute_cov, [self._index(n) for n in names],
+                [self._index(n) for n in self.gap_measurements if n not in names])
+        return self._shifts[key]
+
     @cached_property
     def _attribute_mean(self) -> np.ndarray:
         return self.train_attributes.mean(axis=0)

@@ -170,6 +170,50 @@ def gap_step(jacobian: np.ndarray, gap: np.ndarray, scale: np.ndarray) -> np.nda
     return np.linalg.lstsq(J, g, rcond=GAP_RCOND)[0]
 
 
+def follow_factor(slopes: np.ndarray, cov: np.ndarray, given, follow) -> np.ndarray:
+    """Factor of the metric in which the exact solver's steps are shortest.
+
+    Among the bodies that meet some measurements, the nearest to the linear
+    answer is, in plain standard deviations of shape, one that may move a
+    measurement nobody asked for far from what people with the requested
+    values measure (with many measurements in the model, a cheap way to
+    shed a girth is to grow taller).  The metric also counts how far each
+    followed measurement moves, in its spread among the people who share
+    the given values: ``M = I + G^T G``, ``G = D^-1 slopes[follow]``,
+    ``D`` their conditional standard deviations.
+
+    Parameters
+    ----------
+    slopes : (p, k) float
+        Each attribute's change per standard deviation of each component
+        (the inverse regression's coefficients times the stdevs).
+    cov : (p, p) float
+        The attributes' covariance.
+    given, follow : sequence of int
+        The requested attributes; the attributes that follow the trend.
+
+    Returns
+    -------
+    (k, k) float64
+        Upper-triangular ``R`` with ``R^T R = M``.
+    """
+    k = slopes.shape[1]
+    follow = list(follow)
+    if not follow:
+        return np.eye(k)
+    g = list(given)
+    S = np.asarray(cov, np.float64)
+    var = np.diag(S)[follow].copy()
+    if g:
+        s_fg = S[np.ix_(follow, g)]
+        var -= np.einsum("ij,ji->i", s_fg @ np.linalg.pinv(S[np.ix_(g, g)]), s_fg.T)
+    # A followed attribute the given ones nearly pin (a tiny spread) must
+    # not freeze the shape: at least a tenth of its own spread.
+    sd = np.sqrt(np.maximum(var, 0.01 * np.diag(S)[follow]))
+    G = np.asarray(slopes, np.float64)[follow] / np.maximum(sd, 1e-12)[:, None]
+    return np.linalg.cholesky(np.eye(k) + G.T @ G).T
+
+
 def gaussian_conditional(mean: np.ndarray, cov: np.ndarray, given: dict[int, float]
                          ) -> tuple[np.ndarray, np.ndarray]:
     """The normal distribution N(mean, cov) conditioned on some coordinates.

@@ -47,6 +47,7 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
+from scipy.linalg import solve_triangular
 from scipy.optimize import minimize
 
 from .errors import BodyShapeError
@@ -170,6 +171,8 @@ def solve_exact(model, targets: dict[str, float], start: np.ndarray,
     tol = np.array([BY_NAME[n].tolerance.exact for n in names])   # residual scales
     met = np.array([BY_NAME[n].tolerance.met for n in names])
     comps_t = (model.components * sigma[:, None]).T  # d vertices / d z, (3V, k)
+    # Steps are shortest where the measurements nobody asked for move least.
+    r_inv = solve_triangular(model.follow_factor(names), np.eye(len(zs)))
     # The wall, widened to include the origin.
     radius = max(wall_radius(model.n_components), float(np.linalg.norm(zo - zr)))
     limit = np.maximum(COMPONENT_LIMIT, np.abs(zo - zr))
@@ -206,9 +209,11 @@ def solve_exact(model, targets: dict[str, float], start: np.ndarray,
             Js = J / tol[:, None]
             r = (goal - vals) / tol
             # Minimum-norm step onto the linearised constraints from the
-            # centre: at convergence z - centre lies in the rows' span, so z
-            # is the constrained point nearest the centre.
-            y = np.linalg.lstsq(Js, r - Js @ (centre - z), rcond=1e-10)[0]
+            # centre, in the metric R^T R (the shape and the measurements
+            # that follow the trend): at convergence R (z - centre) lies in
+            # the span of the rows of Js R^-1, so z is the constrained point
+            # nearest the centre.
+            y = r_inv @ np.linalg.lstsq(Js @ r_inv, r - Js @ (centre - z), rcond=1e-10)[0]
             step = centre - z + y
             err = np.max(np.abs(r))
             for _ in range(8):  # halve the step until the misfit shrinks

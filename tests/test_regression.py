@@ -101,3 +101,22 @@ def test_the_runtime_imports_nothing_of_the_builder():
                          cwd=REPO, env=env, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "[]"
+
+
+def test_follow_factor_counts_the_followed_attributes_moves():
+    # Two components; attribute 0 is given, attribute 1 follows.  A step
+    # that moves attribute 1 by its conditional spread costs as much as one
+    # standard deviation of shape, on top of the step's own length.
+    slopes = np.array([[1.0, 0.0], [0.0, 2.0]])
+    cov = np.array([[1.0, 0.6], [0.6, 1.0]])
+    R = regression.follow_factor(slopes, cov, [0], [1])
+    np.testing.assert_allclose(np.triu(R), R)
+    sd = math.sqrt(1.0 - 0.6 ** 2)
+    step = np.array([0.0, sd / 2.0])       # attribute 1 moves by sd
+    assert float(step @ R.T @ R @ step) == pytest.approx(step @ step + 1.0)
+    # Nothing followed: plain standard deviations.
+    np.testing.assert_allclose(regression.follow_factor(slopes, cov, [0, 1], []), np.eye(2))
+    # An attribute the given ones pin exactly keeps a tenth of its spread.
+    pinned = np.array([[1.0, 1.0], [1.0, 1.0]])
+    R = regression.follow_factor(slopes, pinned, [0], [1])
+    assert float((R @ step) @ (R @ step)) == pytest.approx(step @ step + (sd / 0.1) ** 2)
