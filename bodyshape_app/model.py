@@ -347,11 +347,16 @@ class ShapeModel:
         attributes follow the trend)."""
         key = ("follow",) + tuple(names)
         if key not in self._shifts:
-            slopes = (self._inverse[:-1] * self.stdev[:, None]).T
             self._shifts[key] = regression.follow_factor(
-                slopes, self._attribute_cov, [self._index(n) for n in names],
+                self.attribute_slopes, self._attribute_cov, [self._index(n) for n in names],
                 [self._index(n) for n in self.gap_measurements if n not in names])
         return self._shifts[key]
+
+    @cached_property
+    def attribute_slopes(self) -> np.ndarray:
+        """(p, k): each attribute's change per standard deviation of each
+        component, by the inverse regression (linear in the shape)."""
+        return (self._inverse[:-1] * self.stdev[:, None]).T
 
     @cached_property
     def _attribute_mean(self) -> np.ndarray:

@@ -17,8 +17,10 @@ measurements) towards the requests:
   Jacobians of :meth:`bodyshape_app.measure.Measurer.evaluate`, minimum-norm
   steps in standard-deviation units);
 - **plausibility** limits how far along the path the body may go: the
-  result must lie inside the population's 99.9 % ellipsoid (chi-square) and
-  within 4 standard deviations per component, both measured from a
+  result must lie inside the population's 99.9 % ellipsoid (chi-square),
+  within 4 standard deviations per component, and with every measured
+  attribute (as the inverse regression predicts it from the shape) within 4
+  of the people's standard deviations, all measured from a
   *reference* body (the population's average, or the individual being
   edited: an individual far from the average may change as much as the
   population varies).  The wall is widened to include the origin, so a body
@@ -61,13 +63,20 @@ WALL_QUANTILE = 0.999
 # ... and no single component beyond this many standard deviations: the
 # chi-square ball alone would allow 8 SD along one axis (a 2.3 m man).
 COMPONENT_LIMIT = 4.0
+# ... and no measured attribute, as the shape predicts it, beyond this many
+# of the people's standard deviations from the reference's: with many
+# measurements in the model, weight is spread over many components, and
+# the ball and the box alone admitted a 250 kg man.
+ATTRIBUTE_LIMIT = 4.0
 # How close to the wall a stopped request ends (share of the wall's radius):
 # the search along the path stops within this of the wall, inside it.
 WALL_MARGIN = 1e-3
 # Refinement of a body beyond reach: at most this many Gauss-Newton steps,
 # stopping once a step gains less than this share of the remaining miss.
+# (1e-4: along the wall's slabs the steps are short, and at 1e-3 a 250 kg
+# request stopped 2.7 kg short of the heaviest plausible body.)
 REFINE_ITERATIONS = 20
-REFINE_GAIN = 1e-3
+REFINE_GAIN = 1e-4
 
 
 @dataclass
@@ -176,6 +185,7 @@ def solve_exact(model, targets: dict[str, float], start: np.ndarray,
     # The wall, widened to include the origin.
     radius = max(wall_radius(model.n_components), float(np.linalg.norm(zo - zr)))
     limit = np.maximum(COMPONENT_LIMIT, np.abs(zo - zr))
+    slab = _attribute_slab(model, zo - zr)
 
     def evaluate(z, jacobian):
         v = model.vertices(z * sigma)
@@ -188,7 +198,8 @@ def solve_exact(model, targets: dict[str, float], start: np.ndarray,
     def beyond(z):
         """How far beyond the wall (<= 0 inside), in shares of its size."""
         d = z - zr
-        return max(np.linalg.norm(d) / radius, float(np.max(np.abs(d) / limit))) - 1.0
+        return max(np.linalg.norm(d) / radius, float(np.max(np.abs(d) / limit)),
+                   float(np.max(np.abs(slab[0] @ d) / slab[1], initial=0.0))) - 1.0
 
     iterations = 0
 
@@ -280,12 +291,28 @@ def solve_exact(model, targets: dict[str, float], start: np.ndarray,
                 and _miss(vals_s, t, tol, held) < _miss(vals, t, tol, held)):
             z, v, vals = zs, v_s, vals_s
         z, v, vals, steps = _refine(z, v, vals, t, tol, met, held, lo_b, hi_b, evaluate,
-                                    beyond, zr, radius, limit)
+                                    beyond, zr, radius, limit, slab)
         iterations += steps
     w = z * sigma
     achieved = dict(zip(names, vals.tolist()))
     unmet = {n: float(a - b) for n, a, b, m in zip(names, vals, t, met) if abs(a - b) > m}
     return SolveResult(w, v, achieved, unmet, iterations)
+
+
+def _attribute_slab(model, origin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The wall's slabs: (P (p, k), L (p,)) with ``|P (z - reference)| <= L``.
+
+    ``P`` is each measured attribute's change, in the people's standard
+    deviations, per standard deviation of each component; ``L`` is
+    :data:`ATTRIBUTE_LIMIT`, widened to include the origin (``origin`` is
+    its offset from the reference, in standard deviations).
+    """
+    idx = [i for i, a in enumerate(model.attributes) if a.measured]
+    if not idx:
+        return np.zeros((0, model.n_components)), np.zeros(0)
+    sd = np.maximum(np.std(model.train_attributes[:, idx], axis=0), 1e-12)
+    P = model.attribute_slopes[idx] / sd[:, None]
+    return P, np.maximum(ATTRIBUTE_LIMIT, np.abs(P @ origin))
 
 
 def _trial(evaluate, z):
@@ -303,11 +330,13 @@ def _miss(vals, t, tol, held):
     return float(r @ r)
 
 
-def _refine(z, v, vals, t, tol, met, held, lo, hi, evaluate, beyond, zr, radius, limit):
+def _refine(z, v, vals, t, tol, met, held, lo, hi, evaluate, beyond, zr, radius, limit,
+            slab):
     """From a plausible ``z``, the closest plausible body to the targets ``t``.
 
     Minimises :func:`_miss` subject to the held values, the wall (``beyond``
-    <= 0: the ball of ``radius`` and the box ``limit`` about ``zr``) and
+    <= 0: the ball of ``radius``, the box ``limit`` about ``zr`` and the
+    attributes' ``slab``) and
     ``lo <= values <= hi`` for the requests (no overshoot), by Gauss-Newton
     steps whose linearised problem is solved by SLSQP.  Only plausible,
     closer bodies are accepted, so the result is never further than ``z``.
@@ -320,6 +349,7 @@ def _refine(z, v, vals, t, tol, met, held, lo, hi, evaluate, beyond, zr, radius,
     # correction of a step has room to move without leaving it.
     r_in = radius * (1 - WALL_MARGIN)
     l_in = limit * (1 - WALL_MARGIN)
+    P, s_in = slab[0], slab[1] * (1 - WALL_MARGIN)
     k = len(z)
     ident = np.eye(k)
 
@@ -333,7 +363,9 @@ def _refine(z, v, vals, t, tol, met, held, lo, hi, evaluate, beyond, zr, radius,
             d = z - zr
             outside = np.linalg.norm(d) > radius
             boxed = np.abs(d) > limit
-            if not (over.any() or under.any() or off.any() or outside or boxed.any()):
+            slabbed = np.abs(P @ d) > slab[1]
+            if not (over.any() or under.any() or off.any() or outside or boxed.any()
+                    or slabbed.any()):
                 return z, v, vals, True
             rows = held | over | under
             goal = np.where(over, hi, np.where(under, lo, t))
@@ -350,6 +382,10 @@ def _refine(z, v, vals, t, tol, met, held, lo, hi, evaluate, beyond, zr, radius,
             if boxed.any():
                 A.append(ident[boxed])
                 b.append(np.sign(d[boxed]) * l_in[boxed] - d[boxed])
+            if slabbed.any():
+                Pd = P[slabbed] @ d
+                A.append(P[slabbed])
+                b.append(np.sign(Pd) * s_in[slabbed] - Pd)
             dz = np.linalg.lstsq(np.vstack(A), np.concatenate(b), rcond=1e-10)[0]
             got = _trial(evaluate, z + dz)
             if got is None:
@@ -378,6 +414,11 @@ def _refine(z, v, vals, t, tol, met, held, lo, hi, evaluate, beyond, zr, radius,
                 {"type": "ineq", "fun": lambda d: (G @ d - lo_r)[req], "jac": lambda d: G[req]},
                 {"type": "ineq", "fun": lambda d: 1.0 - np.sum((z + d - zr) ** 2) / r_in ** 2,
                  "jac": lambda d: -2.0 * (z + d - zr) / r_in ** 2}]
+        if len(P):
+            cons += [{"type": "ineq", "fun": lambda d: s_in - P @ (z + d - zr),
+                      "jac": lambda d: -P},
+                     {"type": "ineq", "fun": lambda d: s_in + P @ (z + d - zr),
+                      "jac": lambda d: P}]
         if held.any():
             cons.append({"type": "eq", "fun": lambda d: (G @ d - g)[held],
                          "jac": lambda d: G[held]})

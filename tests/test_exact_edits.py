@@ -17,7 +17,7 @@ from bodyshape_app.measure import measure
 from bodyshape_app.meshes import read_mesh, write_mesh
 from bodyshape_app.model import ShapeModel
 from bodyshape_app.session import read_session
-from bodyshape_app.solve import COMPONENT_LIMIT, solve_exact, wall_radius
+from bodyshape_app.solve import ATTRIBUTE_LIMIT, COMPONENT_LIMIT, solve_exact, wall_radius
 from bodyshape_app.state import AppState
 from bodyshape_app.synth import edit_body, synthesize
 from bodyshape_app.vocabulary import BY_NAME
@@ -173,10 +173,20 @@ def _miss(model, achieved, targets, hold=()):
                               for n, t in targets.items() if n not in hold)))
 
 
+def _slab(model):
+    """(P, L): every measured attribute within ATTRIBUTE_LIMIT of its spread,
+    ``|P z| <= L`` (from the average; the inverse regression's slopes)."""
+    idx = [i for i, a in enumerate(model.attributes) if a.measured]
+    P = model.attribute_slopes[idx] / model.train_attributes[:, idx].std(axis=0)[:, None]
+    return P, np.full(len(idx), ATTRIBUTE_LIMIT)
+
+
 def _inside_wall(model, weights, reference):
     z = (weights - reference) / model.stdev
+    P, L = _slab(model)
     return (np.linalg.norm(z) <= wall_radius(model.n_components) * (1 + 1e-9)
-            and np.max(np.abs(z)) <= COMPONENT_LIMIT * (1 + 1e-9))
+            and np.max(np.abs(z)) <= COMPONENT_LIMIT * (1 + 1e-9)
+            and np.all(np.abs(P @ z) <= L * (1 + 1e-9)))
 
 
 def _path_stop(monkeypatch, *args, **kwargs):
@@ -198,10 +208,13 @@ def _heaviest_plausible(model):
                                             names=["weight"])
         return -vals[0], -(jac.reshape(1, -1) @ comps)[0]
 
+    P, L = _slab(model)
     sol = minimize(f, np.zeros(model.n_components), jac=True, method="SLSQP",
                    bounds=[(-COMPONENT_LIMIT, COMPONENT_LIMIT)] * model.n_components,
                    constraints=[{"type": "ineq", "fun": lambda z: r ** 2 - z @ z,
-                                 "jac": lambda z: -2 * z}],
+                                 "jac": lambda z: -2 * z},
+                                {"type": "ineq", "fun": lambda z: L - P @ z, "jac": lambda z: -P},
+                                {"type": "ineq", "fun": lambda z: L + P @ z, "jac": lambda z: P}],
                    options={"maxiter": 200, "ftol": 1e-10})
     return -sol.fun
 
@@ -218,15 +231,20 @@ def test_a_weight_beyond_reach_gives_the_heaviest_plausible_body(male, monkeypat
     # not where the straight path from the average first hit the wall.
     assert got > _heaviest_plausible(male) - 0.5
     stop = _path_stop(monkeypatch, male, req, start)
-    assert got > measure(stop.vertices)["weight"] + 20
+    # (the slabs stop the straight path a dozen kilograms lighter)
+    assert got > measure(stop.vertices)["weight"] + 5
     if _inside_wall(male, start, np.zeros(male.n_components)):
         assert abs(got - 250) <= abs(measure(male.vertices(start))["weight"] - 250)
 
 
 def test_a_plausible_start_is_never_bettered_by_a_worse_result(male, monkeypatch):
-    # A plausible 200 kg start for a 250 kg request: the path from the average
-    # stops lighter, yet the answer may be no further from 250 kg than the start.
-    start = solve_exact(male, {"weight": 200.0}, male.predict_weights({"weight": 200.0}))
+    # A plausible start for a 250 kg request heavier than where the path from
+    # the average stops: the answer may be no further from 250 kg than the start.
+    lighter = _path_stop(monkeypatch, male, {"weight": 250.0},
+                         male.predict_weights({"weight": 250.0})).achieved["weight"]
+    between = 0.5 * (lighter + _heaviest_plausible(male))
+    start = solve_exact(male, {"weight": between}, male.predict_weights({"weight": between}))
+    assert start.achieved["weight"] > lighter + 1.0
     assert not start.unmet and _inside_wall(male, start.weights, np.zeros(male.n_components))
     stop = _path_stop(monkeypatch, male, {"weight": 250.0}, start.weights)
     assert stop.achieved["weight"] == pytest.approx(start.achieved["weight"], abs=1e-6)
