@@ -23,6 +23,15 @@ class BodyShapeError(Exception):
     """
 
 
+def some_names(names, shown: int = 8) -> str:
+    """The first ``shown`` names and how many more: a message naming a model's
+    58 attributes would run past a screen and past any log's kept tail."""
+    names = list(names)
+    head = ", ".join(names[:shown])
+    return head + (f" and {len(names) - shown} more (`bodyshape info` lists a model's "
+                   "attributes)" if len(names) > shown else "")
+
+
 def printable(text: str) -> str:
     """``text`` with terminal control characters written as escapes (``\\x1b``).
 

@@ -32,7 +32,7 @@ import numpy as np
 
 from . import regression
 from .assets_path import asset_path
-from .errors import BodyShapeError
+from .errors import BodyShapeError, some_names
 from .measure import Measurer
 from .model_file import ATTRIBUTE_KEYS, read_model, short_repr, validate_model
 from .readers import parse_number
@@ -196,7 +196,7 @@ class ShapeModel:
             return self._by_name[name]
         except KeyError:
             raise BodyShapeError(
-                f"unknown attribute {name!r}; this model has: {', '.join(self.attribute_names)}"
+                f"unknown attribute {name!r}; this model has: {some_names(self.attribute_names)}"
             ) from None
 
     # ------------------------------------------------------------------

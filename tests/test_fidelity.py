@@ -14,7 +14,7 @@ from model_builder.cli import main as build_main
 from model_builder.evaluate.fidelity import CASES, fidelity, read_survey
 from model_builder.population import holdout_mask
 
-N_PEOPLE = 60  # about 12 held out
+N_PEOPLE = 150  # about 30 held out; the linear limit needs more training people than measurements
 
 
 @pytest.fixture(scope="module")

@@ -15,11 +15,14 @@ EXTRA = ("head_circumference", "chest_depth", "wrist_circumference", "calf_circu
 
 @pytest.fixture(scope="module")
 def wide_model():
-    """The shipped male model on 40 of its bodies, with four more measured attributes."""
+    """A model with measurements of every group: the shipped male model, or (one
+    of the twelve essentials) that model on 40 of its bodies with four more."""
     from bodyshape_app.model import ShapeModel
     from bodyshape_app.vocabulary import BY_NAME
 
     base = ShapeModel.load("male")
+    if all(n in base.attribute_names for n in EXTRA):
+        return base     # a model of the whole vocabulary has them already
     w = base.train_weights[:40]
     extra = np.array([base.measurer(base.vertices(wi), EXTRA) for wi in w])
     extra = np.array([[row[n] for n in EXTRA] for row in extra])
@@ -70,10 +73,11 @@ def test_filter_shows_the_matches_and_restores_the_groups(qtbot, window):
     panel = window.panel
     panel.filter.setText("circumference")
     shown = set(panel.visible_names())
-    girths = {n for n in panel.rows if n.endswith("_circumference")}
+    girths = {n for n in panel.rows if "circumference" in n}
     assert shown == girths  # the closed groups with a match opened
     assert panel.rows["wrist_circumference"].isVisible() and not panel.rows["stature"].isVisible()
-    assert panel.sections["arms_hands"].header.text() == "Arms and hands (1)"
+    arms = [r for r in panel.sections["arms_hands"].rows if "circumference" in r.name]
+    assert panel.sections["arms_hands"].header.text() == f"Arms and hands ({len(arms)})"
     assert panel.sections["essentials"].header.text().startswith("Essentials (5 of")
     panel.filter.setText("")
     assert not panel.sections["arms_hands"].expanded  # as it was before the filter

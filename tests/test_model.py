@@ -10,6 +10,7 @@ from bodyshape_app.errors import BodyShapeError
 from bodyshape_app.model import ShapeModel
 from bodyshape_app.model_file import FORMAT_VERSION, save_model
 from bodyshape_app.synth import edit_body, synthesize
+from bodyshape_app.vocabulary import BY_NAME
 from model_builder.pca import PCA
 
 SIX = ["stature", "head_breadth", "shoulder_breadth", "arm_length", "hip_breadth",
@@ -163,8 +164,11 @@ def test_trend_versus_mean(male):
 
 def test_hold_keeps_measurements(male):
     start = synthesize(male, {"stature": 1.76, "weight": 80.0})
-    # Held: every measurement (age is predicted from the shape, not measured).
-    others = [a.name for a in male.attributes if a.measured and a.name != "hip_breadth"]
+    # Held: every essential measurement (age is predicted from the shape, not
+    # measured; a model of all 58 measurements has more of them than it has
+    # components, and cannot hold them all by a linear edit).
+    others = [a.name for a in male.attributes if a.measured and a.name != "hip_breadth"
+              and BY_NAME[a.name].group == "essentials"]
     target = start.achieved["hip_breadth"] + 0.01
     edited = edit_body(male, start.vertices, {"hip_breadth": target}, hold=others)
     assert edited.achieved["hip_breadth"] == pytest.approx(target, abs=0.002)
@@ -217,15 +221,34 @@ def test_bad_values(male):
         male.project(np.zeros((10, 3)))
 
 
+def _model_of_the_essentials(model):
+    """``model`` on the twelve essentials and age, its file's landmarks only theirs
+    (as a model built on them is written)."""
+    from bodyshape_app.measure_table import landmarks_needed
+
+    keep = [i for i, a in enumerate(model.attributes)
+            if not a.measured or BY_NAME[a.name].group == "essentials"]
+    names = [model.attributes[i].name for i in keep]
+    used = set().union(*(landmarks_needed(n) for n in names if n in BY_NAME and n != "weight"))
+    meta = dict(model.metadata)
+    meta["attributes"] = [meta["attributes"][i] for i in keep]
+    meta["landmarks"] = {k: v for k, v in meta["landmarks"].items() if k in used}
+    return ShapeModel.from_arrays(
+        mean=model.mean, components=model.components, stdev=model.stdev, faces=model.faces,
+        train_weights=model.train_weights, train_attributes=model.train_attributes[:, keep],
+        metadata=meta)
+
+
 def test_a_model_of_twelve_measures_all_but_reads_out_its_own():
-    # The shipped models carry the twelve essentials (and age): their
-    # measurer takes every measurement of the vocabulary (the landmarks the
-    # model file lacks come from the bundled set), but a body's attributes are
-    # only the model's, measured without the rest (the app's hot path).
+    # A model of the twelve essentials (and age): its measurer takes every
+    # measurement of the vocabulary (the landmarks the model file lacks come
+    # from the bundled set), but a body's attributes are only the model's,
+    # measured without the rest (the app's hot path).
     from bodyshape_app.measure import Measurer
     from bodyshape_app.vocabulary import MEASUREMENT_NAMES
 
-    model = ShapeModel.load("female")
+    model = _model_of_the_essentials(ShapeModel.load("female"))
+    assert len(model.attribute_names) == 13
     assert len(model.metadata["landmarks"]) < len(Measurer().lm)
     assert model.measurer.names == MEASUREMENT_NAMES
     w = model.predict_weights({})

@@ -9,6 +9,7 @@ from bodyshape_app.meshes import read_mesh
 from bodyshape_app.model import ShapeModel
 from bodyshape_app.solve import solve_exact
 from bodyshape_app.synth import edit_body, synthesize
+from bodyshape_app.vocabulary import BY_NAME
 
 
 @pytest.fixture(scope="module")
@@ -69,7 +70,10 @@ def test_jacobian_chain_matches_finite_differences(female):
 
 def test_hold_is_exact(female):
     start = synthesize(female, {"stature": 1.64, "weight": 66.0})
-    others = [a.name for a in female.attributes if a.measured and a.name != "hip_breadth"]
+    # Every essential measurement held (a model of all 58 has more of them
+    # than components: they cannot all be held at once).
+    others = [a.name for a in female.attributes if a.measured and a.name != "hip_breadth"
+              and BY_NAME[a.name].group == "essentials"]
     target = start.achieved["hip_breadth"] + 0.02
     edited = edit_body(female, start.vertices, {"hip_breadth": target}, hold=others,
                        exact=True)

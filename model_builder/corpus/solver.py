@@ -41,8 +41,11 @@ METHOD = "gn"
 DAMPING = 1.0
 # The twelve essentials (the measurements the app opens with, and the
 # ones most users give) weigh more than the rest: where MakeHuman cannot meet
-# every measurement of a person, the essentials are the last to give.
-ESSENTIAL_WEIGHT = 3.0
+# every measurement of a person, the essentials are the last to give.  (At 3,
+# on 40 women and 20 men, the thigh girth missed by over 25 mm for a tenth of
+# them and leg length by 5 mm; at 10 every essential's 90th percentile is
+# under 0.2 mm, and the other measurements' median misses sum 6 % more.)
+ESSENTIAL_WEIGHT = 10.0
 WEIGHTS = np.array([ESSENTIAL_WEIGHT if BY_NAME[n].group == "essentials" else 1.0
                     for n in MEASUREMENT_NAMES])
 
