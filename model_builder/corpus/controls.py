@@ -67,8 +67,12 @@ ARM_LIMIT = 2.5
 # MakeHuman's heaviest bodies are lighter than many soldiers; its weight
 # macro is extrapolated up to this value (1 is MakeHuman's maximum).
 WEIGHT_LIMIT = 1.4
-# The hand's targets are extrapolated up to twice their nominal size.
-HAND_LIMIT = 2.0
+# The hand's targets stay within their nominal range: extrapolated to twice
+# it (fingers shortened to -2 for most people: MakeHuman's hands are long for
+# the survey's), the rigs' joint regressors, fitted within MakeHuman's
+# ranges, put the little finger's last joint outside the skin on 16 of 40
+# corpus bodies.
+HAND_LIMIT = 1.0
 
 def _girth(stem: str, **kw) -> Control:
     """A control scaling a limb section both ways (``l-``/``r-<stem>-scale-horiz`` and
@@ -117,7 +121,8 @@ SOLVED: tuple[Control, ...] = (
     _girth("lowerarm"),
     _local("measure-wrist-circ"),
     # MakeHuman's hands are long and narrow for the survey's (its wrist
-    # crease sits ~1 cm up the forearm): their targets are extrapolated.
+    # crease sits ~1 cm up the forearm): hand length and breadth are missed
+    # where these reach their bounds (HAND_LIMIT).
     _both("hand-scale", bounds=(-HAND_LIMIT, HAND_LIMIT)),
     _both("hand-fingers-length", bounds=(-HAND_LIMIT, HAND_LIMIT)),
     _both("hand-fingers-distance", bounds=(-HAND_LIMIT, HAND_LIMIT)),
