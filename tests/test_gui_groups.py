@@ -76,8 +76,10 @@ def test_filter_shows_the_matches_and_restores_the_groups(qtbot, window):
     girths = {n for n in panel.rows if "circumference" in n}
     assert shown == girths  # the closed groups with a match opened
     assert panel.rows["wrist_circumference"].isVisible() and not panel.rows["stature"].isVisible()
-    arms = [r for r in panel.sections["arms_hands"].rows if "circumference" in r.name]
-    assert panel.sections["arms_hands"].header.text() == f"Arms and hands ({len(arms)})"
+    rows = panel.sections["arms_hands"].rows
+    arms = [r for r in rows if "circumference" in r.name]
+    count = f"{len(arms)}" if len(arms) == len(rows) else f"{len(arms)} of {len(rows)}"
+    assert panel.sections["arms_hands"].header.text() == f"Arms and hands ({count})"
     assert panel.sections["essentials"].header.text().startswith("Essentials (5 of")
     panel.filter.setText("")
     assert not panel.sections["arms_hands"].expanded  # as it was before the filter
