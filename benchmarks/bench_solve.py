@@ -2,13 +2,13 @@
 
     OPENBLAS_NUM_THREADS=1 python benchmarks/bench_solve.py [--model male] [--n 60]
 
-Requests are drawn from the population (each of 1-12 measurements, every
+Requests are drawn from the population (each of 1-12 of the model's measurements, every
 value inside the 5th-95th percentiles).  Printed, in one run:
 
 - linear: regression weights + synthesis (the paper's update);
 - exact, cold: the solver started from the regression's answer;
 - exact, dragging: a slider moving one measurement in 2 mm steps with the
-  others held, each solve warm-started from the previous body.
+  other essentials held, each solve warm-started from the previous body.
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ import numpy as np
 from bodyshape_app.model import ShapeModel
 from bodyshape_app.solve import solve_exact
 from bodyshape_app.population import load_population
+from bodyshape_app.vocabulary import BY_NAME
 
 
 def stats(ms):
@@ -42,7 +43,8 @@ def main() -> None:
     model.measurer  # build lazily-made state outside the timings
     while len(exact) < args.n:
         x = pop.sample(sex, 1, rng)[0]
-        sub = list(rng.choice(names, size=int(rng.integers(1, len(names) + 1)), replace=False))
+        sub = list(rng.choice(names, size=int(rng.integers(1, min(12, len(names)) + 1)),
+                              replace=False))
         req = {k: float(x[pop.index(k)]) for k in sub}
         if not all(model.attribute(k).percentile(5) <= v <= model.attribute(k).percentile(95)
                    for k, v in req.items()):
@@ -57,10 +59,11 @@ def main() -> None:
         worst = max(worst, max(abs(res.achieved[k] - v) * (1 if k == "weight" else 1e3)
                                for k, v in req.items()))
 
-    # Dragging hip breadth with everything else held.
+    # Dragging hip breadth with the other essentials held (a model of all 58
+    # measurements has more of them than components: they cannot all be held).
     start = model.predict_weights({})
     held = model.attributes_of(start)
-    held = {k: held[k] for k in names}
+    held = {k: held[k] for k in names if BY_NAME[k].group == "essentials"}
     drag, w = [], start
     for step in range(1, 31):
         req = dict(held, hip_breadth=held["hip_breadth"] + 0.002 * step)
@@ -74,7 +77,7 @@ def main() -> None:
     print(f"  linear update (regression + synthesis)  {stats(linear)}")
     print(f"  exact solve, from the regression        {stats(exact)}   (n = {len(exact)}; "
           f"worst miss {worst:.3f} mm or kg)")
-    print(f"  exact solve, dragging (all 12 held)     {stats(drag)}")
+    print(f"  exact solve, dragging (essentials held) {stats(drag)}")
 
 
 if __name__ == "__main__":

@@ -227,13 +227,29 @@ def solve_exact(model, targets: dict[str, float], start: np.ndarray,
             y = r_inv @ np.linalg.lstsq(Js @ r_inv, r - Js @ (centre - z), rcond=1e-10)[0]
             step = centre - z + y
             err = np.max(np.abs(r))
+
+            def misfit(got):
+                return np.inf if got is None else np.max(np.abs((goal - got[1]) / tol))
+
+            got = _trial(evaluate, z + step)
+            if misfit(got) > 0.5 * err:
+                # The step back towards the centre reaches over the
+                # measurements' curvature (a surface path's, 1 cm off its
+                # linear prediction over a standard deviation) and can
+                # oscillate: the plain Gauss-Newton step from z competes.
+                plain = r_inv @ np.linalg.lstsq(Js @ r_inv, r, rcond=1e-10)[0]
+                got_p = _trial(evaluate, z + plain)
+                if misfit(got_p) < misfit(got):
+                    step, got = plain, got_p
             for _ in range(8):  # halve the step until the misfit shrinks
                 z_new = z + step
-                got = _trial(evaluate, z_new)
-                if got is not None and np.max(np.abs((goal - got[1]) / tol)) < err:
+                if got is None or misfit(got) >= err:
+                    got = None
+                if got is not None:
                     v_new, vals_new, _ = got
                     break
                 step = step / 2
+                got = _trial(evaluate, z + step)
             else:
                 return z, v, vals, False
             z, v, vals, J = z_new, v_new, vals_new, None

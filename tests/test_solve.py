@@ -136,3 +136,16 @@ def test_a_trial_body_no_tape_goes_round_is_a_rejected_step(female, monkeypatch)
     assert calls["trials"] > 1
     for k, v in req.items():
         assert res.achieved[k] == pytest.approx(v, abs=0.1 if k == "weight" else 1e-3), k
+
+
+def test_requests_along_a_curving_surface_path_are_met():
+    # A short trunk's vertical girth with an average waist back length: the
+    # step back towards the linear answer overshot the back's length by a
+    # centimetre each time (the path curves), and 60 iterations ended 8 cm
+    # off the girth; the plain Gauss-Newton step meets both in a few.
+    male = ShapeModel.load("male")
+    req = {"vertical_trunk_circumference": 1.546, "waist_back_length": 0.4612}
+    res = solve_exact(male, req, male.predict_weights(req))
+    assert not res.unmet
+    for k, v in req.items():
+        assert abs(res.achieved[k] - v) < 1e-4, k
