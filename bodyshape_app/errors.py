@@ -23,13 +23,15 @@ class BodyShapeError(Exception):
     """
 
 
-def some_names(names, shown: int = 8) -> str:
+def some_names(names, shown: int = 8, attributes: bool = True) -> str:
     """The first ``shown`` names and how many more: a message naming a model's
-    58 attributes would run past a screen and past any log's kept tail."""
+    58 attributes would run past a screen and past any log's kept tail
+    (``attributes``: say where the whole list is)."""
     names = list(names)
-    head = ", ".join(names[:shown])
-    return head + (f" and {len(names) - shown} more (`bodyshape info` lists a model's "
-                   "attributes)" if len(names) > shown else "")
+    if len(names) <= shown:
+        return ", ".join(names)
+    hint = " (`bodyshape info` lists a model's attributes)" if attributes else ""
+    return ", ".join(names[:shown]) + f" and {len(names) - shown} more{hint}"
 
 
 def printable(text: str) -> str:

@@ -41,6 +41,11 @@ measurements) towards the requests:
   of the requests it cannot meet, never overshoots one, and is never
   further from them than the path's stop or the (plausible) start; the
   requests are reported as unmet.
+- **more requests than components** (a whole measurement vector): no body
+  meets them all and no path leads there; the linear answer, pulled
+  straight back inside the wall when beyond it, is refined into the
+  plausible body whose misses, each in the people's spread, are least
+  (no overshoot bound: there is no path to overshoot along).
 """
 
 from __future__ import annotations
@@ -50,9 +55,12 @@ from functools import lru_cache
 
 import numpy as np
 from scipy.linalg import solve_triangular
-from scipy.optimize import minimize
 
-from .errors import BodyShapeError
+from .closest import REFINE_GAIN, REFINE_ITERATIONS, WALL_MARGIN  # noqa: F401 (re-exported)
+from .closest import miss as _miss
+from .closest import refine as _refine
+from .closest import try_body as _trial
+from .errors import BodyShapeError, some_names
 from .vocabulary import BY_NAME
 
 # What counts as met, by unit (1 mm, 0.1 kg), for callers holding a unit
@@ -68,15 +76,8 @@ COMPONENT_LIMIT = 4.0
 # measurements in the model, weight is spread over many components, and
 # the ball and the box alone admitted a 250 kg man.
 ATTRIBUTE_LIMIT = 4.0
-# How close to the wall a stopped request ends (share of the wall's radius):
-# the search along the path stops within this of the wall, inside it.
-WALL_MARGIN = 1e-3
-# Refinement of a body beyond reach: at most this many Gauss-Newton steps,
-# stopping once a step gains less than this share of the remaining miss.
-# (1e-4: along the wall's slabs the steps are short, and at 1e-3 a 250 kg
-# request stopped 2.7 kg short of the heaviest plausible body.)
-REFINE_ITERATIONS = 20
-REFINE_GAIN = 1e-4
+# With more requests than components each step measures them all: fewer steps.
+OVERDETERMINED_ITERATIONS = 4
 
 
 @dataclass
@@ -110,8 +111,13 @@ class SolveResult:
         for name, d in self.unmet.items():
             parts.append(f"{name} by {d:+.2f} kg" if name == "weight"
                          else f"{name} by {100 * d:+.1f} cm")
-        return ("could not meet every request within the population's range; closest "
-                "plausible body misses " + ", ".join(parts))
+        why = "within the population's range"
+        if len(self.achieved) > len(self.weights):
+            # More equations than unknowns: no body of the model meets them all.
+            why = (f"of {len(self.achieved)} at once (the model's {len(self.weights)} "
+                   "components set at most as many)")
+        return (f"could not meet every request {why}; closest plausible body misses "
+                + some_names(parts, attributes=False))
 
 
 @lru_cache(maxsize=8)
@@ -255,8 +261,29 @@ def solve_exact(model, targets: dict[str, float], start: np.ndarray,
             z, v, vals, J = z_new, v_new, vals_new, None
         return z, v, vals, bool(np.all(np.abs(vals - goal) < 0.1 * met))
 
+    if len(names) > len(zs):
+        # More requests than components: no body meets them all, and a path
+        # that may overshoot none of them barely leaves the origin (all 58
+        # of a man's measurements ended 14 cm short in stature).  The
+        # compromise instead: from the linear answer (pulled straight back
+        # inside the wall when beyond it), the plausible body whose misses,
+        # each in the people's spread, are least, holding what is held.
+        lo_s, hi_s = 0.0, 1.0
+        while beyond(zr + hi_s * (zs - zr)) > 0 and hi_s - lo_s > 1e-3:
+            mid = 0.5 * (lo_s + hi_s)
+            lo_s, hi_s = (mid, hi_s) if beyond(zr + mid * (zs - zr)) <= 0 else (lo_s, mid)
+        zs = zr + (hi_s if beyond(zr + hi_s * (zs - zr)) <= 0 else lo_s) * (zs - zr)
     first = evaluate(zs, jacobian=True)
-    z, v, vals, ok = meet(t, zs, zs, first)
+    if len(names) > len(zs):
+        spread = np.array([max(model.attribute(n).std, 1e-9) for n in names])
+        free = np.full(len(names), np.inf)
+        z, v, vals, steps = _refine(zs, first[0], first[1], t, spread, met, held, -free, free,
+                                    evaluate, beyond, zr, radius, limit, slab, 1e-3,
+                                    OVERDETERMINED_ITERATIONS)
+        iterations += steps
+        ok = True
+    else:
+        z, v, vals, ok = meet(t, zs, zs, first)
     if not (ok and beyond(z) <= 0):
         # The origin's own values start the path of the requested
         # measurements; held ones keep their targets all along it.
@@ -329,140 +356,3 @@ def _attribute_slab(model, origin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     sd = np.maximum(np.std(model.train_attributes[:, idx], axis=0), 1e-12)
     P = model.attribute_slopes[idx] / sd[:, None]
     return P, np.maximum(ATTRIBUTE_LIMIT, np.abs(P @ origin))
-
-
-def _trial(evaluate, z):
-    """``evaluate(z, jacobian=False)``, or None for a body a tape cannot be put
-    round (a trial step gone too far: rejected like any other worse step)."""
-    try:
-        return evaluate(z, jacobian=False)
-    except BodyShapeError:
-        return None
-
-
-def _miss(vals, t, tol, held):
-    """Sum of squared scaled misses of the requested (not held) measurements."""
-    r = ((vals - t) / tol)[~held]
-    return float(r @ r)
-
-
-def _refine(z, v, vals, t, tol, met, held, lo, hi, evaluate, beyond, zr, radius, limit,
-            slab):
-    """From a plausible ``z``, the closest plausible body to the targets ``t``.
-
-    Minimises :func:`_miss` subject to the held values, the wall (``beyond``
-    <= 0: the ball of ``radius``, the box ``limit`` about ``zr`` and the
-    attributes' ``slab``) and
-    ``lo <= values <= hi`` for the requests (no overshoot), by Gauss-Newton
-    steps whose linearised problem is solved by SLSQP.  Only plausible,
-    closer bodies are accepted, so the result is never further than ``z``.
-
-    Returns (z, vertices, values, steps).
-    """
-    req = ~held
-    slack = 0.05 * met  # overshoot allowed in a result: well inside "met"
-    # The programme's wall lies a little inside the real one, so the
-    # correction of a step has room to move without leaving it.
-    r_in = radius * (1 - WALL_MARGIN)
-    l_in = limit * (1 - WALL_MARGIN)
-    P, s_in = slab[0], slab[1] * (1 - WALL_MARGIN)
-    k = len(z)
-    ident = np.eye(k)
-
-    def correct(z, v, vals, J):
-        """Pull a trial back onto held values and bounds (minimum norm, with
-        the Jacobian of the step's start).  Returns (z, v, vals, ok)."""
-        for _ in range(3):
-            over = req & (vals > hi + slack)
-            under = req & (vals < lo - slack)
-            off = held & (np.abs(vals - t) > 0.1 * met)
-            d = z - zr
-            outside = np.linalg.norm(d) > radius
-            boxed = np.abs(d) > limit
-            slabbed = np.abs(P @ d) > slab[1]
-            if not (over.any() or under.any() or off.any() or outside or boxed.any()
-                    or slabbed.any()):
-                return z, v, vals, True
-            rows = held | over | under
-            goal = np.where(over, hi, np.where(under, lo, t))
-            A = [J[rows] / tol[rows, None]]
-            b = [(goal - vals)[rows] / tol[rows]]
-            # Rows normalised so the wall's (in standard deviations) weigh
-            # alike with the measurements'.
-            scale = np.maximum(np.linalg.norm(A[0], axis=1, keepdims=True), 1e-12)
-            A, b = [A[0] / scale], [b[0] / scale[:, 0]]
-            if outside:
-                n = d / np.linalg.norm(d)
-                A.append(n[None])
-                b.append([r_in - np.linalg.norm(d)])
-            if boxed.any():
-                A.append(ident[boxed])
-                b.append(np.sign(d[boxed]) * l_in[boxed] - d[boxed])
-            if slabbed.any():
-                Pd = P[slabbed] @ d
-                A.append(P[slabbed])
-                b.append(np.sign(Pd) * s_in[slabbed] - Pd)
-            dz = np.linalg.lstsq(np.vstack(A), np.concatenate(b), rcond=1e-10)[0]
-            got = _trial(evaluate, z + dz)
-            if got is None:
-                return z, v, vals, False
-            z = z + dz
-            v, vals, _ = got
-        return z, v, vals, False
-
-    F = _miss(vals, t, tol, held)
-    steps = 0
-    for _ in range(REFINE_ITERATIONS):
-        if F <= 0.0:
-            break
-        _, _, J = evaluate(z, jacobian=True)
-        Js = J / tol[:, None]
-        r = (t - vals) / tol
-        A, b = Js[req], r[req]
-        c = 1.0 / (b @ b + 1.0)  # the programme's objective is O(1) at d = 0
-        AtA, Atb = c * (A.T @ A), c * (A.T @ b)
-        mu = 1e-8  # a touch of damping: a unique step where the misses allow many
-        norm = np.linalg.norm(Js, axis=1)
-        norm[norm == 0] = 1.0
-        G, g = Js / norm[:, None], r / norm  # rows in standard deviations
-        hi_r, lo_r = (hi - vals) / tol / norm, (lo - vals) / tol / norm
-        cons = [{"type": "ineq", "fun": lambda d: (hi_r - G @ d)[req], "jac": lambda d: -G[req]},
-                {"type": "ineq", "fun": lambda d: (G @ d - lo_r)[req], "jac": lambda d: G[req]},
-                {"type": "ineq", "fun": lambda d: 1.0 - np.sum((z + d - zr) ** 2) / r_in ** 2,
-                 "jac": lambda d: -2.0 * (z + d - zr) / r_in ** 2}]
-        if len(P):
-            cons += [{"type": "ineq", "fun": lambda d: s_in - P @ (z + d - zr),
-                      "jac": lambda d: -P},
-                     {"type": "ineq", "fun": lambda d: s_in + P @ (z + d - zr),
-                      "jac": lambda d: P}]
-        if held.any():
-            cons.append({"type": "eq", "fun": lambda d: (G @ d - g)[held],
-                         "jac": lambda d: G[held]})
-        bounds = list(zip(zr - l_in - z, zr + l_in - z))
-        sol = minimize(lambda d: (d @ AtA @ d - 2 * Atb @ d + mu * d @ d,
-                                  2 * (AtA @ d - Atb + mu * d)),
-                       np.zeros(k), jac=True, method="SLSQP", bounds=bounds,
-                       constraints=cons, options={"maxiter": 100, "ftol": 1e-12})
-        step = sol.x
-        if not np.all(np.isfinite(step)) or np.linalg.norm(step) < 1e-9:
-            break
-        steps += 1
-        for _ in range(6):  # halve the step until the result is plausible and closer
-            trial = z + step
-            got = _trial(evaluate, trial)
-            if got is None:
-                step = step / 2
-                continue
-            v_t, vals_t, _ = got
-            trial, v_t, vals_t, ok = correct(trial, v_t, vals_t, J)
-            F_t = _miss(vals_t, t, tol, held)
-            if ok and beyond(trial) <= 0 and F_t < F:
-                break
-            step = step / 2
-        else:
-            break
-        gain = np.sqrt(F) - np.sqrt(F_t)
-        z, v, vals, F = trial, v_t, vals_t, F_t
-        if gain < max(1.0, REFINE_GAIN * np.sqrt(F)):
-            break
-    return z, v, vals, steps

@@ -318,3 +318,29 @@ def test_app_repeating_a_request_beyond_reach_on_a_loaded_individual_goes_no_fur
     np.testing.assert_allclose(other.reference, state.reference)
     other.set_value("weight", target)
     assert other.measured["weight"] == pytest.approx(first, abs=0.5)
+
+
+def test_more_requests_than_components_say_so(male):
+    # Every measurement of a real person at once: more than the model's
+    # components can set; the closest plausible body, and a message that says why.
+    from bodyshape_app.population import load_population
+
+    pop = load_population()
+    x = pop.sample("male", 1, np.random.default_rng(3))[0]
+    req = {a.name: float(x[pop.index(a.name)]) for a in male.attributes if a.measured}
+    if len(req) <= male.n_components:
+        pytest.skip("a model of fewer measurements than components")
+    start = male.predict_weights(req)
+    res = solve_exact(male, req, start)
+    assert res.unmet and f"of {len(req)} at once" in res.message
+    assert len(res.message) < 400
+    assert _inside_wall(male, res.weights, np.zeros(male.n_components))
+    # The compromise: misses, each in the people's spread, smaller than the
+    # linear answer's (which, with every measurement given, lies far
+    # beyond the wall), and the stature near the request.
+    sd = np.array([male.attribute(k).std for k in req])
+    t = np.array(list(req.values()))
+    lin = male.measurer.evaluate(male.vertices(start), jacobian=False, names=list(req))[0]
+    got = np.array([res.achieved[k] for k in req])
+    assert np.sqrt(np.mean(((got - t) / sd) ** 2)) < 0.5 * np.sqrt(np.mean(((lin - t) / sd) ** 2))
+    assert abs(res.achieved["stature"] - req["stature"]) < 0.03
