@@ -56,7 +56,7 @@ from functools import lru_cache
 import numpy as np
 from scipy.linalg import solve_triangular
 
-from .closest import REFINE_GAIN, REFINE_ITERATIONS, WALL_MARGIN  # noqa: F401 (re-exported)
+from .closest import WALL_MARGIN
 from .closest import miss as _miss
 from .closest import refine as _refine
 from .closest import try_body as _trial
