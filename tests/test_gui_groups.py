@@ -106,3 +106,13 @@ def test_dragging_measures_the_rows_on_show_the_rest_when_it_stops(qtbot, window
     assert st.measured["calf_circumference"] != before["calf_circumference"]
     fresh = st.model.attributes_of(st.weights, st.vertices())
     assert st.measured == pytest.approx(fresh)
+
+
+def test_every_group_open_fits_without_a_horizontal_scroll_bar(qtbot, window):
+    panel = window.panel
+    for section in panel.sections.values():
+        if not section.expanded:
+            section.header.click()
+    qtbot.wait(50)
+    assert panel.widget().minimumSizeHint().width() <= panel.viewport().width()
+    assert panel.horizontalScrollBar().maximum() == 0

@@ -174,6 +174,9 @@ def group_of(attribute: Attribute) -> str:
 class GroupSection(QtWidgets.QWidget):
     """A titled, collapsible block of rows: a header button and its rows below."""
 
+    #: Left indent of the rows under the header, px.
+    INDENT = 8
+
     def __init__(self, key: str, title: str, expanded: bool, parent=None):
         super().__init__(parent)
         self.key = key
@@ -186,7 +189,7 @@ class GroupSection(QtWidgets.QWidget):
         self.header.setStyleSheet("QToolButton { border: none; font-weight: bold; }")
         self.body = QtWidgets.QWidget()
         self.body_layout = QtWidgets.QVBoxLayout(self.body)
-        self.body_layout.setContentsMargins(8, 0, 0, 0)
+        self.body_layout.setContentsMargins(self.INDENT, 0, 0, 0)
         self.body_layout.setSpacing(2)
         lay = QtWidgets.QVBoxLayout(self)
         lay.setContentsMargins(0, 0, 0, 0)
@@ -300,6 +303,13 @@ class SliderPanel(QtWidgets.QScrollArea):
             lay.addWidget(section)
         lay.addStretch(1)
         self.setWidget(inner)
+        # Wide enough for the widest row of any group (open or not), its
+        # group's indent and the vertical scroll bar: no horizontal one.
+        margins = lay.contentsMargins()
+        widest = max((r.minimumSizeHint().width() for r in self.rows.values()), default=0)
+        need = (widest + GroupSection.INDENT + margins.left() + margins.right()
+                + self.verticalScrollBar().sizeHint().width() + 2 * self.frameWidth())
+        self.setMinimumWidth(max(430, need))
         self.set_filter(self.filter_text)
         self.show_values()
 
