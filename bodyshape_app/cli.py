@@ -23,6 +23,7 @@ from .population import load_population
 from .poses import pose_body
 from .rig import RIG_CHOICES
 from .render import MAX_TREND_BODIES, parse_size, render_png, render_strip
+from .solve import WALL_QUANTILE
 from .synth import edit_body, parse_assignments, read_requests, synthesize, synthesize_batch, to_si
 from .units import LENGTH_UNITS, fmt, fmt_range, system_of
 from .vocabulary import BY_NAME, GROUP_TITLES, GROUPS
@@ -150,6 +151,11 @@ def cmd_synth(args) -> int:
     _print_table(model, values, body.achieved, units=args.units)
     if body.message:
         print(f"bodyshape: warning: {body.message}", file=sys.stderr)
+    elif not args.exact and model.typicality(body.weights) > WALL_QUANTILE:
+        # Many of a real person's measurements make the regression extrapolate.
+        print(f"bodyshape: warning: the body is less typical than "
+              f"{100 * WALL_QUANTILE:g} % of people (the regression extrapolates from "
+              "these values); --exact gives the closest plausible body", file=sys.stderr)
     _write_body(args, model, body.vertices)
     return 0
 

@@ -3,6 +3,7 @@
 import csv
 import re
 
+import numpy as np
 import pytest
 
 from bodyshape_app.cli import main
@@ -189,3 +190,20 @@ def test_edit_holds_and_keeps_the_file_on_error(tmp_path, capsys):
     assert main(["edit", str(box), "--model", "male", "--set", "hip_breadth=0.3",
                  "-o", str(out)]) == 2
     assert out.read_bytes() == b"keep"
+
+
+def test_many_measurements_without_exact_warn_that_the_regression_extrapolates(tmp_path, capsys):
+    from bodyshape_app.model import ShapeModel
+    from bodyshape_app.population import load_population
+
+    model, pop = ShapeModel.load("male"), load_population()
+    x = pop.sample("male", 1, np.random.default_rng(1))[0]
+    names = [a.name for a in model.attributes if a.measured][:25]
+    sets = [f"--set={n}={x[pop.index(n)]:.4f}" for n in names]
+    assert main(["synth", "--model", "male", *sets, "-o", str(tmp_path / "a.ply")]) == 0
+    err = capsys.readouterr().err
+    if len(names) == 25:        # a model of many measurements
+        assert "less typical than 99.9 % of people" in err and "--exact" in err
+    assert main(["synth", "--model", "male", "--set", "stature=1.8", "--set", "weight=80",
+                 "-o", str(tmp_path / "b.ply")]) == 0
+    assert "typical" not in capsys.readouterr().err
