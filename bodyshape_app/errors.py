@@ -23,14 +23,17 @@ class BodyShapeError(Exception):
     """
 
 
-def some_names(names, shown: int = 8, attributes: bool = True) -> str:
-    """The first ``shown`` names and how many more: a message naming a model's
-    58 attributes would run past a screen and past any log's kept tail
-    (``attributes``: say where the whole list is)."""
+#: :func:`some_names`'s ``hint`` for a model's attributes.
+LISTED_BY_INFO = " (`bodyshape info` lists a model's attributes)"
+
+
+def some_names(names, shown: int = 8, hint: str = "") -> str:
+    """The first ``shown`` names and how many more (then ``hint``, where the
+    whole list is): a message naming a model's 58 attributes, or dozens of
+    files or columns, would run past a screen and past any log's kept tail."""
     names = list(names)
     if len(names) <= shown:
         return ", ".join(names)
-    hint = " (`bodyshape info` lists a model's attributes)" if attributes else ""
     return ", ".join(names[:shown]) + f" and {len(names) - shown} more{hint}"
 
 

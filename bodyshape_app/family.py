@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Sequence
 
-from .errors import BodyShapeError, some_names
+from .errors import LISTED_BY_INFO, BodyShapeError, some_names
 from .keydims import KeyPoint, mahalanobis, percentile
 from .meshes import mesh_format, write_mesh
 from .model import ShapeModel
@@ -79,7 +79,7 @@ def check_dimensions(models: dict[str, ShapeModel], names: Sequence[str]) -> Non
         if missing:
             raise BodyShapeError(f"the {model.name} model has no attribute {missing[0]!r}: it "
                                  f"cannot make bodies of a given {missing[0]}; its attributes "
-                                 f"are {some_names(model.attribute_names)}")
+                                 f"are {some_names(model.attribute_names, hint=LISTED_BY_INFO)}")
 
 
 @dataclass

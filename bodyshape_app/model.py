@@ -32,7 +32,7 @@ import numpy as np
 
 from . import regression
 from .assets_path import asset_path
-from .errors import BodyShapeError, some_names
+from .errors import LISTED_BY_INFO, BodyShapeError, some_names
 from .measure import Measurer
 from .model_file import ATTRIBUTE_KEYS, read_model, short_repr, validate_model
 from .readers import parse_number
@@ -195,9 +195,8 @@ class ShapeModel:
         try:
             return self._by_name[name]
         except KeyError:
-            raise BodyShapeError(
-                f"unknown attribute {name!r}; this model has: {some_names(self.attribute_names)}"
-            ) from None
+            listed = some_names(self.attribute_names, hint=LISTED_BY_INFO)
+            raise BodyShapeError(f"unknown attribute {name!r}; this model has: {listed}") from None
 
     # ------------------------------------------------------------------
     # Shape space

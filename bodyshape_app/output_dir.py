@@ -39,7 +39,7 @@ from pathlib import Path
 from typing import Iterable, Iterator
 
 from .atomic import OutputError, current_umask, output_error
-from .errors import BodyShapeError
+from .errors import BodyShapeError, some_names
 
 log = logging.getLogger(__name__)
 
@@ -105,10 +105,6 @@ def _foreign(folder: Path, known: frozenset = frozenset()) -> list[str] | None:
     return [n for n in names if n != MANIFEST and n not in ours]
 
 
-def _listing(names: list[str]) -> str:
-    return ", ".join(names[:3]) + (f" and {len(names) - 3} more" if len(names) > 3 else "")
-
-
 def _check_destination(dest: Path, force: bool, during: bool = False,
                        known: frozenset = frozenset()) -> None:
     """Refuse a destination that holds anything we may not replace."""
@@ -129,7 +125,7 @@ def _check_destination(dest: Path, force: bool, during: bool = False,
                           "only earlier BodyShape output is ever replaced: move its files or "
                           "choose another -o")
     if foreign:
-        raise OutputError(f"{dest} holds files BodyShape did not write ({_listing(foreign)})"
+        raise OutputError(f"{dest} holds files BodyShape did not write ({some_names(foreign, 3)})"
                           f"{when}; only BodyShape's own files are ever replaced: move them or "
                           "choose another -o")
 
@@ -155,7 +151,7 @@ def _discard_old(old: Path, dest: Path, known: frozenset = frozenset()) -> None:
         old.rmdir()
     except OSError:
         log.warning("kept %s: it holds files BodyShape did not write (%s)", old,
-                    _listing(sorted(os.listdir(old))))
+                    some_names(sorted(os.listdir(old)), 3))
 
 
 def _recover(dest: Path) -> None:

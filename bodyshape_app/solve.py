@@ -117,7 +117,7 @@ class SolveResult:
             why = (f"of {len(self.achieved)} at once (the model's {len(self.weights)} "
                    "components set at most as many)")
         return (f"could not meet every request {why}; closest plausible body misses "
-                + some_names(parts, attributes=False))
+                + some_names(parts))
 
 
 @lru_cache(maxsize=8)

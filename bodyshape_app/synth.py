@@ -14,7 +14,7 @@ import numpy as np
 import trimesh
 
 from .output_dir import atomic_dir
-from .errors import BodyShapeError, some_names
+from .errors import LISTED_BY_INFO, BodyShapeError, some_names
 from .meshes import mesh_format, write_mesh
 from .model import ShapeModel
 from .poses import parse_pose
@@ -180,7 +180,7 @@ class BatchRequests:
         unknown = [c for c in cols if c != "id" and c not in model.attribute_names]
         if unknown:
             raise BodyShapeError(f"{path}: unknown column(s) {', '.join(unknown)}; the model's "
-                                 f"attributes are {some_names(model.attribute_names)}")
+                                 f"attributes are {some_names(model.attribute_names, hint=LISTED_BY_INFO)}")
         seen = set()
         for n, (line, cells) in enumerate(rows, start=1):
             row = dict(zip(cols, cells))

@@ -25,7 +25,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from bodyshape_app import atomic
-from bodyshape_app.errors import BodyShapeError
+from bodyshape_app.errors import BodyShapeError, some_names
 from bodyshape_app.population import FORMAT_VERSION, Population
 from bodyshape_app.readers import MiB, read_bytes_capped
 from bodyshape_app.vocabulary import BY_NAME, MEASUREMENT_NAMES, MEASUREMENTS
@@ -141,9 +141,7 @@ def read_ansur_table(path: str | Path) -> dict[str, np.ndarray]:
             index[col] = i
     if missing:
         # A table of some other survey lacks dozens: name a few and count the rest.
-        cols = ", ".join(repr(c) for c in missing[:6])
-        if len(missing) > 6:
-            cols += f" and {len(missing) - 6} more"
+        cols = some_names([repr(c) for c in missing], 6)
         word = "column" if len(missing) == 1 else "columns"
         raise BodyShapeError(f"ANSUR table {path} lacks the {word} {cols}")
 
