@@ -129,6 +129,7 @@ class ShapeModel:
         # Caches by attribute subset: M = W A+, and the attributes' mean and precision.
         self._regressions: dict[tuple[str, ...], np.ndarray] = {}
         self._shifts: dict[tuple[str, ...], np.ndarray] = {}
+        self._follow: dict[tuple[str, ...], np.ndarray] = {}
         self._moments: dict[tuple[str, ...], tuple[np.ndarray, np.ndarray]] = {}
         # float32 copies for the hot path: synthesis at slider rate.
         self._mean32 = self.mean.astype(np.float32)
@@ -344,12 +345,12 @@ class ShapeModel:
         """(k, k) factor of the exact solver's metric given ``names``
         (:func:`bodyshape_app.regression.follow_factor`: the other measured
         attributes follow the trend)."""
-        key = ("follow",) + tuple(names)
-        if key not in self._shifts:
-            self._shifts[key] = regression.follow_factor(
+        key = tuple(names)
+        if key not in self._follow:
+            self._follow[key] = regression.follow_factor(
                 self.attribute_slopes, self._attribute_cov, [self._index(n) for n in names],
                 [self._index(n) for n in self.gap_measurements if n not in names])
-        return self._shifts[key]
+        return self._follow[key]
 
     @cached_property
     def attribute_slopes(self) -> np.ndarray:

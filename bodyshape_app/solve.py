@@ -216,6 +216,10 @@ def solve_exact(model, targets: dict[str, float], start: np.ndarray,
         (z, vertices, values, converged).
         """
         nonlocal iterations
+
+        def misfit(got):
+            return np.inf if got is None else np.max(np.abs((goal - got[1]) / tol))
+
         v, vals, J = evaluate(z, jacobian=True) if first is None else first
         for _ in range(max_iterations):
             if np.all(np.abs(vals - goal) < 0.1 * met):
@@ -230,35 +234,28 @@ def solve_exact(model, targets: dict[str, float], start: np.ndarray,
             # that follow the trend): at convergence R (z - centre) lies in
             # the span of the rows of Js R^-1, so z is the constrained point
             # nearest the centre.
-            y = r_inv @ np.linalg.lstsq(Js @ r_inv, r - Js @ (centre - z), rcond=1e-10)[0]
-            step = centre - z + y
+            Jr = Js @ r_inv
+            step = centre - z + r_inv @ np.linalg.lstsq(Jr, r - Js @ (centre - z), rcond=1e-10)[0]
             err = np.max(np.abs(r))
-
-            def misfit(got):
-                return np.inf if got is None else np.max(np.abs((goal - got[1]) / tol))
-
             got = _trial(evaluate, z + step)
             if misfit(got) > 0.5 * err:
                 # The step back towards the centre reaches over the
                 # measurements' curvature (a surface path's, 1 cm off its
                 # linear prediction over a standard deviation) and can
                 # oscillate: the plain Gauss-Newton step from z competes.
-                plain = r_inv @ np.linalg.lstsq(Js @ r_inv, r, rcond=1e-10)[0]
+                plain = r_inv @ np.linalg.lstsq(Jr, r, rcond=1e-10)[0]
                 got_p = _trial(evaluate, z + plain)
                 if misfit(got_p) < misfit(got):
                     step, got = plain, got_p
-            for _ in range(8):  # halve the step until the misfit shrinks
-                z_new = z + step
-                if got is None or misfit(got) >= err:
-                    got = None
-                if got is not None:
-                    v_new, vals_new, _ = got
+            for halvings in range(8):  # halve the step until the misfit shrinks
+                if halvings:
+                    step = step / 2
+                    got = _trial(evaluate, z + step)
+                if misfit(got) < err:
                     break
-                step = step / 2
-                got = _trial(evaluate, z + step)
             else:
                 return z, v, vals, False
-            z, v, vals, J = z_new, v_new, vals_new, None
+            z, (v, vals, _), J = z + step, got, None
         return z, v, vals, bool(np.all(np.abs(vals - goal) < 0.1 * met))
 
     if len(names) > len(zs):
@@ -268,11 +265,12 @@ def solve_exact(model, targets: dict[str, float], start: np.ndarray,
         # compromise instead: from the linear answer (pulled straight back
         # inside the wall when beyond it), the plausible body whose misses,
         # each in the people's spread, are least, holding what is held.
-        lo_s, hi_s = 0.0, 1.0
-        while beyond(zr + hi_s * (zs - zr)) > 0 and hi_s - lo_s > 1e-3:
-            mid = 0.5 * (lo_s + hi_s)
-            lo_s, hi_s = (mid, hi_s) if beyond(zr + mid * (zs - zr)) <= 0 else (lo_s, mid)
-        zs = zr + (hi_s if beyond(zr + hi_s * (zs - zr)) <= 0 else lo_s) * (zs - zr)
+        if beyond(zs) > 0:     # bisect the line from the reference (inside) to it
+            lo_s, hi_s = 0.0, 1.0
+            while hi_s - lo_s > 1e-3:
+                mid = 0.5 * (lo_s + hi_s)
+                lo_s, hi_s = (mid, hi_s) if beyond(zr + mid * (zs - zr)) <= 0 else (lo_s, mid)
+            zs = zr + lo_s * (zs - zr)
     first = evaluate(zs, jacobian=True)
     if len(names) > len(zs):
         spread = np.array([max(model.attribute(n).std, 1e-9) for n in names])
