@@ -7,6 +7,14 @@ are staged together and renamed in one go at the end (:func:`staged_files`).
 Output folders follow their own rules (:mod:`bodyshape_app.output_dir`).
 Any ``OSError`` (an unwritable, read-only or full target) becomes one
 :class:`OutputError` line naming the destination.
+
+Only a regular file (or nothing) is ever replaced: a device node, a FIFO,
+a socket or a link at the destination is refused, so ``-o /dev/null`` or a
+planted link can never make a run replace something that is not a file.
+A temporary file carries its writer's pid in its name
+(``.NAME.bodyshape-PID-XXXXXXXX.ext``); the next write to the same
+destination removes those of writers that are no longer alive (a run
+killed mid-write), and only those.
 """
 
 from __future__ import annotations
@@ -14,6 +22,8 @@ from __future__ import annotations
 import contextlib
 import errno
 import os
+import re
+import stat
 import tempfile
 from pathlib import Path
 from typing import Iterator
@@ -59,26 +69,83 @@ def current_umask() -> int:
     return umask
 
 
+def pid_alive(pid: int) -> bool:
+    """Whether a process ``pid`` exists on this machine (someone else's counts)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True   # someone else's live process
+    except (OverflowError, ValueError):
+        return False
+    return True
+
+
 # ---------------------------------------------------------------------------
 # Single files
+
+#: The middle of every temporary file's name; what marks it as ours.
+TEMP_TAG = "bodyshape"
+
+
+def _sweep_stale(path: Path) -> None:
+    """Remove temporaries of ``path`` left by writers that died (see the module docstring)."""
+    pattern = re.compile(rf"\.{re.escape(path.name)}\.{TEMP_TAG}-(\d{{1,10}})-"
+                         r"[a-z0-9_]{8}[.A-Za-z0-9_-]{0,16}")
+    with contextlib.suppress(OSError):
+        for entry in os.scandir(path.parent):
+            match = pattern.fullmatch(entry.name)
+            if not match or int(match.group(1)) == os.getpid() or pid_alive(int(match.group(1))):
+                continue
+            st = entry.stat(follow_symlinks=False)
+            if stat.S_ISREG(st.st_mode) and st.st_uid == os.getuid():
+                with contextlib.suppress(OSError):
+                    os.unlink(entry.path)
 
 
 def _stage_file(path: Path, suffix: str | None) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
+    _sweep_stale(path)
     fd, tmp = tempfile.mkstemp(
-        prefix=f".{path.name}.", suffix=path.suffix if suffix is None else suffix,
-        dir=path.parent)
+        prefix=f".{path.name}.{TEMP_TAG}-{os.getpid()}-",
+        suffix=path.suffix if suffix is None else suffix, dir=path.parent)
     os.close(fd)
     # mkstemp creates 0600; give the result the permissions a plain open() would.
     os.chmod(tmp, 0o666 & ~current_umask())
     return Path(tmp)
 
 
+def check_replaceable(path: str | os.PathLike, folder_ok: bool = False) -> None:
+    """Refuse a destination that exists and is not a regular file (or, if ``folder_ok``, a folder).
+
+    Raises
+    ------
+    OutputError
+        For a device node, FIFO, socket or link at ``path``.
+    """
+    try:
+        st = os.lstat(path)
+    except (FileNotFoundError, NotADirectoryError):
+        return
+    except OSError as exc:
+        raise output_error(path, exc) from None
+    if stat.S_ISREG(st.st_mode) or (folder_ok and stat.S_ISDIR(st.st_mode)):
+        return
+    kind = ("a link" if stat.S_ISLNK(st.st_mode) else "a FIFO" if stat.S_ISFIFO(st.st_mode)
+            else "a socket" if stat.S_ISSOCK(st.st_mode)
+            else "a device" if stat.S_ISCHR(st.st_mode) or stat.S_ISBLK(st.st_mode)
+            else "a folder" if stat.S_ISDIR(st.st_mode) else "not a regular file")
+    raise OutputError(f"{path} is {kind}; only a regular file is ever replaced: name a file "
+                      "to write")
+
+
 def _check_file_target(path: Path) -> None:
     if not path.name or path.name in (".", ".."):
         raise OutputError(f"{path}: name a file to write, not a folder")
-    if path.is_dir():
+    if path.is_dir() and not path.is_symlink():
         raise OutputError(f"{path} is a folder; name a file to write")
+    check_replaceable(path)
 
 
 @contextlib.contextmanager
@@ -200,6 +267,7 @@ def check_writable(path: str | os.PathLike) -> None:
     ------
     OutputError
     """
+    check_replaceable(path, folder_ok=True)
     path = Path(os.path.abspath(os.fspath(path)))
     folder = path.parent
     while not folder.exists() and folder != folder.parent:

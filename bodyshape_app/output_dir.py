@@ -10,16 +10,20 @@ follow these rules:
   whole run: a second run into the same folder is refused at once with a
   clear error, and the lock vanishes with its process (even after kill -9).
 * **Never delete what we did not write.** A finished folder carries
-  :data:`MANIFEST`, the list of entries BodyShape wrote. An existing
-  non-empty destination is refused, or, with ``force``, replaced only if
-  its manifest covers everything in it. The check is repeated at commit
-  time, so a file dropped into the destination during a run survives (and
-  the run fails, saying so).
+  :data:`MANIFEST`, the record of what BodyShape wrote there (checked as a
+  claim, never trusted as a list of paths: :mod:`.output_manifest`). An
+  existing non-empty destination is refused, or, with ``force``, replaced
+  only if every entry in it is still what its manifest records. The check
+  is repeated at commit time, so a file dropped into the destination
+  during a run survives (and the run fails, saying so).
 * **Recover.** The swap of an earlier output is two renames (old ->
-  ``.NAME.old-PID``, new -> NAME). The next run into the same destination
-  (holding the lock, so no writer is alive) puts a left-behind old folder
-  back if NAME is missing, finishes discarding it otherwise, and removes
-  the partial folders of dead processes.
+  ``.NAME.old-PID``, new -> NAME). While it runs, the lock file holds a
+  journal of the staging and old folders it made. The next run into the
+  same destination (holding the lock, so no writer is alive) reads the
+  dead holder's journal and touches only the folders it names: it puts a
+  left-behind old folder back if NAME is missing, finishes discarding it
+  otherwise, and removes the dead writer's staging folder if its marker
+  agrees. Folders that merely look like ours are left alone.
 * **One error.** Any ``OSError`` (an unwritable, read-only or full target)
   becomes one :class:`OutputError` line naming the destination.
 """
@@ -33,21 +37,25 @@ import logging
 import os
 import re
 import shutil
+import secrets
 import socket
-import tempfile
+import stat
 from pathlib import Path
 from typing import Iterable, Iterator
 
-from .atomic import OutputError, current_umask, output_error
+from .atomic import OutputError, current_umask, output_error, pid_alive
 from .errors import BodyShapeError, some_names
+from .output_manifest import (MANIFEST, is_ours, plain_name, read_json_capped, read_manifest,
+                              remove_checked, write_manifest)
 
 log = logging.getLogger(__name__)
 
-#: Inside every output folder BodyShape finished: what it wrote there.
-MANIFEST = ".bodyshape-output.json"
+__all__ = ["MANIFEST", "PARTIAL_MARKER", "atomic_dir"]
+
 #: Inside every staging folder while it is written: who writes it.
 PARTIAL_MARKER = ".bodyshape-partial.json"
-
+#: Read no more of a lock file's journal than this.
+JOURNAL_LIMIT = 4096
 
 
 def _destination(path: str | os.PathLike) -> Path:
@@ -63,46 +71,19 @@ def _destination(path: str | os.PathLike) -> Path:
     return dest
 
 
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True   # someone else's live process
-    except (OverflowError, ValueError):
-        return False
-    return True
-
-
-def _read_json(path: Path):
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return None
-
-
-def _manifest_entries(folder: Path) -> set[str] | None:
-    """Names BodyShape wrote in ``folder``, or None if it has no (valid) manifest."""
-    doc = _read_json(folder / MANIFEST)
-    if not isinstance(doc, dict) or not isinstance(doc.get("entries"), list):
-        return None
-    return {str(e) for e in doc["entries"]}
-
-
 def _foreign(folder: Path, known: frozenset = frozenset()) -> list[str] | None:
-    """Entries of ``folder`` BodyShape did not write (None: it has no manifest).
+    """Entries of ``folder`` BodyShape did not write (None: it has no valid manifest).
 
     ``known`` names the files this kind of output always has, for folders
-    written before manifests existed.
+    written before manifests existed (recognised as regular files only).
     """
-    ours = _manifest_entries(folder)
+    claims = read_manifest(folder)
     names = sorted(os.listdir(folder))
-    if ours is None:
+    if claims is None:
         if not known or not set(names) & known:
             return None
-        ours = known
-    return [n for n in names if n != MANIFEST and n not in ours]
+        claims = {n: None for n in known if plain_name(n)}
+    return [n for n in names if n != MANIFEST and not is_ours(folder, n, claims)]
 
 
 def _check_destination(dest: Path, force: bool, during: bool = False,
@@ -129,22 +110,19 @@ def _check_destination(dest: Path, force: bool, during: bool = False,
                           f"{when}; only BodyShape's own files are ever replaced: move them or "
                           "choose another -o")
 
-
 def _discard_old(old: Path, dest: Path, known: frozenset = frozenset()) -> None:
-    """Remove what BodyShape wrote in ``old``; anything else goes into ``dest``."""
-    ours = _manifest_entries(old)
-    if ours is None:
-        ours = known
-    for name in ours:
-        p = old / name
-        if p.is_dir() and not p.is_symlink():
-            shutil.rmtree(p, ignore_errors=True)
-        elif os.path.lexists(p):
-            p.unlink()
-    (old / MANIFEST).unlink(missing_ok=True)
-    left = os.listdir(old)
-    for name in left:
-        # Dropped in during the instant of the swap: keep it where it was put.
+    """Remove what BodyShape wrote in ``old`` (checked entry by entry); the rest goes into ``dest``."""
+    claims = read_manifest(old)
+    if claims is None:
+        claims = {n: None for n in known if plain_name(n)}
+    for name in os.listdir(old):
+        if name != MANIFEST:
+            remove_checked(old, name, claims)
+    manifest = old / MANIFEST
+    if os.path.lexists(manifest) and not manifest.is_symlink() and manifest.is_file():
+        manifest.unlink()
+    for name in os.listdir(old):
+        # Dropped in during the instant of the swap, or not ours: kept, where it was put.
         if not os.path.lexists(dest / name):
             os.rename(old / name, dest / name)
     try:
@@ -154,41 +132,49 @@ def _discard_old(old: Path, dest: Path, known: frozenset = frozenset()) -> None:
                     some_names(sorted(os.listdir(old)), 3))
 
 
-def _recover(dest: Path) -> None:
-    """Undo what a killed run into ``dest`` left behind (called holding the lock)."""
-    parent = dest.parent
-    host = socket.gethostname()
-    # Exact names only: ".a.old-12" is a's, ".a.old-x.old-12" is "a.old-x"'s.
-    old_name = re.compile(rf"\.{re.escape(dest.name)}\.old-(\d+)")
-    partial_name = re.compile(rf"\.{re.escape(dest.name)}\.partial-(\d+)-[A-Za-z0-9_]+")
-    for p in sorted(parent.glob(f".{dest.name}.old-*")):
-        match = old_name.fullmatch(p.name)
-        if not match or not p.is_dir() or _pid_alive(int(match.group(1))):
-            continue
-        if not os.path.lexists(dest):
-            # Killed between the two renames: the previous output goes back.
-            os.rename(p, dest)
-            log.warning("restored %s from %s (an earlier run was interrupted)", dest, p.name)
-        elif _manifest_entries(dest) is not None:
-            _discard_old(p, dest)      # killed after the swap, before the clean-up
-    for p in parent.glob(f".{dest.name}.partial-*"):
-        match = partial_name.fullmatch(p.name)
-        if not match or not p.is_dir() or p.is_symlink():
-            continue
-        mark = _read_json(p / PARTIAL_MARKER)
-        if mark is None and (p / MANIFEST).is_file():
-            # Finished but not yet renamed: the pid is in the folder's name.
-            mark = {"host": host, "pid": int(match.group(1))}
-        if mark is None:
-            with contextlib.suppress(OSError):
-                p.rmdir()    # killed before the marker was written: empty
-            continue
-        if not isinstance(mark, dict) or mark.get("host") != host:
-            continue         # another machine's (a shared disk): not ours to judge
-        pid = mark.get("pid")
-        if isinstance(pid, int) and pid > 0 and not _pid_alive(pid):
-            shutil.rmtree(p, ignore_errors=True)
-            log.info("removed %s, left by an interrupted run", p.name)
+def _recover(dest: Path, journal) -> None:
+    """Undo what a killed run into ``dest`` left behind (called holding the lock).
+
+    ``journal`` is what the dead holder of the lock wrote into it: its pid,
+    host and the folders it made. Only those folders are touched, and only
+    if their names carry that pid: a folder that merely looks like a
+    BodyShape leftover (``.NAME.old-999999``, planted or another tool's) is
+    left alone.
+    """
+    if not isinstance(journal, dict) or journal.get("host") != socket.gethostname():
+        return           # nothing left behind, or another machine's (a shared disk)
+    pid = journal.get("pid")
+    if not isinstance(pid, int) or isinstance(pid, bool) or pid <= 0 or pid == os.getpid() \
+            or pid_alive(pid):
+        return
+    old_name, partial_name = journal.get("old"), journal.get("partial")
+    if old_name == f".{dest.name}.old-{pid}":
+        old = dest.with_name(old_name)
+        if old.is_dir() and not old.is_symlink():
+            if not os.path.lexists(dest):
+                # Killed between the two renames: the previous output goes back.
+                os.rename(old, dest)
+                log.warning("restored %s from %s (an earlier run was interrupted)", dest,
+                            old.name)
+            elif read_manifest(dest) is not None:
+                _discard_old(old, dest)      # killed after the swap, before the clean-up
+    if not (plain_name(partial_name) and re.fullmatch(
+            rf"\.{re.escape(dest.name)}\.partial-{pid}-[A-Za-z0-9_]+", partial_name)):
+        return
+    partial = dest.with_name(partial_name)
+    if not partial.is_dir() or partial.is_symlink():
+        return
+    mark = read_json_capped(partial / PARTIAL_MARKER, JOURNAL_LIMIT)
+    finished = read_manifest(partial) is not None    # finished, not yet renamed
+    if finished or (isinstance(mark, dict) and mark.get("pid") == pid
+                    and mark.get("host") == journal["host"]):
+        # A staging folder is mkdtemp's (mode 0700): only its writer put
+        # anything in it, so the whole of it is the dead run's.
+        shutil.rmtree(partial, ignore_errors=True)
+        log.info("removed %s, left by an interrupted run", partial.name)
+    else:
+        with contextlib.suppress(OSError):
+            partial.rmdir()    # killed before the marker was written: empty
 
 
 try:
@@ -197,12 +183,70 @@ except ImportError:  # pragma: no cover - Windows
     fcntl = None
 
 
+class _Journal:
+    """The lock file's content: who holds it and which folders it made.
+
+    Parameters
+    ----------
+    fd : int
+        The open, locked lock file.
+    """
+
+    def __init__(self, fd: int):
+        self._fd = fd
+        self._doc = {"pid": os.getpid(), "host": socket.gethostname()}
+        self.write()
+
+    def write(self, **folders: str) -> None:
+        """Record ``folders`` (``partial=``, ``old=``: names beside the destination)."""
+        self._doc.update(folders)
+        data = json.dumps(self._doc).encode()
+        os.ftruncate(self._fd, 0)
+        os.pwrite(self._fd, data + b"\n", 0)
+
+
+def _read_journal(fd: int):
+    """The JSON left in a lock file by its last holder (None if empty or not JSON)."""
+    data = os.pread(fd, JOURNAL_LIMIT, 0)
+    try:
+        doc = json.loads(data.decode("utf-8"))
+    except ValueError:
+        return None
+    return doc if isinstance(doc, dict) else None
+
+
+def _holder(fd: int) -> str:
+    """The pid of a lock file's live holder, for the refusal."""
+    doc = _read_journal(fd)
+    if doc is not None and isinstance(doc.get("pid"), int):
+        return str(doc["pid"])
+    first = os.pread(fd, 64, 0).decode("ascii", "replace").strip().split("\n")[0]
+    return first if first.isdigit() else "?"
+
+
 @contextlib.contextmanager
-def _locked(dest: Path) -> Iterator[None]:
-    """Hold ``.NAME.lock`` beside ``dest``; refuse if another process holds it."""
+def _locked(dest: Path) -> Iterator[tuple[object, _Journal]]:
+    """Hold ``.NAME.lock`` beside ``dest``; refuse if another process holds it.
+
+    Yields the journal the previous holder left (a run killed before it
+    could remove the lock file) and this run's own :class:`_Journal`.
+    """
     lock = dest.with_name(f".{dest.name}.lock")
+    # Never follow a link or open a device or FIFO planted under the lock's
+    # name: the lock file is truncated and written.
+    flags = os.O_RDWR | os.O_CREAT | os.O_NONBLOCK | getattr(os, "O_NOFOLLOW", 0)
     while True:
-        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o666)
+        try:
+            fd = os.open(lock, flags, 0o666)
+        except OSError as exc:
+            if exc.errno == errno.ELOOP:
+                raise OutputError(f"{lock} is a link; BodyShape's lock file must be a plain "
+                                  "file: remove it or choose another -o") from None
+            raise
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            os.close(fd)
+            raise OutputError(f"{lock} is not a plain file; BodyShape's lock file must be "
+                              "one: remove it or choose another -o")
         try:
             if fcntl is not None:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -210,30 +254,30 @@ def _locked(dest: Path) -> Iterator[None]:
             if exc.errno not in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
                 os.close(fd)
                 raise
-            holder = os.read(fd, 64).decode("ascii", "replace").strip() or "?"
+            holder = _holder(fd)
             os.close(fd)
             raise OutputError(f"{dest}: another BodyShape run (pid {holder}) is writing it; "
                               "wait for it to finish or choose another -o") from None
         # The previous holder unlinks the file when done; if that happened
         # between our open and flock, we hold a lock nobody else can see.
         try:
-            same = os.stat(lock).st_ino == os.fstat(fd).st_ino
+            same = os.stat(lock, follow_symlinks=False).st_ino == os.fstat(fd).st_ino
         except FileNotFoundError:
             same = False
         if same:
             break
         os.close(fd)
     try:
-        os.ftruncate(fd, 0)
-        os.write(fd, f"{os.getpid()}\n".encode())
-        yield
+        previous = _read_journal(fd)
+        yield previous, _Journal(fd)
     finally:
         with contextlib.suppress(OSError):
             lock.unlink()
         os.close(fd)
 
 
-def _commit_dir(tmp: Path, dest: Path, force: bool, known: frozenset) -> None:
+def _commit_dir(tmp: Path, dest: Path, force: bool, known: frozenset,
+                journal: _Journal) -> None:
     _check_destination(dest, force, during=True, known=known)
     if not os.path.lexists(dest) or not os.listdir(dest):
         try:
@@ -244,6 +288,7 @@ def _commit_dir(tmp: Path, dest: Path, force: bool, known: frozenset) -> None:
             raise
         return
     old = dest.with_name(f".{dest.name}.old-{os.getpid()}")
+    journal.write(old=old.name)
     os.rename(dest, old)
     # A crash here leaves ``old`` for _recover to put back.
     try:
@@ -287,27 +332,29 @@ def atomic_dir(path: str | os.PathLike, force: bool = False,
     try:
         dest.parent.mkdir(parents=True, exist_ok=True)
         lock = _locked(dest)
-        lock.__enter__()
+        previous, journal = lock.__enter__()
     except OSError as exc:
+        if isinstance(exc, BodyShapeError):
+            raise
         raise output_error(path, exc) from None
     try:
-        _recover(dest)
+        _recover(dest, previous)
         _check_destination(dest, force, known=known)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}.partial-{os.getpid()}-",
-                                    dir=dest.parent))
+        # Named and journalled before it exists, so that a run killed at any
+        # instant leaves nothing the journal does not name.
+        tmp = dest.with_name(f".{dest.name}.partial-{os.getpid()}-{secrets.token_hex(4)}")
+        journal.write(partial=tmp.name)
+        os.mkdir(tmp, 0o700)
         try:
             (tmp / PARTIAL_MARKER).write_text(
                 json.dumps({"pid": os.getpid(), "host": socket.gethostname()}) + "\n",
                 encoding="utf-8")
             yield tmp
-            entries = sorted(n for n in os.listdir(tmp) if n != PARTIAL_MARKER)
-            (tmp / MANIFEST).write_text(
-                json.dumps({"written_by": "bodyshape", "entries": entries}, indent=1) + "\n",
-                encoding="utf-8")
+            write_manifest(tmp, [n for n in os.listdir(tmp) if n != PARTIAL_MARKER])
             (tmp / PARTIAL_MARKER).unlink()   # after the manifest: one of them marks it
             # mkdtemp makes 0700; the result is an ordinary folder.
             os.chmod(tmp, 0o777 & ~current_umask())
-            _commit_dir(tmp, dest, force, known)
+            _commit_dir(tmp, dest, force, known, journal)
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
