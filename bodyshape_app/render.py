@@ -31,6 +31,18 @@ RULER_COLOUR = (0.25, 0.25, 0.3)
 MAX_RENDER_SIDE = 8192
 #: Smallest side that still shows a body.
 MIN_RENDER_SIDE = 16
+#: Largest window drawn at once: a bigger image is drawn in tiles of at
+#: most this side (VTK's large-image rendering), since a window costs
+#: about 64 bytes a pixel (an 8192 x 8192 one peaked at 4.8 GB) and a
+#: tiled image 10-20.
+TILE_SIDE = 2048
+#: What a render costs at its peak, bytes: the scene (imports, model,
+#: meshes), each pixel of the window, and, when tiled, each pixel of the
+#: image (the tiles' copy, the crop, the PNG encoder). Upper bounds of
+#: ``benchmarks/bench_render_memory.py``'s figures (430 MiB; 64; 10-20).
+RENDER_BASE_BYTES = 450 << 20
+WINDOW_BYTES_PER_PIXEL = 64
+TILED_BYTES_PER_PIXEL = 20
 #: Height of a trend strip (px); each body takes 0.45 of it in width.
 STRIP_HEIGHT = 700
 #: Most bodies in one trend strip: the widest strip that fits MAX_RENDER_SIDE.
@@ -214,15 +226,78 @@ def render_png(vertices: np.ndarray, faces: np.ndarray, path, view: str = "front
     import pyvista as pv
 
     size = parse_size(f"{int(size[0])}x{int(size[1])}")
-
-    plotter = pv.Plotter(off_screen=True, window_size=list(size))
+    # Tiles: the window is 1/k of the image, drawn k x k times.
+    k = max(1, -(-max(size) // TILE_SIDE))
+    window = [-(-size[0] // k), -(-size[1] // k)]
+    check_render_memory(size, window)
+    plotter = pv.Plotter(off_screen=True, window_size=window)
     try:
         scene = BodyScene(plotter, vertices, faces, ruler=ruler)
         scene.set_view(view)
         with atomic_path(path, suffix=".png") as tmp:
-            plotter.screenshot(str(tmp))
+            if k == 1:
+                plotter.screenshot(str(tmp))
+            else:
+                _write_png(plotter.screenshot(None, return_img=True, scale=k), size, tmp)
+    except MemoryError:
+        raise BodyShapeError(f"not enough memory to draw a {size[0]}x{size[1]} image; "
+                             "choose a smaller --size") from None
     finally:
         plotter.close()
+
+
+def _write_png(image: np.ndarray, size: tuple[int, int], path) -> None:
+    """Write ``image`` ((H', W', 3 or 4) uint8, at least ``size``) centre-cropped to ``size``."""
+    from PIL import Image
+
+    width, height = size
+    top, left = (image.shape[0] - height) // 2, (image.shape[1] - width) // 2
+    Image.fromarray(np.ascontiguousarray(image[top:top + height, left:left + width])).save(
+        path, format="PNG")
+
+
+def available_memory() -> int | None:
+    """Bytes this process may still allocate: the lesser of the address-space
+    limit's headroom and the machine's available memory (None: unknown)."""
+    import resource
+
+    limits = []
+    soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+    if soft != resource.RLIM_INFINITY:
+        try:
+            with open("/proc/self/statm") as fh:
+                used = int(fh.read().split()[0]) * resource.getpagesize()
+        except (OSError, ValueError, IndexError):
+            used = 0
+        limits.append(soft - used)
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    limits.append(int(line.split()[1]) * 1024)
+    except (OSError, ValueError, IndexError):
+        pass
+    return min(limits) if limits else None
+
+
+def check_render_memory(size: tuple[int, int], window: list[int]) -> None:
+    """Refuse, in one line, an image this process has not the memory to draw.
+
+    VTK's out-of-memory is a C++ ``std::bad_alloc`` that aborts the process
+    (no Python exception to catch), so the check comes before VTK starts.
+
+    Raises
+    ------
+    BodyShapeError
+    """
+    need = RENDER_BASE_BYTES + window[0] * window[1] * WINDOW_BYTES_PER_PIXEL
+    if list(window) != list(size):
+        need += size[0] * size[1] * TILED_BYTES_PER_PIXEL
+    have = available_memory()
+    if have is not None and need > have:
+        raise BodyShapeError(
+            f"--size {size[0]}x{size[1]} needs about {need / 2**30:.1f} GiB to draw and "
+            f"{max(have, 0) / 2**30:.1f} GiB is available; choose a smaller --size")
 
 
 def check_strip(n_bodies: int) -> None:
