@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 import tempfile
 import time
@@ -148,6 +149,12 @@ def cmd_model(args) -> int:
 
 def cmd_default_models(args) -> int:
     out = Path(args.output)
+    existing = [f"{sex}.npz" for sex in ("all", "male", "female")
+                if os.path.lexists(out / f"{sex}.npz")]
+    if existing and not args.force:
+        # In a checkout, assets/models holds the app's own bundled models.
+        raise BodyShapeError(f"{out} already holds {', '.join(existing)}; pass --force to "
+                             "replace them, or choose another -o")
     for sex in ("all", "male", "female"):
         check_writable(out / f"{sex}.npz")   # before minutes of corpus and PCA
     t0 = time.monotonic()
@@ -244,7 +251,7 @@ def cmd_model_from_scans(args) -> int:
 
 EPILOG = """\
 examples:
-  bodyshape-build default-models -o assets/models          rebuild the bundled models
+  bodyshape-build default-models -o assets/models --force  rebuild the bundled models
   bodyshape-build corpus --n-male 20 --n-female 20 -o corpus/
   bodyshape-build twins male.csv female.csv -o assets/population/ansur2_twins.csv
   bodyshape-build model corpus/ --components 20 -o mine.npz
@@ -396,7 +403,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--corpus", help="use this corpus instead of generating the default one")
     corpus_options(s, "-o")
     s.add_argument("--components", type=int, default=40)
-    s.add_argument("-o", "--output", default="assets/models")
+    s.add_argument("--force", action="store_true",
+                   help="replace model files already in the output folder (the bundled ones: "
+                        "-o assets/models --force)")
+    s.add_argument("-o", "--output", required=True, metavar="DIR",
+                   help="folder to write all.npz, male.npz and female.npz into (required; "
+                        "assets/models is the app's bundled models)")
     s.set_defaults(func=cmd_default_models)
 
     s = sub.add_parser("corpus-report",

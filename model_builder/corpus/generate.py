@@ -17,6 +17,8 @@ import logging
 import multiprocessing as mp
 import os
 import time
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -75,7 +77,36 @@ def _solving(n_jobs: int, body_path: Path, body, measurer):
             _WORKER.clear()
         return
     with _pool(n_jobs, body_path) as pool:
-        yield lambda jobs: pool.imap(_worker_run, list(jobs))
+        def run(jobs):
+            try:
+                yield from pool.map(_worker_run, list(jobs))
+            except BrokenProcessPool:
+                raise BodyShapeError(WORKERS_FAILED) from None
+        yield run
+
+
+#: Why a pool's workers die at start, nearly always (multiprocessing's
+#: ``spawn`` runs the main script again in each of them).
+WORKERS_FAILED = (
+    "the corpus's worker processes stopped (each worker imports the script that started "
+    "it: call generate_corpus under `if __name__ == \"__main__\":`, or pass jobs=1); the "
+    "bodies solved so far are kept, and the same call resumes from them")
+
+
+def _refuse_in_a_starting_worker() -> None:
+    """Fail at once where a worker would otherwise start a corpus of its own.
+
+    A script without the ``__main__`` guard is run again by every spawned
+    worker; its call would wait on the parent's lock, fail, and (with a
+    plain ``multiprocessing.Pool``) be respawned forever. The executor
+    below reports a dead worker instead of replacing it.
+    """
+    # ``_inheriting`` is set while a spawned child runs its parent's main
+    # script (multiprocessing's own test for starting processes then).
+    if getattr(mp.current_process(), "_inheriting", False):
+        # Quietly: the parent says why in one line (a traceback per worker
+        # would bury it).
+        raise SystemExit(2)
 
 
 def _pool(n_jobs: int, body_path: Path):
@@ -85,8 +116,10 @@ def _pool(n_jobs: int, body_path: Path):
                                              "MKL_NUM_THREADS")}
     os.environ.update({k: "1" for k in saved})
     try:
-        return mp.get_context("spawn").Pool(n_jobs, initializer=_worker_init,
-                                            initargs=(str(body_path),))
+        # An executor, not a Pool: a worker that dies (at start, or killed)
+        # breaks the run with BrokenProcessPool instead of being respawned.
+        return ProcessPoolExecutor(n_jobs, mp_context=mp.get_context("spawn"),
+                                   initializer=_worker_init, initargs=(str(body_path),))
     finally:
         for k, v in saved.items():
             if v is None:
@@ -164,6 +197,7 @@ def generate_corpus(out_dir: str | Path, n_male: int = DEFAULT_N, n_female: int 
         Called once with the subjects resumed from the work folder (done may
         be 0), then after each subject solved.
     """
+    _refuse_in_a_starting_worker()
     _check_count("n_male", n_male)
     _check_count("n_female", n_female)
     if n_male + n_female == 0:

@@ -1,0 +1,43 @@
+"""What a new user trips over (issue 21): each case as the user typed it."""
+
+import pytest
+
+from model_builder.cli import main as build_main
+
+
+def test_default_models_needs_o_and_never_overwrites_without_force(tmp_path, capsys,
+                                                                  monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as exc:
+        build_main(["default-models"])
+    assert exc.value.code == 2
+    assert "-o" in capsys.readouterr().err
+    out = tmp_path / "models"
+    out.mkdir()
+    (out / "male.npz").write_bytes(b"the user's model")
+    import model_builder.cli as cli
+    monkeypatch.setattr(cli, "generate_corpus", lambda *a, **k: pytest.fail("worked first"))
+    assert build_main(["default-models", "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "male.npz" in err and "--force" in err and len(err.strip().splitlines()) == 1
+    assert (out / "male.npz").read_bytes() == b"the user's model"
+
+
+def test_an_unguarded_builder_script_fails_fast_with_one_reason(tmp_path):
+    """The README's builder snippet as a top-level script: spawned workers
+    re-run it; the run stops at once, saying why, instead of respawning."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    script = tmp_path / "build.py"
+    script.write_text("import model_builder as mb\n"
+                      "mb.generate_corpus('corpus/', n_male=2, n_female=0, seed=0, jobs=2)\n")
+    proc = subprocess.run([sys.executable, str(script)], cwd=tmp_path, capture_output=True,
+                          text=True, timeout=240, env={**__import__("os").environ,
+                                                       "PYTHONPATH": str(root)})
+    assert proc.returncode != 0
+    assert '__name__ == "__main__"' in proc.stderr
+    assert proc.stderr.count("Traceback") <= 1       # the script's own, not one per worker
+    assert not (tmp_path / "corpus").exists()
