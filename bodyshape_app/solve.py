@@ -136,6 +136,44 @@ def solve_exact(model, targets: dict[str, float], start: np.ndarray,
                 max_iterations: int = 12) -> SolveResult:
     """Weights whose mesh has exactly ``targets`` (measurement -> value).
 
+    Requests that cannot all be met keep the ordinary ones (within the
+    population's 1st-99th percentiles) and stop the extreme ones short
+    (module docstring); the parameters are :func:`_solve`'s.
+    """
+    result = _solve(model, targets, start, offset, hold, origin, reference, max_iterations)
+    if not result.unmet or len(result.achieved) > len(result.weights):
+        return result
+    ordinary = [n for n in result.achieved if n not in hold and _ordinary(model, n,
+                                                                         targets[n])]
+    if not ordinary or len(ordinary) + len(hold) == len(result.achieved) \
+            or not any(n in result.unmet for n in ordinary):
+        return result
+    try:
+        kept = _solve(model, targets, start, offset, [*hold, *ordinary], origin, reference,
+                      max_iterations)
+    except BodyShapeError:
+        return result
+    if any(n in kept.unmet for n in [*hold, *ordinary]):
+        return result        # the ordinary requests are not plausible together
+    kept.iterations += result.iterations
+    return kept
+
+
+def _ordinary(model, name: str, value: float) -> bool:
+    """Whether ``value`` lies within the population's 1st-99th percentiles of ``name``."""
+    a = model.attribute(name)
+    try:
+        return a.percentile(1) <= value <= a.percentile(99)
+    except (KeyError, TypeError, ValueError):
+        return False
+
+
+def _solve(model, targets: dict[str, float], start: np.ndarray,
+           offset: np.ndarray | None = None, hold: tuple[str, ...] | list[str] = (),
+           origin: np.ndarray | None = None, reference: np.ndarray | None = None,
+           max_iterations: int = 12) -> SolveResult:
+    """One solve: every request weighed alike (see :func:`solve_exact`).
+
     Parameters
     ----------
     model : ShapeModel

@@ -41,3 +41,25 @@ def test_an_unguarded_builder_script_fails_fast_with_one_reason(tmp_path):
     assert '__name__ == "__main__"' in proc.stderr
     assert proc.stderr.count("Traceback") <= 1       # the script's own, not one per worker
     assert not (tmp_path / "corpus").exists()
+
+
+def test_exact_keeps_an_ordinary_request_and_stops_the_extreme_one_short():
+    """150 cm and 130 kg: the stature (ordinary) is met, the weight stops at
+    the heaviest plausible 150 cm woman, short of 130 and never past it."""
+    import numpy as np
+
+    from bodyshape_app.model import ShapeModel
+    from bodyshape_app.solve import solve_exact
+
+    female = ShapeModel.load("female")
+    req = {"stature": 1.50, "weight": 130.0}
+    res = solve_exact(female, req, female.predict_weights(req))
+    assert abs(res.achieved["stature"] - 1.50) < 1e-3
+    assert set(res.unmet) == {"weight"}
+    assert 90.0 < res.achieved["weight"] < 130.0
+    assert female.typicality(res.weights) < 0.9999
+    assert np.all(np.abs(res.weights / female.stdev) < 4.5)
+    # Every request within range is still met as before.
+    ok = solve_exact(female, {"stature": 1.60, "weight": 60.0},
+                     female.predict_weights({"stature": 1.60, "weight": 60.0}))
+    assert not ok.unmet
