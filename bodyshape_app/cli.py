@@ -415,7 +415,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--mesh", help="render this mesh (template topology) instead of --set values")
     s.add_argument("--view", choices=("front", "side", "back", "three-quarter"),
                    default="front", help=VIEW_HELP)
-    s.add_argument("--size", default="600x900", help="image size WIDTHxHEIGHT (default 600x900)")
+    s.add_argument("--size", default="800x900", help="image size WIDTHxHEIGHT (default 800x900)")
     s.add_argument("--no-ruler", action="store_true", help="leave out the height ruler")
     s.add_argument("--pose", default="a-pose", metavar="POSE",
                    help="a-pose (default), t-pose, seated or a pose file FILE.json")

@@ -43,6 +43,8 @@ TILE_SIDE = 2048
 RENDER_BASE_BYTES = 450 << 20
 WINDOW_BYTES_PER_PIXEL = 64
 TILED_BYTES_PER_PIXEL = 20
+#: Room right of the ruler for its labels (m at the body's scale).
+RULER_ROOM = 0.22
 #: Height of a trend strip (px); each body takes 0.45 of it in width.
 STRIP_HEIGHT = 700
 #: Most bodies in one trend strip: the widest strip that fits MAX_RENDER_SIDE.
@@ -110,11 +112,13 @@ class BodyScene:
                                       specular=0.15, diffuse=0.85, ambient=0.12,
                                       name="body", reset_camera=False)
         self.actor.prop.interpolation = "gouraud"
-        floor = pv.Plane(center=(0, 0, 0), direction=(0, 1, 0), i_size=2.4, j_size=2.4)
+        # Deep enough in front that its edge never shows under the feet.
+        floor = pv.Plane(center=(0, 0, 0), direction=(0, 1, 0), i_size=8.0, j_size=8.0)
         plotter.add_mesh(floor, color=FLOOR_COLOUR, ambient=0.3, name="floor",
                          reset_camera=False)
         self.ruler_actor = None
         self._ruler_key = None
+        self._ruler_half = 0.0
         self._view = "front"
         self.show_ruler(ruler)
 
@@ -160,10 +164,16 @@ class BodyScene:
         d = np.asarray(VIEWS[self._view])
         right = np.cross([0.0, 1.0, 0.0], d)
         right /= np.linalg.norm(right)
-        # Just outside the body's silhouette, so it never crosses an arm.
-        half = float(np.max(np.abs((pts - pts.mean(axis=0)) @ right)))
-        base = pts.mean(axis=0) * [1, 0, 1] + right * (half + 0.08)
-        key = (round(length, 2), self._view, round(half, 2))
+        # Just outside the body's silhouette, so it never crosses an arm,
+        # and as deep as the body's top, so that in perspective the top
+        # reads true against it (at the body's middle, a seated man's head,
+        # 30 cm behind his knees, read 144 cm for 148.7).
+        mid = pts.mean(axis=0)
+        half = float(np.max(np.abs((pts - mid) @ right)))
+        top_point = pts[int(np.argmax(pts[:, 1]))]
+        base = mid * [1, 0, 1] + d * float((top_point - mid) @ d) + right * (half + 0.08)
+        self._ruler_half = half + 0.08
+        key = (round(length, 2), self._view, round(half, 2), tuple(np.round(base, 2)))
         if not force and key == self._ruler_key:
             return
         if self.ruler_actor is None:
@@ -197,27 +207,37 @@ class BodyScene:
             self._place_ruler()
         d = np.asarray(VIEWS[view])
         pts = np.asarray(self.mesh.points)
-        centre = (pts.max(axis=0) + pts.min(axis=0)) / 2
-        centre[1] = pts[:, 1].max() / 2
+        right = np.cross([0.0, 1.0, 0.0], d)
+        right /= np.linalg.norm(right)
+        # Frame what is drawn: the body from the floor to the ruler's top
+        # label (whole decimetres, a label's height above), and across, the
+        # body and the ruler with its labels on its right only: centred on
+        # the body alone, the ruler's side doubled the width and a standing
+        # body filled half the height of a 600 x 900 image.
+        across = pts @ right
+        left, far = float(across.min()), float(across.max())
+        mid_body = pts.mean(axis=0)
+        if self.ruler_actor is not None:
+            far = float(mid_body @ right) + self._ruler_half + RULER_ROOM
+        top = float(pts[:, 1].max())
+        if self.ruler_actor is not None:
+            top = max(top, float(np.ceil(top * 10) / 10) + 0.05)
+        centre = mid_body - right * float(mid_body @ right) + right * (left + far) / 2
+        centre[1] = top / 2
         cam = self.plotter.camera
         cam.focal_point = tuple(centre)
         cam.position = tuple(centre + d * 5.0)
         cam.up = (0.0, 1.0, 0.0)
         cam.view_angle = 25.0
-        # Fit the body (and the ruler beside it) in the view with a margin:
-        # its height, or its width seen from here scaled by the window's shape.
-        right = np.cross([0.0, 1.0, 0.0], d)
-        right /= np.linalg.norm(right)
-        width = 2 * (np.max(np.abs((pts - centre) @ right)) + 0.3)
         w_px, h_px = self.plotter.window_size
-        extent = max(pts[:, 1].max(), width * h_px / max(w_px, 1), 1.0)
-        distance = 1.15 * extent / (2 * np.tan(np.radians(12.5)))
+        extent = max(top, (far - left + 0.1) * h_px / max(w_px, 1), 1.0)
+        distance = 1.1 * extent / (2 * np.tan(np.radians(12.5)))
         cam.position = tuple(centre + d * distance)
         self.plotter.reset_camera_clipping_range()
 
 
 def render_png(vertices: np.ndarray, faces: np.ndarray, path, view: str = "front",
-               size: tuple[int, int] = (600, 900), ruler: bool = True) -> None:
+               size: tuple[int, int] = (800, 900), ruler: bool = True) -> None:
     """Draw the scene off screen into a PNG (written atomically).
 
     ``size`` is (width, height) in pixels, each within
@@ -352,7 +372,7 @@ def _floor_ruler(plotter, base: np.ndarray, right: np.ndarray, top: float,
 
 def render_strip(bodies: list[tuple[str, np.ndarray]], faces: np.ndarray, path,
                  view: str = "front", height: int | None = None, plotter=None,
-                 ruler: bool = False, title: str | None = None) -> None:
+                 ruler: bool = True, title: str | None = None) -> None:
     """Bodies side by side on one floor, to scale, each labelled, into one PNG.
 
     The paper's Fig. 3 rows, and the contact sheet of a manikin family.

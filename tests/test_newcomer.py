@@ -63,3 +63,43 @@ def test_exact_keeps_an_ordinary_request_and_stops_the_extreme_one_short():
     ok = solve_exact(female, {"stature": 1.60, "weight": 60.0},
                      female.predict_weights({"stature": 1.60, "weight": 60.0}))
     assert not ok.unmet
+
+
+def _skin_rows(path):
+    import numpy as np
+    from PIL import Image
+
+    image = np.asarray(Image.open(path).convert("RGB")).astype(int)
+    rows = np.nonzero((image[..., 0] - image[..., 2] > 40).any(axis=1))[0]
+    return image.shape[0], rows.min(), rows.max()
+
+
+def test_the_default_render_shows_the_body_large(tmp_path):
+    from bodyshape_app.cli import main
+
+    out = tmp_path / "body.png"
+    assert main(["render", "--model", "male", "-o", str(out)]) == 0
+    height, top, bottom = _skin_rows(out)
+    assert (bottom - top) / height > 0.75          # was 0.53 at 600 x 900
+
+
+def test_the_ruler_stands_as_deep_as_the_bodys_top():
+    """In perspective a seated head reads true against the ruler only at its own depth."""
+    import numpy as np
+    import pyvista as pv
+
+    from bodyshape_app.model import ShapeModel
+    from bodyshape_app.render import BodyScene
+
+    male = ShapeModel.load("male")
+    v = male.mean.reshape(-1, 3).copy()
+    v[:, 2] += np.where(v[:, 1] > 1.2, -0.3, 0.0)       # the head and shoulders 30 cm back
+    plotter = pv.Plotter(off_screen=True, window_size=[400, 450])
+    try:
+        scene = BodyScene(plotter, v, male.faces)
+        scene.set_view("front")
+        base = np.array(scene.ruler_actor.GetPositionCoordinate().GetValue())
+        assert base[2] == pytest.approx(v[np.argmax(v[:, 1]), 2], abs=1e-6)
+        assert base[1] == 0.0
+    finally:
+        plotter.close()
