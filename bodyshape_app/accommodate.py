@@ -6,12 +6,20 @@ share is computed on the shipped population statistics (each sex's
 multivariate normal of the survey's means and covariances, as the corpus
 was drawn from; not the survey's people, whose weights are skewed a little
 to the right): in closed form for one dimension, with Genz's algorithm
-(``scipy.stats.multivariate_normal.cdf``) for more.  Two standard errors
-come with it: the *integration*'s (zero in closed form and for Genz's
-bivariate method; the spread of seeded repeats of the quasi-Monte Carlo
-integration from three dimensions on) and the *survey*'s (the spread of the
-share over statistics re-estimated from samples of the survey's size: a
-parametric bootstrap, seeded), which is what the statistics can tell.
+(``scipy.stats.multivariate_normal.cdf``) for two and three, and beyond
+:data:`GENZ_DIMENSIONS` by plain randomised quasi-Monte Carlo: scrambled
+Sobol points (``scipy.stats.qmc``) mapped through the normal's Cholesky
+factor, the share the fraction inside the box.  Genz's work grows steeply
+with the dimensions (its error target of 1e-5 is met ever more slowly: 10
+limits took 17 s, 59 over 600 s); the plain estimate costs a fixed number of
+points (:data:`QMC_POINTS`, :data:`REPEATS` scrambles) whatever the
+dimension, and its error, stated with it, is that of any share of so many
+draws (a few 1e-4: well below the survey's).  Two standard errors come with
+the share: the *integration*'s (zero in closed form and for Genz's
+bivariate method; the spread of seeded repeats, Genz's or the scrambles,
+otherwise) and the *survey*'s (the spread of the share over statistics
+re-estimated from samples of the survey's size: a parametric bootstrap,
+seeded), which is what the statistics can tell.
 
 The *manikins nearest each limit* are, for each limit, the most likely
 point (highest density) on its face of the accommodated box: its dimension
@@ -29,22 +37,22 @@ from typing import Mapping, Sequence
 
 import numpy as np
 from scipy.optimize import minimize
-from scipy.special import ndtr
 
 from .errors import BodyShapeError
 from .keydims import KeyPoint, moments
+from .normal_box import (GENZ_DIMENSIONS, REPEATS, SURVEY_POINTS, count_inside, factor,
+                         genz_share, method_of, normal_points, qmc_share)
 from .population import Population
 from .units import MASS_UNITS, check_plausible
 
 _LIMIT = re.compile(r"\s*([A-Za-z_][A-Za-z0-9_]*)\s*(<=|>=)\s*([^\s<>=]+)\s*")
-#: Seeded repeats of the quasi-Monte Carlo integration (three or more
-#: dimensions): their spread is its standard error.
-REPEATS = 8
 #: Statistics re-estimated for the survey's standard error: 200 give it to
 #: about 5 % of itself.
 SURVEY_DRAWS = 200
 #: A mix's weights must sum to 1 within this.
 MIX_TOLERANCE = 1e-6
+#: Seeds are numpy's: a whole number from 0 up.
+MAX_SEED = 2 ** 128
 
 
 @dataclass(frozen=True)
@@ -239,37 +247,27 @@ class Share:
     n: int
 
 
-def _box_share(mu: np.ndarray, cov: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-               rng: np.random.Generator, repeats: int = REPEATS,
-               abseps: float = 1e-5) -> tuple[float, float]:
-    """Normal probability of the box ``[lo, hi]`` and its integration error (SE;
-    0 for a single run)."""
-    if len(mu) == 1:
-        sd = math.sqrt(cov[0, 0])
-        return float(ndtr((hi[0] - mu[0]) / sd) - ndtr((lo[0] - mu[0]) / sd)), 0.0
-    # Deferred on purpose: scipy.stats costs ~0.9 s to import; only
-    # multi-dimensional shares need it.
-    from scipy.stats import multivariate_normal
+def check_seed(seed) -> int:
+    """The seed as an int, refusing anything but a whole number from 0 to 2**128.
 
-    values = [float(multivariate_normal.cdf(hi, mu, cov, lower_limit=lo, abseps=abseps,
-                                            rng=np.random.default_rng(rng.integers(2**63))))
-              for _ in range(repeats)]
-    se = float(np.std(values, ddof=1) / math.sqrt(repeats)) if repeats > 1 else 0.0
-    return float(np.mean(values)), se
+    Raises
+    ------
+    BodyShapeError
+    """
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) \
+            or not 0 <= int(seed) < MAX_SEED:
+        raise BodyShapeError(f"--seed must be a whole number from 0 to 2**128 - 1, "
+                             f"got {str(seed)[:40]}")
+    return int(seed)
 
 
-def method_of(n_dims: int) -> str:
-    """How a share of ``n_dims`` limited dimensions is integrated, in words."""
-    if n_dims == 1:
-        return "normal CDF (closed form)"
-    if n_dims == 2:
-        return "Genz's bivariate normal CDF (scipy.stats.multivariate_normal.cdf)"
-    return (f"Genz's quasi-Monte Carlo (scipy.stats.multivariate_normal.cdf), "
-            f"{REPEATS} seeded repeats")
+def work_of(n_dims: int, survey_draws: int = SURVEY_DRAWS) -> int:
+    """The steps :func:`share_inside` reports to its ``progress`` for ``n_dims``."""
+    return (REPEATS if n_dims > GENZ_DIMENSIONS else 1) + survey_draws
 
 
 def share_inside(population: Population, sex: str, limits: Sequence[Limit],
-                 seed: int = 0, survey_draws: int = SURVEY_DRAWS) -> Share:
+                 seed: int = 0, survey_draws: int = SURVEY_DRAWS, progress=None) -> Share:
     """The share of ``sex`` inside every limit, with both standard errors.
 
     Parameters
@@ -280,34 +278,54 @@ def share_inside(population: Population, sex: str, limits: Sequence[Limit],
         Checked by :func:`check_limits`.
     seed : int
         Seeds the integration's repeats and the survey bootstrap: the same
-        seed gives the same figures.
+        seed gives the same figures (:func:`check_seed`).
     survey_draws : int
         Re-estimated statistics behind the survey's standard error (0: none).
+    progress : callable, optional
+        Called with no argument after each of :func:`work_of`'s steps.
+
+    Raises
+    ------
+    BodyShapeError
+        For bad limits or a bad seed.
     """
     names, lo, hi = box(check_limits(limits))
     mu, cov = moments(population, sex, names)
-    rng = np.random.default_rng(seed)
-    share, se = _box_share(mu, cov, lo, hi, rng)
+    rng = np.random.default_rng(check_seed(seed))
+    tick = progress or (lambda: None)
+    d = len(names)
+    genz = d <= GENZ_DIMENSIONS
+    if genz:
+        share, se = genz_share(mu, cov, lo, hi, rng)
+        tick()
+    else:
+        share, se = qmc_share(mu, cov, lo, hi, rng, tick=tick)
     n = population.n(sex)
     draws = []
     if survey_draws:
-        from scipy.stats import wishart  # deferred: see _box_share
+        from scipy.stats import wishart  # deferred: see normal_box.genz_share
 
-        d = len(names)
         means = rng.multivariate_normal(mu, cov / n, size=survey_draws)
         covs = wishart(df=n - 1, scale=cov / (n - 1)).rvs(survey_draws, random_state=rng)
         covs = np.asarray(covs).reshape(survey_draws, d, d)
-        # One coarser integration each: its error (1e-4) is far below the
-        # survey's (1e-3 and more).
-        draws = [_box_share(m, c, lo, hi, rng, repeats=1, abseps=1e-4)[0]
-                 for m, c in zip(means, covs)]
+        if genz:
+            # One coarser integration each: its error (1e-4) is far below the
+            # survey's (1e-3 and more).
+            for m, c in zip(means, covs):
+                draws.append(genz_share(m, c, lo, hi, rng, repeats=1, abseps=1e-4)[0])
+                tick()
+        else:
+            z = np.concatenate(list(normal_points(d, SURVEY_POINTS, rng)))
+            for m, c in zip(means, covs):
+                draws.append(count_inside(z, m, factor(c), lo, hi) / len(z))
+                tick()
     survey_se = float(np.std(draws, ddof=1)) if len(draws) > 1 else 0.0
-    return Share(sex, share, se, survey_se, method_of(len(names)), n)
+    return Share(sex, share, se, survey_se, method_of(d), n)
 
 
 def accommodation(population: Population, sexes: Sequence[str], limits: Sequence[Limit],
                   mix: Mapping[str, float] | None = None, seed: int = 0,
-                  survey_draws: int = SURVEY_DRAWS) -> list[Share]:
+                  survey_draws: int = SURVEY_DRAWS, progress=None) -> list[Share]:
     """The share of each sex inside the limits and, for several, of their mix.
 
     Parameters
@@ -315,6 +333,11 @@ def accommodation(population: Population, sexes: Sequence[str], limits: Sequence
     sexes : sequence of str
     mix : mapping of str to float, optional
         Each sex's share of the users (summing to 1); equal by default.
+    seed : int
+        A whole number from 0 (:func:`check_seed`); sex ``i`` uses ``seed + i``.
+    progress : callable, optional
+        ``progress(done, total)`` after each step of the work (repeats and
+        survey draws, every sex's).
 
     Returns
     -------
@@ -324,7 +347,17 @@ def accommodation(population: Population, sexes: Sequence[str], limits: Sequence
         when there are several sexes.
     """
     limits = check_limits(limits)
-    shares = [share_inside(population, s, limits, seed + i, survey_draws)
+    seed = check_seed(seed)
+    total = len(sexes) * work_of(len(box(limits)[0]), survey_draws)
+    done = 0
+
+    def tick():
+        nonlocal done
+        done += 1
+        if progress:
+            progress(done, total)
+
+    shares = [share_inside(population, s, limits, seed + i, survey_draws, tick)
               for i, s in enumerate(sexes)]
     if len(shares) < 2:
         return shares

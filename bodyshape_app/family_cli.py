@@ -7,8 +7,9 @@ import json
 import sys
 
 from threadpoolctl import threadpool_limits
+from tqdm import tqdm
 
-from .accommodate import accommodation, boundary_points, parse_limits, parse_mix
+from .accommodate import accommodation, boundary_points, check_seed, parse_limits, parse_mix
 from .errors import BodyShapeError
 from .export import export_options
 from .family import (SEXES, Member, build_family, check_dimensions, family_models,
@@ -40,6 +41,24 @@ def _progress(done: int, total: int) -> None:
     if sys.stderr.isatty():
         print(f"\rbodyshape: manikin {done}/{total}", end="\n" if done == total else "",
               file=sys.stderr, flush=True)
+
+
+class _Bar:
+    """``progress(done, total)`` as a tqdm bar on stderr: on a terminal only, and only
+    once the work has run a second (a quick share shows no bar)."""
+
+    def __init__(self, label: str):
+        self.label, self.bar = label, None
+
+    def __call__(self, done: int, total: int) -> None:
+        if self.bar is None:
+            self.bar = tqdm(total=total, desc=self.label, file=sys.stderr, delay=1.0,
+                            disable=None, leave=False)
+        self.bar.update(done - self.bar.n)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
 
 
 def _members_table(members: list[Member], population, system: str) -> None:
@@ -107,9 +126,17 @@ def cmd_accommodate(args) -> int:
     if args.mix is not None and len(sexes) < 2:
         raise BodyShapeError("--mix weighs the sexes of --model all; this model has one")
     mix = parse_mix(args.mix, sexes)
+    seed = check_seed(args.seed)
     if args.output:
         mesh_format(f"x.{args.format}")
-    shares = accommodation(population, sexes, limits, mix, seed=args.seed)
+    bar = _Bar("bodyshape: accommodation")
+    try:
+        # One BLAS thread: the points' products are small, and threads that
+        # contend for a busy core made 10 limits take 12 s instead of 1.
+        with threadpool_limits(1, user_api="blas"):
+            shares = accommodation(population, sexes, limits, mix, seed=seed, progress=bar)
+    finally:
+        bar.close()
     system = system_of(args.units)
     units = population.units
     shown = ", ".join(f"{lim.name} {lim.op} {fmt(lim.value, units[lim.name], system)}"
@@ -126,10 +153,15 @@ def cmd_accommodate(args) -> int:
         if "mixed" in who:
             who["mixed"] = "mixed (" + ", ".join(f"{k} {v:g}" for k, v in mix.items()) + ")"
         width = max(map(len, who.values()))
-        print(f"{'':{width}}  {'n':>5}  {'inside':>8}  {'SE integration':>14}  {'SE survey':>9}")
+        print(f"{'':{width}}  {'n':>5}  {'inside':>8}  {'SE integration':>14}  {'SE survey':>9}"
+              f"  {'95 % interval':>17}")
         for s in shares:
+            # Both errors together: the interval the share is known to.
+            half = 1.96 * (s.se ** 2 + s.survey_se ** 2) ** 0.5
+            low, high = max(s.share - half, 0.0), min(s.share + half, 1.0)
             print(f"{who[s.who]:<{width}}  {s.n:>5}  {100 * s.share:6.2f} %  "
-                  f"{100 * s.se:12.4f} %  {100 * s.survey_se:7.2f} %")
+                  f"{100 * s.se:12.4f} %  {100 * s.survey_se:7.2f} %  "
+                  f"{100 * low:6.2f}-{100 * high:6.2f} %")
     if args.output:
         models = family_models(args.model)
         check_dimensions(models, list(dict.fromkeys(lim.name for lim in limits)))
@@ -188,14 +220,18 @@ def add_commands(sub) -> None:
     s = sub.add_parser(
         "accommodate", help="the share of the population inside design limits",
         description="The share of each sex (and of their mix) inside every --limit, with "
-                    "its standard errors, on the shipped statistics' multivariate normal; "
-                    "with -o, the manikins nearest each limit as a family.")
+                    "its standard errors and their 95 % interval, on the shipped "
+                    "statistics' multivariate normal: exact or by Genz's algorithm up to "
+                    "three limited dimensions, beyond by plain quasi-Monte Carlo (a fixed "
+                    "half a million points a sex, its error stated); with -o, the manikins "
+                    "nearest each limit as a family.")
     s.add_argument("--limit", action="append", metavar="NAME<=VALUE",
                    help="a design limit, NAME<=VALUE or NAME>=VALUE; repeatable")
     s.add_argument("--mix", metavar="SEX=SHARE,...",
                    help="shares of the users, e.g. male=0.5,female=0.5 (default equal)")
     s.add_argument("--seed", type=int, default=0,
-                   help="seed of the integration's repeats and the survey bootstrap")
+                   help="seed of the integration's repeats and the survey bootstrap: a whole "
+                        "number from 0 (default 0)")
     s.add_argument("--json", action="store_true", help="the shares as one JSON object")
     _common(s, output_required=False,
             units_help="unit of the lengths in --limit (default m; masses in kg); tables "
