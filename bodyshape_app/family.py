@@ -10,15 +10,31 @@ default (the key dimensions as hard constraints, the others as near as the
 model allows), and :func:`write_family` writes the meshes, ``family.csv``
 and a contact sheet (``family.png``: the family side by side on one floor,
 to scale).
+
+Every manikin is held to the rules a body made by ``bodyshape synth``
+is: a key value no body has (beyond :func:`bodyshape_app.units.plausible_range`,
+as ``synth --set`` refuses it) refuses the family (:func:`check_points`);
+with ``exact``, a manikin beyond the solver's plausibility wall stops at the
+closest plausible body (its key dimensions requested, not held, as
+``synth --exact`` makes them) and says what it misses; without it, a body
+less typical than the wall's 99.9 % says so; a key value outside the
+population's 1st-99th percentiles is an extrapolation
+(:func:`member_warnings`).  A demographic key dimension (age), which a mesh
+does not measure, is met through the shape's prediction of it
+(:func:`make_member`).  The table says the coverage the manikins' measured
+key values span (:func:`spanned_coverage`).
 """
 
 from __future__ import annotations
 
 import csv
 import gc
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Sequence
+
+from scipy.special import chdtr
 
 from .errors import LISTED_BY_INFO, BodyShapeError, some_names
 from .keydims import KeyPoint, mahalanobis, percentile
@@ -27,8 +43,9 @@ from .model import ShapeModel
 from .output_dir import atomic_dir
 from .population import Population
 from .render import check_strip, render_strip
+from .solve import WALL_QUANTILE
 from .synth import Body, synthesize
-from .units import fmt
+from .units import fmt, fmt_range, plausible_range
 
 #: The folder's table and contact sheet.
 CSV_NAME, SHEET_NAME = "family.csv", "family.png"
@@ -36,6 +53,12 @@ CSV_NAME, SHEET_NAME = "family.csv", "family.png"
 SEXES = ("female", "male")
 #: A label's sex, short.
 SEX_INITIAL = {"female": "F", "male": "M"}
+#: A demographic key value (age) is met when the shape predicts it within
+#: this share of its standard deviation (0.09 y of age) ...
+DEMOGRAPHIC_MET = 0.01
+#: ... after at most this many bodies more (secant steps on the value the
+#: regression is given; each is a solve, ~0.1-0.4 s).
+DEMOGRAPHIC_STEPS = 4
 
 
 def family_models(name_or_path: str | Path | None) -> dict[str, ShapeModel]:
@@ -122,6 +145,69 @@ class Member:
         return self.body.message
 
 
+def implausible(point: KeyPoint, model: ShapeModel) -> str:
+    """What of ``point`` no body has ('' if nothing): a key value beyond the
+    attribute's :func:`bodyshape_app.units.plausible_range`, which
+    ``synth --set`` refuses."""
+    for name, value in point.values.items():
+        if name not in model.attribute_names:
+            continue
+        a = model.attribute(name)
+        rng = plausible_range(a)
+        if rng is not None and not (math.isfinite(value) and rng[0] <= value <= rng[1]):
+            return (f"{name} = {fmt(value, a.unit)}, which no body has (synth refuses it: "
+                    f"a plausible {name} is {fmt_range(rng[0], rng[1], a.unit)})")
+    return ""
+
+
+def check_points(points: Sequence[KeyPoint], models: dict[str, ShapeModel]) -> None:
+    """Refuse a family one of whose manikins would be a body no one has.
+
+    Raises
+    ------
+    BodyShapeError
+        Naming the first such manikin and its value (:func:`implausible`).
+    """
+    for point in points:
+        what = implausible(point, models[point.sex]) if point.sex in models else ""
+        if what:
+            raise BodyShapeError(f"manikin {point.id} would have {what}")
+
+
+def member_warnings(member: Member, system: str = "metric") -> list[str]:
+    """What the manikin's body is beyond synth's rules, one phrase each ([] if nothing).
+
+    The exact solver's note (a request beyond the plausibility wall stopped
+    at the closest plausible body); a body less typical than the wall's
+    99.9 % (the regression's, without ``exact``); key values outside the
+    population's 1st-99th percentiles (an extrapolation, as ``synth``
+    warns); a demographic key value (age) the shape's prediction misses.
+    """
+    model, out = member.model, []
+    if member.message:
+        out.append(member.message)
+    elif model.typicality(member.body.weights) > WALL_QUANTILE:
+        out.append(f"the body is less typical than {100 * WALL_QUANTILE:g} % of people")
+    outside = []
+    for name, value in member.point.values.items():
+        if name not in model.attribute_names:
+            continue
+        a = model.attribute(name)
+        if not a.measured:
+            got = member.measured.get(name, value)
+            if abs(got - value) > DEMOGRAPHIC_MET * max(a.std, 1e-9):
+                out.append(f"{name} is {fmt(got, a.unit, system)} as the shape predicts it, "
+                           f"{fmt(abs(got - value), a.unit, system)} from the "
+                           f"{fmt(value, a.unit, system)} asked (a mesh does not measure "
+                           f"{name}; no body of this model nearer it was found)")
+        if not a.percentile(1) <= value <= a.percentile(99):
+            outside.append(f"{name} = {fmt(value, a.unit, system)}")
+    if outside:
+        out.append(f"{some_names(outside)} outside the population's 1st-99th percentiles: "
+                   "the body is an extrapolation")
+    return out
+
+
 def member_request(population: Population, sex: str, key_values: dict) -> dict:
     """Every population variable of ``sex`` at its conditional expectation given ``key_values``.
 
@@ -139,24 +225,70 @@ def make_member(point: KeyPoint, model: ShapeModel, population: Population,
     """The manikin at ``point``: its requested values made into a body of ``model``.
 
     The key dimensions are asked of the model (with ``exact``, met on the
-    mesh by :func:`bodyshape_app.solve.solve_exact`); every other
+    mesh by :func:`bodyshape_app.solve.solve_exact` within its plausibility
+    wall, as ``synth --exact`` meets them: beyond it, the closest plausible
+    body, with the solver's note); every other
     measurement follows the model's trend in measurement space, the
     conditional expectation given the key ones over its training people.
     ``requested`` records the population's conditional expectation beside
     it.  Asking the solver for all ~60 at once would make it trade the key
     dimensions against measurements the mesh cannot carry.  A combined
-    model is asked for the point's sex as well.
+    model is asked for the point's sex as well.  A demographic key value
+    (age), which no mesh measures, is predicted from the body's shape: the
+    value the regression is given is corrected (secant steps) until the
+    prediction is the one asked, within :data:`DEMOGRAPHIC_MET`.
     """
     requested = member_request(population, point.sex, point.values)
     values = {n: v for n, v in point.values.items() if n in model.attribute_names}
     if "sex" in model.attribute_names:
         values["sex"] = 1.0 if point.sex == "male" else 0.0
-    body = synthesize(model, values, exact=exact, hold=tuple(point.values))
+    body = _meet_demographics(model, values, [n for n in point.values if n in values], exact)
     measured = dict(model.measurer(body.vertices))
     for a in model.attributes:
         if not a.measured:
             measured[a.name] = body.achieved[a.name]
     return Member(point, model, requested, body, measured)
+
+
+def _meet_demographics(model: ShapeModel, values: dict, keys: Sequence[str],
+                       exact: bool) -> Body:
+    """The body of ``values`` (the key dimensions requested, not held: beyond the
+    wall they stop where a synth body would), its demographic key values (age)
+    met through the shape's prediction of them where a body nearer them is found."""
+    body = synthesize(model, values, exact=exact)
+    demo = [n for n in keys if not model.attribute(n).measured]
+    if not demo:
+        return body
+    target, given = {n: values[n] for n in demo}, dict(values)
+    scale = {n: max(model.attribute(n).std, 1e-9) for n in demo}
+    # The prediction follows the value given with a slope a little under
+    # one: a secant on each, from a first guess of one.
+    slope = dict.fromkeys(demo, 1.0)
+
+    def worst(b: Body) -> float:
+        return max(abs(b.achieved[n] - target[n]) / scale[n] for n in demo)
+
+    best = body
+    for _ in range(DEMOGRAPHIC_STEPS):
+        if worst(best) <= DEMOGRAPHIC_MET:
+            break
+        trial = dict(given)
+        for n in demo:
+            step = (target[n] - body.achieved[n]) / slope[n]
+            rng = plausible_range(model.attribute(n))
+            trial[n] = given[n] + step if rng is None else min(max(given[n] + step, rng[0]),
+                                                               rng[1])
+        nxt = synthesize(model, trial, exact=exact)
+        for n in demo:
+            dx = trial[n] - given[n]
+            if abs(dx) > 1e-12:
+                # Kept within a sane band: a flat or reversed prediction
+                # would send the next guess far away.
+                slope[n] = min(max((nxt.achieved[n] - body.achieved[n]) / dx, 0.2), 5.0)
+        given, body = trial, nxt
+        if worst(body) < worst(best):
+            best = body
+    return best
 
 
 def build_family(points: Sequence[KeyPoint], models: dict[str, ShapeModel],
@@ -171,8 +303,15 @@ def build_family(points: Sequence[KeyPoint], models: dict[str, ShapeModel],
         By sex (:func:`family_models`).
     progress : callable, optional
         Called as ``progress(done, total)`` after each member.
+
+    Raises
+    ------
+    BodyShapeError
+        For a family too long for its contact sheet, a point of a sex
+        without a model, or a point no body has (:func:`check_points`).
     """
     check_strip(len(points))  # a family too long for its contact sheet, refused first
+    check_points(points, models)  # and one with a manikin no body is
     out = []
     for i, point in enumerate(points, start=1):
         if point.sex not in models:
@@ -223,12 +362,30 @@ def contact_sheet(members: Sequence[Member], path, system: str = "metric",
                  title=title)
 
 
+def key_coverage(population: Population, sex: str, values: dict) -> float:
+    """The share (0-1) of ``sex`` inside the coverage ellipsoid through ``values``
+    (key dimension -> SI value): chi-square of its squared Mahalanobis distance."""
+    return float(chdtr(len(values), mahalanobis(population, sex, values) ** 2))
+
+
+def spanned_coverage(members: Sequence[Member], population: Population) -> float | None:
+    """The coverage the family's measured key values span: that of the smallest
+    ellipsoid through a manikin other than a centre (the others lie on or
+    beyond it), the least over the sexes; None for a family of centres."""
+    shares = [key_coverage(population, m.sex,
+                           {n: m.measured.get(n, v) for n, v in m.point.values.items()})
+              for m in members if m.point.role != "centre"]
+    return min(shares) if shares else None
+
+
 def family_table(members: Sequence[Member], population: Population
                  ) -> tuple[list[str], list[list[str]]]:
     """The rows of ``family.csv``: header and one row per member.
 
     Columns: ``id, sex, role, model, key_dims``, the Mahalanobis distance in
-    the key dimensions of the requested and of the measured key values, then
+    the key dimensions of the requested and of the measured key values and
+    the coverage of the ellipsoid through the measured ones
+    (:func:`key_coverage`), then
     for every variable (the population's, then any other measurement of the
     meshes) ``NAME_requested``, ``NAME_measured`` (``NAME_predicted`` for a
     demographic such as age, predicted from the shape) and
@@ -242,7 +399,7 @@ def family_table(members: Sequence[Member], population: Population
         names += [n for n in m.measured if n not in names]
     demographic = {a.name for m in members for a in m.model.attributes if not a.measured}
     header = ["id", "sex", "role", "model", "key_dims", "key_mahalanobis_requested",
-              "key_mahalanobis_measured"]
+              "key_mahalanobis_measured", "key_coverage_measured"]
     for n in names:
         header += [f"{n}_requested", f"{n}_predicted" if n in demographic else f"{n}_measured",
                    f"{n}_percentile"]
@@ -255,7 +412,8 @@ def family_table(members: Sequence[Member], population: Population
         measured_keys = {n: m.measured.get(n, m.point.values[n]) for n in m.point.values}
         row = [m.id, m.sex, m.point.role, m.model.name, "+".join(keys),
                num(mahalanobis(population, m.sex, m.point.values)),
-               num(mahalanobis(population, m.sex, measured_keys))]
+               num(mahalanobis(population, m.sex, measured_keys)),
+               num(key_coverage(population, m.sex, measured_keys))]
         for n in names:
             req, got = m.requested.get(n), m.measured.get(n)
             value = got if got is not None else req

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 
 from threadpoolctl import threadpool_limits
@@ -12,8 +13,8 @@ from tqdm import tqdm
 from .accommodate import accommodation, boundary_points, check_seed, parse_limits, parse_mix
 from .errors import BodyShapeError
 from .export import export_options
-from .family import (SEXES, Member, build_family, check_dimensions, family_models,
-                     write_family_files)
+from .family import (SEXES, Member, build_family, check_dimensions, check_points,
+                     family_models, member_warnings, spanned_coverage, write_family_files)
 from .keydims import (METHODS, check_ellipse, check_names, coverage_radius, family_points,
                       mahalanobis)
 from .meshes import mesh_format
@@ -26,6 +27,20 @@ from .units import LENGTH_UNITS, fmt, system_of
 EXAMPLES = """\
   bodyshape family --model female --dims stature,weight --coverage 0.90 -o family/
   bodyshape accommodate --model all --limit stature<=1.90 --limit hip_breadth<=0.32"""
+
+
+#: A family spans the coverage asked when the radius of the ellipsoid its
+#: manikins span is within this share of the one asked (the exact solver's
+#: 1 mm and an age met to 0.09 y are far closer; a manikin stopped at the
+#: plausibility wall is not).
+SPAN_TOLERANCE = 0.01
+
+
+def _percent(share: float) -> str:
+    """``0.9`` -> ``"90.0 %"``; ``0.99996`` -> ``"99.9960 %"``: the digits that tell it
+    from 100 %."""
+    digits = max(1, -math.floor(math.log10(max(1.0 - share, 1e-15))) - 1)
+    return f"{100 * share:.{min(digits, 12)}f} %"
 
 
 def _sexes(model_arg) -> list[str]:
@@ -75,9 +90,13 @@ def _members_table(members: list[Member], population, system: str) -> None:
               f"{mahalanobis(population, m.sex, m.point.values):11.3f}")
 
 
-def _make_and_write(args, points, models, population, title: str) -> None:
+def _make_and_write(args, points, models, population, title: str,
+                    coverage: float | None = None) -> None:
     """The manikins made and written into ``-o``: the folder, refused first if it
-    may not be written, is locked and staged meanwhile."""
+    may not be written, is locked and staged meanwhile.  Each manikin beyond
+    synth's rules is named in a warning; with ``coverage`` (a family's), the
+    coverage its manikins span is said where it falls short, and put in the
+    contact sheet's title."""
     system = system_of(args.units)
     # A pose file is read and checked now, not after the manikins are made.
     args.pose, note = export_options(args.rig, args.pose, args.format)
@@ -92,13 +111,45 @@ def _make_and_write(args, points, models, population, title: str) -> None:
         if not getattr(args, "json", False):  # --json: stdout is the JSON alone
             _members_table(members, population, system)
         for m in members:
-            if m.message:
-                print(f"bodyshape: warning: {m.id}: {m.message}", file=sys.stderr)
+            for warning in member_warnings(m, system):
+                print(f"bodyshape: warning: {m.id}: {warning}", file=sys.stderr)
+        span = spanned_coverage(members, population) if coverage is not None else None
+        if span is not None:
+            title += f"; the manikins span {_percent(span)}"
+            d = len(points[0].values)
+            if span < coverage and (span <= 0.0 or coverage_radius(span, d)
+                                    < (1 - SPAN_TOLERANCE) * coverage_radius(coverage, d)):
+                print(f"bodyshape: warning: the manikins' measured key values span "
+                      f"{_percent(span)} of the population, not the {_percent(coverage)} "
+                      "asked (see key_coverage_measured in family.csv)", file=sys.stderr)
         write_family_files(tmp, members, population, fmt=args.format,
                            resolution=args.resolution, system=system, title=title,
                            rig=args.rig, pose=args.pose)
     print(f"wrote {len(members)} manikins, family.csv and family.png to {args.output}",
           file=sys.stderr)
+
+
+def _widest_coverage(population, models, names, method, n_points, coverage) -> float | None:
+    """The largest coverage below ``coverage`` whose manikins are all bodies
+    (:func:`bodyshape_app.family.check_points`), by bisection; None if none is."""
+    def plausible(c: float) -> bool:
+        try:
+            check_points(family_points(population, list(models), names, c, method,
+                                       n_points)[1], models)
+        except BodyShapeError:
+            return False
+        return True
+
+    lo, hi = 0.0, coverage
+    if not plausible(1e-6):
+        return None
+    lo = 1e-6
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if plausible(mid) else (lo, mid)
+    # Shown to two significant figures of what it leaves out, rounded inwards.
+    scale = 10 ** (1 - math.floor(math.log10(1.0 - lo)))
+    return math.floor(lo * scale) / scale
 
 
 def cmd_family(args) -> int:
@@ -112,10 +163,18 @@ def cmd_family(args) -> int:
     check_dimensions(models, names)
     _, points = family_points(population, list(models), names, args.coverage, args.method,
                               args.points)
+    try:
+        check_points(points, models)
+    except BodyShapeError as exc:
+        widest = _widest_coverage(population, models, names, args.method, args.points,
+                                  args.coverage)
+        hint = (f"; at most --coverage {widest:.15g} keeps every manikin a body"
+                if widest else "")
+        raise BodyShapeError(f"--coverage {args.coverage!r}: {exc}{hint}") from None
     who = " + ".join(models)
     title = (f"{who}: {' x '.join(names)}, {100 * args.coverage:g} % coverage "
              f"({args.method}{', exact' if args.exact else ''})")
-    _make_and_write(args, points, models, population, title)
+    _make_and_write(args, points, models, population, title, coverage=args.coverage)
     return 0
 
 
@@ -161,7 +220,7 @@ def cmd_accommodate(args) -> int:
             low, high = max(s.share - half, 0.0), min(s.share + half, 1.0)
             print(f"{who[s.who]:<{width}}  {s.n:>5}  {100 * s.share:6.2f} %  "
                   f"{100 * s.se:12.4f} %  {100 * s.survey_se:7.2f} %  "
-                  f"{100 * low:6.2f}-{100 * high:6.2f} %")
+                  f"{f'{100 * low:.2f}-{100 * high:.2f} %':>17}")
     if args.output:
         models = family_models(args.model)
         check_dimensions(models, list(dict.fromkeys(lim.name for lim in limits)))
@@ -200,13 +259,19 @@ def add_commands(sub) -> None:
         description="A family of manikins on the population's coverage ellipse (ellipsoid) "
                     "of some key dimensions: the centre and the ends of its principal axes, "
                     "or points around a two-dimensional ellipse; every other measurement at "
-                    "its conditional expectation. Writes a mesh each, family.csv and a "
-                    "contact sheet, family.png.")
+                    "its conditional expectation. Every manikin is held to synth's rules "
+                    "(see --coverage); a warning names each one beyond them. Writes a mesh "
+                    "each, family.csv and a contact sheet, family.png.")
     s.add_argument("--dims", required=True, metavar="A,B,...",
                    help="the key dimensions, e.g. stature,weight")
     s.add_argument("--coverage", type=float, default=0.90,
                    help="share of the population inside the ellipse, strictly between 0 and 1 "
-                        "(default 0.90)")
+                        "(default 0.90). A coverage that puts a manikin where no body is (a "
+                        "value synth --set refuses) is refused, with the widest that does "
+                        "not; a manikin beyond the plausibility wall is made as synth --exact "
+                        "makes it, the closest plausible body, with a warning naming it, and "
+                        "the coverage the manikins then span is said and put in family.csv "
+                        "and the contact sheet's title")
     s.add_argument("--method", choices=METHODS, default="axes",
                    help="axes: centre and both ends of each principal axis (default); "
                         "ellipse: --points around a two-dimensional ellipse")
