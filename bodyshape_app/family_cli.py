@@ -36,10 +36,10 @@ EXAMPLES = """\
 SPAN_TOLERANCE = 0.01
 
 
-def _percent(share: float) -> str:
+def _percent(share: float, like: float | None = None) -> str:
     """``0.9`` -> ``"90.0 %"``; ``0.99996`` -> ``"99.9960 %"``: the digits that tell it
-    from 100 %."""
-    digits = max(1, -math.floor(math.log10(max(1.0 - share, 1e-15))) - 1)
+    (or ``like``, shown beside it) from 100 %."""
+    digits = max(1, -math.floor(math.log10(max(1.0 - max(share, like or 0.0), 1e-15))) - 1)
     return f"{100 * share:.{min(digits, 12)}f} %"
 
 
@@ -120,7 +120,8 @@ def _make_and_write(args, points, models, population, title: str,
             if span < coverage and (span <= 0.0 or coverage_radius(span, d)
                                     < (1 - SPAN_TOLERANCE) * coverage_radius(coverage, d)):
                 print(f"bodyshape: warning: the manikins' measured key values span "
-                      f"{_percent(span)} of the population, not the {_percent(coverage)} "
+                      f"{_percent(span, coverage)} of the population, not the "
+                      f"{_percent(coverage)} "
                       "asked (see key_coverage_measured in family.csv)", file=sys.stderr)
         write_family_files(tmp, members, population, fmt=args.format,
                            resolution=args.resolution, system=system, title=title,
