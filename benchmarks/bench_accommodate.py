@@ -11,8 +11,8 @@ errors and the wall time of :func:`bodyshape_app.accommodate.share_inside`
 (with its 200 survey draws), then the same by the old method, Genz's
 algorithm in every dimension (``scipy.stats.multivariate_normal.cdf`` at
 1e-5, 8 repeats, and one at 1e-4 per survey draw), only for cases of at most
-``--old-max`` dimensions: beyond, it took minutes (16 limits 66 s for both
-sexes, 59 over 600 s).
+``--old-max`` dimensions: beyond, it took minutes (from the command line,
+both sexes: 16 limits 66 s, 40 band limits 239 s, 59 still running at 240 s).
 """
 
 from __future__ import annotations

@@ -11,7 +11,7 @@ to the right): in closed form for one dimension, with Genz's algorithm
 Sobol points (``scipy.stats.qmc``) mapped through the normal's Cholesky
 factor, the share the fraction inside the box.  Genz's work grows steeply
 with the dimensions (its error target of 1e-5 is met ever more slowly: 10
-limits took 17 s, 59 over 600 s); the plain estimate costs a fixed number of
+limits took 16 s, 40 band limits 239 s); the plain estimate costs a fixed number of
 points (:data:`QMC_POINTS`, :data:`REPEATS` scrambles) whatever the
 dimension, and its error, stated with it, is that of any share of so many
 draws (a few 1e-4: well below the survey's).  Two standard errors come with

@@ -6,8 +6,8 @@ points on accommodation limits) made into bodies.  Each member's other
 population variables are set to their Gaussian conditional expectation given
 its key values (:meth:`bodyshape_app.population.Population.conditional`),
 its body is synthesized with the shipped model of its sex, exactly by
-default (the key dimensions as hard constraints, the others as near as the
-model allows), and :func:`write_family` writes the meshes, ``family.csv``
+default (the key dimensions met on the mesh within the plausibility wall,
+the others following the model's trend), and :func:`write_family` writes the meshes, ``family.csv``
 and a contact sheet (``family.png``: the family side by side on one floor,
 to scale).
 

@@ -113,6 +113,10 @@ def _make_and_write(args, points, models, population, title: str,
         for m in members:
             for warning in member_warnings(m, system):
                 print(f"bodyshape: warning: {m.id}: {warning}", file=sys.stderr)
+        short = sum(1 for m in members if m.message)
+        if coverage is None and short:
+            title += (f"; {short} manikin{'s' if short > 1 else ''} short of "
+                      f"{'its limit' if short == 1 else 'their limits'} (closest plausible)")
         span = spanned_coverage(members, population) if coverage is not None else None
         if span is not None:
             title += f"; the manikins span {_percent(span)}"

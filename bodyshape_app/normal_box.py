@@ -4,8 +4,8 @@
 multivariate normal) inside design limits (a box, open on some sides).  One
 dimension has a closed form; two and three, up to :data:`GENZ_DIMENSIONS`,
 Genz's algorithm (``scipy.stats.multivariate_normal.cdf``), whose error target
-of 1e-5 is met ever more slowly as dimensions are added (10 limits took 17 s,
-59 over 600 s); beyond, plain randomised quasi-Monte Carlo: scrambled Sobol
+of 1e-5 is met ever more slowly as dimensions are added (10 limits took 16 s,
+40 band limits 239 s); beyond, plain randomised quasi-Monte Carlo: scrambled Sobol
 points (``scipy.stats.qmc``) mapped through the normal's square root, the
 share the fraction of them inside, a fixed amount of work whatever the
 dimension, its standard error the spread of independent scrambles.
@@ -22,8 +22,10 @@ from scipy.special import ndtr, ndtri
 #: dimensions): their spread is its standard error.
 REPEATS = 8
 #: Up to this many limited dimensions Genz's algorithm integrates the share
-#: (three took 0.3 s a sex with the survey's draws; four, five and ten
-#: seconds and more); beyond, plain quasi-Monte Carlo.
+#: (as it always did: the same figures); beyond, plain quasi-Monte Carlo.
+#: Genz's time with the 200 survey draws, one sex: 4 dimensions 1.9 s, 6
+#: 4.6 s; both sexes from the command line: 10 limits 16 s, 16 limits 66 s,
+#: 40 band limits 239 s, 59 over 240 s (benchmarks/bench_accommodate.py).
 GENZ_DIMENSIONS = 3
 #: Scrambled Sobol points per repeat of the plain quasi-Monte Carlo share
 #: (a power of two, for the points' balance): with :data:`REPEATS` of them
