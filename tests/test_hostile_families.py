@@ -11,6 +11,7 @@ inputs each (default 25).
 """
 
 import csv
+import io
 import json
 import math
 import os
@@ -156,9 +157,31 @@ def test_many_limits_finish_with_a_stated_error_in_bounded_memory(k, band):
     assert [s["who"] for s in shares] == ["female", "male", "mixed"]
     for s in shares:
         assert 0 < s["share"] < 1 and 0 < s["se"] < 1e-3 and "Sobol" in s["method"]
+    assert proc.stderr == ""  # no bar off a terminal
     proc = run_cli("bodyshape_app.cli", "accommodate", *args, timeout=300)
     assert_clean_exit(proc, ok=(0,))
     assert "95 % interval" in proc.stdout and "plain quasi-Monte Carlo" in proc.stdout
+
+
+def test_a_long_share_shows_a_bar_on_a_terminal(population, monkeypatch):
+    from bodyshape_app import family_cli
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    term = Terminal()
+    monkeypatch.setattr(family_cli.sys, "stderr", term)
+    monkeypatch.setenv("COLUMNS", "80")
+    clock = iter(range(0, 10_000, 2))  # two seconds a step: past the bar's delay
+    import tqdm.std
+
+    monkeypatch.setattr(tqdm.std, "time", lambda: next(clock))
+    bar = family_cli._Bar("bodyshape: accommodation")
+    for done in range(1, 11):
+        bar(done, 10)
+    bar.close()
+    assert "bodyshape: accommodation" in term.getvalue() and "10/10" in term.getvalue()
 
 
 @FUZZ
