@@ -4,15 +4,17 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 
 from threadpoolctl import threadpool_limits
+from tqdm import tqdm
 
-from .accommodate import accommodation, boundary_points, parse_limits, parse_mix
+from .accommodate import accommodation, boundary_points, check_seed, parse_limits, parse_mix
 from .errors import BodyShapeError
 from .export import export_options
-from .family import (SEXES, Member, build_family, check_dimensions, family_models,
-                     write_family_files)
+from .family import (SEXES, Member, build_family, check_dimensions, check_points,
+                     family_models, member_warnings, spanned_coverage, write_family_files)
 from .keydims import (METHODS, check_ellipse, check_names, coverage_radius, family_points,
                       mahalanobis)
 from .meshes import mesh_format
@@ -25,6 +27,20 @@ from .units import LENGTH_UNITS, fmt, system_of
 EXAMPLES = """\
   bodyshape family --model female --dims stature,weight --coverage 0.90 -o family/
   bodyshape accommodate --model all --limit stature<=1.90 --limit hip_breadth<=0.32"""
+
+
+#: A family spans the coverage asked when the radius of the ellipsoid its
+#: manikins span is within this share of the one asked (the exact solver's
+#: 1 mm and an age met to 0.09 y are far closer; a manikin stopped at the
+#: plausibility wall is not).
+SPAN_TOLERANCE = 0.01
+
+
+def _percent(share: float, like: float | None = None) -> str:
+    """``0.9`` -> ``"90.0 %"``; ``0.99996`` -> ``"99.9960 %"``: the digits that tell it
+    (or ``like``, shown beside it) from 100 %."""
+    digits = max(1, -math.floor(math.log10(max(1.0 - max(share, like or 0.0), 1e-15))) - 1)
+    return f"{100 * share:.{min(digits, 12)}f} %"
 
 
 def _sexes(model_arg) -> list[str]:
@@ -42,6 +58,24 @@ def _progress(done: int, total: int) -> None:
               file=sys.stderr, flush=True)
 
 
+class _Bar:
+    """``progress(done, total)`` as a tqdm bar on stderr: on a terminal only, and only
+    once the work has run a second (a quick share shows no bar)."""
+
+    def __init__(self, label: str):
+        self.label, self.bar = label, None
+
+    def __call__(self, done: int, total: int) -> None:
+        if self.bar is None:
+            self.bar = tqdm(total=total, desc=self.label, file=sys.stderr, delay=1.0,
+                            disable=None, leave=False)
+        self.bar.update(done - self.bar.n)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
 def _members_table(members: list[Member], population, system: str) -> None:
     """One line per manikin: its id, role, requested key values and their distance."""
     width = max(len(m.id) for m in members)
@@ -56,9 +90,13 @@ def _members_table(members: list[Member], population, system: str) -> None:
               f"{mahalanobis(population, m.sex, m.point.values):11.3f}")
 
 
-def _make_and_write(args, points, models, population, title: str) -> None:
+def _make_and_write(args, points, models, population, title: str,
+                    coverage: float | None = None) -> None:
     """The manikins made and written into ``-o``: the folder, refused first if it
-    may not be written, is locked and staged meanwhile."""
+    may not be written, is locked and staged meanwhile.  Each manikin beyond
+    synth's rules is named in a warning; with ``coverage`` (a family's), the
+    coverage its manikins span is said where it falls short, and put in the
+    contact sheet's title."""
     system = system_of(args.units)
     # A pose file is read and checked now, not after the manikins are made.
     args.pose, note = export_options(args.rig, args.pose, args.format)
@@ -73,13 +111,50 @@ def _make_and_write(args, points, models, population, title: str) -> None:
         if not getattr(args, "json", False):  # --json: stdout is the JSON alone
             _members_table(members, population, system)
         for m in members:
-            if m.message:
-                print(f"bodyshape: warning: {m.id}: {m.message}", file=sys.stderr)
+            for warning in member_warnings(m, system):
+                print(f"bodyshape: warning: {m.id}: {warning}", file=sys.stderr)
+        short = sum(1 for m in members if m.message)
+        if coverage is None and short:
+            title += (f"; {short} manikin{'s' if short > 1 else ''} short of "
+                      f"{'its limit' if short == 1 else 'their limits'} (closest plausible)")
+        span = spanned_coverage(members, population) if coverage is not None else None
+        if span is not None:
+            title += f"; the manikins span {_percent(span)}"
+            d = len(points[0].values)
+            if span < coverage and (span <= 0.0 or coverage_radius(span, d)
+                                    < (1 - SPAN_TOLERANCE) * coverage_radius(coverage, d)):
+                print(f"bodyshape: warning: the manikins' measured key values span "
+                      f"{_percent(span, coverage)} of the population, not the "
+                      f"{_percent(coverage)} "
+                      "asked (see key_coverage_measured in family.csv)", file=sys.stderr)
         write_family_files(tmp, members, population, fmt=args.format,
                            resolution=args.resolution, system=system, title=title,
                            rig=args.rig, pose=args.pose)
     print(f"wrote {len(members)} manikins, family.csv and family.png to {args.output}",
           file=sys.stderr)
+
+
+def _widest_coverage(population, models, names, method, n_points, coverage) -> float | None:
+    """The largest coverage below ``coverage`` whose manikins are all bodies
+    (:func:`bodyshape_app.family.check_points`), by bisection; None if none is."""
+    def plausible(c: float) -> bool:
+        try:
+            check_points(family_points(population, list(models), names, c, method,
+                                       n_points)[1], models)
+        except BodyShapeError:
+            return False
+        return True
+
+    lo, hi = 0.0, coverage
+    if not plausible(1e-6):
+        return None
+    lo = 1e-6
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if plausible(mid) else (lo, mid)
+    # Shown to two significant figures of what it leaves out, rounded inwards.
+    scale = 10 ** (1 - math.floor(math.log10(1.0 - lo)))
+    return math.floor(lo * scale) / scale
 
 
 def cmd_family(args) -> int:
@@ -93,10 +168,18 @@ def cmd_family(args) -> int:
     check_dimensions(models, names)
     _, points = family_points(population, list(models), names, args.coverage, args.method,
                               args.points)
+    try:
+        check_points(points, models)
+    except BodyShapeError as exc:
+        widest = _widest_coverage(population, models, names, args.method, args.points,
+                                  args.coverage)
+        hint = (f"; at most --coverage {widest:.15g} keeps every manikin a body"
+                if widest else "")
+        raise BodyShapeError(f"--coverage {args.coverage!r}: {exc}{hint}") from None
     who = " + ".join(models)
     title = (f"{who}: {' x '.join(names)}, {100 * args.coverage:g} % coverage "
              f"({args.method}{', exact' if args.exact else ''})")
-    _make_and_write(args, points, models, population, title)
+    _make_and_write(args, points, models, population, title, coverage=args.coverage)
     return 0
 
 
@@ -107,9 +190,17 @@ def cmd_accommodate(args) -> int:
     if args.mix is not None and len(sexes) < 2:
         raise BodyShapeError("--mix weighs the sexes of --model all; this model has one")
     mix = parse_mix(args.mix, sexes)
+    seed = check_seed(args.seed)
     if args.output:
         mesh_format(f"x.{args.format}")
-    shares = accommodation(population, sexes, limits, mix, seed=args.seed)
+    bar = _Bar("bodyshape: accommodation")
+    try:
+        # One BLAS thread: the points' products are small, and threads that
+        # contend for a busy core made 10 limits take 12 s instead of 1.
+        with threadpool_limits(1, user_api="blas"):
+            shares = accommodation(population, sexes, limits, mix, seed=seed, progress=bar)
+    finally:
+        bar.close()
     system = system_of(args.units)
     units = population.units
     shown = ", ".join(f"{lim.name} {lim.op} {fmt(lim.value, units[lim.name], system)}"
@@ -126,10 +217,15 @@ def cmd_accommodate(args) -> int:
         if "mixed" in who:
             who["mixed"] = "mixed (" + ", ".join(f"{k} {v:g}" for k, v in mix.items()) + ")"
         width = max(map(len, who.values()))
-        print(f"{'':{width}}  {'n':>5}  {'inside':>8}  {'SE integration':>14}  {'SE survey':>9}")
+        print(f"{'':{width}}  {'n':>5}  {'inside':>8}  {'SE integration':>14}  {'SE survey':>9}"
+              f"  {'95 % interval':>17}")
         for s in shares:
+            # Both errors together: the interval the share is known to.
+            half = 1.96 * (s.se ** 2 + s.survey_se ** 2) ** 0.5
+            low, high = max(s.share - half, 0.0), min(s.share + half, 1.0)
             print(f"{who[s.who]:<{width}}  {s.n:>5}  {100 * s.share:6.2f} %  "
-                  f"{100 * s.se:12.4f} %  {100 * s.survey_se:7.2f} %")
+                  f"{100 * s.se:12.4f} %  {100 * s.survey_se:7.2f} %  "
+                  f"{f'{100 * low:.2f}-{100 * high:.2f} %':>17}")
     if args.output:
         models = family_models(args.model)
         check_dimensions(models, list(dict.fromkeys(lim.name for lim in limits)))
@@ -168,13 +264,19 @@ def add_commands(sub) -> None:
         description="A family of manikins on the population's coverage ellipse (ellipsoid) "
                     "of some key dimensions: the centre and the ends of its principal axes, "
                     "or points around a two-dimensional ellipse; every other measurement at "
-                    "its conditional expectation. Writes a mesh each, family.csv and a "
-                    "contact sheet, family.png.")
+                    "its conditional expectation. Every manikin is held to synth's rules "
+                    "(see --coverage); a warning names each one beyond them. Writes a mesh "
+                    "each, family.csv and a contact sheet, family.png.")
     s.add_argument("--dims", required=True, metavar="A,B,...",
                    help="the key dimensions, e.g. stature,weight")
     s.add_argument("--coverage", type=float, default=0.90,
                    help="share of the population inside the ellipse, strictly between 0 and 1 "
-                        "(default 0.90)")
+                        "(default 0.90). A coverage that puts a manikin where no body is (a "
+                        "value synth --set refuses) is refused, with the widest that does "
+                        "not; a manikin beyond the plausibility wall is made as synth --exact "
+                        "makes it, the closest plausible body, with a warning naming it, and "
+                        "the coverage the manikins then span is said and put in family.csv "
+                        "and the contact sheet's title")
     s.add_argument("--method", choices=METHODS, default="axes",
                    help="axes: centre and both ends of each principal axis (default); "
                         "ellipse: --points around a two-dimensional ellipse")
@@ -188,14 +290,18 @@ def add_commands(sub) -> None:
     s = sub.add_parser(
         "accommodate", help="the share of the population inside design limits",
         description="The share of each sex (and of their mix) inside every --limit, with "
-                    "its standard errors, on the shipped statistics' multivariate normal; "
-                    "with -o, the manikins nearest each limit as a family.")
+                    "its standard errors and their 95 % interval, on the shipped "
+                    "statistics' multivariate normal: exact or by Genz's algorithm up to "
+                    "three limited dimensions, beyond by plain quasi-Monte Carlo (a fixed "
+                    "half a million points a sex, its error stated); with -o, the manikins "
+                    "nearest each limit as a family.")
     s.add_argument("--limit", action="append", metavar="NAME<=VALUE",
                    help="a design limit, NAME<=VALUE or NAME>=VALUE; repeatable")
     s.add_argument("--mix", metavar="SEX=SHARE,...",
                    help="shares of the users, e.g. male=0.5,female=0.5 (default equal)")
     s.add_argument("--seed", type=int, default=0,
-                   help="seed of the integration's repeats and the survey bootstrap")
+                   help="seed of the integration's repeats and the survey bootstrap: a whole "
+                        "number from 0 (default 0)")
     s.add_argument("--json", action="store_true", help="the shares as one JSON object")
     _common(s, output_required=False,
             units_help="unit of the lengths in --limit (default m; masses in kg); tables "
