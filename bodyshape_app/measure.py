@@ -86,14 +86,20 @@ class Measurer:
         # template rests on its mean body).
         tv = _reference_shape(self.template)
         pos = {k: tv[i] for k, i in lm.items()}
-        self.edge_regions = {}
+        masks = {}
         for region, rule in REGION_RULES.items():
             try:
-                mask = rule(tv, pos)
+                masks[region] = rule(tv, pos)
             except KeyError:     # a landmark this topology lacks
                 continue
-            self.edge_regions[region] = mask[self.edges].all(axis=1)
-        self._sections = SectionMeasures(self.edges, self.face_edges, lm, self.edge_regions)
+        self.set_regions(masks)
+
+    def set_regions(self, masks: dict[str, np.ndarray]) -> None:
+        """Use these regions: name -> (V,) bool vertex mask (a finer topology's,
+        lifted from its base's, keeps the base's borders)."""
+        self.vertex_regions = dict(masks)
+        self.edge_regions = {r: m[self.edges].all(axis=1) for r, m in masks.items()}
+        self._sections = SectionMeasures(self.edges, self.face_edges, self.lm, self.edge_regions)
 
     # ------------------------------------------------------------------
     def __call__(self, vertices: np.ndarray, names=None) -> dict[str, float]:

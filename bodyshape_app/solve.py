@@ -133,14 +133,17 @@ def wall_radius(n_components: int) -> float:
 def solve_exact(model, targets: dict[str, float], start: np.ndarray,
                 offset: np.ndarray | None = None, hold: tuple[str, ...] | list[str] = (),
                 origin: np.ndarray | None = None, reference: np.ndarray | None = None,
-                max_iterations: int = 12) -> SolveResult:
+                max_iterations: int = 12, measurer=None) -> SolveResult:
     """Weights whose mesh has exactly ``targets`` (measurement -> value).
 
-    Requests that cannot all be met keep the ordinary ones (within the
+    ``measurer`` measures the mesh the user is given (the model's own by
+    default; a :class:`~bodyshape_app.fine_measure.FineMeasurer` for a fine
+    mesh). Requests that cannot all be met keep the ordinary ones (within the
     population's 1st-99th percentiles) and stop the extreme ones short
     (module docstring); the parameters are :func:`_solve`'s.
     """
-    result = _solve(model, targets, start, offset, hold, origin, reference, max_iterations)
+    result = _solve(model, targets, start, offset, hold, origin, reference, max_iterations,
+                    measurer)
     if not result.unmet or len(result.achieved) > len(result.weights):
         return result
     ordinary = [n for n in result.achieved if n not in hold and _ordinary(model, n,
@@ -150,7 +153,7 @@ def solve_exact(model, targets: dict[str, float], start: np.ndarray,
         return result
     try:
         kept = _solve(model, targets, start, offset, [*hold, *ordinary], origin, reference,
-                      max_iterations)
+                      max_iterations, measurer)
     except BodyShapeError:
         return result
     if any(n in kept.unmet for n in [*hold, *ordinary]):
@@ -171,7 +174,7 @@ def _ordinary(model, name: str, value: float) -> bool:
 def _solve(model, targets: dict[str, float], start: np.ndarray,
            offset: np.ndarray | None = None, hold: tuple[str, ...] | list[str] = (),
            origin: np.ndarray | None = None, reference: np.ndarray | None = None,
-           max_iterations: int = 12) -> SolveResult:
+           max_iterations: int = 12, measurer=None) -> SolveResult:
     """One solve: every request weighed alike (see :func:`solve_exact`).
 
     Parameters
@@ -202,7 +205,7 @@ def _solve(model, targets: dict[str, float], start: np.ndarray,
         Gauss-Newton iterations per point of the path.
     """
     targets = model.check_values(targets)
-    measurer = model.measurer
+    measurer = measurer or model.measurer
     names = [n for n in model.attribute_names if n in targets]
     bad = [n for n in names if n not in measurer.names]
     if bad:
