@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import logging
 from pathlib import Path
 
@@ -9,8 +10,9 @@ import numpy as np
 import trimesh
 
 from .atomic import atomic_path
-from .errors import BodyShapeError
+from .errors import BodyShapeError, printable
 from .export import glb_of, obj_text, prepare
+from .readers import MiB, out_of_memory, read_bytes_capped, short_repr
 from .resolution import RESOLUTIONS, at_resolution, fine_operator
 from .template import load_template
 
@@ -114,35 +116,87 @@ def write_mesh(path: str | Path, vertices: np.ndarray, faces: np.ndarray,
     return Path(path)
 
 
-def read_mesh(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+#: Largest body mesh read (bytes).  The largest file BodyShape writes is a
+#: fine OBJ, 11 MB (fine PLY 2.7 MB, STL 5.4 MB, rigged GLB 4.2 MB); another
+#: tool's ASCII STL of a fine body is 32 MB.  A file far beyond is no body
+#: in template topology, and trimesh takes ~11 bytes per byte of OBJ text.
+MESH_LIMIT = 64 * MiB
+
+
+class _NoSideFiles(trimesh.resolvers.Resolver):
+    """A trimesh resolver that reads no file beside the mesh.
+
+    trimesh's own opens whatever an OBJ's ``mtllib`` or a GLB buffer's
+    ``uri`` names (a FIFO there blocks forever, a link reads anywhere);
+    a body needs neither materials nor outside buffers.  The OBJ reader
+    drops materials it cannot get; a GLB that needs an outside buffer is
+    refused, naming it.
+    """
+
+    def __init__(self, path: Path):
+        self.path = path
+
+    def get(self, key):
+        raise BodyShapeError(f"{self.path}: refers to the side file "
+                             f"{printable(short_repr(str(key)))}; BodyShape reads "
+                             "self-contained meshes only (a GLB with its buffers inside)")
+
+    def write(self, name, data):
+        raise BodyShapeError(f"{self.path}: mesh reading writes no files")
+
+    def namespaced(self, namespace):
+        return self
+
+    def keys(self):
+        return []
+
+
+def read_mesh(path: str | Path, limit: int = MESH_LIMIT,
+              what: str = "mesh file") -> tuple[np.ndarray, np.ndarray]:
     """Read a mesh's vertices in file order and its triangles, as stored.
 
     An STL file stores no shared vertices: it comes back as triangle soup,
     three vertices per face. :func:`read_body` maps any mesh BodyShape
-    writes back onto the template's vertices.
+    writes back onto the template's vertices.  Only the file itself is
+    read (no material or buffer file beside it, see :class:`_NoSideFiles`).
+
+    Parameters
+    ----------
+    path : path-like
+    limit : int
+        Largest file accepted, in bytes (:data:`MESH_LIMIT`).
+    what : str
+        What the file is, for the messages.
 
     Returns
     -------
     vertices : (V, 3) float64
     faces : (F, 3) int64
+
+    Raises
+    ------
+    BodyShapeError
+        Missing, a folder, device or pipe, over ``limit``, not a mesh, or
+        needing a side file; or out of memory reading it.
     """
     path = Path(path)
-    if not path.exists():
-        raise BodyShapeError(f"{path}: no such file")
-    if path.is_dir():
-        raise BodyShapeError(f"{path}: is a folder, not a mesh file")
-    if not path.is_file():
-        raise BodyShapeError(f"{path}: not a regular file (a device or a pipe?), not a mesh file")
+    data = read_bytes_capped(path, limit, what)
     fmt = mesh_format(path)
     try:
         # process=False keeps vertex order: the topology is what matters;
         # an OBJ's texture coordinates must not split its vertices either.
-        extra = {"maintain_order": True} if fmt == "obj" else {}
-        loaded = trimesh.load(str(path), file_type=fmt, process=False, force="mesh", **extra)
+        extra = {"maintain_order": True, "skip_materials": True} if fmt == "obj" else {}
+        loaded = trimesh.load(io.BytesIO(data), file_type=fmt, process=False, force="mesh",
+                              resolver=_NoSideFiles(path), **extra)
+        v = np.asarray(loaded.vertices, dtype=np.float64)
+        f = np.asarray(loaded.faces, dtype=np.int64)
+    except BodyShapeError:
+        raise
+    except MemoryError:
+        raise out_of_memory(path, what, len(data)) from None
     except Exception as exc:
-        raise BodyShapeError(f"{path}: not a readable {fmt} mesh ({exc})") from None
-    v = np.asarray(loaded.vertices, dtype=np.float64)
-    f = np.asarray(loaded.faces, dtype=np.int64)
+        raise BodyShapeError(f"{path}: not a readable {fmt} mesh "
+                             f"({short_repr(str(exc), 120)})") from None
     if v.size == 0:
         raise BodyShapeError(f"{path}: the mesh has no vertices")
     return v, f

@@ -36,7 +36,7 @@ from numpy.lib import format as npformat
 from .atomic import atomic_path
 from .attribute import check_attribute
 from .errors import BodyShapeError
-from .readers import is_number, loads_json, open_regular
+from .readers import is_number, loads_json, open_regular, short_repr
 
 #: Version of the layout written by :func:`save_model`; readers accept up to it.
 FORMAT_VERSION = 1
@@ -71,6 +71,11 @@ _COMPRESSIONS = (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED)
 _ENCRYPTED_FLAGS = 0x1 | 0x40 | 0x2000
 # The metadata nests four deep; a deeper document is hostile.
 _META_DEPTH = 16
+#: Longest text in the metadata (a name, a definition, a description, a
+#: subject id): the bundled ones are under 300 characters.  Whatever a
+#: reader does with a value (prints it, lays it out in a window) is then
+#: bounded too.
+MAX_METADATA_STRING = 64 << 10
 _KIND_WORDS = {"f": "float", "iu": "integer", "U": "text"}
 # The metadata keys every model has (the others are optional).
 _META_KEYS = ("name", "sex", "attributes", "landmarks", "n_subjects", "provenance")
@@ -297,6 +302,9 @@ def _check_metadata(path: Path, meta) -> None:
 
     if not isinstance(meta, dict):
         bad("metadata must be a JSON object")
+    where = _long_string(meta)
+    if where:
+        bad(f"metadata {where} is longer than {MAX_METADATA_STRING} characters")
     for key in _META_KEYS:
         if key not in meta:
             bad(f"metadata lacks '{key}'")
@@ -337,6 +345,25 @@ def _check_metadata(path: Path, meta) -> None:
     for key in ("units", "description"):
         if key in meta and not isinstance(meta[key], str):
             bad(f"metadata '{key}' must be a string")
+
+
+def _long_string(meta: dict) -> str:
+    """Where the first key or string of ``meta`` over :data:`MAX_METADATA_STRING`
+    characters is (``'subject_ids'[2]``), or ``""``."""
+    todo: list = [("", meta)]
+    while todo:
+        where, value = todo.pop()
+        if isinstance(value, str) and len(value) > MAX_METADATA_STRING:
+            return where
+        if isinstance(value, dict):
+            for k, v in value.items():
+                if len(k) > MAX_METADATA_STRING:
+                    return f"{where or 'top level'} has a key that"
+                # Keys are shown cut short: the message stays one short line.
+                todo.append((f"{where}[{short_repr(k)}]" if where else short_repr(k), v))
+        elif isinstance(value, list):
+            todo += [(f"{where}[{i}]", v) for i, v in enumerate(value)]
+    return ""
 
 
 def validate_model(path: Path, arrays: dict, meta: dict) -> None:

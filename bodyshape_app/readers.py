@@ -54,8 +54,6 @@ JSON_DEPTH = 64
 #: leading dot (``..``, hidden files), at most 128 characters.
 SAFE_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,127}")
 
-_STRING = re.compile(rb'"(?:[^"\\]|\\.)*"', re.DOTALL)
-_NOT_BRACKET = re.compile(rb"[^\[\]{}]")
 
 
 def _size(n: int) -> str:
@@ -85,12 +83,23 @@ def read_bytes_capped(path: str | Path, limit: int, what: str = "file") -> bytes
     with open_regular(path, limit, what) as fh:
         try:
             data = _read_at_most(fh, limit + 1)
+        except MemoryError:
+            raise out_of_memory(path, what, os.fstat(fh.fileno()).st_size) from None
         except OSError as exc:
             raise BodyShapeError(f"{path}: cannot read the {what} "
                                  f"({exc.strerror or exc})") from None
     if len(data) > limit:
         raise BodyShapeError(f"{path}: the {what} is larger than {_size(limit)}")
     return data
+
+
+def out_of_memory(where, what: str, size: int) -> BodyShapeError:
+    """The error for a reader that ran out of memory on a ``size``-byte input.
+
+    A MemoryError is no traceback's business: the window's Open and the
+    command lines catch only BodyShapeError.
+    """
+    return BodyShapeError(f"{where}: not enough memory to read the {what} ({_size(size)})")
 
 
 def _read_at_most(fh, n: int) -> bytes:
@@ -153,6 +162,8 @@ def decode_text(data: bytes, where: str, what: str = "file") -> str:
     """UTF-8 text of ``data`` (a leading byte-order mark dropped)."""
     try:
         return data.decode("utf-8-sig")
+    except MemoryError:
+        raise out_of_memory(where, what, len(data)) from None
     except UnicodeDecodeError as exc:
         raise BodyShapeError(f"{where}: the {what} is not UTF-8 text (byte 0x{data[exc.start]:02x} "
                              f"at offset {exc.start})") from None
@@ -339,16 +350,59 @@ def _refuse_constant(name: str):
     raise ValueError(f"{name} is not a JSON number")
 
 
+#: Bytes scanned at a time by :func:`json_depth` (its working memory is a
+#: few times this, whatever the document's size).
+_DEPTH_CHUNK = 1 << 20
+
+
+def _byte_chunks(data: bytes | str) -> Iterator[np.ndarray]:
+    """``data`` as successive (n,) uint8 arrays of at most :data:`_DEPTH_CHUNK` bytes.
+
+    A str is encoded one slice at a time (never the whole text at once); a
+    multi-byte character never looks like ASCII punctuation, so the slices'
+    boundaries do not matter.
+    """
+    for start in range(0, len(data), _DEPTH_CHUNK):
+        piece = data[start:start + _DEPTH_CHUNK]
+        if isinstance(piece, str):
+            piece = piece.encode("utf-8", "surrogatepass")
+        yield np.frombuffer(piece, np.uint8)
+
+
 def json_depth(data: bytes | str) -> int:
-    """Deepest nesting of ``[`` and ``{`` in a JSON text, strings skipped."""
-    if isinstance(data, str):
-        data = data.encode("utf-8", "surrogatepass")
-    brackets = _NOT_BRACKET.sub(b"", _STRING.sub(b"", data))
-    if not brackets:
-        return 0
-    steps = np.frombuffer(brackets, np.uint8)
-    depth = np.cumsum(np.where((steps == ord("[")) | (steps == ord("{")), 1, -1))
-    return int(depth.max())
+    """Deepest nesting of ``[`` and ``{`` in a JSON text, strings skipped.
+
+    One linear pass in fixed-size chunks, vectorised: a quote preceded by an
+    odd run of backslashes is escaped, the others open and close strings,
+    and brackets outside strings step the depth.  Working memory is a few
+    times :data:`_DEPTH_CHUNK`, whatever the text (a regex over strings
+    costs ~125 bytes per character of a long one).
+    """
+    depth = deepest = 0
+    inside = False      # within a string at the end of the previous chunk
+    run = 0             # backslashes ending the previous chunk
+    for a in _byte_chunks(data):
+        n = len(a)
+        # last[i]: the last index <= i that is not a backslash (-1 if none).
+        last = np.maximum.accumulate(np.where(a == ord("\\"), -1, np.arange(n)))
+        q = np.flatnonzero(a == ord('"'))
+        before = last[q - 1]
+        backslashes = (np.where(q > 0, q - 1 - before, 0)
+                       + np.where((q == 0) | (before < 0), run, 0))
+        real = q[(backslashes & 1) == 0]
+        run = int(n - 1 - last[-1]) + (run if last[-1] < 0 else 0)
+        toggles = np.zeros(n, np.int8)
+        toggles[real] = 1
+        in_string = (np.cumsum(toggles, dtype=np.int64) & 1).astype(bool) ^ inside
+        inside ^= bool(len(real) & 1)
+        step = np.zeros(n, np.int8)
+        step[(a == ord("[")) | (a == ord("{"))] = 1
+        step[(a == ord("]")) | (a == ord("}"))] = -1
+        step[in_string] = 0
+        level = np.cumsum(step, dtype=np.int64)
+        deepest = max(deepest, depth + int(level.max()))
+        depth += int(level[-1])
+    return deepest
 
 
 def loads_json(text: str | bytes, where: str, what: str = "JSON document", *,
@@ -360,10 +414,12 @@ def loads_json(text: str | bytes, where: str, what: str = "JSON document", *,
     BodyShapeError
         Too deep, or not valid JSON (the parser's message kept).
     """
-    if json_depth(text) > max_depth:
-        raise BodyShapeError(f"{where}: the {what} is nested deeper than {max_depth} levels")
     try:
+        if json_depth(text) > max_depth:
+            raise BodyShapeError(f"{where}: the {what} is nested deeper than {max_depth} levels")
         return json.loads(text, parse_constant=_refuse_constant)
+    except MemoryError:
+        raise out_of_memory(where, what, len(text)) from None
     except (ValueError, RecursionError, TypeError) as exc:
         # ValueError covers JSONDecodeError, bad UTF-8 in bytes and integers
         # longer than Python's digit limit.
