@@ -236,18 +236,22 @@ def read_body(path: str | Path, template=None) -> np.ndarray:
     op = fine_operator(template)
     if len(v) > V and len(f) in (F, 4 * F):
         # A GLB's UV seams: copies of the template's vertices after them.
-        v = _drop_seam_copies(v, f, template.faces if len(f) == F else op.faces)
-    if len(v) == V:
-        return template.check_body(v, str(path))
-    if len(v) == 3 * len(f) and len(f) in (F, 4 * F):
+        v, f = _drop_seam_copies(v, f, template.faces if len(f) == F else op.faces)
+    if len(v) == 3 * len(f) and len(f) in (F, 4 * F) and len(v) not in (V, op.n_fine):
         # Triangle soup (STL): corner k of face i is vertex faces[i, k].
         fine = len(f) == 4 * F
         welded = _weld(v, op.faces if fine else template.faces, op.n_fine if fine else V)
-        if welded is not None:
-            v = welded
-            if not fine:
-                return template.check_body(v, str(path))
+        if welded is None:
+            raise BodyShapeError(
+                f"{path}: its {len(f)} triangles ({len(v)} vertices, three a triangle as "
+                f"STL stores them) are as many as a {'fine ' if fine else ''}body's, but "
+                "their corners are not the template's vertices in its order")
+        v, f = welded, (op.faces if fine else template.faces)
+    if len(v) == V:
+        v = _in_template_order(v, f, template.faces, path)
+        return template.check_body(v, str(path))
     if len(v) == op.n_fine:
+        v = _in_template_order(v, f, op.faces, path)
         base, residual = op.invert(v)
         # A fine mesh we wrote is reproduced to float32 rounding (< 1 um);
         # one edited at the fine level keeps only what the base can carry.
@@ -256,17 +260,72 @@ def read_body(path: str | Path, template=None) -> np.ndarray:
             log.warning("%s: not an exact subdivision of a base body (up to %.3g off); "
                         "read as the nearest base body", path, residual)
         return template.check_body(base, str(path))
+    if _is_stl(path):
+        raise BodyShapeError(
+            f"{path} has {len(f)} triangles; bodies in template topology have {F} (base "
+            f"resolution, {V} vertices) or {4 * F} (fine, {op.n_fine} vertices): a fitted "
+            "scan or a body exported by BodyShape")
     raise BodyShapeError(
         f"{path} has {len(v)} vertices; bodies in template topology have {V} (base "
-        f"resolution, or {3 * F} as STL triangles) or {op.n_fine} (fine, or "
-        f"{12 * F} as STL triangles): a fitted scan or a body exported by BodyShape")
+        f"resolution) or {op.n_fine} (fine), or as STL {F} or {4 * F} triangles: a fitted "
+        "scan or a body exported by BodyShape")
+
+
+def _is_stl(path: str | Path) -> bool:
+    """Whether ``path`` names an STL file (triangles, no shared vertices)."""
+    return Path(path).suffix.lower() == ".stl"
+
+
+def _in_template_order(v: np.ndarray, f: np.ndarray, faces: np.ndarray,
+                       path) -> np.ndarray:
+    """The vertices ``v`` of a mesh with triangles ``f``, in the order of ``faces``.
+
+    A mesh with the template's vertex count is a body only if its triangles
+    are the template's: as they are, or under a renumbering of the vertices
+    (another tool's export, faces in the template's order), which is undone.
+
+    Parameters
+    ----------
+    v : (n, 3) float
+    f : (F', 3) int
+    faces : (F, 3) int
+        The topology expected, on ``n`` vertices.
+
+    Raises
+    ------
+    BodyShapeError
+        Other triangles (or none): a mesh that only has as many vertices as a body.
+    """
+    n = len(v)
+    if f.shape == faces.shape and np.array_equal(f, faces):
+        return v
+    if f.shape == faces.shape and f.min(initial=0) >= 0 and f.max(initial=0) < n:
+        # File vertex f[i, k] is template vertex faces[i, k], if that is one map.
+        to_template = np.full(n, -1, np.int64)
+        to_template[f.ravel()] = faces.ravel()
+        if (to_template[f] == faces).all() and np.array_equal(
+                np.sort(to_template), np.arange(n)):
+            out = np.empty_like(v)
+            out[to_template] = v
+            return out
+    raise BodyShapeError(
+        f"{path}: has a body's {n} vertices but not its triangles ({len(f)} triangles, "
+        f"{len(faces)} expected, not the template's even renumbered): not a body in "
+        "template topology")
 
 
 def _drop_seam_copies(v: np.ndarray, f: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """The first vertices of a mesh whose later ones are exact copies of them (UV seams).
 
     Kept only if the faces, with each copy mapped back to its original, are
-    ``faces``; otherwise ``v`` is returned as it is (and refused later).
+    ``faces``; otherwise ``v`` and ``f`` are returned as they are (and
+    refused later).
+
+    Returns
+    -------
+    v : (n', 3) float
+    f : (F, 3) int
+        ``faces`` when the copies were dropped.
 
     Parameters
     ----------
@@ -277,15 +336,15 @@ def _drop_seam_copies(v: np.ndarray, f: np.ndarray, faces: np.ndarray) -> np.nda
         The topology expected (template or fine).
     """
     n = int(faces.max()) + 1
-    if len(v) <= n:
-        return v
+    if len(v) <= n or f.min(initial=0) < 0 or f.max(initial=0) >= len(v):
+        return v, f
     _, first, inverse = np.unique(v, axis=0, return_index=True, return_inverse=True)
     original = first[inverse.ravel()]          # the first vertex at each position
     if original.max() >= n or not np.array_equal(original[:n], np.arange(n)):
-        return v
+        return v, f
     if not np.array_equal(original[f], faces):
-        return v
-    return v[:n]
+        return v, f
+    return v[:n], faces
 
 
 def _weld(soup: np.ndarray, faces: np.ndarray, n_vertices: int) -> np.ndarray | None:

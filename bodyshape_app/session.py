@@ -174,7 +174,9 @@ def validate_session(doc: dict, model: ShapeModel) -> Session:
     ------
     BodyShapeError
         Naming the first field of the wrong type, the wrong size for the
-        model, non-finite or beyond what the model can make.
+        model, non-finite or beyond what the model can make, or an
+        individual whose body is none (see
+        :meth:`~bodyshape_app.template.Template.check_body`).
     """
     check_session_types(doc)
     w = _weights(doc, "weights", model, "weights")
@@ -189,6 +191,9 @@ def validate_session(doc: dict, model: ShapeModel) -> Session:
         if not np.isfinite(offset).all() or np.abs(offset).max() > MAX_OFFSET_M:
             raise BodyShapeError("session's individual has non-finite or implausible "
                                  f"offsets (over {MAX_OFFSET_M} m)")
+        # The body the offsets make is judged as any body from a file is
+        # (measure refuses a flattened or mirrored mesh; so does a session).
+        model.template.check_body(model.vertices(w) + offset, "session's individual")
     reference = None
     if doc.get("reference") is not None:
         if offset is None:

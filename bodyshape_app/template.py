@@ -37,6 +37,24 @@ def quads_to_triangles(quads: np.ndarray) -> np.ndarray:
 BODY_HEIGHT = (0.5, 3.0)
 #: No vertex of a body lies this far (metres) from its centre.
 BODY_REACH = 3.0
+#: (least, most) volume in cubic metres of anything taken for a body: 1 and
+#: 1,500 litres, far beyond people (ANSUR II weighs 36-150 kg at about one
+#: kilogram a litre).  A mirrored body's volume is negative.
+BODY_VOLUME = (1e-3, 1.5)
+
+
+def signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
+    """Volume enclosed by a closed triangle mesh, positive if its faces wind outward.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float
+    faces : (F, 3) int
+    """
+    # About the centre: the sum cancels less, so rounding matters less.
+    v = vertices - vertices.mean(axis=0)
+    a, b, c = v[faces[:, 0]], v[faces[:, 1]], v[faces[:, 2]]
+    return float(np.einsum("ij,ij->", a, np.cross(b, c))) / 6.0
 
 
 @dataclass(frozen=True)
@@ -103,19 +121,28 @@ class Template:
             raise BodyShapeError(f"{what}: vertex coordinates contain NaN or infinity")
         return v
 
+    @cached_property
+    def outward(self) -> bool:
+        """Whether the faces wind outward around a closed body (the rest
+        shape's volume is positive): then a body's volume can be judged."""
+        return signed_volume(self.vertices, self.faces) > 0
+
     def check_body(self, vertices: np.ndarray, what: str = "mesh") -> np.ndarray:
         """:meth:`check_vertices`, and a body standing upright in metres.
 
-        For bodies that come from outside (a file, a caller's array): one in
-        millimetres, lying down or with a stray vertex far away would measure
-        as nonsense (a 1,650 m stature, a negative weight) instead of failing.
+        For bodies that come from outside (a file, a caller's array, a
+        session's individual): one in millimetres, lying down, mirrored,
+        flattened or with a stray vertex far away would measure as nonsense
+        (a 1,650 m stature, a negative weight) instead of failing.
 
         Raises
         ------
         BodyShapeError
             Not this topology, not finite, or not a standing body: height
             outside :data:`BODY_HEIGHT`, a vertex over :data:`BODY_REACH`
-            from the body's centre, or the head not above the crotch.
+            from the body's centre, the head not above the crotch, or (for
+            an outward-wound template) a volume outside :data:`BODY_VOLUME`:
+            negative for a mirror image or an inside-out mesh.
         """
         v = self.check_vertices(vertices, what)
         height = float(np.ptp(v[:, 1]))
@@ -133,6 +160,14 @@ class Template:
                 v[head, 1] > v[crotch, 1] > v[:, 1].min():
             raise BodyShapeError(f"{what}: not standing upright with +Y up (the top of the "
                                  "head is not above the crotch, and the crotch above the feet)")
+        if self.outward:
+            volume = signed_volume(v, self.faces)
+            if volume < 0:
+                raise BodyShapeError(f"{what}: inside out ({volume * 1e3:.4g} litres): a "
+                                     "mirror image, or its triangles wound the wrong way")
+            if not BODY_VOLUME[0] <= volume <= BODY_VOLUME[1]:
+                raise BodyShapeError(f"{what}: encloses {volume * 1e3:.4g} litres; a body "
+                                     f"is {BODY_VOLUME[0] * 1e3:g} to {BODY_VOLUME[1] * 1e3:,g}")
         return v
 
 
