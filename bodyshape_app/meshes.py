@@ -123,7 +123,7 @@ def write_mesh(path: str | Path, vertices: np.ndarray, faces: np.ndarray,
 MESH_LIMIT = 64 * MiB
 
 
-class _NoSideFiles(trimesh.resolvers.Resolver):
+class NoSideFiles(trimesh.resolvers.Resolver):
     """A trimesh resolver that reads no file beside the mesh.
 
     trimesh's own opens whatever an OBJ's ``mtllib`` or a GLB buffer's
@@ -158,7 +158,7 @@ def read_mesh(path: str | Path, limit: int = MESH_LIMIT,
     An STL file stores no shared vertices: it comes back as triangle soup,
     three vertices per face. :func:`read_body` maps any mesh BodyShape
     writes back onto the template's vertices.  Only the file itself is
-    read (no material or buffer file beside it, see :class:`_NoSideFiles`).
+    read (no material or buffer file beside it, see :class:`NoSideFiles`).
 
     Parameters
     ----------
@@ -187,7 +187,7 @@ def read_mesh(path: str | Path, limit: int = MESH_LIMIT,
         # an OBJ's texture coordinates must not split its vertices either.
         extra = {"maintain_order": True, "skip_materials": True} if fmt == "obj" else {}
         loaded = trimesh.load(io.BytesIO(data), file_type=fmt, process=False, force="mesh",
-                              resolver=_NoSideFiles(path), **extra)
+                              resolver=NoSideFiles(path), **extra)
         v = np.asarray(loaded.vertices, dtype=np.float64)
         f = np.asarray(loaded.faces, dtype=np.int64)
     except BodyShapeError:

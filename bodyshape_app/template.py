@@ -37,6 +37,11 @@ def quads_to_triangles(quads: np.ndarray) -> np.ndarray:
 BODY_HEIGHT = (0.5, 3.0)
 #: No vertex of a body lies this far (metres) from its centre.
 BODY_REACH = 3.0
+#: Longest a tenth of a body's edges may be, as a share of its height: a
+#: body's, even 3.5 standard deviations out, are under 4 %; a mesh whose
+#: vertices are out of the template's order (a tenth of them swapped) has
+#: 40 %.
+BODY_EDGE = 0.15
 #: (least, most) volume in cubic metres of anything taken for a body: 1 and
 #: 1,500 litres, far beyond people (ANSUR II weighs 36-150 kg at about one
 #: kilogram a litre).  A mirrored body's volume is negative.
@@ -140,9 +145,11 @@ class Template:
         BodyShapeError
             Not this topology, not finite, or not a standing body: height
             outside :data:`BODY_HEIGHT`, a vertex over :data:`BODY_REACH`
-            from the body's centre, the head not above the crotch, or (for
-            an outward-wound template) a volume outside :data:`BODY_VOLUME`:
-            negative for a mirror image or an inside-out mesh.
+            from the body's centre, the head not above the crotch, edges
+            over :data:`BODY_EDGE` of its height (vertices out of order),
+            or (for an outward-wound template) a volume outside
+            :data:`BODY_VOLUME`: negative for a mirror image or an
+            inside-out mesh.
         """
         v = self.check_vertices(vertices, what)
         height = float(np.ptp(v[:, 1]))
@@ -160,6 +167,12 @@ class Template:
                 v[head, 1] > v[crotch, 1] > v[:, 1].min():
             raise BodyShapeError(f"{what}: not standing upright with +Y up (the top of the "
                                  "head is not above the crotch, and the crotch above the feet)")
+        long = float(np.quantile(np.linalg.norm(np.diff(v[self.edges], axis=1)[:, 0], axis=1),
+                                 0.9)) if len(self.edges) else 0.0
+        if long > BODY_EDGE * height:
+            raise BodyShapeError(f"{what}: a tenth of its edges are over {long / height:.0%} of "
+                                 f"its height (a body's are under {BODY_EDGE:.0%}): its "
+                                 "vertices are not in the template's order")
         if self.outward:
             volume = signed_volume(v, self.faces)
             if volume < 0:
@@ -167,7 +180,7 @@ class Template:
                                      "mirror image, or its triangles wound the wrong way")
             if not BODY_VOLUME[0] <= volume <= BODY_VOLUME[1]:
                 raise BodyShapeError(f"{what}: encloses {volume * 1e3:.4g} litres; a body "
-                                     f"is {BODY_VOLUME[0] * 1e3:g} to {BODY_VOLUME[1] * 1e3:,g}")
+                                     f"encloses {BODY_VOLUME[0] * 1e3:g} to {BODY_VOLUME[1] * 1e3:,g}")
         return v
 
 

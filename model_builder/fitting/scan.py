@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import csv
 import io
+import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -19,12 +21,21 @@ import trimesh
 from bodyshape_app.atomic import atomic_path
 from bodyshape_app.errors import BodyShapeError
 from bodyshape_app.geometry import unique_edges, vertex_normals
-from bodyshape_app.readers import MiB, parse_number, read_csv_rows
+from bodyshape_app.meshes import NoSideFiles
+from bodyshape_app.readers import (MiB, open_regular, out_of_memory, parse_number,
+                                   read_csv_rows, short_repr)
+from model_builder.fitting import scan_stream
 
 #: Fewer points than this cannot be a whole-body scan.
 MIN_POINTS = 1000
 #: A marker file lists ~74 landmarks; a megabyte is thousands of them.
 MARKER_FILE_LIMIT = 1 * MiB
+#: Largest scan file read whole (trimesh takes up to ~11 bytes per byte of
+#: OBJ text); a 1M-point binary mesh is ~30 MB.
+SCAN_IN_MEMORY = 128 * MiB
+#: Largest scan file at all (binary PLY or STL beyond SCAN_IN_MEMORY, read
+#: in chunks: its size costs time, not memory).
+SCAN_LIMIT = 64 << 30
 
 
 @dataclass
@@ -60,15 +71,70 @@ def read_scan(path: str | Path) -> Scan:
     A mesh's triangles give area-weighted vertex normals; nothing else of its
     connectivity is used, so a non-manifold or multi-piece range mesh is
     accepted (stated in ``notes``).  A PLY point cloud's ``nx ny nz`` are
-    used when present.
+    used when present.  Only the file itself is read (no material file beside
+    it).  A file over :data:`SCAN_IN_MEMORY` is read in bounded memory if it
+    is a binary PLY or STL (:mod:`~model_builder.fitting.scan_stream`), and
+    any scan over :data:`~model_builder.fitting.scan_stream.POINT_BUDGET`
+    points is subsampled to it (stated in ``notes``).
+
+    Raises
+    ------
+    BodyShapeError
+        Missing, a folder, device or pipe, over :data:`SCAN_LIMIT`, a large
+        text scan, unreadable, or too few points.
     """
     path = Path(path)
-    if not path.is_file():
-        raise BodyShapeError(f"{path}: no such scan file")
+    with open_regular(path, SCAN_LIMIT, "scan file") as fh:
+        size = os.fstat(fh.fileno()).st_size
+        fmt = path.suffix.lstrip(".").lower()
+        try:
+            if size <= SCAN_IN_MEMORY:
+                pts, normals, notes = _load_whole(path, fh, fmt, size)
+            else:
+                got = {"ply": scan_stream.binary_ply,
+                       "stl": scan_stream.binary_stl}.get(fmt, lambda *a: None)(fh, path, size)
+                if got is None:
+                    raise BodyShapeError(
+                        f"{path}: the scan is {size / MiB:.0f} MiB; scans over "
+                        f"{SCAN_IN_MEMORY // MiB} MiB are read only as binary PLY or STL "
+                        "(subsampled to a point budget): convert it to one of those")
+                pts, normals, notes = got
+        except MemoryError:
+            raise out_of_memory(path, "scan", size) from None
+        except OSError as exc:
+            raise BodyShapeError(f"{path}: cannot read the scan ({exc.strerror or exc})") from None
+    if len(pts) == 0:
+        raise BodyShapeError(f"{path}: the scan has no points")
+    if not np.isfinite(pts).all():
+        bad = ~np.isfinite(pts).all(axis=1)
+        notes.append(f"{int(bad.sum())} scan points with NaN/inf coordinates were dropped")
+        pts = pts[~bad]
+        normals = None if normals is None else normals[~bad]
+    if len(pts) > scan_stream.POINT_BUDGET:
+        step = math.ceil(len(pts) / scan_stream.POINT_BUDGET)
+        notes.append(f"the scan's {len(pts):,} points were subsampled, one in {step} kept")
+        pts = pts[::step]
+        normals = None if normals is None else normals[::step]
+    if len(pts) < MIN_POINTS:
+        raise BodyShapeError(f"{path}: the scan has {len(pts)} points; a whole-body scan "
+                             f"needs at least {MIN_POINTS}")
+    return Scan(pts, normals, notes)
+
+
+def _load_whole(path: Path, fh, fmt: str, size: int):
+    """Points, normals (or None) and notes of a scan read whole through trimesh."""
+    data = fh.read(size + 1)
+    if len(data) > size:
+        raise BodyShapeError(f"{path}: the scan grew while it was read")
     try:
-        loaded = trimesh.load(str(path), process=False)
+        extra = {"skip_materials": True} if fmt == "obj" else {}
+        loaded = trimesh.load(io.BytesIO(data), file_type=fmt, process=False,
+                              resolver=NoSideFiles(path), **extra)
+    except (BodyShapeError, MemoryError):
+        raise
     except Exception as exc:
-        raise BodyShapeError(f"{path}: not a readable scan ({exc})") from None
+        raise BodyShapeError(f"{path}: not a readable scan ({short_repr(str(exc), 120)})") from None
+    del data
     if isinstance(loaded, trimesh.Scene):
         geoms = list(loaded.geometry.values())
         if not geoms:
@@ -97,15 +163,7 @@ def read_scan(path: str | Path) -> Scan:
             normals = np.stack([raw["nx"], raw["ny"], raw["nz"]], axis=1).astype(np.float64)
             ln = np.linalg.norm(normals, axis=1, keepdims=True)
             normals = normals / np.where(ln > 0, ln, 1)
-    if not np.isfinite(pts).all():
-        bad = ~np.isfinite(pts).all(axis=1)
-        notes.append(f"{int(bad.sum())} scan points with NaN/inf coordinates were dropped")
-        pts = pts[~bad]
-        normals = None if normals is None else normals[~bad]
-    if len(pts) < MIN_POINTS:
-        raise BodyShapeError(f"{path}: the scan has {len(pts)} points; a whole-body scan "
-                             f"needs at least {MIN_POINTS}")
-    return Scan(pts, normals, notes)
+    return pts, normals, notes
 
 
 def write_point_cloud(path: str | Path, points: np.ndarray, normals: np.ndarray | None = None
