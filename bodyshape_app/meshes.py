@@ -198,7 +198,8 @@ def read_mesh(path: str | Path, limit: int = MESH_LIMIT,
         raise BodyShapeError(f"{path}: not a readable {fmt} mesh "
                              f"({short_repr(str(exc), 120)})") from None
     if v.size == 0:
-        raise BodyShapeError(f"{path}: the mesh has no vertices")
+        # force="mesh" keeps only triangles: a point cloud comes back empty.
+        raise BodyShapeError(f"{path}: no triangle mesh in the file (empty, or a point cloud)")
     return v, f
 
 

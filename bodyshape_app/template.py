@@ -179,8 +179,9 @@ class Template:
                 raise BodyShapeError(f"{what}: inside out ({volume * 1e3:.4g} litres): a "
                                      "mirror image, or its triangles wound the wrong way")
             if not BODY_VOLUME[0] <= volume <= BODY_VOLUME[1]:
+                lo, hi = (x * 1e3 for x in BODY_VOLUME)
                 raise BodyShapeError(f"{what}: encloses {volume * 1e3:.4g} litres; a body "
-                                     f"encloses {BODY_VOLUME[0] * 1e3:g} to {BODY_VOLUME[1] * 1e3:,g}")
+                                     f"encloses {lo:g} to {hi:,g} litres")
         return v
 
 
