@@ -32,7 +32,7 @@ from bodyshape_app import __version__
 from bodyshape_app.atomic import write_text
 from bodyshape_app.errors import BodyShapeError
 from bodyshape_app.measure import measure
-from bodyshape_app.meshes import read_mesh, write_mesh
+from bodyshape_app.meshes import read_body, write_mesh
 from bodyshape_app.output_dir import atomic_dir
 from bodyshape_app.readers import MiB, read_csv_rows
 from bodyshape_app.template import load_template
@@ -257,8 +257,8 @@ def write_fitted_corpus(work: Path, names: list[str], subjects: dict, out: Path,
     """
     ages = _ages(names, subjects, (scan_dir or work) / "subjects.csv")
     rows = [CorpusRow(name, (subjects.get(name, {}).get("sex") or "unknown").strip().lower(),
-                      float(age), measure(read_mesh(work / f"{name}.ply")[0],
-                                                 names=ESSENTIAL_NAMES))
+                      float(age), measure(read_body(work / f"{name}.ply"),
+                                          names=ESSENTIAL_NAMES))
             for name, age in zip(names, ages)]
     manifest = {"format_version": FORMAT_VERSION,
                 "generator": f"bodyshape-build model --from-scans {__version__}",

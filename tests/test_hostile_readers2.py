@@ -28,7 +28,7 @@ import textwrap
 import numpy as np
 import pytest
 import trimesh
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 import bodyshape_app.readers as readers
@@ -325,6 +325,12 @@ def test_streamed_scans_are_the_files_points(tmp_path, monkeypatch):
     np.testing.assert_allclose(np.repeat(sphere.face_normals[::step], 3, axis=0), s.normals,
                                atol=1e-5)
     assert f"one in {step} kept" in s.notes[0]
+    # An OBJ streams its v lines (chunks cut lines anywhere), faces unread.
+    lines = [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in pts]
+    (tmp_path / "pc.obj").write_text("# scan\nvn 0 0 1\n" + "\nf 1 2 3\n".join(lines) + "\n")
+    s = read_scan(tmp_path / "pc.obj")
+    np.testing.assert_allclose(s.points, pts[::4], atol=1e-6)
+    assert s.normals is None and "20,000 vertices were subsampled, one in 4 kept" in s.notes[0]
 
 
 def test_a_scan_header_cannot_declare_more_than_the_file_holds(tmp_path, monkeypatch):
@@ -335,10 +341,10 @@ def test_a_scan_header_cannot_declare_more_than_the_file_holds(tmp_path, monkeyp
     with pytest.raises(BodyShapeError, match="declares 1,000,000,000,000 vertices of 12 "
                                              "bytes; the file holds at most 1,000"):
         read_scan(path)
-    # A large text scan is refused by name and size, not read.
-    text = tmp_path / "big.obj"
-    text.write_text("v 0 0 0\n" * 200)
-    with pytest.raises(BodyShapeError, match="read only as binary PLY or STL"):
+    # A large scan in another format is refused by name and size, not read.
+    text = tmp_path / "big.off"
+    text.write_text("OFF\n" + "0 0 0\n" * 200)
+    with pytest.raises(BodyShapeError, match="read only as binary PLY or STL, or OBJ"):
         read_scan(text)
 
 
@@ -378,6 +384,9 @@ def test_fifo_side_files_do_not_hang_measure(tmp_path, body, female):
 @given(uri=st.sampled_from(["side.bin", "../side.bin", "/dev/zero", "fifo", "link",
                             "sub/../fifo", "", "file:///dev/zero"])
        | st.text(max_size=30))
+@example(uri="fifo")                 # a FIFO beside the file: trimesh's resolver blocked
+@example(uri="link")                 # a link to /dev/zero: it read forever
+@example(uri="../side.bin")
 def test_no_glb_buffer_uri_is_opened(tmp_path_factory, uri):
     d = tmp_path_factory.mktemp("glb")
     if not (d / "fifo").exists():

@@ -34,7 +34,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from bodyshape_app.errors import BodyShapeError
-from bodyshape_app.meshes import read_mesh
+from bodyshape_app.meshes import read_body
 from bodyshape_app.readers import (SAFE_ID, MiB, load_json, parse_number, read_bytes_capped,
                                    read_csv_rows)
 from bodyshape_app.template import Template, load_template
@@ -336,9 +336,9 @@ def load_corpus(folder: str | Path, template: Template | None = None,
     verts = np.empty((len(ids), template.n_vertices, 3))
     for i, sid in enumerate(ids):
         path = folder / f"{sid}.ply"
-        v, f = read_mesh(path)
-        template.check_vertices(v, str(path))
-        verts[i] = v
+        # A body like any other: the template's triangles, standing, not
+        # mirrored (read_body's checks), not just its vertex count.
+        verts[i] = read_body(path, template)
         h.update(read_bytes_capped(path, MESH_LIMIT, "corpus mesh"))
         if progress:
             progress(i + 1, len(ids))

@@ -33,8 +33,8 @@ MARKER_FILE_LIMIT = 1 * MiB
 #: Largest scan file read whole (trimesh takes up to ~11 bytes per byte of
 #: OBJ text); a 1M-point binary mesh is ~30 MB.
 SCAN_IN_MEMORY = 128 * MiB
-#: Largest scan file at all (binary PLY or STL beyond SCAN_IN_MEMORY, read
-#: in chunks: its size costs time, not memory).
+#: Largest scan file at all (binary PLY or STL, or OBJ, beyond SCAN_IN_MEMORY,
+#: read in chunks: its size costs time, not memory).
 SCAN_LIMIT = 64 << 30
 
 
@@ -73,7 +73,8 @@ def read_scan(path: str | Path) -> Scan:
     accepted (stated in ``notes``).  A PLY point cloud's ``nx ny nz`` are
     used when present.  Only the file itself is read (no material file beside
     it).  A file over :data:`SCAN_IN_MEMORY` is read in bounded memory if it
-    is a binary PLY or STL (:mod:`~model_builder.fitting.scan_stream`), and
+    is a binary PLY or STL, or an OBJ (its points only;
+    :mod:`~model_builder.fitting.scan_stream`), and
     any scan over :data:`~model_builder.fitting.scan_stream.POINT_BUDGET`
     points is subsampled to it (stated in ``notes``).
 
@@ -91,13 +92,13 @@ def read_scan(path: str | Path) -> Scan:
             if size <= SCAN_IN_MEMORY:
                 pts, normals, notes = _load_whole(path, fh, fmt, size)
             else:
-                got = {"ply": scan_stream.binary_ply,
-                       "stl": scan_stream.binary_stl}.get(fmt, lambda *a: None)(fh, path, size)
+                got = {"ply": scan_stream.binary_ply, "stl": scan_stream.binary_stl,
+                       "obj": scan_stream.text_obj}.get(fmt, lambda *a: None)(fh, path, size)
                 if got is None:
                     raise BodyShapeError(
                         f"{path}: the scan is {size / MiB:.0f} MiB; scans over "
-                        f"{SCAN_IN_MEMORY // MiB} MiB are read only as binary PLY or STL "
-                        "(subsampled to a point budget): convert it to one of those")
+                        f"{SCAN_IN_MEMORY // MiB} MiB are read only as binary PLY or STL, "
+                        "or OBJ (subsampled to a point budget): convert it to one of those")
                 pts, normals, notes = got
         except MemoryError:
             raise out_of_memory(path, "scan", size) from None

@@ -1,4 +1,4 @@
-"""Read a scan too large to load whole (binary PLY or STL) in bounded memory, subsampled.
+"""Read a scan too large to load whole (binary PLY or STL, OBJ) in bounded memory, subsampled.
 
 A body scanner's full-resolution file can be hundreds of megabytes; a fit
 needs at most :data:`POINT_BUDGET` points.  These readers check the
@@ -10,6 +10,7 @@ chunk's, whatever the file's size.
 
 from __future__ import annotations
 
+import array
 import io
 import math
 
@@ -146,3 +147,56 @@ def binary_stl(fh: io.BufferedReader, path, size: int):
     if not keep.all():
         notes.append(f"{int((~keep).sum())} degenerate scan triangles were dropped")
     return tri[keep].reshape(-1, 3), np.repeat(n, 3, axis=0), notes
+
+
+def _obj_chunks(fh: io.BufferedReader):
+    """The lines of an OBJ file, a list per chunk of about :data:`CHUNK` bytes."""
+    rest = b""
+    while True:
+        data = fh.read(CHUNK)
+        if not data:
+            if rest:
+                yield [rest]
+            return
+        data = rest + data
+        cut = data.rfind(b"\n") + 1
+        if cut == 0 and len(data) > 16 * CHUNK:
+            raise BodyShapeError(f"{getattr(fh, 'name', 'scan')}: a line of the OBJ runs "
+                                 f"over {16 * CHUNK // MiB} MiB; not a scan")
+        rest = data[cut:]
+        yield data[:cut].split(b"\n")
+
+
+def text_obj(fh: io.BufferedReader, path, size: int):
+    """The ``v`` points of an OBJ, subsampled to the budget, in two passes.
+
+    The first pass counts the vertices (the step), the second keeps every
+    k-th; faces and ``vn`` normals are not read (points suffice for a fit).
+
+    Returns
+    -------
+    points : (N, 3) float64
+    normals : None
+    notes : list of str
+    """
+    start = fh.tell()
+    count = sum(sum(1 for ln in lines if ln.startswith(b"v ") or ln.startswith(b"v\t"))
+                for lines in _obj_chunks(fh))
+    step = max(1, math.ceil(count / POINT_BUDGET))
+    fh.seek(start)
+    kept, i = array.array("d"), 0       # 24 bytes a point, not a list's 160
+    for lines in _obj_chunks(fh):
+        v = [ln for ln in lines if ln.startswith(b"v ") or ln.startswith(b"v\t")]
+        for ln in v[(-i) % step::step]:
+            xyz = ln.split()[1:4]
+            try:
+                kept.extend([float(x) for x in xyz])
+            except ValueError:
+                raise BodyShapeError(f"{path}: not a readable OBJ vertex line "
+                                     f"{short_repr(ln.decode('utf-8', 'replace'))}") from None
+            if len(xyz) != 3:
+                raise BodyShapeError(f"{path}: an OBJ vertex line with {len(xyz)} "
+                                     "coordinates")
+        i += len(v)
+    return (np.frombuffer(kept, np.float64).reshape(-1, 3).copy(), None,
+            _notes(count, step, "vertices"))
