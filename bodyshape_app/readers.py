@@ -295,6 +295,8 @@ def iter_csv(text: str, path: str | Path, what: str = "CSV file", *,
             yield start, cells
     except csv.Error as exc:
         raise BodyShapeError(f"{path}: line {line}: malformed {what} ({exc})") from None
+    except MemoryError:
+        raise out_of_memory(path, what, len(text)) from None
     if header and names is None:
         raise BodyShapeError(f"{path}: empty {what} (no header row)")
 
