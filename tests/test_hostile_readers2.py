@@ -130,16 +130,14 @@ def test_json_depth_is_the_documents_depth_whatever_the_chunks(doc, chunk, ascii
     assert readers.json_depth(text.encode()) == _depth(doc)
 
 
-def test_json_depth_of_escapes_at_every_position():
+def test_json_depth_of_escapes_at_every_position(monkeypatch):
+    """Runs of backslashes before a quote, cut by a chunk boundary anywhere."""
     for n in range(7):
         text = '["' + "\\\\" * n + '\\"[[", [[' + "]]]"
         assert readers.json_depth(text) == 3, text
         for chunk in range(1, len(text) + 1):
-            readers._DEPTH_CHUNK = chunk
-            try:
-                assert readers.json_depth(text) == 3, (text, chunk)
-            finally:
-                readers._DEPTH_CHUNK = 1 << 20
+            monkeypatch.setattr(readers, "_DEPTH_CHUNK", chunk)
+            assert readers.json_depth(text) == 3, (text, chunk)
 
 
 def test_deep_nesting_is_still_refused_before_parsing(tmp_path):
