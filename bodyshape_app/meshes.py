@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import logging
 from pathlib import Path
 
@@ -9,8 +10,9 @@ import numpy as np
 import trimesh
 
 from .atomic import atomic_path
-from .errors import BodyShapeError
+from .errors import BodyShapeError, printable
 from .export import glb_of, obj_text, prepare
+from .readers import MiB, out_of_memory, read_bytes_capped, short_repr
 from .resolution import RESOLUTIONS, at_resolution, fine_operator
 from .template import load_template
 
@@ -114,37 +116,90 @@ def write_mesh(path: str | Path, vertices: np.ndarray, faces: np.ndarray,
     return Path(path)
 
 
-def read_mesh(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+#: Largest body mesh read (bytes).  The largest file BodyShape writes is a
+#: fine OBJ, 11 MB (fine PLY 2.7 MB, STL 5.4 MB, rigged GLB 4.2 MB); another
+#: tool's ASCII STL of a fine body is 32 MB.  A file far beyond is no body
+#: in template topology, and trimesh takes ~11 bytes per byte of OBJ text.
+MESH_LIMIT = 64 * MiB
+
+
+class NoSideFiles(trimesh.resolvers.Resolver):
+    """A trimesh resolver that reads no file beside the mesh.
+
+    trimesh's own opens whatever an OBJ's ``mtllib`` or a GLB buffer's
+    ``uri`` names (a FIFO there blocks forever, a link reads anywhere);
+    a body needs neither materials nor outside buffers.  The OBJ reader
+    drops materials it cannot get; a GLB that needs an outside buffer is
+    refused, naming it.
+    """
+
+    def __init__(self, path: Path):
+        self.path = path
+
+    def get(self, key):
+        raise BodyShapeError(f"{self.path}: refers to the side file "
+                             f"{printable(short_repr(str(key)))}; BodyShape reads "
+                             "self-contained meshes only (a GLB with its buffers inside)")
+
+    def write(self, name, data):
+        raise BodyShapeError(f"{self.path}: mesh reading writes no files")
+
+    def namespaced(self, namespace):
+        return self
+
+    def keys(self):
+        return []
+
+
+def read_mesh(path: str | Path, limit: int = MESH_LIMIT,
+              what: str = "mesh file") -> tuple[np.ndarray, np.ndarray]:
     """Read a mesh's vertices in file order and its triangles, as stored.
 
     An STL file stores no shared vertices: it comes back as triangle soup,
     three vertices per face. :func:`read_body` maps any mesh BodyShape
-    writes back onto the template's vertices.
+    writes back onto the template's vertices.  Only the file itself is
+    read (no material or buffer file beside it, see :class:`NoSideFiles`).
+
+    Parameters
+    ----------
+    path : path-like
+    limit : int
+        Largest file accepted, in bytes (:data:`MESH_LIMIT`).
+    what : str
+        What the file is, for the messages.
 
     Returns
     -------
     vertices : (V, 3) float64
     faces : (F, 3) int64
+
+    Raises
+    ------
+    BodyShapeError
+        Missing, a folder, device or pipe, over ``limit``, not a mesh, or
+        needing a side file; or out of memory reading it.
     """
     path = Path(path)
-    if not path.exists():
-        raise BodyShapeError(f"{path}: no such file")
-    if path.is_dir():
-        raise BodyShapeError(f"{path}: is a folder, not a mesh file")
-    if not path.is_file():
-        raise BodyShapeError(f"{path}: not a regular file (a device or a pipe?), not a mesh file")
+    data = read_bytes_capped(path, limit, what)
     fmt = mesh_format(path)
     try:
         # process=False keeps vertex order: the topology is what matters;
         # an OBJ's texture coordinates must not split its vertices either.
-        extra = {"maintain_order": True} if fmt == "obj" else {}
-        loaded = trimesh.load(str(path), file_type=fmt, process=False, force="mesh", **extra)
+        extra = {"maintain_order": True, "skip_materials": True} if fmt == "obj" else {}
+        loaded = trimesh.load(io.BytesIO(data), file_type=fmt, process=False, force="mesh",
+                              resolver=NoSideFiles(path), **extra)
+        v = np.asarray(loaded.vertices, dtype=np.float64)
+        f = np.asarray(loaded.faces, dtype=np.int64)
+    except BodyShapeError:
+        raise
+    except MemoryError:
+        raise out_of_memory(path, what, len(data)) from None
     except Exception as exc:
-        raise BodyShapeError(f"{path}: not a readable {fmt} mesh ({exc})") from None
-    v = np.asarray(loaded.vertices, dtype=np.float64)
-    f = np.asarray(loaded.faces, dtype=np.int64)
+        raise BodyShapeError(f"{path}: not a readable {fmt} mesh "
+                             f"({short_repr(str(exc), 120)})") from None
     if v.size == 0:
-        raise BodyShapeError(f"{path}: the mesh has no vertices")
+        # force="mesh" keeps only triangles: a point cloud comes back empty.
+        raise BodyShapeError(f"{path}: no triangle mesh in the file (empty, or a point cloud)")
     return v, f
 
 
@@ -182,18 +237,22 @@ def read_body(path: str | Path, template=None) -> np.ndarray:
     op = fine_operator(template)
     if len(v) > V and len(f) in (F, 4 * F):
         # A GLB's UV seams: copies of the template's vertices after them.
-        v = _drop_seam_copies(v, f, template.faces if len(f) == F else op.faces)
-    if len(v) == V:
-        return template.check_body(v, str(path))
-    if len(v) == 3 * len(f) and len(f) in (F, 4 * F):
+        v, f = _drop_seam_copies(v, f, template.faces if len(f) == F else op.faces)
+    if len(v) == 3 * len(f) and len(f) in (F, 4 * F) and len(v) not in (V, op.n_fine):
         # Triangle soup (STL): corner k of face i is vertex faces[i, k].
         fine = len(f) == 4 * F
         welded = _weld(v, op.faces if fine else template.faces, op.n_fine if fine else V)
-        if welded is not None:
-            v = welded
-            if not fine:
-                return template.check_body(v, str(path))
+        if welded is None:
+            raise BodyShapeError(
+                f"{path}: its {len(f)} triangles ({len(v)} vertices, three a triangle as "
+                f"STL stores them) are as many as a {'fine ' if fine else ''}body's, but "
+                "their corners are not the template's vertices in its order")
+        v, f = welded, (op.faces if fine else template.faces)
+    if len(v) == V:
+        v = _in_template_order(v, f, template.faces, path)
+        return template.check_body(v, str(path))
     if len(v) == op.n_fine:
+        v = _in_template_order(v, f, op.faces, path)
         base, residual = op.invert(v)
         # A fine mesh we wrote is reproduced to float32 rounding (< 1 um);
         # one edited at the fine level keeps only what the base can carry.
@@ -202,17 +261,72 @@ def read_body(path: str | Path, template=None) -> np.ndarray:
             log.warning("%s: not an exact subdivision of a base body (up to %.3g off); "
                         "read as the nearest base body", path, residual)
         return template.check_body(base, str(path))
+    if _is_stl(path):
+        raise BodyShapeError(
+            f"{path} has {len(f)} triangles; bodies in template topology have {F} (base "
+            f"resolution, {V} vertices) or {4 * F} (fine, {op.n_fine} vertices): a fitted "
+            "scan or a body exported by BodyShape")
     raise BodyShapeError(
         f"{path} has {len(v)} vertices; bodies in template topology have {V} (base "
-        f"resolution, or {3 * F} as STL triangles) or {op.n_fine} (fine, or "
-        f"{12 * F} as STL triangles): a fitted scan or a body exported by BodyShape")
+        f"resolution) or {op.n_fine} (fine), or as STL {F} or {4 * F} triangles: a fitted "
+        "scan or a body exported by BodyShape")
+
+
+def _is_stl(path: str | Path) -> bool:
+    """Whether ``path`` names an STL file (triangles, no shared vertices)."""
+    return Path(path).suffix.lower() == ".stl"
+
+
+def _in_template_order(v: np.ndarray, f: np.ndarray, faces: np.ndarray,
+                       path) -> np.ndarray:
+    """The vertices ``v`` of a mesh with triangles ``f``, in the order of ``faces``.
+
+    A mesh with the template's vertex count is a body only if its triangles
+    are the template's: as they are, or under a renumbering of the vertices
+    (another tool's export, faces in the template's order), which is undone.
+
+    Parameters
+    ----------
+    v : (n, 3) float
+    f : (F', 3) int
+    faces : (F, 3) int
+        The topology expected, on ``n`` vertices.
+
+    Raises
+    ------
+    BodyShapeError
+        Other triangles (or none): a mesh that only has as many vertices as a body.
+    """
+    n = len(v)
+    if f.shape == faces.shape and np.array_equal(f, faces):
+        return v
+    if f.shape == faces.shape and f.min(initial=0) >= 0 and f.max(initial=0) < n:
+        # File vertex f[i, k] is template vertex faces[i, k], if that is one map.
+        to_template = np.full(n, -1, np.int64)
+        to_template[f.ravel()] = faces.ravel()
+        if (to_template[f] == faces).all() and np.array_equal(
+                np.sort(to_template), np.arange(n)):
+            out = np.empty_like(v)
+            out[to_template] = v
+            return out
+    raise BodyShapeError(
+        f"{path}: has a body's {n} vertices but not its triangles ({len(f)} triangles, "
+        f"{len(faces)} expected, not the template's even renumbered): not a body in "
+        "template topology")
 
 
 def _drop_seam_copies(v: np.ndarray, f: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """The first vertices of a mesh whose later ones are exact copies of them (UV seams).
 
     Kept only if the faces, with each copy mapped back to its original, are
-    ``faces``; otherwise ``v`` is returned as it is (and refused later).
+    ``faces``; otherwise ``v`` and ``f`` are returned as they are (and
+    refused later).
+
+    Returns
+    -------
+    v : (n', 3) float
+    f : (F, 3) int
+        ``faces`` when the copies were dropped.
 
     Parameters
     ----------
@@ -223,15 +337,15 @@ def _drop_seam_copies(v: np.ndarray, f: np.ndarray, faces: np.ndarray) -> np.nda
         The topology expected (template or fine).
     """
     n = int(faces.max()) + 1
-    if len(v) <= n:
-        return v
+    if len(v) <= n or f.min(initial=0) < 0 or f.max(initial=0) >= len(v):
+        return v, f
     _, first, inverse = np.unique(v, axis=0, return_index=True, return_inverse=True)
     original = first[inverse.ravel()]          # the first vertex at each position
     if original.max() >= n or not np.array_equal(original[:n], np.arange(n)):
-        return v
+        return v, f
     if not np.array_equal(original[f], faces):
-        return v
-    return v[:n]
+        return v, f
+    return v[:n], faces
 
 
 def _weld(soup: np.ndarray, faces: np.ndarray, n_vertices: int) -> np.ndarray | None:
