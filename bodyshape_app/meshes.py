@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import logging
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +15,7 @@ from .errors import BodyShapeError, printable
 from .export import glb_of, obj_text, prepare
 from .readers import MiB, out_of_memory, read_bytes_capped, short_repr
 from .resolution import RESOLUTIONS, at_resolution, fine_operator
+from .rest_pose import SEGMENT_WORDS, fit_pose
 from .template import load_template
 
 log = logging.getLogger(__name__)
@@ -203,7 +205,43 @@ def read_mesh(path: str | Path, limit: int = MESH_LIMIT,
     return v, f
 
 
+@dataclass(frozen=True)
+class BodyFile:
+    """A body read from a mesh file (:func:`read_body_file`).
+
+    Attributes
+    ----------
+    vertices : (V, 3) float64
+        Base vertex positions (a fine file's solved back through the subdivision).
+    resolution : {"base", "fine"}
+        The file's own resolution: what it shows, and so what is measured.
+    """
+
+    vertices: np.ndarray
+    resolution: str
+
+
 def read_body(path: str | Path, template=None) -> np.ndarray:
+    """The base vertices (V, 3) of the body in ``path`` (:func:`read_body_file`)."""
+    return read_body_file(path, template).vertices
+
+
+def _check_rest_pose(v: np.ndarray, template, path) -> None:
+    """Refuse a posed body: every measurement and edit is defined on the rest pose."""
+    bundled = load_template()
+    if template.n_vertices != bundled.n_vertices:
+        return                      # another topology: no rig to fit a pose with
+    fit = fit_pose(v, bundled.vertices)
+    if fit.posed:
+        segment, angle = fit.worst
+        raise BodyShapeError(
+            f"{path} is posed (its {SEGMENT_WORDS.get(segment, segment)} is turned "
+            f"{angle:.0f} degrees from the rest pose); BodyShape measures and edits bodies "
+            "standing in the rest pose (A-pose): use the rest-pose export (a GLB keeps it "
+            "under any pose, or write it with --pose a-pose)")
+
+
+def read_body_file(path: str | Path, template=None) -> BodyFile:
     """Read a body in template topology, whatever format and resolution it was written in.
 
     Accepts every mesh :func:`write_mesh` makes: the template's own
@@ -221,13 +259,15 @@ def read_body(path: str | Path, template=None) -> np.ndarray:
 
     Returns
     -------
-    (V, 3) float64
-        Base vertex positions, finite.
+    BodyFile
+        Base vertex positions, finite, and the file's resolution.
 
     Raises
     ------
     BodyShapeError
-        Unreadable file, or a mesh that is none of the above.
+        Unreadable file, a mesh that is none of the above, or a posed body
+        (:func:`bodyshape_app.rest_pose.fit_pose`: a seated or T-posed OBJ,
+        PLY or STL stores the posed positions).
     """
     template = template or load_template()
     v, f = read_mesh(path)
@@ -250,7 +290,9 @@ def read_body(path: str | Path, template=None) -> np.ndarray:
         v, f = welded, (op.faces if fine else template.faces)
     if len(v) == V:
         v = _in_template_order(v, f, template.faces, path)
-        return template.check_body(v, str(path))
+        v = template.check_body(v, str(path))
+        _check_rest_pose(v, template, path)
+        return BodyFile(v, "base")
     if len(v) == op.n_fine:
         v = _in_template_order(v, f, op.faces, path)
         base, residual = op.invert(v)
@@ -260,7 +302,9 @@ def read_body(path: str | Path, template=None) -> np.ndarray:
         if residual > 1e-5 * scale:
             log.warning("%s: not an exact subdivision of a base body (up to %.3g off); "
                         "read as the nearest base body", path, residual)
-        return template.check_body(base, str(path))
+        base = template.check_body(base, str(path))
+        _check_rest_pose(base, template, path)
+        return BodyFile(base, "fine")
     if _is_stl(path):
         raise BodyShapeError(
             f"{path} has {len(f)} triangles; bodies in template topology have {F} (base "

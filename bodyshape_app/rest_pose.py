@@ -23,11 +23,21 @@ from .rig import load_rig
 #: The rig whose bones are fitted: the coarsest (31 bones), one per limb segment.
 POSE_RIG = "cmu_mb"
 #: Segments fitted, each against the pelvis (the rig's bone names).
+#: (Not the chest: a heavy body's breasts and belly turn its best fit by up
+#: to 31 degrees.)
 SEGMENTS = ("LeftUpLeg", "RightUpLeg", "LeftLeg", "RightLeg", "LeftArm", "RightArm",
-            "LeftForeArm", "RightForeArm", "Spine1", "Head")
+            "LeftForeArm", "RightForeArm", "Head")
 #: A segment turned further than this from the rest pose makes a body posed
-#: (degrees). The corpus's and the models' extreme bodies stay under 12.
-POSED_ANGLE = 20.0
+#: (degrees). Against the bundled template, the 1,000 training bodies of the
+#: shipped models and their regression bodies at the 1st-99th percentiles
+#: of stature and weight stay under 16 (the upper arms; the legs under 12);
+#: the T-pose and the seated pose turn a limb by at least 61.
+POSED_ANGLE = 30.0
+#: The segments in words, for messages.
+SEGMENT_WORDS = {"LeftUpLeg": "left thigh", "RightUpLeg": "right thigh", "LeftLeg": "left shin",
+                 "RightLeg": "right shin", "LeftArm": "left upper arm",
+                 "RightArm": "right upper arm", "LeftForeArm": "left forearm",
+                 "RightForeArm": "right forearm", "Head": "head"}
 #: Vertices a segment moves rigidly: its skin weight at least this.
 CORE_WEIGHT = 0.9
 

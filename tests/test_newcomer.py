@@ -103,3 +103,35 @@ def test_the_ruler_stands_as_deep_as_the_bodys_top():
         assert base[1] == 0.0
     finally:
         plotter.close()
+
+
+@pytest.mark.parametrize("fmt", ["obj", "ply", "stl"])
+def test_a_posed_mesh_is_never_measured_or_edited_as_standing(tmp_path, capsys, fmt):
+    from bodyshape_app.cli import main
+
+    posed = tmp_path / f"s.{fmt}"
+    assert main(["synth", "--model", "male", "--set", "stature=1.80", "--pose", "seated",
+                 "-o", str(posed)]) == 0
+    capsys.readouterr()
+    for argv in (["measure", str(posed)],
+                 ["edit", str(posed), "--set", "weight=80", "--hold", "stature", "--exact",
+                  "-o", str(tmp_path / "e.ply")],
+                 ["render", "--mesh", str(posed), "--pose", "seated",
+                  "-o", str(tmp_path / "r.png")]):
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert "is posed" in err and "thigh" in err and len(err.strip().splitlines()) == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == [posed.name]
+
+
+def test_a_posed_glb_is_read_in_its_rest_pose(tmp_path, capsys):
+    """A GLB keeps the rest pose under its skeleton's pose: that is what is measured."""
+    from bodyshape_app.cli import main
+
+    glb = tmp_path / "s.glb"
+    assert main(["synth", "--model", "male", "--set", "stature=1.80", "--rig", "mixamo",
+                 "--pose", "seated", "-o", str(glb)]) == 0
+    capsys.readouterr()
+    assert main(["measure", str(glb), "--json"]) == 0
+    import json
+    assert abs(json.loads(capsys.readouterr().out)["stature"] - 1.80) < 0.01
