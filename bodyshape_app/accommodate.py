@@ -43,7 +43,7 @@ from .keydims import KeyPoint, moments
 from .normal_box import (GENZ_DIMENSIONS, REPEATS, SURVEY_POINTS, count_inside, factor,
                          genz_share, method_of, normal_points, qmc_share)
 from .population import Population
-from .units import MASS_UNITS, check_plausible
+from .units import MASS_UNITS, check_plausible, fmt
 
 _LIMIT = re.compile(r"\s*([A-Za-z_][A-Za-z0-9_]*)\s*(<=|>=)\s*([^\s<>=]+)\s*")
 #: Statistics re-estimated for the survey's standard error: 200 give it to
@@ -375,8 +375,8 @@ def limit_id(limit: Limit) -> str:
     return f"{limit.name}_{'max' if limit.upper else 'min'}"
 
 
-def boundary_points(population: Population, sex: str, limits: Sequence[Limit]
-                    ) -> list[KeyPoint]:
+def boundary_points(population: Population, sex: str, limits: Sequence[Limit],
+                    system: str = "metric") -> list[KeyPoint]:
     """The most likely point of ``sex`` on each limit's face of the accommodated box.
 
     For the limit on dimension ``i``: ``x_i`` at the limit and the other
@@ -384,6 +384,12 @@ def boundary_points(population: Population, sex: str, limits: Sequence[Limit]
     own limits (the conditional expectation when that lies inside them;
     else the constrained maximum of the density, a small bounded quadratic
     programme).
+
+    Parameters
+    ----------
+    system : str
+        Unit system of each point's role (``"stature <= 175.0 cm"``; inches
+        and pounds for ``"imperial"``): the units its table shows.
 
     Returns
     -------
@@ -404,7 +410,7 @@ def boundary_points(population: Population, sex: str, limits: Sequence[Limit]
             x[free] = mu[free] + cov[free, i] / cov[i, i] * (lim.value - mu[i])
             if np.any(x[free] < lo[free]) or np.any(x[free] > hi[free]):
                 x[free] = _constrained_mode(mu, prec, i, lim.value, free, lo, hi, x[free])
-        role = f"{lim} {population.units[lim.name]}"
+        role = f"{lim.name} {lim.op} {fmt(lim.value, population.units[lim.name], system)}"
         out.append(KeyPoint(f"{sex}_{limit_id(lim)}", sex, role,
                             dict(zip(names, x.tolist()))))
     return out

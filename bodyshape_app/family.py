@@ -42,6 +42,7 @@ from .meshes import mesh_format, write_mesh
 from .model import ShapeModel
 from .output_dir import atomic_dir
 from .population import Population
+from .poses import parse_pose, pose_body
 from .render import check_strip, render_strip
 from .solve import WALL_QUANTILE
 from .synth import Body, synthesize
@@ -324,6 +325,11 @@ def build_family(points: Sequence[KeyPoint], models: dict[str, ShapeModel],
     return out
 
 
+def manikins(n: int) -> str:
+    """``"1 manikin"``, ``"5 manikins"``: a count as the messages say it."""
+    return f"{n} manikin{'' if n == 1 else 's'}"
+
+
 def key_names(members: Sequence[Member]) -> tuple[str, ...]:
     """The key dimensions of a family, in the order its first member gives them."""
     names: list[str] = []
@@ -340,8 +346,8 @@ def member_label(member: Member, system: str = "metric", sexes: bool = False) ->
     return "\n".join([head, *lines])
 
 
-def contact_sheet(members: Sequence[Member], path, system: str = "metric",
-                  title: str | None = None, plotter=None) -> None:
+def contact_sheet(members: Sequence[Member], path, system: str = "metric", title=None,
+                  plotter=None, pose=None, rig: str | None = None) -> None:
     """The family side by side on one floor, to scale, each labelled, with a height ruler.
 
     Parameters
@@ -350,16 +356,21 @@ def contact_sheet(members: Sequence[Member], path, system: str = "metric",
     path : path-like or None
         PNG to write (atomically); None with ``plotter`` (the app's view).
     system : str
-        Unit system of the labels (``"metric"``, ``"imperial"``).
+        Unit system of the labels and the ruler (``"imperial"``: inches).
     plotter : pyvista.Plotter, optional
         Draw into it instead of an off-screen one.
+    pose, rig : optional
+        As :func:`write_member` poses the files: each body is drawn so.
     """
     if not members:
         raise BodyShapeError("an empty family has no contact sheet")
     mixed = len({m.sex for m in members}) > 1
-    bodies = [(member_label(m, system, mixed), m.body.vertices) for m in members]
+    pose = parse_pose(pose)
+    bodies = [(member_label(m, system, mixed),
+               m.body.vertices if pose.is_rest else pose_body(m.body.vertices, pose, rig).vertices)
+              for m in members]
     render_strip(bodies, members[0].model.faces, path, plotter=plotter, ruler=True,
-                 title=title)
+                 title=title, system=system)
 
 
 def key_coverage(population: Population, sex: str, values: dict) -> float:
@@ -449,7 +460,7 @@ def write_family_files(folder: Path, members: Sequence[Member], population: Popu
         writer = csv.writer(fh, lineterminator="\n")
         writer.writerow(header)
         writer.writerows(rows)
-    contact_sheet(members, Path(folder) / SHEET_NAME, system, title)
+    contact_sheet(members, Path(folder) / SHEET_NAME, system, title, pose=pose, rig=rig)
 
 
 def write_family(out_dir: str | Path, members: Sequence[Member], population: Population,

@@ -14,13 +14,15 @@ from .accommodate import accommodation, boundary_points, check_seed, parse_limit
 from .errors import BodyShapeError
 from .export import export_options
 from .family import (SEXES, Member, build_family, check_dimensions, check_points,
-                     family_models, member_warnings, spanned_coverage, write_family_files)
+                     family_models, manikins, member_warnings, spanned_coverage,
+                     write_family_files)
 from .keydims import (METHODS, check_ellipse, check_names, coverage_radius, family_points,
                       mahalanobis)
 from .meshes import mesh_format
 from .model import BUNDLED
 from .output_dir import atomic_dir
 from .population import load_population
+from .poses import parse_pose
 from .rig import RIG_CHOICES
 from .units import LENGTH_UNITS, fmt, system_of
 
@@ -41,6 +43,12 @@ def _percent(share: float, like: float | None = None) -> str:
     (or ``like``, shown beside it) from 100 %."""
     digits = max(1, -math.floor(math.log10(max(1.0 - max(share, like or 0.0), 1e-15))) - 1)
     return f"{100 * share:.{min(digits, 12)}f} %"
+
+
+def _posed(pose, before: str = ", ", after: str = "") -> str:
+    """A title's word for the pose the manikins are drawn and written in ('' at rest)."""
+    pose = parse_pose(pose)
+    return "" if pose.is_rest else f"{before}{pose.name}{after}"
 
 
 def _sexes(model_arg) -> list[str]:
@@ -77,17 +85,34 @@ class _Bar:
 
 
 def _members_table(members: list[Member], population, system: str) -> None:
-    """One line per manikin: its id, role, requested key values and their distance."""
-    width = max(len(m.id) for m in members)
-    role = max(len(m.point.role) for m in members)
+    """One line per manikin: its id, role, each key value asked and as its mesh
+    measures it (as its shape predicts it, for age), and the Mahalanobis
+    distance of the measured key values: what was made, beside what was asked.
+    Two header lines: the key dimensions over their pairs of columns."""
+    width = max(len("manikin"), *(len(m.id) for m in members))
+    role = max(len("role"), *(len(m.point.role) for m in members))
     names = list(members[0].point.values)
     units = population.units
+    made = {n: "predicted" if all(n in m.model.attribute_names
+                                  and not m.model.attribute(n).measured for m in members)
+            else "measured" for n in names}
+    rows = [[cell for n, v in m.point.values.items()
+             for cell in (fmt(v, units[n], system),
+                          fmt(m.measured.get(n, v), units[n], system))] for m in members]
+    cell = max(len("predicted"), *(len(c) for r in rows for c in r))
+    pair = {n: max(2 * cell + 2, len(n)) for n in names}
+    def both(n: str, asked: str, got: str) -> str:
+        return f"{asked:>{cell}}  {got:>{cell}}".rjust(pair[n])
+
+    lead = " " * (width + role + 4)
+    print(lead + "  ".join(f"{n:^{pair[n]}}" for n in names) + f"  {'mahalanobis':>11}")
     print(f"{'manikin':<{width}}  {'role':<{role}}  "
-          + "  ".join(f"{n:>14}" for n in names) + "  mahalanobis")
-    for m in members:
-        values = "  ".join(f"{fmt(v, units[n], system):>14}" for n, v in m.point.values.items())
+          + "  ".join(both(n, "asked", made[n]) for n in names) + f"  {'(measured)':>11}")
+    for m, r in zip(members, rows):
+        got = {n: m.measured.get(n, v) for n, v in m.point.values.items()}
+        values = "  ".join(both(n, r[2 * i], r[2 * i + 1]) for i, n in enumerate(names))
         print(f"{m.id:<{width}}  {m.point.role:<{role}}  {values}  "
-              f"{mahalanobis(population, m.sex, m.point.values):11.3f}")
+              f"{mahalanobis(population, m.sex, got):11.3f}")
 
 
 def _make_and_write(args, points, models, population, title: str,
@@ -130,7 +155,7 @@ def _make_and_write(args, points, models, population, title: str,
         write_family_files(tmp, members, population, fmt=args.format,
                            resolution=args.resolution, system=system, title=title,
                            rig=args.rig, pose=args.pose)
-    print(f"wrote {len(members)} manikins, family.csv and family.png to {args.output}",
+    print(f"wrote {manikins(len(members))}, family.csv and family.png to {args.output}",
           file=sys.stderr)
 
 
@@ -178,7 +203,7 @@ def cmd_family(args) -> int:
         raise BodyShapeError(f"--coverage {args.coverage!r}: {exc}{hint}") from None
     who = " + ".join(models)
     title = (f"{who}: {' x '.join(names)}, {100 * args.coverage:g} % coverage "
-             f"({args.method}{', exact' if args.exact else ''})")
+             f"({args.method}{', exact' if args.exact else ''}{_posed(args.pose)})")
     _make_and_write(args, points, models, population, title, coverage=args.coverage)
     return 0
 
@@ -229,8 +254,10 @@ def cmd_accommodate(args) -> int:
     if args.output:
         models = family_models(args.model)
         check_dimensions(models, list(dict.fromkeys(lim.name for lim in limits)))
-        points = [p for sex in models for p in boundary_points(population, sex, limits)]
-        _make_and_write(args, points, models, population, f"nearest the limits: {shown}")
+        points = [p for sex in models
+                  for p in boundary_points(population, sex, limits, system_of(args.units))]
+        _make_and_write(args, points, models, population,
+                        f"nearest the limits{_posed(args.pose, ' (', ')')}: {shown}")
     return 0
 
 

@@ -11,6 +11,7 @@ import numpy as np
 from .atomic import atomic_path
 from .errors import BodyShapeError
 from .geometry import vertex_face_incidence, vertex_normals
+from .units import Unit, display_unit
 
 #: Camera presets: direction from the body towards the camera (+Z is the
 #: body's front, +X its left).
@@ -333,23 +334,33 @@ def check_strip(n_bodies: int) -> None:
                              f"{MAX_STRIP_BODIES}); ask for fewer")
 
 
-#: Ruler steps (m) to label, finest first: the finest whose labels stand at
-#: least RULER_LABEL_PX apart on screen is used.
-RULER_STEPS = (0.1, 0.2, 0.5, 1.0)
+#: Ruler steps to label, finest first, in each unit system's ruler unit (cm;
+#: inches: half feet and feet past the finest): the finest whose labels stand
+#: at least RULER_LABEL_PX apart on screen is used.
+RULER_STEPS = {"metric": (10, 20, 50, 100), "imperial": (2, 6, 12, 24, 48)}
 RULER_LABEL_PX = 22
 
 
+def ruler_unit(system: str = "metric") -> Unit:
+    """The :class:`bodyshape_app.units.Unit` a floor ruler is read in: cm, or inches."""
+    return display_unit("m", system)
+
+
 def _floor_ruler(plotter, base: np.ndarray, right: np.ndarray, top: float,
-                 px_per_m: float) -> None:
-    """A vertical ruler standing on the floor at ``base``: a line, ticks and labels in cm.
+                 px_per_m: float, system: str = "metric") -> None:
+    """A vertical ruler standing on the floor at ``base``: a line, ticks, labels and its unit.
 
     Drawn as geometry with labels of a fixed pixel size, labelled as finely as
     its length on screen (``px_per_m``) leaves room for, so that it reads the
-    same in a long contact sheet and in a small window.
+    same in a long contact sheet and in a small window.  ``system`` picks the
+    unit (:func:`ruler_unit`: cm, or inches for ``"imperial"``), written above
+    its top label, so that a ruler never reads as the wrong unit.
     """
     import pyvista as pv
 
-    step = next((s for s in RULER_STEPS if s * px_per_m >= RULER_LABEL_PX), RULER_STEPS[-1])
+    unit = ruler_unit(system)
+    steps = [s / unit.scale for s in RULER_STEPS.get(system, RULER_STEPS["metric"])]
+    step = next((s for s in steps if s * px_per_m >= RULER_LABEL_PX), steps[-1])
     length = float(np.ceil(top / step - 1e-9) * step)
     heights = np.arange(0.0, length + step / 2, step)
     up = np.array([0.0, 1.0, 0.0])
@@ -363,16 +374,24 @@ def _floor_ruler(plotter, base: np.ndarray, right: np.ndarray, top: float,
     plotter.add_mesh(poly, color=RULER_COLOUR, line_width=1.5, name="ruler",
                      reset_camera=False)
     plotter.add_point_labels([base + up * y + 2.5 * tick for y in heights],
-                             [f"{100 * y:.0f}" for y in heights], font_size=10,
+                             [f"{unit.from_si(y):.0f}" for y in heights], font_size=10,
                              text_color=RULER_COLOUR, shape_opacity=0.0, show_points=False,
                              name="ruler_labels", justification_horizontal="right",
+                             justification_vertical="center", always_visible=True,
+                             reset_camera=False)
+    # The unit in the labels' column, a label's height above the top one.
+    plotter.add_point_labels([base + up * (length + RULER_LABEL_PX / px_per_m) + 2.5 * tick],
+                             [unit.label], font_size=10, bold=True, text_color=RULER_COLOUR,
+                             shape_opacity=0.0, show_points=False, name="ruler_unit",
+                             justification_horizontal="right",
                              justification_vertical="center", always_visible=True,
                              reset_camera=False)
 
 
 def render_strip(bodies: list[tuple[str, np.ndarray]], faces: np.ndarray, path,
                  view: str = "front", height: int | None = None, plotter=None,
-                 ruler: bool = True, title: str | None = None) -> None:
+                 ruler: bool = True, title: str | None = None,
+                 system: str = "metric") -> None:
     """Bodies side by side on one floor, to scale, each labelled, into one PNG.
 
     The paper's Fig. 3 rows, and the contact sheet of a manikin family.
@@ -380,6 +399,8 @@ def render_strip(bodies: list[tuple[str, np.ndarray]], faces: np.ndarray, path,
     Parameters
     ----------
     bodies : list of (label, (V, 3) vertices)
+        Each body as it is to be seen, standing on the floor (y = 0): a
+        posed body is drawn in its pose (:func:`bodyshape_app.poses.pose_body`).
     height : int, optional
         Image height (px): :data:`STRIP_HEIGHT`, lowered to keep a long
         strip within :data:`MAX_RENDER_SIDE`; the width follows from the bodies.
@@ -387,14 +408,18 @@ def render_strip(bodies: list[tuple[str, np.ndarray]], faces: np.ndarray, path,
         Draw into this plotter (the app's strip window) instead of a new
         off-screen one; ``path`` None then skips the file.
     ruler : bool
-        A height ruler (cm) on the floor left of the first body, and a
-        parallel projection: every body at the one scale the ruler reads.
+        A height ruler on the floor left of the first body, its unit written
+        on it, and a parallel projection: every body at the one scale the
+        ruler reads.
     title : str, optional
         A line of text in the top left corner.
+    system : str
+        The ruler's unit system: ``"metric"`` (cm) or ``"imperial"`` (inches).
     """
     import pyvista as pv
 
     check_strip(len(bodies))
+    ruler_unit(system)  # an unknown system refused before anything is drawn
     d = np.asarray(VIEWS[view])
     right = np.cross([0.0, 1.0, 0.0], d)
     right /= np.linalg.norm(right)
@@ -449,7 +474,8 @@ def render_strip(bodies: list[tuple[str, np.ndarray]], faces: np.ndarray, path,
         extent = max(tall, (width + gap) * h_px / max(w_px, 1))
         distance = 1.1 * extent / (2 * np.tan(np.radians(12.5)))
         if ruler:
-            _floor_ruler(plotter, -right * left, right, max(tops), h_px / (1.1 * extent))
+            _floor_ruler(plotter, -right * left, right, max(tops), h_px / (1.1 * extent),
+                         system)
             # A parallel projection, so that every body, at either end of a
             # long strip too, is seen square and at the scale the ruler
             # reads; looking 5 degrees down shows the floor (heights read

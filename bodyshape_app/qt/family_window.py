@@ -7,13 +7,23 @@ from pyvistaqt import QtInteractor
 
 from ..errors import BodyShapeError
 from ..family import Member, build_family, check_dimensions, contact_sheet, family_models, \
-    write_family
+    manikins, member_warnings, write_family
 from ..keydims import MAX_POINTS, METHODS, MIN_POINTS, family_points, mahalanobis
 from ..model import BUNDLED
 from ..population import Population, load_population
 from ..session import session_document
 from ..state import AppState
 from ..units import fmt
+
+
+def status_text(members: list[Member], system: str = "metric") -> str:
+    """The window's status line: how many manikins, what the distance is, and
+    each manikin's warnings (:func:`bodyshape_app.family.member_warnings`:
+    a request the solver stopped short of, a body less typical than synth
+    allows, key values beyond the 1st-99th percentiles), as the CLI prints them."""
+    lines = [f"{manikins(len(members))}; distance: Mahalanobis of the measured key values"]
+    lines += [f"{m.id}: {w}" for m in members for w in member_warnings(m, system)]
+    return "\n".join(lines)
 
 
 class FamilyWindow(QtWidgets.QDialog):
@@ -80,22 +90,36 @@ class FamilyWindow(QtWidgets.QDialog):
         self.table.setEditTriggers(QtWidgets.QAbstractItemView.EditTrigger.NoEditTriggers)
         self.table.setSelectionBehavior(QtWidgets.QAbstractItemView.SelectionBehavior.SelectRows)
         self.table.setSelectionMode(QtWidgets.QAbstractItemView.SelectionMode.SingleSelection)
-        self.table.setMinimumWidth(440)
         self.table.cellDoubleClicked.connect(lambda row, _col: self.open_member(row))
         edit = QtWidgets.QPushButton("Edit in main window")
         edit.clicked.connect(lambda: self.open_member(self.table.currentRow()))
         self.status = QtWidgets.QLabel()
+        self.status.setObjectName("family_status")
         self.status.setWordWrap(True)
+        self.status.setAlignment(QtCore.Qt.AlignmentFlag.AlignTop)
+        self.status.setTextInteractionFlags(QtCore.Qt.TextInteractionFlag.TextSelectableByMouse)
+        notes = QtWidgets.QScrollArea()
+        notes.setWidgetResizable(True)
+        notes.setWidget(self.status)
         side = QtWidgets.QVBoxLayout()
-        side.addWidget(self.table, 1)
+        side.addWidget(notes, 1)
         side.addWidget(edit)
-        side.addWidget(self.status)
-        body = QtWidgets.QHBoxLayout()
-        body.addWidget(self.plotter.interactor, 3)
-        body.addLayout(side, 1)
+        below = QtWidgets.QWidget()
+        rows = QtWidgets.QHBoxLayout(below)
+        rows.setContentsMargins(0, 0, 0, 0)
+        rows.addWidget(self.table, 3)
+        rows.addLayout(side, 2)
+        # The strip above the table, the window's full width: beside a table
+        # it was framed by its width and drew the bodies a quarter as tall
+        # as the view; the strip fills the width before the height.
+        body = QtWidgets.QSplitter(QtCore.Qt.Orientation.Vertical)
+        body.addWidget(self.plotter.interactor)
+        body.addWidget(below)
+        body.setStretchFactor(0, 4)
+        body.setStretchFactor(1, 3)
         lay = QtWidgets.QVBoxLayout(self)
         lay.addLayout(top)
-        lay.addLayout(body, 1)
+        lay.addWidget(body, 1)
         draw.clicked.connect(self.draw)
         save.clicked.connect(self.save_dialog)
         self._unbind = state.events.connect(units=lambda _s: self._show())
@@ -139,17 +163,15 @@ class FamilyWindow(QtWidgets.QDialog):
         self.table.setHorizontalHeaderLabels(["manikin", "role", *names, "distance"])
         self.table.setRowCount(len(self.members))
         for r, m in enumerate(self.members):
+            measured = {n: m.measured.get(n, v) for n, v in m.point.values.items()}
             cells = [m.id, m.point.role,
                      *(fmt(m.measured.get(n, v), units[n], system)
                        for n, v in m.point.values.items()),
-                     f"{mahalanobis(self.population, m.sex, m.point.values):.2f}"]
+                     f"{mahalanobis(self.population, m.sex, measured):.2f}"]
             for c, text in enumerate(cells):
                 self.table.setItem(r, c, QtWidgets.QTableWidgetItem(text))
         self.table.resizeColumnsToContents()
-        unmet = [m.id for m in self.members if m.message]
-        self.status.setText(f"{len(self.members)} manikins; distance: Mahalanobis, in the "
-                            "key dimensions" + (f"; not all met: {', '.join(unmet)}"
-                                                if unmet else ""))
+        self.status.setText(status_text(self.members, system))
 
     def open_member(self, row: int) -> bool:
         """Make member ``row`` the main window's body: its key values requested and held."""
