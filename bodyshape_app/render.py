@@ -430,13 +430,15 @@ def render_strip(bodies: list[tuple[str, np.ndarray]], faces: np.ndarray, path,
     left = 0.8 * gap if ruler else 0.0
     width = gap * (len(bodies) - 1) + left
     middle = right * (gap * (len(bodies) - 1) - left) / 2
-    # Room above the tallest body for its label.
+    # Room above the tallest body for its label; across, half a gap and the
+    # height's margin beyond each end (a tenth of 14 manikins' width was 1 m).
     tall = max(float(np.max(np.asarray(v)[:, 1])) for _, v in bodies) + 0.35
+    across = width + gap + 0.1 * tall
     own = plotter is None
     if own:
         height = STRIP_HEIGHT if height is None else int(height)
         # As wide as the bodies need at this height, within what can be drawn.
-        width_px = int(np.ceil(height * (width + gap) / tall))
+        width_px = int(np.ceil(height * across / (1.1 * tall)))
         if width_px > MAX_RENDER_SIDE:
             height, width_px = max(int(height * MAX_RENDER_SIDE / width_px), 1), MAX_RENDER_SIDE
         plotter = pv.Plotter(off_screen=True, window_size=[max(width_px, MIN_RENDER_SIDE),
@@ -471,7 +473,7 @@ def render_strip(bodies: list[tuple[str, np.ndarray]], faces: np.ndarray, path,
         cam = plotter.camera
         cam.focal_point = tuple(centre)
         w_px, h_px = plotter.window_size
-        extent = max(tall, (width + gap) * h_px / max(w_px, 1))
+        extent = max(tall, across * h_px / (1.1 * max(w_px, 1)))
         distance = 1.1 * extent / (2 * np.tan(np.radians(12.5)))
         if ruler:
             _floor_ruler(plotter, -right * left, right, max(tops), h_px / (1.1 * extent),
