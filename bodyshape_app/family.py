@@ -339,10 +339,12 @@ def key_names(members: Sequence[Member]) -> tuple[str, ...]:
 
 
 def member_label(member: Member, system: str = "metric", sexes: bool = False) -> str:
-    """A member's contact-sheet label: its role, then each key value (``sexes``: the sex too)."""
+    """A member's contact-sheet label: its role, then each key value as its body measures
+    it, the body drawn (the asked one where it has none; ``sexes``: the sex too)."""
     head = (SEX_INITIAL.get(member.sex, member.sex) + " " if sexes else "") + member.point.role
     units = {a.name: a.unit for a in member.model.attributes}
-    lines = [fmt(v, units.get(n, "m"), system) for n, v in member.point.values.items()]
+    lines = [fmt(member.measured.get(n, v), units.get(n, "m"), system)
+             for n, v in member.point.values.items()]
     return "\n".join([head, *lines])
 
 

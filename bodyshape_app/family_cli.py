@@ -101,6 +101,7 @@ def _members_table(members: list[Member], population, system: str) -> None:
                           fmt(m.measured.get(n, v), units[n], system))] for m in members]
     cell = max(len("predicted"), *(len(c) for r in rows for c in r))
     pair = {n: max(2 * cell + 2, len(n)) for n in names}
+
     def both(n: str, asked: str, got: str) -> str:
         return f"{asked:>{cell}}  {got:>{cell}}".rjust(pair[n])
 
@@ -280,7 +281,8 @@ def _common(s: argparse.ArgumentParser, output_required: bool, units_help: str) 
                    help="skeleton and skin weights in .glb meshes (default none)")
     s.add_argument("--pose", default="a-pose", metavar="POSE",
                    help="a-pose (as made and measured; default), t-pose, seated, or a pose "
-                        "file FILE.json of bone rotations")
+                        "file FILE.json of bone rotations; the meshes and the contact sheet "
+                        "show it")
     s.add_argument("--force", action="store_true", help="replace an earlier output folder")
 
 
@@ -310,8 +312,8 @@ def add_commands(sub) -> None:
     s.add_argument("--points", type=int, default=8, help="points for --method ellipse (3-12, "
                                                          "default 8)")
     _common(s, output_required=True,
-            units_help="tables and contact-sheet labels in inches and pounds for in, else "
-                       "cm and kg (files stay SI)")
+            units_help="tables, roles, contact-sheet labels and its ruler in inches and "
+                       "pounds for in, else cm and kg (files stay SI)")
     s.set_defaults(func=cmd_family)
 
     s = sub.add_parser(
@@ -331,6 +333,6 @@ def add_commands(sub) -> None:
                         "number from 0 (default 0)")
     s.add_argument("--json", action="store_true", help="the shares as one JSON object")
     _common(s, output_required=False,
-            units_help="unit of the lengths in --limit (default m; masses in kg); tables "
-                       "then show inches for in, else cm")
+            units_help="unit of the lengths in --limit (default m; masses in kg); tables, "
+                       "roles and the contact sheet's ruler then show inches for in, else cm")
     s.set_defaults(func=cmd_accommodate)

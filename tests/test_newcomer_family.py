@@ -230,7 +230,7 @@ def test_more_manikins_are_counted_in_the_plural(tmp_path):
     assert "wrote 3 manikins, family.csv" in proc.stderr
 
 
-def test_the_printed_table_shows_what_was_made_beside_what_was_asked(tmp_path):
+def test_the_printed_table_shows_what_was_made_beside_what_was_asked(tmp_path, strips):
     # 150 kg is beyond the plausibility wall for a woman: the manikin stops
     # short of it, and the table must say what it weighs, not what was asked.
     out = tmp_path / "heavy"
@@ -246,6 +246,8 @@ def test_the_printed_table_shows_what_was_made_beside_what_was_asked(tmp_path):
     (line,) = [ln for ln in lines if ln.startswith("female_weight_min")]
     # The role's limit, then asked, then measured.
     assert re.findall(r"\d+\.\d kg", line) == ["150.0 kg", "150.0 kg", fmt(made, "kg")]
+    # The contact sheet labels the body drawn: its role, then what it weighs.
+    assert strips[0][0][0].splitlines() == ["weight >= 150.0 kg", fmt(made, "kg")]
     # The distance printed is the measured key values'.
     assert float(line.split()[-1]) == pytest.approx(float(row["key_mahalanobis_measured"]),
                                                     abs=1e-3)

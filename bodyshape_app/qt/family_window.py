@@ -165,8 +165,7 @@ class FamilyWindow(QtWidgets.QDialog):
         for r, m in enumerate(self.members):
             measured = {n: m.measured.get(n, v) for n, v in m.point.values.items()}
             cells = [m.id, m.point.role,
-                     *(fmt(m.measured.get(n, v), units[n], system)
-                       for n, v in m.point.values.items()),
+                     *(fmt(v, units[n], system) for n, v in measured.items()),
                      f"{mahalanobis(self.population, m.sex, measured):.2f}"]
             for c, text in enumerate(cells):
                 self.table.setItem(r, c, QtWidgets.QTableWidgetItem(text))
