@@ -316,3 +316,18 @@ def test_the_family_window_says_its_warnings_and_draws_full_width(qtbot):
     assert dialog.table.item(1, 2).text().endswith(" in")
     dialog.close()
     win.close()
+
+
+@pytest.mark.skipif(not os.environ.get("DISPLAY"),
+                    reason="GUI tests need a display: run the suite under xvfb-run")
+def test_the_accommodation_bar_example_is_in_the_units_typed(qtbot):
+    from bodyshape_app.model import ShapeModel
+    from bodyshape_app.qt.accommodation_bar import AccommodationBar
+    from bodyshape_app.state import AppState
+
+    state = AppState(ShapeModel.load("female"))
+    bar = AccommodationBar(state)
+    qtbot.addWidget(bar)
+    assert "stature<=190, hip_breadth<=32 (cm, kg)" in bar.edit.placeholderText()
+    state.set_units("imperial")
+    assert "stature<=75, hip_breadth<=13 (in, lb)" in bar.edit.placeholderText()

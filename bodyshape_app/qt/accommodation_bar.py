@@ -11,7 +11,7 @@ from ..errors import BodyShapeError
 from ..family import SEXES
 from ..population import Population, load_population
 from ..state import AppState
-from ..units import SYSTEMS
+from ..units import SYSTEMS, UNITS
 
 #: Survey re-estimates behind the bar's standard error: fewer than the
 #: command's, so that Enter answers at once; the figure is a rough guide.
@@ -70,7 +70,9 @@ class AccommodationBar(QtWidgets.QWidget):
 
     def _on_units(self, _system: str) -> None:
         length, mass = self._units()
-        self.edit.setPlaceholderText(f"limits, e.g. stature<=190, hip_breadth<=32 "
+        # The example in the units typed: "stature<=190" read as inches is 4.8 m.
+        tall, wide = (round(UNITS[length].from_si(v)) for v in (1.90, 0.32))
+        self.edit.setPlaceholderText(f"limits, e.g. stature<={tall}, hip_breadth<={wide} "
                                      f"({length}, {mass})")
         self.compute()
 
