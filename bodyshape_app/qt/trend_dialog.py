@@ -67,7 +67,8 @@ class TrendDialog(QtWidgets.QDialog):
         self.bodies = [(f"{name}\n{fmt(v, unit, self.state.units)}", verts)
                        for v, verts in bodies]
         self.plotter.clear_actors()  # clear() would also drop the lights
-        render_strip(self.bodies, self.state.model.faces, None, plotter=self.plotter)
+        render_strip(self.bodies, self.state.model.faces, None, plotter=self.plotter,
+                     system=self.state.units)
         self.plotter.render()
         self.drawn.emit()
 
@@ -77,7 +78,7 @@ class TrendDialog(QtWidgets.QDialog):
             self.draw()
 
     def save(self, path) -> None:
-        render_strip(self.bodies, self.state.model.faces, path)
+        render_strip(self.bodies, self.state.model.faces, path, system=self.state.units)
 
     def save_dialog(self) -> None:
         path, _ = QtWidgets.QFileDialog.getSaveFileName(self, "Save strip", "strip.png",
