@@ -272,3 +272,30 @@ def test_a_nested_folder_entry_is_removed_only_file_by_checked_file(tmp_path):
     with atomic_dir(out, force=True) as tmp:
         (tmp / "x").write_text("x")
     assert sorted(p.name for p in out.iterdir()) == [MANIFEST, "x"]
+
+
+@pytest.mark.parametrize("command", [
+    ["family", "--model", "female", "--dims", "stature,weight", "--force", "-o", "OUT"],
+    ["accommodate", "--model", "female", "--limit", "stature<=1.75", "--force", "-o", "OUT"],
+])
+def test_every_folder_writer_refuses_a_planted_manifest(tmp_path, victims, capsys, command):
+    """The family and accommodation folders go through the same checks as a batch."""
+    home, before = victims
+    out = tmp_path / "out"
+    plant_manifest(out, ["../home/victimdir", str(home / "victim2.txt")])
+    code = main([str(out) if a == "OUT" else a for a in command])
+    err = capsys.readouterr().err
+    assert code == 2 and "not written by BodyShape" in err
+    assert snapshot(home) == before
+
+
+def test_builder_corpus_refuses_a_planted_manifest(tmp_path, victims, capsys):
+    from model_builder.cli import main as build_main
+
+    home, before = victims
+    out = tmp_path / "corpus"
+    plant_manifest(out, ["../home/victimdir"])
+    assert build_main(["corpus", "--n-male", "1", "--n-female", "0", "--jobs", "1", "--force",
+                       "-o", str(out)]) == 2
+    assert "not written by BodyShape" in capsys.readouterr().err
+    assert snapshot(home) == before
