@@ -20,7 +20,7 @@ from .measure import Measurer
 from .meshes import mesh_format, read_body, write_mesh
 from .model import ShapeModel
 from .population import load_population
-from .poses import pose_body
+from .poses import parse_pose, pose_body
 from .rig import RIG_CHOICES
 from .render import MAX_TREND_BODIES, parse_size, render_png, render_strip
 from .solve import WALL_QUANTILE
@@ -202,6 +202,8 @@ def cmd_render(args) -> int:
     if Path(args.output).suffix.lower() != ".png":
         raise BodyShapeError(f"{args.output}: the render is a PNG; name it .png")
     width, height = parse_size(args.size)
+    # A pose file is read and checked now, not after the body is made.
+    pose = parse_pose(args.pose)
     model = ShapeModel.load(args.model)
     if args.mesh:
         vertices = read_body(args.mesh, model.template)
@@ -211,8 +213,8 @@ def cmd_render(args) -> int:
         _note_blend(model, values)
         body = synthesize(model, values, exact=args.exact)
         vertices = body.vertices
-    if args.pose != "a-pose":
-        vertices = pose_body(vertices, args.pose).vertices
+    if not pose.is_rest:
+        vertices = pose_body(vertices, pose).vertices
     render_png(vertices, model.faces, args.output, view=args.view, size=(width, height),
                ruler=not args.no_ruler)
     print(f"wrote {args.output}", file=sys.stderr)

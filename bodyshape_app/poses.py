@@ -52,8 +52,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import BodyShapeError
-from .readers import is_number, load_json
+from .errors import BodyShapeError, some_names
+from .readers import is_number, load_json, short_repr
 from .rig import RIG_NAMES, Rig, Skeleton, load_rig
 from .skinning import (
     euler_xyz_matrix, forward_kinematics, quaternion_matrix, rigid, rigid_inverse,
@@ -78,6 +78,8 @@ _AIMS_LEFT = {
 _SEGMENT_END = {"upper_arm": "forearm", "forearm": "hand", "hand": "fingers",
                 "thigh": "shin", "shin": "foot", "foot": "toes"}
 _MPFB_SKELETONS = {"default_no_toes": "default", **{r: r for r in RIG_NAMES}}
+#: How many numbers a bone of each MPFB2 rotation mode has.
+_MODE_LENGTH = {"XYZ": 3, "QUATERNION": 4}
 
 
 @dataclass(frozen=True)
@@ -116,24 +118,42 @@ def parse_pose(spec: str | Pose | None) -> Pose:
     return read_pose(spec)
 
 
-def _rotation(value, units: str, where: str) -> np.ndarray:
+def _quaternion(q: list, where: str) -> np.ndarray:
+    """(3, 3) rotation of a quaternion ``[w, x, y, z]`` of any non-zero length.
+
+    Scaled by its largest component before it is normalised: the norm of
+    ``[0, 1e200, 1e200, 0]`` overflows to infinity and dividing by it would
+    make every component 0, silently the identity.
+    """
+    a = np.array(q, dtype=np.float64)
+    scale = np.abs(a).max()
+    if not scale > 0:
+        raise BodyShapeError(f"{where}: the quaternion is zero")
+    return quaternion_matrix(a / scale)
+
+
+def _rotation(value, units: str, where: str, mode: str | None = None) -> np.ndarray:
+    """(3, 3) rotation of one bone's entry: Euler angles or a quaternion.
+
+    ``mode`` is an MPFB2 file's ``bone_rotation_modes`` entry for the bone
+    (``XYZ`` or ``QUATERNION``), which fixes how many numbers it has.
+    """
     if isinstance(value, dict):
         if set(value) != {"quaternion"}:
             raise BodyShapeError(f"{where}: a rotation object holds only 'quaternion'")
         q = value["quaternion"]
         if not (isinstance(q, list) and len(q) == 4 and all(map(is_number, q))):
             raise BodyShapeError(f"{where}: 'quaternion' must be [w, x, y, z], four numbers")
-        if np.linalg.norm(q) < 1e-6:
-            raise BodyShapeError(f"{where}: the quaternion is zero")
-        return quaternion_matrix(np.array(q, dtype=np.float64))
+        return _quaternion(q, where)
     if not (isinstance(value, list) and len(value) in (3, 4) and all(map(is_number, value))):
         raise BodyShapeError(f"{where}: expected Euler angles [x, y, z] or "
                              "{\"quaternion\": [w, x, y, z]}")
+    if mode is not None and len(value) != _MODE_LENGTH[mode]:
+        raise BodyShapeError(f"{where}: its rotation mode is {mode} but it has "
+                             f"{len(value)} numbers")
+    if len(value) == 4:                  # MPFB2's quaternion bones: [w, x, y, z]
+        return _quaternion(value, where)
     a = np.array(value, dtype=np.float64)
-    if len(a) == 4:                      # MPFB2's quaternion bones: [w, x, y, z]
-        if np.linalg.norm(a) < 1e-6:
-            raise BodyShapeError(f"{where}: the quaternion is zero")
-        return quaternion_matrix(a)
     if units == "degrees":
         a = np.radians(a)
     if np.abs(a).max() > 4 * np.pi:
@@ -141,50 +161,90 @@ def _rotation(value, units: str, where: str) -> np.ndarray:
     return euler_xyz_matrix(a)
 
 
+def _expect(doc: dict, key: str, kind: type, what: str, where: str) -> None:
+    """Refuse ``doc[key]`` (when present) unless it is a ``kind`` (str, dict or bool)."""
+    if key in doc and not isinstance(doc[key], kind):
+        raise BodyShapeError(f"{where}: {key!r} must be {what}, not {_json_type(doc[key])}")
+
+
+def _json_type(value) -> str:
+    """The JSON name of a parsed value's type ("a list", "an object")."""
+    for kind, name in ((bool, "true/false"), (dict, "an object"), (list, "a list"),
+                       (str, "a string"), (int, "a number"), (float, "a number")):
+        if isinstance(value, kind):
+            return name
+    return "null"
+
+
+def _read_mpfb(doc: dict, where: str) -> tuple[str, dict, dict]:
+    """(rig, rotations, modes) of an MPFB2 pose file, every field's type checked."""
+    _expect(doc, "skeleton_type", str, "a string", where)
+    _expect(doc, "bone_rotations", dict, "an object, bone name to rotation", where)
+    _expect(doc, "bone_rotation_modes", dict, "an object, bone name to XYZ or QUATERNION",
+            where)
+    _expect(doc, "bone_translations", dict, "an object", where)
+    _expect(doc, "has_ik_bones", bool, "true or false", where)
+    skeleton = doc.get("skeleton_type")
+    rig = _MPFB_SKELETONS.get(skeleton)
+    if rig is None:
+        raise BodyShapeError(f"{where}: skeleton_type {short_repr(skeleton)} is not "
+                             f"one of BodyShape's rigs ({', '.join(RIG_NAMES)})")
+    modes = doc.get("bone_rotation_modes") or {}
+    for bone, mode in modes.items():
+        if not (isinstance(mode, str) and mode in _MODE_LENGTH):
+            raise BodyShapeError(f"{where}: bone {short_repr(bone)}: rotation mode "
+                                 f"{short_repr(mode)}; only XYZ Euler and QUATERNION "
+                                 "bones are supported")
+    return rig, doc["bone_rotations"], modes
+
+
 def read_pose(path: str | Path) -> Pose:
     """Read and check a pose file (the schema in this module's docstring).
+
+    Every field's type is checked (an MPFB2 file's too), so a malformed file
+    is one :class:`BodyShapeError`, never a ``TypeError``.
 
     Raises
     ------
     BodyShapeError
         One line naming the file and what is wrong: not JSON, an unknown
-        rig or bone, a malformed rotation, unknown keys.
+        rig or bone, a malformed rotation, a field of the wrong type,
+        unknown keys.  Names from the file are shown cut short.
     """
     doc = load_json(path, POSE_FILE_LIMIT, "pose file")
     where = str(path)
     if not isinstance(doc, dict):
         raise BodyShapeError(f"{where}: a pose file is a JSON object")
+    modes: dict = {}
     if "bone_rotations" in doc:          # MPFB2's format
-        rig = _MPFB_SKELETONS.get(doc.get("skeleton_type"))
-        if rig is None:
-            raise BodyShapeError(f"{where}: skeleton_type {doc.get('skeleton_type')!r} is not "
-                                 f"one of BodyShape's rigs ({', '.join(RIG_NAMES)})")
-        modes = doc.get("bone_rotation_modes") or {}
-        if not isinstance(modes, dict) or set(modes.values()) - {"XYZ", "QUATERNION"}:
-            raise BodyShapeError(f"{where}: only XYZ Euler and quaternion bones are supported")
-        rotations, units = doc["bone_rotations"], "radians"
+        rig, rotations, modes = _read_mpfb(doc, where)
+        units = "radians"
     else:
         unknown = set(doc) - {"rig", "units", "rotations", "description"}
         if unknown:
-            raise BodyShapeError(f"{where}: unknown key(s) {', '.join(sorted(unknown))}; a pose "
+            raise BodyShapeError(f"{where}: unknown key(s) "
+                                 f"{some_names(map(short_repr, sorted(unknown)), 5)}; a pose "
                                  "file has rig, units, rotations and an optional description")
         for key in ("rig", "units", "rotations"):
             if key not in doc:
                 raise BodyShapeError(f"{where}: missing {key!r}")
+        _expect(doc, "description", str, "a string", where)
         rig, units, rotations = doc["rig"], doc["units"], doc["rotations"]
-        if rig not in RIG_NAMES:
-            raise BodyShapeError(f"{where}: rig {str(rig)[:40]!r} is not one of "
+        if not (isinstance(rig, str) and rig in RIG_NAMES):
+            raise BodyShapeError(f"{where}: rig {short_repr(rig)} is not one of "
                                  f"{', '.join(RIG_NAMES)}")
-        if units not in ("degrees", "radians"):
+        if not (isinstance(units, str) and units in ("degrees", "radians")):
             raise BodyShapeError(f"{where}: units must be 'degrees' or 'radians'")
     if not isinstance(rotations, dict):
         raise BodyShapeError(f"{where}: rotations must be an object, bone name to rotation")
     bones = set(load_rig(rig).bone_names)
     unknown = [b for b in rotations if b not in bones]
     if unknown:
+        # A planted name may be megabytes long: each is cut short.
         raise BodyShapeError(f"{where}: the {rig} rig has no bone(s) "
-                             f"{', '.join(repr(b) for b in unknown[:5])}")
-    mats = {b: _rotation(r, units, f"{where}: bone {b}") for b, r in rotations.items()}
+                             f"{some_names(map(short_repr, unknown), 5)}")
+    mats = {b: _rotation(r, units, f"{where}: bone {b}", modes.get(b))
+            for b, r in rotations.items()}
     return Pose(Path(path).name, rig, mats)
 
 
