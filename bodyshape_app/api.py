@@ -15,23 +15,36 @@ Everything here is re-exported by :mod:`bodyshape_app`::
 
 Values are SI (metres, kilograms) unless ``units`` says otherwise; masses
 stay kilograms whatever ``units`` is.
+
+Every argument is checked here, so a wrong one (an unknown option value, a
+flag that is not True or False, a value that is not a number, ``None`` where
+a mapping is due) is a :class:`BodyShapeError` naming it and what is
+allowed, never a ``TypeError`` or ``AttributeError`` from deep inside; a
+bool is not a number (``stature=True`` is refused, not taken as 1 m).
 """
 
 from __future__ import annotations
 
+import numbers
 import os
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
 import trimesh
 
-from .errors import BodyShapeError
+from .errors import BodyShapeError, some_names
 from .measure import measure as _measure_vertices
 from .meshes import read_body
 from .model import ShapeModel
 from .synth import Body, edit_body, to_si
 from .synth import synthesize as _synthesize
+from .readers import short_repr
 from .template import load_template
+from .units import LENGTH_UNITS
+
+#: What ``others`` may be (:meth:`ShapeModel.predict_weights`).
+OTHERS = ("trend", "mean")
 
 def load_model(name_or_path: str | os.PathLike | None = None) -> ShapeModel:
     """A shape model: a bundled one by name (``"male"``, ``"female"``, ``"all"``) or a file.
@@ -44,6 +57,61 @@ def load_model(name_or_path: str | os.PathLike | None = None) -> ShapeModel:
     return ShapeModel.load(name_or_path)
 
 
+def _check_model(model) -> None:
+    if not isinstance(model, ShapeModel):
+        raise BodyShapeError(f"model must be a ShapeModel (bodyshape_app.load_model('male')), "
+                             f"not {short_repr(model)}")
+
+
+def _check_choice(name: str, value, allowed) -> None:
+    if not (isinstance(value, str) and value in allowed):
+        raise BodyShapeError(f"{name} must be one of {', '.join(map(repr, allowed))}, "
+                             f"not {short_repr(value)}")
+
+
+def _check_flag(name: str, value) -> None:
+    if not isinstance(value, (bool, np.bool_)):
+        raise BodyShapeError(f"{name} must be True or False, not {short_repr(value)}")
+
+
+def _check_name(model: ShapeModel, name, what: str) -> str:
+    """An attribute name of ``model``, else one line (the name cut short)."""
+    if not (isinstance(name, str) and name in model.attribute_names):
+        raise BodyShapeError(f"{what}: unknown attribute {short_repr(name)}; this model has: "
+                             f"{some_names(model.attribute_names)}")
+    return name
+
+
+def _number(value, what: str) -> float:
+    """A real number as a float; bool, strings, None and the rest refused."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise BodyShapeError(f"{what} must be a number, not {short_repr(value)}")
+    try:
+        return float(value)
+    except (OverflowError, ValueError, TypeError):   # an int beyond float range
+        raise BodyShapeError(f"{what} must be a finite number, not {short_repr(value)}") from None
+
+
+def _check_values(model: ShapeModel, values, what: str) -> dict[str, float]:
+    """Attribute name -> float of a mapping given to the API (None: nothing)."""
+    if values is None:
+        return {}
+    if not isinstance(values, Mapping):
+        raise BodyShapeError(f"{what} must be a dict, attribute name -> value, "
+                             f"not {short_repr(values)}")
+    return {_check_name(model, k, what): _number(v, f"{what}: {k}") for k, v in values.items()}
+
+
+def _check_hold(model: ShapeModel, hold) -> tuple[str, ...]:
+    """The held attribute names (None: none); a bare string is refused, not split
+    into letters."""
+    if hold is None:
+        return ()
+    if not isinstance(hold, (list, tuple, set, frozenset)):
+        raise BodyShapeError(f"hold must be a list of attribute names, not {short_repr(hold)}")
+    return tuple(_check_name(model, h, "hold") for h in hold)
+
+
 def _vertices_of(body) -> np.ndarray:
     """(V, 3) float64 vertices of a mesh file, an array, a Trimesh or a Body."""
     if isinstance(body, Body):
@@ -53,6 +121,8 @@ def _vertices_of(body) -> np.ndarray:
     if isinstance(body, (str, os.PathLike)):
         return read_body(Path(body))
     if isinstance(body, np.ndarray):
+        if body.dtype.kind not in "biuf":
+            raise BodyShapeError(f"a body's vertex array must hold numbers, not {body.dtype}")
         return np.asarray(body, dtype=np.float64)
     raise BodyShapeError(
         f"expected a mesh path, a (V, 3) array, a trimesh.Trimesh or a Body, "
@@ -83,13 +153,25 @@ def synthesize(model: ShapeModel, values: dict[str, float] | None = None, *,
     Body
         ``vertices`` (V, 3), ``faces`` (F, 3), ``weights`` (k,),
         ``measurements`` (every attribute measured on the mesh).
+
+    Raises
+    ------
+    BodyShapeError
+        A model that is not a :class:`ShapeModel`, an unknown attribute or
+        option value, a value that is not a number (a bool is not), an
+        implausible or non-finite value.
     """
-    request = {**(values or {}), **measurements}
-    return _synthesize(model, to_si(model, request, units), others=others, exact=exact)
+    _check_model(model)
+    _check_flag("exact", exact)
+    _check_choice("others", others, OTHERS)
+    _check_choice("units", units, tuple(LENGTH_UNITS))
+    request = {**_check_values(model, values, "values"),
+               **_check_values(model, measurements, "synthesize")}
+    return _synthesize(model, to_si(model, request, units), others=others, exact=bool(exact))
 
 
 def edit(model: ShapeModel, body, changes: dict[str, float], *,
-         hold: list[str] | tuple[str, ...] = (), exact: bool = False,
+         hold: list[str] | tuple[str, ...] | None = (), exact: bool = False,
          units: str = "m") -> Body:
     """An individual with some measurements changed, keeping its own detail.
 
@@ -100,15 +182,29 @@ def edit(model: ShapeModel, body, changes: dict[str, float], *,
         The individual, in template topology (a fitted scan, an exported body).
     changes : dict
         Attribute name -> new value.
-    hold : sequence of str
-        Attributes kept at the individual's current values.
+    hold : list, tuple or set of str, optional
+        Attributes kept at the individual's current values (None: none).
     exact : bool
         Make the changed and held measurements exact on the result's mesh.
     units : {"m", "cm", "mm", "in"}
         Unit of the length values in ``changes``.
+
+    Raises
+    ------
+    BodyShapeError
+        For any argument of the wrong type or value, and whatever the
+        individual or the values fail (see :func:`synthesize`).
     """
-    return edit_body(model, _vertices_of(body), to_si(model, dict(changes), units),
-                     hold=tuple(hold), exact=exact)
+    _check_model(model)
+    _check_flag("exact", exact)
+    _check_choice("units", units, tuple(LENGTH_UNITS))
+    if changes is None:
+        raise BodyShapeError("changes must be a dict, attribute name -> new value "
+                             "(e.g. {'weight': 70})")
+    changes = _check_values(model, changes, "changes")
+    hold = _check_hold(model, hold)
+    return edit_body(model, _vertices_of(body), to_si(model, changes, units),
+                     hold=hold, exact=bool(exact))
 
 
 def measure(body) -> dict[str, float]:

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import csv
 import gc
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,7 +19,7 @@ from .errors import LISTED_BY_INFO, BodyShapeError, some_names
 from .meshes import mesh_format, write_mesh
 from .model import ShapeModel
 from .poses import parse_pose
-from .readers import CSV_LIMIT, SAFE_ID, iter_csv, parse_number, read_text
+from .readers import CSV_LIMIT, SAFE_ID, iter_csv, parse_number, read_text, short_repr
 from .resolution import at_resolution
 from .solve import solve_exact
 from .units import values_to_si
@@ -90,7 +91,15 @@ class Body:
         skeleton and skin into a GLB; ``pose`` (``a-pose``, ``t-pose``,
         ``seated`` or a pose file) poses it (:mod:`bodyshape_app.poses`). The
         measurements stay the rest pose's.
+
+        Raises
+        ------
+        BodyShapeError
+            A path that is not a string or path, an unknown format,
+            resolution, rig or pose; a failed write (nothing half-written).
         """
+        if not isinstance(path, (str, os.PathLike)):
+            raise BodyShapeError(f"export needs a file path, not {short_repr(path)}")
         return write_mesh(path, self.vertices, self.faces, fmt=fmt, resolution=resolution,
                           rig=rig, pose=pose)
 
