@@ -23,8 +23,8 @@ from .population import load_population
 from .poses import parse_pose, pose_body
 from .rig import RIG_CHOICES
 from .render import MAX_TREND_BODIES, parse_size, render_png, render_strip
-from .solve import WALL_QUANTILE
-from .synth import edit_body, parse_assignments, read_requests, synthesize, synthesize_batch, to_si
+from .synth import (body_warning, edit_body, parse_assignments, read_requests, synthesize,
+                    synthesize_batch, to_si)
 from .units import LENGTH_UNITS, fmt, fmt_range, system_of
 from .vocabulary import BY_NAME, FAITHFUL, GROUP_TITLES, GROUPS
 
@@ -78,12 +78,14 @@ def _note_blend(model, values: dict) -> None:
               "blends both sexes as the population trend implies", file=sys.stderr)
 
 
-def _warn_outside(model, values: dict, units: str = "m") -> None:
+def _warn_outside(model, values: dict, units: str = "m", who: str = "") -> None:
+    """Warn of each value outside the population's 1st-99th percentiles
+    (``who``: a batch row's id, in front of each warning)."""
     system = system_of(units)
     for name, x in values.items():
         a = model.attribute(name)
         if not a.percentile(1) <= x <= a.percentile(99):
-            print(f"bodyshape: warning: {name} = {fmt(x, a.unit, system)} is outside the "
+            print(f"bodyshape: warning: {who}{name} = {fmt(x, a.unit, system)} is outside the "
                   f"population's 1st-99th percentiles "
                   f"({fmt_range(a.percentile(1), a.percentile(99), a.unit, system)}); the body "
                   "is an extrapolation", file=sys.stderr)
@@ -149,8 +151,8 @@ def cmd_synth(args) -> int:
     model = ShapeModel.load(args.model)
     if args.batch:
         requests = read_requests(args.batch, model, units=args.units)
-        for _, values in requests:
-            _warn_outside(model, values, args.units)
+        for rid, values in requests:
+            _warn_outside(model, values, args.units, f"{rid}: ")
         result = synthesize_batch(model, requests, args.output, fmt=args.format or "ply",
                                   resolution=args.resolution, others=args.others,
                                   force=args.force, exact=args.exact, rig=args.rig,
@@ -166,13 +168,9 @@ def cmd_synth(args) -> int:
     _note_blend(model, values)
     body = synthesize(model, values, others=args.others, exact=args.exact)
     _print_table(model, values, body.achieved, units=args.units)
-    if body.message:
-        print(f"bodyshape: warning: {body.message}", file=sys.stderr)
-    elif not args.exact and model.typicality(body.weights) > WALL_QUANTILE:
-        # Many of a real person's measurements make the regression extrapolate.
-        print(f"bodyshape: warning: the body is less typical than "
-              f"{100 * WALL_QUANTILE:g} % of people (the regression extrapolates from "
-              "these values); --exact gives the closest plausible body", file=sys.stderr)
+    note = body_warning(model, body, args.exact)
+    if note:
+        print(f"bodyshape: warning: {note}", file=sys.stderr)
     _write_body(args, model, body.vertices)
     return 0
 

@@ -25,7 +25,7 @@ from .meshes import read_body, write_mesh
 from .model import ShapeModel
 from .session import Session, session_document, validate_session, write_session
 from .solve import MET, solve_exact
-from .units import SYSTEMS
+from .units import SYSTEMS, check_demographic
 
 #: The state's fields that signal their changes, with the value each emits:
 #: ``body`` (weights) the shape changed; ``measured`` (dict) the readouts;
@@ -310,6 +310,8 @@ class AppState:
             self.begin_edit()
         t0 = time.perf_counter()
         changes = self.model.check_values({name: value})
+        # One rule for demographic ranges, the command line's (units.check_demographic).
+        check_demographic(self.model.attribute(name), changes[name])
         hold = [h for h in self.holds if h != name]
         # The edit's baseline a is what was asked for, where something was:
         # w' = w + M (a' - a) then chains exactly along a drag.

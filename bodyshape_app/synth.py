@@ -21,7 +21,7 @@ from .model import ShapeModel
 from .poses import parse_pose
 from .readers import CSV_LIMIT, SAFE_ID, iter_csv, parse_number, read_text, short_repr
 from .resolution import at_resolution
-from .solve import solve_exact
+from .solve import WALL_QUANTILE, solve_exact
 from .units import values_to_si
 
 
@@ -102,6 +102,22 @@ class Body:
             raise BodyShapeError(f"export needs a file path, not {short_repr(path)}")
         return write_mesh(path, self.vertices, self.faces, fmt=fmt, resolution=resolution,
                           rig=rig, pose=pose)
+
+
+def body_warning(model: ShapeModel, body: "Body", exact: bool) -> str:
+    """What to warn of a synthesized body ('' if nothing): the exact solver's
+    note on requests it could not meet, else, without ``exact``, that the
+    regression extrapolated to a body less typical than
+    :data:`~bodyshape_app.solve.WALL_QUANTILE` of people (many of a real
+    person's measurements at once can: all 58 of the male model's at the
+    survey's male means give a 55.5 cm neck for a 39.8 cm request)."""
+    if body.message:
+        return body.message
+    if not exact and model.typicality(body.weights) > WALL_QUANTILE:
+        return (f"the body is less typical than {100 * WALL_QUANTILE:g} % of people (the "
+                "regression extrapolates from these values); --exact gives the closest "
+                "plausible body")
+    return ""
 
 
 def _measurable(model: ShapeModel, values: dict) -> dict:
@@ -227,7 +243,9 @@ class BatchResult:
     ----------
     n_bodies : int
     warnings : list of (str, str)
-        ``(id, message)`` for each body the exact solve could not finish.
+        ``(id, message)`` for each body with a :func:`body_warning`: the
+        exact solve could not finish it, or (without ``exact``) it is an
+        extrapolation less typical than nearly all people.
     """
 
     n_bodies: int
@@ -276,8 +294,9 @@ def synthesize_batch(model: ShapeModel, requests, out_dir: str | Path, fmt: str 
                 write_mesh(tmp / f"{rid}.{fmt}", body.vertices, model.faces,
                            resolution=resolution, rig=rig, pose=pose)
                 w.writerow([rid, *(f"{body.achieved[a]:.6g}" for a in model.attribute_names)])
-                if body.message:
-                    warnings.append((rid, body.message))
+                note = body_warning(model, body, exact)
+                if note:
+                    warnings.append((rid, note))
                 n += 1
                 del body
                 # trimesh meshes (the writer's, the girth slices') are reference

@@ -8,6 +8,8 @@ shown with the same label and decimals everywhere.
 It also catches unit slips: ``--set stature=180`` with the default unit
 (metres) is no human stature, but 180 cm is; :func:`check_plausible`
 refuses such a value and names the unit that would make it plausible.
+And it holds the one rule for demographic values (:func:`check_demographic`):
+an age among the ages of the model's people, a sex in its coding.
 """
 
 from __future__ import annotations
@@ -135,6 +137,44 @@ def plausible_range(attribute) -> tuple[float, float] | None:
     return lo / PLAUSIBLE_FACTOR, hi * PLAUSIBLE_FACTOR
 
 
+def demographic_range(attribute) -> tuple[float, float] | None:
+    """(low, high) a demographic attribute's value may take, or None for a measured one.
+
+    The range of the model's own people (``attribute.min`` to ``.max``): for
+    age the adult ages of the survey the model was built from (18-56 y for
+    the shipped models), for sex its coding, 0 (female) to 1 (male).  The
+    regression is linear in them, so beyond it the body is no person's: a
+    sex of 5 made a 230 cm, 212 kg body, an age of -40 a shape no one has.
+    """
+    if attribute.measured:
+        return None
+    return float(attribute.min), float(attribute.max)
+
+
+def check_demographic(attribute, value: float) -> float:
+    """``value`` if it lies in :func:`demographic_range` (always for a measured attribute).
+
+    The one range rule for demographic values wherever they are typed or
+    read: ``--set``, a batch CSV, ``edit``, the Python API, the window's
+    sliders (and a session's requests: :mod:`bodyshape_app.session`).
+
+    Raises
+    ------
+    BodyShapeError
+        Naming the value and the range (and, for sex, its coding).
+    """
+    rng = demographic_range(attribute)
+    if rng is None or rng[0] <= value <= rng[1]:
+        return value
+    name, (lo, hi) = attribute.name, rng
+    if name == "sex":
+        raise BodyShapeError(f"sex = {value:g} is outside its coding, {lo:g} (female) to "
+                             f"{hi:g} (male); values between blend the two")
+    label = UNITS.get(attribute.unit, Unit(attribute.unit, 1.0, 2)).label
+    raise BodyShapeError(f"{name} = {value:g} {label} is outside the range of this model's "
+                         f"people ({lo:g}-{hi:g} {label}); it makes no body beyond it")
+
+
 def check_plausible(attribute, value: float, unit: str = "m", option: str = "--units") -> float:
     """Convert a typed value to SI, refusing one no body has.
 
@@ -189,7 +229,9 @@ def values_to_si(model, values: dict[str, float], units: str = "m",
     """Typed attribute values -> SI (lengths from ``units``; masses stay kg).
 
     Each value is validated by the model and checked by
-    :func:`check_plausible`.
+    :func:`check_demographic` and :func:`check_plausible`.
     """
     values = model.check_values(values)
+    for k, v in values.items():
+        check_demographic(model.attribute(k), v)
     return {k: check_plausible(model.attribute(k), v, units, option) for k, v in values.items()}

@@ -6,7 +6,7 @@ from PySide6 import QtCore, QtWidgets
 
 from ..model import Attribute
 from ..state import AppState
-from ..units import display_unit, fmt_range
+from ..units import demographic_range, display_unit, fmt_range
 from ..vocabulary import BY_NAME, GROUP_TITLES
 from ..vocabulary import GROUPS as VOCABULARY_GROUPS
 
@@ -38,6 +38,10 @@ class AttributeRow(QtWidgets.QWidget):
         span = a.percentile(99) - a.percentile(1)
         self.lo = a.percentile(1) - 0.1 * span
         self.hi = a.percentile(99) + 0.1 * span
+        demographic = demographic_range(a)
+        if demographic is not None:
+            # Within what the model accepts (its people's ages; sex 0-1).
+            self.lo, self.hi = max(self.lo, demographic[0]), min(self.hi, demographic[1])
         if a.name == "sex":
             self.lo, self.hi = 0.0, 1.0
 
@@ -115,7 +119,10 @@ class AttributeRow(QtWidgets.QWidget):
         self.unit_label.setText(label)
         with QtCore.QSignalBlocker(self.spin):
             self.spin.setDecimals(decimals)
-            self.spin.setRange(self.lo * factor * 0.5, self.hi * factor * 1.5)
+            if demographic_range(a) is None:
+                self.spin.setRange(self.lo * factor * 0.5, self.hi * factor * 1.5)
+            else:                        # nothing typed beyond what the model accepts
+                self.spin.setRange(self.lo * factor, self.hi * factor)
             self.spin.setSingleStep(10 ** -decimals * (5 if decimals else 1))
         a = self.attribute
         if a.name == "sex":
