@@ -33,13 +33,12 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from .errors import BodyShapeError, some_names
+from .errors import BodyShapeError, short_repr, some_names
 from .measure import measure as _measure_vertices
 from .meshes import read_body
 from .model import ShapeModel
 from .synth import Body, edit_body, to_si
 from .synth import synthesize as _synthesize
-from .readers import short_repr
 from .template import load_template
 from .units import LENGTH_UNITS
 
@@ -52,8 +51,12 @@ def load_model(name_or_path: str | os.PathLike | None = None) -> ShapeModel:
     Raises
     ------
     BodyShapeError
-        Naming what is wrong with a missing or damaged file.
+        Naming what is wrong with a missing or damaged file, or an argument
+        that is neither a name nor a path.
     """
+    if not (name_or_path is None or isinstance(name_or_path, (str, os.PathLike))):
+        raise BodyShapeError(f"a model is named by a string or a path, "
+                             f"not {short_repr(name_or_path)}")
     return ShapeModel.load(name_or_path)
 
 

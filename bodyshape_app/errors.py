@@ -37,6 +37,21 @@ def some_names(names, shown: int = 8, hint: str = "") -> str:
     return ", ".join(names[:shown]) + f" and {len(names) - shown} more{hint}"
 
 
+def short_repr(x, n: int = 40) -> str:
+    """``repr(x)``, cut to about ``n`` characters, for a message about a value
+    a caller or a file gave (it may be huge).
+
+    Never raises for size: an integer beyond Python's 4300-digit ``repr``
+    limit (or a list holding one), whose ``repr`` is a ``ValueError``, is
+    named by its type.
+    """
+    try:
+        s = repr(x)
+    except ValueError:
+        return f"a value of type {type(x).__name__}, too long to show"
+    return s if len(s) <= n else s[:n] + "..."
+
+
 def printable(text: str) -> str:
     """``text`` with terminal control characters written as escapes (``\\x1b``).
 

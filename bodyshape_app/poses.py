@@ -52,8 +52,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import BodyShapeError, some_names
-from .readers import is_number, load_json, short_repr
+from .errors import BodyShapeError, short_repr, some_names
+from .readers import is_number, load_json
 from .rig import RIG_NAMES, Rig, Skeleton, load_rig
 from .skinning import (
     euler_xyz_matrix, forward_kinematics, quaternion_matrix, rigid, rigid_inverse,

@@ -10,7 +10,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .assets_path import asset_path
-from .errors import BodyShapeError
+from .errors import BodyShapeError, short_repr
 from .skinning import blender_bone_frames, rigid
 from .template import load_template
 
@@ -85,7 +85,8 @@ class Rig:
         try:
             return self.bone_names.index(name)
         except ValueError:
-            raise BodyShapeError(f"the {self.name} rig has no bone {name!r}") from None
+            # A name from a file may be megabytes long: shown cut short.
+            raise BodyShapeError(f"the {self.name} rig has no bone {short_repr(name)}") from None
 
     def subtree(self, name: str) -> np.ndarray:
         """(B,) bool: the bone ``name`` and every bone below it."""

@@ -15,11 +15,11 @@ import numpy as np
 import trimesh
 
 from .output_dir import atomic_dir
-from .errors import LISTED_BY_INFO, BodyShapeError, some_names
+from .errors import LISTED_BY_INFO, BodyShapeError, short_repr, some_names
 from .meshes import mesh_format, write_mesh
 from .model import ShapeModel
-from .poses import parse_pose
-from .readers import CSV_LIMIT, SAFE_ID, iter_csv, parse_number, read_text, short_repr
+from .poses import Pose, parse_pose
+from .readers import CSV_LIMIT, SAFE_ID, iter_csv, parse_number, read_text
 from .resolution import at_resolution
 from .solve import WALL_QUANTILE, solve_exact
 from .units import values_to_si
@@ -100,6 +100,15 @@ class Body:
         """
         if not isinstance(path, (str, os.PathLike)):
             raise BodyShapeError(f"export needs a file path, not {short_repr(path)}")
+        # The writer compares these with its tables: another type would be a
+        # TypeError or AttributeError there, not a message.
+        for name, value, kinds in (("resolution", resolution, (str,)),
+                                   ("fmt", fmt, (str, type(None))),
+                                   ("rig", rig, (str, type(None))),
+                                   ("pose", pose, (str, os.PathLike, Pose, type(None)))):
+            if not isinstance(value, kinds):
+                raise BodyShapeError(f"export: {name} {short_repr(value)} is not a "
+                                     f"{' or '.join(k.__name__ for k in kinds)}")
         return write_mesh(path, self.vertices, self.faces, fmt=fmt, resolution=resolution,
                           rig=rig, pose=pose)
 
