@@ -172,7 +172,9 @@ class ShapeModel:
             return self._by_name[name]
         except KeyError:
             listed = some_names(self.attribute_names, hint=LISTED_BY_INFO)
-            raise BodyShapeError(f"unknown attribute {name!r}; this model has: {listed}") from None
+            # A name typed or read from a file may be huge: shown cut short.
+            raise BodyShapeError(f"unknown attribute {short_repr(name)}; this model has: "
+                                 f"{listed}") from None
 
     # ------------------------------------------------------------------
     # Shape space

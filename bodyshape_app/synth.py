@@ -31,19 +31,25 @@ def to_si(model: ShapeModel, values: dict[str, float], units: str = "m") -> dict
     return values_to_si(model, values, units)
 
 
+def _cut(name: str, n: int = 40) -> str:
+    """A typed name for a message, cut to ``n`` characters (an argument may be 128 kB)."""
+    return name if len(name) <= n else name[:n] + "..."
+
+
 def parse_assignments(items: list[str] | None) -> dict[str, float]:
     """``["stature=1.80", "weight=75"]`` -> ``{"stature": 1.8, "weight": 75.0}``."""
     out: dict[str, float] = {}
     for item in items or []:
         if "=" not in item:
-            raise BodyShapeError(f"--set expects NAME=VALUE, got {item!r}")
+            raise BodyShapeError(f"--set expects NAME=VALUE, got {short_repr(item)}")
         name, value = (s.strip() for s in item.split("=", 1))
         if name in out:
-            raise BodyShapeError(f"--set {name} is given twice; give each attribute once")
+            raise BodyShapeError(f"--set {_cut(name)} is given twice; give each attribute once")
         try:
             out[name] = float(value)
         except ValueError:
-            raise BodyShapeError(f"--set {name}: not a number: {value!r}") from None
+            raise BodyShapeError(f"--set {_cut(name)}: not a number: "
+                                 f"{short_repr(value)}") from None
     return out
 
 
@@ -213,7 +219,9 @@ class BatchRequests:
         _, cols = next(rows)
         unknown = [c for c in cols if c != "id" and c not in model.attribute_names]
         if unknown:
-            raise BodyShapeError(f"{path}: unknown column(s) {', '.join(unknown)}; the model's "
+            # A planted header may hold thousands of names, each megabytes long.
+            raise BodyShapeError(f"{path}: unknown column(s) "
+                                 f"{some_names(map(short_repr, unknown), 5)}; the model's "
                                  f"attributes are {some_names(model.attribute_names, hint=LISTED_BY_INFO)}")
         seen = set()
         for n, (line, cells) in enumerate(rows, start=1):

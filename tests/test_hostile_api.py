@@ -436,3 +436,25 @@ def test_batch_warns_per_row_of_an_atypical_body(tmp_path, male):
                       *[f"--set={k}={x:.6g}" for k, x in values.items()],
                       "-o", str(tmp_path / "one.ply"))
     assert "less typical than" in single.stderr
+
+
+# --- 15. names echoed cut short --------------------------------------------------
+
+def test_huge_names_from_the_command_line_and_csv_are_echoed_short(tmp_path, body):
+    name = "n" * 100_000
+    out = tmp_path / "o.ply"
+    for args in (["--set", f"{name}=1"], ["--set", f"stature={name}"],
+                 ["--set", "stature=1.7", "--set", "weight=70", "--set", name]):
+        err = _one_line_error(run_main(main, "synth", "--model", "male", *args, "-o", str(out)),
+                              out)
+        assert len(err) < 1500, len(err)
+    csv = tmp_path / "req.csv"
+    csv.write_text("id," + ",".join(f"{c * 50_000}" for c in "abcdefg") + "\nr,1,2,3,4,5,6,7\n")
+    crowd = tmp_path / "crowd"
+    err = _one_line_error(run_main(main, "synth", "--model", "male", "--batch", str(csv),
+                                   "-o", str(crowd)), crowd)
+    assert "unknown column" in err and "and 2 more" in err and len(err) < 1500, len(err)
+    individual = body.export(tmp_path / "me.ply")
+    err = _one_line_error(run_main(main, "edit", str(individual), "--model", "male", "--hold",
+                                   name, "--set", "weight=70", "-o", str(out)), out)
+    assert "unknown attribute 'nnnn" in err and len(err) < 1500
