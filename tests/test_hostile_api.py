@@ -34,6 +34,13 @@ FUZZ = settings(max_examples=EXAMPLES, deadline=None, database=None,
                                        HealthCheck.function_scoped_fixture])
 
 
+def _mostly(valid, junk):
+    """``valid`` four times in five, else ``junk``: most inputs then get past
+    the first check, to the body and the checks after it."""
+    # (one_of would flatten junk's own branches in beside valid's and drown it.)
+    return st.sampled_from((0, 0, 0, 0, 1)).flatmap(lambda k: (valid, junk)[k])
+
+
 @pytest.fixture(scope="module")
 def male():
     return bs.load_model("male")
@@ -177,35 +184,42 @@ _json = st.recursive(_leaf, lambda kids: st.lists(kids, max_size=3)
                      | st.dictionaries(st.text(max_size=6), kids, max_size=3), max_leaves=8)
 _num = st.one_of(st.floats(allow_nan=False, allow_infinity=False), st.integers(-10**20, 10**20),
                  st.sampled_from([0, 1e200, -1e200, 5e-324, 1e308, -1e308]))
-_rotation = st.one_of(st.lists(_num, min_size=3, max_size=3),
-                      st.lists(_num, min_size=4, max_size=4),
-                      st.fixed_dictionaries({"quaternion": st.lists(_num, min_size=4,
-                                                                    max_size=4)}), _json)
+_angle = _mostly(st.floats(-180, 180), _num)
+_rotation = _mostly(
+    st.one_of(st.lists(_angle, min_size=3, max_size=3), st.lists(_num, min_size=4, max_size=4),
+              st.fixed_dictionaries({"quaternion": st.lists(_num, min_size=4, max_size=4)})),
+    _json)
 
 
 def _bones(rig):
     names = list(load_rig(rig).bone_names)
-    return st.sampled_from(names[:6] + ["nope", ""])
+    return _mostly(st.sampled_from(names), st.sampled_from(["nope", "", "x" * 1000]))
+
+
+def _field(valid):
+    return _mostly(valid, _json)
 
 
 _ours = st.fixed_dictionaries(
-    {"rig": st.one_of(st.just("game_engine"), st.sampled_from(RIG_NAMES), _json),
-     "units": st.one_of(st.sampled_from(["degrees", "radians"]), _json),
-     "rotations": st.one_of(st.dictionaries(_bones("game_engine"), _rotation, max_size=4),
-                            _json)},
-    optional={"description": _json, "extra": _json})
+    {"rig": _field(st.just("game_engine")), "units": _field(st.sampled_from(["degrees",
+                                                                              "radians"])),
+     "rotations": _field(st.dictionaries(_bones("game_engine"), _rotation, min_size=1,
+                                         max_size=4))},
+    optional={"description": _field(st.text(max_size=20))})
 _mpfb = st.fixed_dictionaries(
-    {"skeleton_type": st.one_of(st.sampled_from(["default", "default_no_toes"]), _json),
-     "bone_rotations": st.one_of(st.dictionaries(_bones("default"), _rotation, max_size=4),
-                                 _json)},
-    optional={"bone_rotation_modes": st.one_of(
-        st.dictionaries(_bones("default"), st.one_of(st.sampled_from(["XYZ", "QUATERNION",
-                                                                      "ZYX"]), _json)),
-        _json), "bone_translations": _json, "has_ik_bones": _json})
+    {"skeleton_type": _field(st.sampled_from(["default", "default_no_toes"])),
+     "bone_rotations": _field(st.dictionaries(_bones("default"), _rotation, min_size=1,
+                                         max_size=4))},
+    optional={"bone_rotation_modes": _field(st.dictionaries(
+        _bones("default"), _field(st.sampled_from(["XYZ", "QUATERNION", "ZYX"])), max_size=4)),
+        "bone_translations": _field(st.just({})), "has_ik_bones": _field(st.booleans())})
+# Now and then a key no pose file has, or another rig's name.
+_odd = st.one_of(_ours.map(lambda d: {**d, "rotatoins": {}}),
+                 _ours.map(lambda d: {**d, "rig": "mixamo"}), _json)
 
 
 @FUZZ
-@given(doc=st.one_of(_ours, _mpfb, _json))
+@given(doc=_mostly(st.one_of(_ours, _mpfb), _odd))
 def test_fuzz_pose_files(tmp_path, doc):
     path = tmp_path / "fuzz.json"
     path.write_text(json.dumps(doc))
@@ -213,7 +227,9 @@ def test_fuzz_pose_files(tmp_path, doc):
         pose = read_pose(path)
     except BodyShapeError as exc:
         assert "\n" not in str(exc) and len(str(exc)) < 1000, str(exc)[:1000]
+        event("refused")
         return
+    event(f"read, {('no bone', 'one bone', 'bones')[min(len(pose.rotations), 2)]}")
     for r in pose.rotations.values():       # every rotation a rotation
         assert np.isfinite(r).all()
         np.testing.assert_allclose(r @ r.T, np.eye(3), atol=1e-9)
@@ -273,13 +289,6 @@ _value = st.one_of(st.sampled_from([1.8, 1.6, 75.0, 0.4, 30.0, 180.0, -5.0, 0.0,
 _names = st.sampled_from(["stature", "weight", "age", "neck_circumference", "sex", "Stature"])
 
 
-def _mostly(valid, junk=_junk):
-    """``valid`` four times in five, else ``junk``: most inputs then get past
-    the first check, to the body and the checks after it."""
-    # (one_of would flatten junk's own branches in beside valid's and drown it.)
-    return st.sampled_from((0, 0, 0, 0, 1)).flatmap(lambda k: (valid, junk)[k])
-
-
 # Plausible requests of the male model, or any mapping of anything.
 _plausible = st.fixed_dictionaries({}, optional={
     "stature": st.floats(1.5, 2.0), "weight": st.floats(55, 110), "age": st.floats(18, 56),
@@ -307,7 +316,7 @@ def _survives(call):
 
 
 @FUZZ
-@given(model=_mostly(st.just("male")), values=_values,
+@given(model=_mostly(st.just("male"), _junk), values=_values,
        kwargs=_mostly(st.just({}), st.dictionaries(_names, _value, max_size=3)), exact=_flag,
        others=_mostly(st.sampled_from(["trend", "mean"]), st.one_of(st.just("median"), _junk)),
        units=_mostly(st.just("m"), st.one_of(st.sampled_from([*LENGTH_UNITS, "km"]), _junk)))
