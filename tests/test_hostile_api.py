@@ -372,6 +372,7 @@ def test_fuzz_body_export(body, tmp_path, name, resolution, fmt, rig, pose):
     if isinstance(pose, str) and pose.endswith(".json"):
         pose = str(_pose_file(tmp_path / pose, {"upperarm_l": [0, 0, 30]}))
     _survives(lambda: body.export(path, resolution=resolution, fmt=fmt, rig=rig, pose=pose))
+    _survives(lambda: body.to_trimesh(resolution))
 
 
 # --- 14. demographic ranges, batch warnings ---------------------------------------
