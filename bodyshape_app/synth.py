@@ -86,6 +86,9 @@ class Body:
 
     def to_trimesh(self, resolution: str = "base"):
         """The body as a :class:`trimesh.Trimesh` (``"fine"``: one Loop subdivision)."""
+        if not isinstance(resolution, str):
+            # at_resolution's message would repr it (a ValueError for a huge int).
+            raise BodyShapeError(f"unknown resolution {short_repr(resolution)}; use base or fine")
         v, f = at_resolution(self.vertices, self.faces, resolution)
         return trimesh.Trimesh(v, f, process=False)
 
