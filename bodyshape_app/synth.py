@@ -127,8 +127,8 @@ def body_warning(model: ShapeModel, body: "Body", exact: bool) -> str:
     note on requests it could not meet, else, without ``exact``, that the
     regression extrapolated to a body less typical than
     :data:`~bodyshape_app.solve.WALL_QUANTILE` of people (many of a real
-    person's measurements at once can: all 58 of the male model's at the
-    survey's male means give a 55.5 cm neck for a 39.8 cm request)."""
+    person's measurements at once can: every attribute of the male model at
+    the survey's male means gives a 55.5 cm neck for a 39.8 cm request)."""
     if body.message:
         return body.message
     if not exact and model.typicality(body.weights) > WALL_QUANTILE:
