@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import csv
 import gc
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -14,13 +15,13 @@ import numpy as np
 import trimesh
 
 from .output_dir import atomic_dir
-from .errors import LISTED_BY_INFO, BodyShapeError, some_names
+from .errors import LISTED_BY_INFO, BodyShapeError, short_repr, some_names
 from .meshes import mesh_format, write_mesh
 from .model import ShapeModel
-from .poses import parse_pose
+from .poses import Pose, parse_pose
 from .readers import CSV_LIMIT, SAFE_ID, iter_csv, parse_number, read_text
 from .resolution import at_resolution
-from .solve import solve_exact
+from .solve import WALL_QUANTILE, solve_exact
 from .units import values_to_si
 
 
@@ -30,19 +31,25 @@ def to_si(model: ShapeModel, values: dict[str, float], units: str = "m") -> dict
     return values_to_si(model, values, units)
 
 
+def _cut(name: str, n: int = 40) -> str:
+    """A typed name for a message, cut to ``n`` characters (an argument may be 128 kB)."""
+    return name if len(name) <= n else name[:n] + "..."
+
+
 def parse_assignments(items: list[str] | None) -> dict[str, float]:
     """``["stature=1.80", "weight=75"]`` -> ``{"stature": 1.8, "weight": 75.0}``."""
     out: dict[str, float] = {}
     for item in items or []:
         if "=" not in item:
-            raise BodyShapeError(f"--set expects NAME=VALUE, got {item!r}")
+            raise BodyShapeError(f"--set expects NAME=VALUE, got {short_repr(item)}")
         name, value = (s.strip() for s in item.split("=", 1))
         if name in out:
-            raise BodyShapeError(f"--set {name} is given twice; give each attribute once")
+            raise BodyShapeError(f"--set {_cut(name)} is given twice; give each attribute once")
         try:
             out[name] = float(value)
         except ValueError:
-            raise BodyShapeError(f"--set {name}: not a number: {value!r}") from None
+            raise BodyShapeError(f"--set {_cut(name)}: not a number: "
+                                 f"{short_repr(value)}") from None
     return out
 
 
@@ -79,6 +86,9 @@ class Body:
 
     def to_trimesh(self, resolution: str = "base"):
         """The body as a :class:`trimesh.Trimesh` (``"fine"``: one Loop subdivision)."""
+        if not isinstance(resolution, str):
+            # at_resolution's message would repr it (a ValueError for a huge int).
+            raise BodyShapeError(f"unknown resolution {short_repr(resolution)}; use base or fine")
         v, f = at_resolution(self.vertices, self.faces, resolution)
         return trimesh.Trimesh(v, f, process=False)
 
@@ -90,9 +100,42 @@ class Body:
         skeleton and skin into a GLB; ``pose`` (``a-pose``, ``t-pose``,
         ``seated`` or a pose file) poses it (:mod:`bodyshape_app.poses`). The
         measurements stay the rest pose's.
+
+        Raises
+        ------
+        BodyShapeError
+            A path that is not a string or path, an unknown format,
+            resolution, rig or pose; a failed write (nothing half-written).
         """
+        if not isinstance(path, (str, os.PathLike)):
+            raise BodyShapeError(f"export needs a file path, not {short_repr(path)}")
+        # The writer compares these with its tables: another type would be a
+        # TypeError or AttributeError there, not a message.
+        for name, value, kinds in (("resolution", resolution, (str,)),
+                                   ("fmt", fmt, (str, type(None))),
+                                   ("rig", rig, (str, type(None))),
+                                   ("pose", pose, (str, os.PathLike, Pose, type(None)))):
+            if not isinstance(value, kinds):
+                raise BodyShapeError(f"export: {name} {short_repr(value)} is not a "
+                                     f"{' or '.join(k.__name__ for k in kinds)}")
         return write_mesh(path, self.vertices, self.faces, fmt=fmt, resolution=resolution,
                           rig=rig, pose=pose)
+
+
+def body_warning(model: ShapeModel, body: "Body", exact: bool) -> str:
+    """What to warn of a synthesized body ('' if nothing): the exact solver's
+    note on requests it could not meet, else, without ``exact``, that the
+    regression extrapolated to a body less typical than
+    :data:`~bodyshape_app.solve.WALL_QUANTILE` of people (many of a real
+    person's measurements at once can: every attribute of the male model at
+    the survey's male means gives a 55.5 cm neck for a 39.8 cm request)."""
+    if body.message:
+        return body.message
+    if not exact and model.typicality(body.weights) > WALL_QUANTILE:
+        return (f"the body is less typical than {100 * WALL_QUANTILE:g} % of people (the "
+                "regression extrapolates from these values); --exact gives the closest "
+                "plausible body")
+    return ""
 
 
 def _measurable(model: ShapeModel, values: dict) -> dict:
@@ -179,7 +222,9 @@ class BatchRequests:
         _, cols = next(rows)
         unknown = [c for c in cols if c != "id" and c not in model.attribute_names]
         if unknown:
-            raise BodyShapeError(f"{path}: unknown column(s) {', '.join(unknown)}; the model's "
+            # A planted header may hold thousands of names, each megabytes long.
+            raise BodyShapeError(f"{path}: unknown column(s) "
+                                 f"{some_names(map(short_repr, unknown), 5)}; the model's "
                                  f"attributes are {some_names(model.attribute_names, hint=LISTED_BY_INFO)}")
         seen = set()
         for n, (line, cells) in enumerate(rows, start=1):
@@ -218,7 +263,9 @@ class BatchResult:
     ----------
     n_bodies : int
     warnings : list of (str, str)
-        ``(id, message)`` for each body the exact solve could not finish.
+        ``(id, message)`` for each body with a :func:`body_warning`: the
+        exact solve could not finish it, or (without ``exact``) it is an
+        extrapolation less typical than nearly all people.
     """
 
     n_bodies: int
@@ -267,8 +314,9 @@ def synthesize_batch(model: ShapeModel, requests, out_dir: str | Path, fmt: str 
                 write_mesh(tmp / f"{rid}.{fmt}", body.vertices, model.faces,
                            resolution=resolution, rig=rig, pose=pose)
                 w.writerow([rid, *(f"{body.achieved[a]:.6g}" for a in model.attribute_names)])
-                if body.message:
-                    warnings.append((rid, body.message))
+                note = body_warning(model, body, exact)
+                if note:
+                    warnings.append((rid, note))
                 n += 1
                 del body
                 # trimesh meshes (the writer's, the girth slices') are reference
