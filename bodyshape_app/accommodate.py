@@ -216,7 +216,9 @@ def parse_mix(text: str | None, sexes: Sequence[str]) -> dict[str, float]:
     total = sum(mix.values())
     if abs(total - 1.0) > MIX_TOLERANCE:
         raise BodyShapeError(f"--mix shares sum to {total:g}, not 1")
-    return {s: mix.get(s, 0.0) for s in sexes}
+    # Within the tolerance, the shares are what was meant: scaled to sum to
+    # exactly 1, so the reported ones do (0.5000005 twice read 1.000001).
+    return {s: mix.get(s, 0.0) / total for s in sexes}
 
 
 @dataclass(frozen=True)

@@ -6,10 +6,8 @@ points on accommodation limits) made into bodies.  Each member's other
 population variables are set to their Gaussian conditional expectation given
 its key values (:meth:`bodyshape_app.population.Population.conditional`),
 its body is synthesized with the shipped model of its sex, exactly by
-default (the key dimensions met on the mesh within the plausibility wall,
-the others following the model's trend), and :func:`write_family` writes the meshes, ``family.csv``
-and a contact sheet (``family.png``: the family side by side on one floor,
-to scale).
+default, and :func:`write_family` writes the meshes, ``family.csv`` and a
+contact sheet (``family.png``, to scale).
 
 Every manikin is held to the rules a body made by ``bodyshape synth``
 is: a key value no body has (beyond :func:`bodyshape_app.units.plausible_range`,
@@ -19,9 +17,8 @@ closest plausible body (its key dimensions requested, not held, as
 ``synth --exact`` makes them) and says what it misses; without it, a body
 less typical than the wall's 99.9 % says so; a key value outside the
 population's 1st-99th percentiles is an extrapolation
-(:func:`member_warnings`).  A demographic key dimension (age), which a mesh
-does not measure, is met through the shape's prediction of it
-(:func:`make_member`).  The table says the coverage the manikins' measured
+(:func:`member_warnings`).  An age, which a mesh does not measure, is met
+through the shape's prediction of it, within the model's people's ages.  The table says the coverage the manikins' measured
 key values span (:func:`spanned_coverage`).
 """
 
@@ -46,7 +43,7 @@ from .poses import parse_pose, pose_body
 from .render import check_strip, render_strip
 from .solve import WALL_QUANTILE
 from .synth import Body, synthesize
-from .units import fmt, fmt_range, plausible_range
+from .units import demographic_range, fmt, fmt_range, plausible_range
 
 #: The folder's table and contact sheet.
 CSV_NAME, SHEET_NAME = "family.csv", "family.png"
@@ -68,10 +65,8 @@ def family_models(name_or_path: str | Path | None) -> dict[str, ShapeModel]:
     Parameters
     ----------
     name_or_path : str or Path or None
-        ``"male"`` or ``"female"``: that bundled model; ``"all"`` (or None):
-        both bundled per-sex models, each for its own sex; a model file: for
-        its own sex (its metadata's), or, for a combined model with a
-        ``sex`` attribute, for both sexes.
+        ``"male"``, ``"female"``: that bundled model; ``"all"`` (None): both,
+        each for its own sex; a model file: for its sex (a combined one's: both).
 
     Raises
     ------
@@ -194,6 +189,12 @@ def member_warnings(member: Member, system: str = "metric") -> list[str]:
         if name not in model.attribute_names:
             continue
         a = model.attribute(name)
+        rng = demographic_range(a)
+        if rng is not None and not rng[0] <= value <= rng[1]:
+            out.append(f"{name} = {fmt(value, a.unit, system)} is beyond the model's people ("
+                       f"{fmt_range(*rng, a.unit, system)}): made at "
+                       f"{fmt(member.measured.get(name, value), a.unit, system)}")
+            continue
         if not a.measured:
             got = member.measured.get(name, value)
             if abs(got - value) > DEMOGRAPHIC_MET * max(a.std, 1e-9):
@@ -226,21 +227,21 @@ def make_member(point: KeyPoint, model: ShapeModel, population: Population,
     """The manikin at ``point``: its requested values made into a body of ``model``.
 
     The key dimensions are asked of the model (with ``exact``, met on the
-    mesh by :func:`bodyshape_app.solve.solve_exact` within its plausibility
-    wall, as ``synth --exact`` meets them: beyond it, the closest plausible
-    body, with the solver's note); every other
-    measurement follows the model's trend in measurement space, the
+    mesh within its plausibility wall, as ``synth --exact`` meets them);
+    every other measurement follows the model's trend in measurement space, the
     conditional expectation given the key ones over its training people.
     ``requested`` records the population's conditional expectation beside
     it.  Asking the solver for all ~60 at once would make it trade the key
     dimensions against measurements the mesh cannot carry.  A combined
-    model is asked for the point's sex as well.  A demographic key value
-    (age), which no mesh measures, is predicted from the body's shape: the
-    value the regression is given is corrected (secant steps) until the
-    prediction is the one asked, within :data:`DEMOGRAPHIC_MET`.
+    model is asked for the point's sex as well.  An age, which no mesh
+    measures, is predicted from the body's shape: the value given is corrected
+    (secant steps) until the prediction is the one asked (:data:`DEMOGRAPHIC_MET`).
     """
     requested = member_request(population, point.sex, point.values)
     values = {n: v for n, v in point.values.items() if n in model.attribute_names}
+    for n, v in values.items():   # an age within the model's people's, as synth asks
+        lo, hi = demographic_range(model.attribute(n)) or (v, v)
+        values[n] = min(max(v, lo), hi)
     if "sex" in model.attribute_names:
         values["sex"] = 1.0 if point.sex == "male" else 0.0
     body = _meet_demographics(model, values, [n for n in point.values if n in values], exact)
@@ -276,9 +277,8 @@ def _meet_demographics(model: ShapeModel, values: dict, keys: Sequence[str],
         trial = dict(given)
         for n in demo:
             step = (target[n] - body.achieved[n]) / slope[n]
-            rng = plausible_range(model.attribute(n))
-            trial[n] = given[n] + step if rng is None else min(max(given[n] + step, rng[0]),
-                                                               rng[1])
+            rng = demographic_range(model.attribute(n))
+            trial[n] = min(max(given[n] + step, rng[0]), rng[1])
         nxt = synthesize(model, trial, exact=exact)
         for n in demo:
             dx = trial[n] - given[n]

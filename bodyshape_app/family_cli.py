@@ -28,7 +28,7 @@ from .units import LENGTH_UNITS, fmt, system_of
 
 EXAMPLES = """\
   bodyshape family --model female --dims stature,weight --coverage 0.90 -o family/
-  bodyshape accommodate --model all --limit stature<=1.90 --limit hip_breadth<=0.32"""
+  bodyshape accommodate --model all --limit 'stature<=1.90' --limit 'hip_breadth<=0.32'"""
 
 
 #: A family spans the coverage asked when the radius of the ellipsoid its
@@ -190,6 +190,7 @@ def cmd_family(args) -> int:
     if args.method == "ellipse":
         check_ellipse(len(names), args.points)
     mesh_format(f"x.{args.format}")
+    parse_pose(args.pose)
     models = family_models(args.model)
     check_dimensions(models, names)
     _, points = family_points(population, list(models), names, args.coverage, args.method,
@@ -219,6 +220,8 @@ def cmd_accommodate(args) -> int:
     seed = check_seed(args.seed)
     if args.output:
         mesh_format(f"x.{args.format}")
+        # The pose file is read before the shares are printed, not after.
+        parse_pose(args.pose)
     bar = _Bar("bodyshape: accommodation")
     try:
         # One BLAS thread: the points' products are small, and threads that

@@ -31,7 +31,7 @@ from typing import Iterator
 
 import numpy as np
 
-from .errors import BodyShapeError
+from .errors import BodyShapeError, short_repr  # noqa: F401 (re-exported: readers.short_repr)
 
 KiB = 1 << 10
 MiB = 1 << 20
@@ -434,7 +434,3 @@ def load_json(path: str | Path, limit: int = JSON_LIMIT, what: str = "JSON docum
     return loads_json(read_text(path, limit, what), str(path), what, max_depth=max_depth)
 
 
-def short_repr(x, n: int = 40) -> str:
-    """``repr(x)``, cut to about ``n`` characters (a hostile value may be huge)."""
-    s = repr(x)
-    return s if len(s) <= n else s[:n] + "..."

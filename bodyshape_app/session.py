@@ -32,6 +32,7 @@ from .atomic import write_text
 from .errors import BodyShapeError
 from .model import BUNDLED, ShapeModel, resolve_model_path
 from .readers import is_number, load_json
+from .units import check_demographic
 
 SESSION_FORMAT = 1
 
@@ -205,6 +206,10 @@ def validate_session(doc: dict, model: ShapeModel) -> Session:
     requested = model.check_values(doc.get("requested", {}))
     for name, x in requested.items():
         a = model.attribute(name)
+        try:
+            check_demographic(a, x)     # the one range rule for ages and sexes
+        except BodyShapeError as exc:
+            raise BodyShapeError(f"session requests {exc}") from None
         spread = MAX_SESSION_SD * max(a.std, a.max - a.min, 1e-9)
         if not a.mean - spread <= x <= a.mean + spread:
             raise BodyShapeError(f"session requests {name} = {x:g} {a.unit}, outside what "

@@ -468,3 +468,38 @@ def test_huge_names_from_the_command_line_and_csv_are_echoed_short(tmp_path, bod
     err = _one_line_error(run_main(main, "edit", str(individual), "--model", "male", "--hold",
                                    name, "--set", "weight=70", "-o", str(out)), out)
     assert "unknown attribute 'nnnn" in err and len(err) < 1500
+
+
+def test_a_session_asking_an_age_beyond_the_models_people_is_refused(male, tmp_path):
+    state = AppState(male)
+    state.set_value("stature", 1.82, undoable=True)
+    path = tmp_path / "s.json"
+    state.save_session(path)
+    doc = json.loads(path.read_text())
+    doc["requested"]["age"] = -50.0
+    fresh = AppState(male)
+    before = fresh.weights.copy()
+    with pytest.raises(BodyShapeError, match="session requests age = -50"):
+        fresh.load_session(doc)
+    np.testing.assert_array_equal(fresh.weights, before)
+
+
+def test_mix_shares_within_the_tolerance_are_reported_summing_to_one(capsys):
+    from bodyshape_app.accommodate import parse_mix
+
+    mix = parse_mix("male=0.5000005,female=0.5000005", ("male", "female"))
+    assert sum(mix.values()) == pytest.approx(1.0, abs=1e-15)
+    assert main(["accommodate", "--limit", "stature<=1.8",
+                 "--mix", "male=0.5000005,female=0.5000005"]) == 0
+    out = capsys.readouterr().out
+    assert "1.000001" not in out and "0.5000005" not in out
+
+
+def test_accommodate_reads_its_pose_file_before_printing_the_shares(tmp_path, capsys):
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"skeleton_type": ["default"], "bone_rotations": {}}))
+    code = main(["accommodate", "--model", "female", "--limit", "stature<=1.75",
+                 "--pose", str(bad), "-o", str(tmp_path / "out")])
+    out, err = capsys.readouterr()
+    assert code == 2 and "inside" not in out and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "out").exists()

@@ -18,6 +18,8 @@ import os
 
 import numpy as np
 import pytest
+
+from bodyshape_app.model import ShapeModel
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -316,9 +318,19 @@ def test_a_family_keyed_on_age_meets_it(tmp_path):
                     "-o", str(out))
     assert_clean_exit(proc, ok=(0,))
     assert "age is" not in proc.stderr  # no miss to warn of
+    age = ShapeModel.load("female").attribute("age")
     for r in _rows(out):
-        # Was 1.5 y off; met to 0.01 of age's standard deviation.
-        assert abs(float(r["age_predicted"]) - float(r["age_requested"])) < 0.1, r["id"]
+        asked = float(r["age_requested"])
+        if age.min <= asked <= age.max:
+            # Was 1.5 y off; met to 0.01 of age's standard deviation.
+            assert abs(float(r["age_predicted"]) - asked) < 0.1, r["id"]
+        else:
+            # The Gaussian's tail below the survey's youngest: made at the
+            # model's people's end, as synth would make it, and said so.
+            end = age.min if asked < age.min else age.max
+            assert abs(float(r["age_predicted"]) - end) < 0.1, r["id"]
+            assert f"{r['id']}: age = " in proc.stderr and "beyond the model's people" \
+                in proc.stderr
         assert abs(float(r["stature_measured"]) - float(r["stature_requested"])) < 1e-3
 
 
@@ -335,5 +347,7 @@ def test_an_age_not_met_is_warned_naming_the_manikin(tmp_path, monkeypatch):
               if abs(float(r["age_predicted"]) - float(r["age_requested"])) > 0.1]
     assert missed
     for i in missed:
-        line = next(ln for ln in proc.stderr.splitlines() if f"warning: {i}: age is" in ln)
-        assert "as the shape predicts it" in line and "asked" in line
+        line = next(ln for ln in proc.stderr.splitlines() if f"warning: {i}: age " in ln)
+        # A miss within the model's people's ages, or an age beyond them made at their end.
+        assert ("as the shape predicts it" in line and "asked" in line) or \
+            "beyond the model's people" in line
