@@ -43,7 +43,7 @@ from .keydims import KeyPoint, moments
 from .normal_box import (GENZ_DIMENSIONS, REPEATS, SURVEY_POINTS, count_inside, factor,
                          genz_share, method_of, normal_points, qmc_share)
 from .population import Population
-from .units import MASS_UNITS, check_plausible, fmt
+from .units import MASS_UNITS, fmt, mass_unit_of, parse_typed, typed_to_si
 
 _LIMIT = re.compile(r"\s*([A-Za-z_][A-Za-z0-9_]*)\s*(<=|>=)\s*([^\s<>=]+)\s*")
 #: Statistics re-estimated for the survey's standard error: 200 give it to
@@ -97,7 +97,7 @@ class _Variable:
 
 
 def parse_limit(text: str, population: Population, length_unit: str = "m",
-                mass_unit: str = "kg", option: str = "--units") -> Limit:
+                mass_unit: str | None = None, option: str = "--units") -> Limit:
     """``"stature<=1.90"`` -> ``Limit("stature", "<=", 1.9)``.
 
     Parameters
@@ -110,8 +110,10 @@ def parse_limit(text: str, population: Population, length_unit: str = "m",
         (a length in the wrong unit is refused with a hint).
     length_unit : str
         A key of :data:`bodyshape_app.units.LENGTH_UNITS`.
-    mass_unit : str
-        A key of :data:`bodyshape_app.units.MASS_UNITS`.
+    mass_unit : str, optional
+        A key of :data:`bodyshape_app.units.MASS_UNITS`: pounds with inches,
+        else kilograms, by default (:func:`~bodyshape_app.units.mass_unit_of`).
+        A value may carry its own unit (``weight<=180lb``, ``stature<=180cm``).
     option : str
         What sets the units, named in a unit slip's hint.
 
@@ -127,19 +129,15 @@ def parse_limit(text: str, population: Population, length_unit: str = "m",
                              f"stature<=1.90), got {str(text)[:60]!r}")
     name, op, raw = m.groups()
     population.index(name)  # a clear error naming the known variables
-    try:
-        value = float(raw)
-    except ValueError:
-        raise BodyShapeError(f"--limit {name}{op}: not a number: {raw[:40]!r}") from None
+    value, unit = parse_typed(raw, f"--limit {name}{op}")
     if not math.isfinite(value) or value <= 0:
         raise BodyShapeError(f"--limit {name}{op}{raw}: the value must be a positive number")
+    mass_unit = mass_unit or mass_unit_of(length_unit)
     if mass_unit not in MASS_UNITS:
         raise BodyShapeError(f"unknown mass unit {mass_unit!r}; use one of "
                              f"{', '.join(MASS_UNITS)}")
     var = _Variable(population, name)
-    if var.unit == "kg":
-        value *= MASS_UNITS[mass_unit]
-    return Limit(name, op, check_plausible(var, value, length_unit, option))
+    return Limit(name, op, typed_to_si(var, value, unit, length_unit, mass_unit, option))
 
 
 def check_limits(limits: Sequence[Limit]) -> tuple[Limit, ...]:
@@ -166,7 +164,7 @@ def check_limits(limits: Sequence[Limit]) -> tuple[Limit, ...]:
 
 
 def parse_limits(texts: Sequence[str], population: Population, length_unit: str = "m",
-                 mass_unit: str = "kg", option: str = "--units") -> tuple[Limit, ...]:
+                 mass_unit: str | None = None, option: str = "--units") -> tuple[Limit, ...]:
     """Every ``--limit`` parsed (:func:`parse_limit`) and checked (:func:`check_limits`)."""
     return check_limits([parse_limit(t, population, length_unit, mass_unit, option)
                          for t in texts or ()])

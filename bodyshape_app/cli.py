@@ -25,7 +25,7 @@ from .rig import RIG_CHOICES
 from .render import MAX_TREND_BODIES, parse_size, render_png, render_strip
 from .synth import (body_warning, edit_body, parse_assignments, read_requests, synthesize,
                     synthesize_batch, to_si)
-from .units import LENGTH_UNITS, fmt, fmt_range, system_of
+from .units import LENGTH_UNITS, UNITS, fmt, fmt_range, mass_unit_of, system_of
 from .vocabulary import BY_NAME, FAITHFUL, GROUP_TITLES, GROUPS
 
 log = logging.getLogger(__name__)
@@ -38,14 +38,18 @@ def cmd_measure(args) -> int:
     if args.json:
         print(json.dumps({k: round(v, 6) for k, v in values.items()}, indent=1))
         return 0
-    system = system_of(args.units)
+    # Lengths in the unit asked (m, cm, mm or in), masses in kg or, with in, lb.
+    length = args.units or "cm"
+    shown = {"m": UNITS[length], "kg": UNITS[mass_unit_of(length)]}
     width = max(map(len, values))
     for group in GROUPS:
         names = [n for n in values if BY_NAME[n].group == group]
         if names:
             print(f"{GROUP_TITLES[group]}:")
         for name in names:
-            print(f"  {name:<{width}}  {fmt(values[name], BY_NAME[name].unit, system):>9}")
+            unit = BY_NAME[name].unit
+            text = shown[unit].format(values[name]) if unit in shown else fmt(values[name], unit)
+            print(f"  {name:<{width}}  {text:>10}")
     return 0
 
 
@@ -340,7 +344,9 @@ def _add_model_options(s, csv: bool = False) -> None:
     s.add_argument("--units", choices=tuple(LENGTH_UNITS), default="m",
                    help="unit of the lengths given with --set"
                         + (" or in the CSV" if csv else "")
-                        + " (default m); tables then show inches for in, else cm")
+                        + " (default m); with in, weights are in pounds and tables show "
+                          "inches and pounds, else cm and kg; a value may carry its own "
+                          "unit: 180cm, 165lb")
     s.add_argument("--exact", action="store_true",
                    help="refine the regression's body until its measured values are the "
                         "requested (and held) ones, to 1 mm and 0.1 kg")
@@ -364,9 +370,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("mesh", help="OBJ, PLY, STL or GLB mesh with the template's vertices")
     s.add_argument("--json", action="store_true",
                    help="one JSON object, name to value in SI units (m, kg)")
-    s.add_argument("--units", choices=tuple(LENGTH_UNITS), default="m",
-                   help="show lengths in inches and weight in pounds with 'in' (default: "
-                        "cm and kg)")
+    s.add_argument("--units", choices=tuple(LENGTH_UNITS), default=None,
+                   help="show lengths in this unit (default cm), and weight in pounds "
+                        "with in, else kg")
     s.set_defaults(func=cmd_measure)
 
     s = _sub(sub, "gui", "open the slider window (the default without a command)",

@@ -22,7 +22,7 @@ from .poses import Pose, parse_pose
 from .readers import CSV_LIMIT, SAFE_ID, iter_csv, parse_number, read_text
 from .resolution import at_resolution
 from .solve import WALL_QUANTILE, solve_exact
-from .units import values_to_si
+from .units import parse_typed, values_to_si
 
 
 def to_si(model: ShapeModel, values: dict[str, float], units: str = "m") -> dict[str, float]:
@@ -36,20 +36,22 @@ def _cut(name: str, n: int = 40) -> str:
     return name if len(name) <= n else name[:n] + "..."
 
 
-def parse_assignments(items: list[str] | None) -> dict[str, float]:
-    """``["stature=1.80", "weight=75"]`` -> ``{"stature": 1.8, "weight": 75.0}``."""
-    out: dict[str, float] = {}
+def parse_assignments(items: list[str] | None) -> dict[str, float | tuple[float, str]]:
+    """``["stature=1.80", "weight=165lb"]`` -> ``{"stature": 1.8, "weight": (165.0, "lb")}``.
+
+    A value typed with its unit (``180cm``, ``165lb``) keeps it, for
+    :func:`bodyshape_app.units.values_to_si`; a bare number is in the
+    command's ``--units``.
+    """
+    out: dict = {}
     for item in items or []:
         if "=" not in item:
             raise BodyShapeError(f"--set expects NAME=VALUE, got {short_repr(item)}")
         name, value = (s.strip() for s in item.split("=", 1))
         if name in out:
             raise BodyShapeError(f"--set {_cut(name)} is given twice; give each attribute once")
-        try:
-            out[name] = float(value)
-        except ValueError:
-            raise BodyShapeError(f"--set {_cut(name)}: not a number: "
-                                 f"{short_repr(value)}") from None
+        number, unit = parse_typed(value, f"--set {_cut(name)}")
+        out[name] = number if unit is None else (number, unit)
     return out
 
 
@@ -236,8 +238,12 @@ class BatchRequests:
             if rid in seen:
                 raise BodyShapeError(f"{path}: line {line}: duplicate id {rid!r}")
             seen.add(rid)
-            values = {c: parse_number(row[c], f"{path}: line {line}, column {c}")
-                      for c in cols if c != "id" and row[c]}
+            values = {}
+            for c in cols:
+                if c != "id" and row[c]:
+                    number, unit = parse_typed(row[c], f"{path}: line {line}, column {c}")
+                    parse_number(str(number), f"{path}: line {line}, column {c}")
+                    values[c] = number if unit is None else (number, unit)
             try:
                 values = model.check_values(to_si(model, values, self._units))
             except BodyShapeError as exc:

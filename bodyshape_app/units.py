@@ -15,6 +15,7 @@ an age among the ages of the model's people, a sex in its coding.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,6 +27,43 @@ LENGTH_UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254}
 
 #: Mass units, as kilograms per unit (the international avoirdupois pound).
 MASS_UNITS = {"kg": 1.0, "lb": 0.45359237}
+
+#: A typed value and its optional unit: ``1.8``, ``180cm``, ``165 lb``.
+_TYPED = re.compile(r"\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?|[-+]?(?:inf|nan))"
+                    r"\s*([A-Za-z]*)\s*", re.IGNORECASE)
+
+
+def mass_unit_of(length_unit: str) -> str:
+    """The mass unit that goes with a typed length unit: pounds with inches, else kilograms.
+
+    One flag sets both (``--units in``: lengths in inches, weights in
+    pounds), so an imperial user's 165 is never taken for 165 kg.
+    """
+    return "lb" if length_unit == "in" else "kg"
+
+
+def parse_typed(text, what: str = "value") -> tuple[float, str | None]:
+    """A typed value and the unit written after it, if any.
+
+    ``"180cm"`` -> ``(180.0, "cm")``; ``"1.8"`` -> ``(1.8, None)``; a number
+    (not text) -> ``(number, None)``.
+
+    Raises
+    ------
+    BodyShapeError
+        Not a number, or a unit that is neither a length nor a mass unit.
+    """
+    if not isinstance(text, str):
+        return float(text), None
+    m = _TYPED.fullmatch(text)
+    if not m:
+        shown = text if len(text) <= 40 else text[:40] + "..."
+        raise BodyShapeError(f"{what}: not a number: {shown!r}")
+    unit = m.group(2).lower() or None
+    if unit is not None and unit not in LENGTH_UNITS and unit not in MASS_UNITS:
+        raise BodyShapeError(f"{what}: unknown unit {m.group(2)[:10]!r}; write a length in "
+                             f"{', '.join(LENGTH_UNITS)} or a mass in {', '.join(MASS_UNITS)}")
+    return float(m.group(1)), unit
 
 
 @dataclass(frozen=True)
@@ -175,18 +213,22 @@ def check_demographic(attribute, value: float) -> float:
                          f"people ({lo:g}-{hi:g} {label}); it makes no body beyond it")
 
 
-def check_plausible(attribute, value: float, unit: str = "m", option: str = "--units") -> float:
+def check_plausible(attribute, value: float, unit: str = "m", option: str = "--units",
+                    mass_unit: str | None = None) -> float:
     """Convert a typed value to SI, refusing one no body has.
 
     Parameters
     ----------
     attribute : bodyshape_app.model.Attribute
     value : float
-        As typed: in ``unit`` for lengths, in the attribute's own unit otherwise.
+        As typed: in ``unit`` for lengths, ``mass_unit`` for masses, in the
+        attribute's own unit otherwise.
     unit : str
         A key of :data:`LENGTH_UNITS`; it applies to lengths only.
     option : str
         The option that sets the unit, named in the hint.
+    mass_unit : str, optional
+        A key of :data:`MASS_UNITS`; :func:`mass_unit_of` ``unit`` by default.
 
     Returns
     -------
@@ -202,36 +244,71 @@ def check_plausible(attribute, value: float, unit: str = "m", option: str = "--u
     """
     if unit not in LENGTH_UNITS:
         raise BodyShapeError(f"unknown unit {unit!r}; use one of {', '.join(LENGTH_UNITS)}")
-    is_length = attribute.unit == "m"
-    si = value * LENGTH_UNITS[unit] if is_length else value
+    mass_unit = mass_unit or mass_unit_of(unit)
+    if mass_unit not in MASS_UNITS:
+        raise BodyShapeError(f"unknown mass unit {mass_unit!r}; use one of "
+                             f"{', '.join(MASS_UNITS)}")
+    is_length, is_mass = attribute.unit == "m", attribute.unit == "kg"
+    factors = LENGTH_UNITS if is_length else MASS_UNITS if is_mass else {}
+    typed_unit = unit if is_length else mass_unit if is_mass else None
+    si = value * factors[typed_unit] if typed_unit else value
     rng = plausible_range(attribute)
     if rng is None or not math.isfinite(si) or si <= 0 or rng[0] <= si <= rng[1]:
         # Non-finite and non-positive values are the model's to refuse, with
         # their own messages.
         return si
-    typed = f"{value:g} {unit if is_length else UNITS.get(attribute.unit, Unit('', 1, 2)).label}"
+    label = typed_unit or UNITS.get(attribute.unit, Unit("", 1, 2)).label
+    typed = f"{value:g} {label}"
     message = (f"{attribute.name} = {typed.rstrip()} is not a plausible {attribute.name} "
                f"(the population's 1st-99th percentiles are "
                f"{fmt_range(attribute.percentile(1), attribute.percentile(99), attribute.unit)})")
     if is_length:
         median = attribute.percentile(50)
-        others = [u for u, f in LENGTH_UNITS.items()
-                  if u != unit and rng[0] <= value * f <= rng[1]]
+        others = [u for u, f in factors.items()
+                  if u != typed_unit and rng[0] <= value * f <= rng[1]]
         if others:
             # Of several units that fit, the one nearest the typical value.
-            best = min(others, key=lambda u: abs(math.log(value * LENGTH_UNITS[u] / median)))
+            best = min(others, key=lambda u: abs(math.log(value * factors[u] / median)))
             message += f"; did you mean {option} {best}?"
     raise BodyShapeError(message)
 
 
-def values_to_si(model, values: dict[str, float], units: str = "m",
-                 option: str = "--units") -> dict[str, float]:
-    """Typed attribute values -> SI (lengths from ``units``; masses stay kg).
+def typed_to_si(attribute, value: float, unit: str | None, length_unit: str = "m",
+                mass_unit: str | None = None, option: str = "--units") -> float:
+    """A typed value of ``attribute`` in SI: in its own ``unit`` if written
+    (``180cm``), else in the default length or mass unit.
 
+    Raises
+    ------
+    BodyShapeError
+        A unit of the wrong kind (``weight=180cm``), or an implausible value.
+    """
+    if unit is None:
+        return check_plausible(attribute, value, length_unit, option, mass_unit)
+    kind = "length" if unit in LENGTH_UNITS else "mass"
+    want = {"m": "length", "kg": "mass"}.get(attribute.unit)
+    if kind != want:
+        raise BodyShapeError(f"{attribute.name} = {value:g}{unit}: {unit} is a {kind} unit, and "
+                             f"{attribute.name} is {'a ' + want if want else 'not one'}")
+    if kind == "length":
+        return check_plausible(attribute, value, unit, f"{value:g}", "kg")
+    return check_plausible(attribute, value, length_unit, option, unit)
+
+
+def values_to_si(model, values: dict, units: str = "m",
+                 option: str = "--units", mass_unit: str | None = None) -> dict[str, float]:
+    """Typed attribute values -> SI.
+
+    ``values`` maps names to numbers, or to ``(number, unit)`` for a value
+    typed with its unit (:func:`parse_typed`); a number is in ``units`` for
+    a length and ``mass_unit`` (:func:`mass_unit_of` ``units``) for a mass.
     Each value is validated by the model and checked by
     :func:`check_demographic` and :func:`check_plausible`.
     """
-    values = model.check_values(values)
-    for k, v in values.items():
+    numbers = {k: v[0] if isinstance(v, tuple) else v for k, v in values.items()}
+    typed = {k: v[1] for k, v in values.items() if isinstance(v, tuple)}
+    numbers = model.check_values(numbers)
+    for k, v in numbers.items():
         check_demographic(model.attribute(k), v)
-    return {k: check_plausible(model.attribute(k), v, units, option) for k, v in values.items()}
+    return {k: typed_to_si(model.attribute(k), v, typed.get(k), units, mass_unit, option)
+            for k, v in numbers.items()}

@@ -135,3 +135,65 @@ def test_a_posed_glb_is_read_in_its_rest_pose(tmp_path, capsys):
     assert main(["measure", str(glb), "--json"]) == 0
     import json
     assert abs(json.loads(capsys.readouterr().out)["stature"] - 1.80) < 0.01
+
+
+def test_inches_mean_pounds_and_any_value_may_carry_its_unit(tmp_path, capsys):
+    from bodyshape_app.cli import main
+
+    out = tmp_path / "b.ply"
+    assert main(["synth", "--model", "male", "--units", "in", "--set", "stature=70.87",
+                 "--set", "weight=165", "--exact", "-o", str(out)]) == 0
+    table = capsys.readouterr().out
+    weight = next(ln for ln in table.splitlines() if ln.startswith("weight "))
+    assert weight.split()[1:5] == ["165.0", "lb", "165.0", "lb"]      # not 165 kg
+    assert main(["synth", "--model", "male", "--set", "stature=180cm", "--set", "weight=165lb",
+                 "--exact", "-o", str(out)]) == 0
+    table = capsys.readouterr().out
+    assert "180.0 cm    180.0 cm" in table and "74.8 kg     74.8 kg" in table
+    assert main(["synth", "--set", "weight=180cm", "-o", str(out)]) == 2
+    assert "cm is a length unit" in capsys.readouterr().err
+    assert main(["accommodate", "--units", "in", "--limit", "weight<=180"]) == 0
+    assert "weight <= 180.0 lb" in capsys.readouterr().out
+    assert main(["accommodate", "--limit", "weight<=80kg", "--limit", "stature<=70in"]) == 0
+    assert "stature <= 177.8 cm" in capsys.readouterr().out
+
+
+def test_a_batch_csv_cell_may_carry_its_unit(tmp_path, capsys):
+    import csv
+
+    from bodyshape_app.cli import main
+
+    req = tmp_path / "req.csv"
+    req.write_text("id,stature,weight\na,70in,165lb\nb,1.6,60\n")
+    assert main(["synth", "--model", "male", "--batch", str(req), "--exact",
+                 "-o", str(tmp_path / "out")]) == 0
+    rows = {r["id"]: r for r in csv.DictReader(open(tmp_path / "out" / "achieved.csv"))}
+    assert float(rows["a"]["stature"]) == pytest.approx(70 * 0.0254, abs=1e-3)
+    assert float(rows["a"]["weight"]) == pytest.approx(165 * 0.45359237, abs=0.1)
+    assert float(rows["b"]["stature"]) == pytest.approx(1.6, abs=1e-3)
+
+
+@pytest.mark.parametrize("units, stature, weight", [
+    (None, "175.0 cm", "kg"), ("m", "1.750 m", "kg"), ("mm", "1750 mm", "kg"),
+    ("cm", "175.0 cm", "kg"), ("in", "68.90 in", "lb")])
+def test_measure_shows_the_units_asked(tmp_path, capsys, units, stature, weight):
+    from bodyshape_app.cli import main
+
+    body = tmp_path / "b.ply"
+    assert main(["synth", "--model", "male", "--set", "stature=1.75", "--exact",
+                 "-o", str(body)]) == 0
+    capsys.readouterr()
+    assert main(["measure", str(body), *(["--units", units] if units else [])]) == 0
+    out = capsys.readouterr().out
+    line = next(ln for ln in out.splitlines() if ln.split()[0] == "stature")
+    assert line.split(None, 1)[1].strip() == stature
+    assert next(ln for ln in out.splitlines() if ln.split()[0] == "weight").endswith(weight)
+
+
+@pytest.mark.parametrize("value", ["2", "-1", "5"])
+def test_sex_outside_its_coding_is_refused(tmp_path, capsys, value):
+    from bodyshape_app.cli import main
+
+    assert main(["synth", "--set", f"sex={value}", "-o", str(tmp_path / "x.ply")]) == 2
+    assert "outside its coding" in capsys.readouterr().err
+    assert not (tmp_path / "x.ply").exists()
