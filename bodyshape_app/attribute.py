@@ -82,13 +82,13 @@ class Attribute:
         return f"{value:{'+' if signed else ''}.{digits}f} {unit}".rstrip()
 
     def miss_phrase(self, system: str = "metric") -> str:
-        """The one figure shown beside a value: ``"corpus off by a median 64.1 mm"``.
+        """The one figure shown beside a value: ``"corpus off by 64.1 mm (median)"``.
 
         The median miss decides :attr:`approximate`, so it is the one shown
         (and named) wherever a value is marked; the mean, a bias, only where
         it is labelled as such (``bodyshape info``, the tooltip).
         """
-        return f"corpus off by a median {self.miss_text('median', False, system)}"
+        return f"corpus off by {self.miss_text('median', False, system)} (median)"
 
     def miss_note(self, system: str = "metric") -> str:
         """One sentence on :attr:`approximate` ("" when it is not)."""

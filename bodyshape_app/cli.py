@@ -70,8 +70,7 @@ def _print_table(model, requested: dict, achieved: dict, hold=(), units: str = "
         # A synthesized body's unset approximate values are the corpus's anatomy
         # (an edited mesh's are its own: edit marks none).
         if mark_approximate and a.approximate and a.name not in requested:
-            note = (f"  (~ approximate: corpus off by "
-                    f"{a.miss_text('median', False, system_of(units))})")
+            note = f"  (~ approximate: {a.miss_phrase(system_of(units))})"
         print(f"{a.name:<{width}}  {req:>10}  {_fmt_value(a.unit, achieved[a.name], units):>10}"
               f"{note}")
 
@@ -126,10 +125,11 @@ def cmd_info(args) -> int:
         print(f"approximate: {len(rough)} measurement(s) the bodies this model was built from "
               f"missed their real twins' values by more than {f['length'] * 1e3:g} mm (lengths, "
               f"breadths), {f['girth'] * 1e3:g} mm (girths) or {f['mass']:g} kg at the median; "
-              "where a body does not set one, it follows their anatomy, not the people's "
-              "(mean miss, body minus person):")
+              "where a body does not set one, it follows their anatomy, not the people's:")
+        print(f"  {'':<{width}}  {'median miss':>12}  {'mean (body - person)':>20}")
         for a in rough:
-            print(f"  {a.name:<{width}}  {a.miss_text():>10}")
+            print(f"  {a.name:<{width}}  {a.miss_text('median', False):>12}  "
+                  f"{a.miss_text():>20}")
     return 0
 
 

@@ -128,7 +128,9 @@ class AttributeRow(QtWidgets.QWidget):
         if a.name == "sex":
             self.range_label.setText("0 female - 1 male")
         else:
-            rough = f" · ~ approximate: {a.miss_phrase(system)}" if a.approximate else ""
+            # The median miss (the tooltip names it, and gives the mean).
+            rough = (f" · ~ approximate: corpus off by {a.miss_text('median', False, system)}"
+                     if a.approximate else "")
             self.range_label.setText("population 5th-95th: " + fmt_range(
                 a.percentile(5), a.percentile(95), a.unit, system) + rough)
 
