@@ -125,11 +125,11 @@ def cmd_info(args) -> int:
         print(f"approximate: {len(rough)} measurement(s) the bodies this model was built from "
               f"missed their real twins' values by more than {f['length'] * 1e3:g} mm (lengths, "
               f"breadths), {f['girth'] * 1e3:g} mm (girths) or {f['mass']:g} kg at the median; "
-              "where a body does not set one, it follows their anatomy, not the people's:")
-        print(f"  {'':<{width}}  {'median miss':>12}  {'mean (body - person)':>20}")
+              "where a body does not set one, it follows their anatomy, not the people's "
+              "(each: the median miss, then the mean miss, body minus person):")
         for a in rough:
-            print(f"  {a.name:<{width}}  {a.miss_text('median', False):>12}  "
-                  f"{a.miss_text():>20}")
+            print(f"  {a.name:<{width}}  median {a.miss_text('median', False):>9}  "
+                  f"mean {a.miss_text():>10}")
     return 0
 
 
