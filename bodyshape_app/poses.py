@@ -13,7 +13,8 @@ same posture on any body and any rig:
 ``a-pose``
     The rest pose, unchanged (the body as synthesized).
 ``t-pose``
-    Upper arms, forearms and hands straight out sideways, level.
+    Upper arms, forearms and hands straight out sideways, level; the
+    clavicles take a third of the arms' raise (as the shoulder girdle does).
 ``seated``
     BodyShape's seated posture, a driver's or office worker's: thighs
     forward and level (hips near 90°), shins vertical (knees near 90°), feet
@@ -56,8 +57,8 @@ from .errors import BodyShapeError
 from .readers import is_number, load_json
 from .rig import RIG_NAMES, Rig, Skeleton, load_rig
 from .skinning import (
-    euler_xyz_matrix, forward_kinematics, quaternion_matrix, rigid, rigid_inverse,
-    rotation_between, skin,
+    axis_angle_matrix, euler_xyz_matrix, forward_kinematics, quaternion_matrix, rigid,
+    rigid_inverse, rotation_between, skin,
 )
 
 #: The named poses.
@@ -74,6 +75,12 @@ _AIMS_LEFT = {
     "seated": {"thigh": (0, 0, 1), "shin": (0, -1, 0), "foot": "rest",
                "upper_arm": (0.15, -1, 0.3), "forearm": (0, 0, 1), "hand": (0, 0, 1)},
 }
+#: Share of an upper arm's raise its shoulder girdle (the clavicle) takes in
+#: each named pose: the scapulohumeral rhythm, about one part girdle to two
+#: parts shoulder joint (MPFB2's own T-pose turns clavicle and shoulder 18°
+#: of 48°). Raised at the shoulder joint alone, the skin on top of the
+#: shoulder slides in against the neck and folds into fins.
+_GIRDLE_SHARE = {"t-pose": 1 / 3}
 #: Each segment ends at the head of the next segment's bone.
 _SEGMENT_END = {"upper_arm": "forearm", "forearm": "hand", "hand": "fingers",
                 "thigh": "shin", "shin": "foot", "foot": "toes"}
@@ -217,6 +224,42 @@ def _aims(pose: Pose, rig: Rig) -> dict[int, tuple[int, object]]:
     return out
 
 
+def _girdles(pose: Pose, rig: Rig, skeleton: Skeleton, aims: dict) -> dict[int, tuple]:
+    """Girdle bone -> (its arm's rest segment (3,), the arm's target (3,)) for this pose.
+
+    Empty for poses without a :data:`_GIRDLE_SHARE` and rigs that do not
+    map their ``shoulder`` segment.
+    """
+    out = {}
+    for side in ("L", "R") if _GIRDLE_SHARE.get(pose.name) else ():
+        girdle, arm = (rig.humanoid.get(f"{s}.{side}") for s in ("shoulder", "upper_arm"))
+        if girdle is None or arm is None or rig.bone(arm) not in aims:
+            continue
+        end, target = aims[rig.bone(arm)]
+        seg = skeleton.heads[end] - skeleton.heads[rig.bone(arm)]
+        out[rig.bone(girdle)] = (seg, np.asarray(target, float))
+    return out
+
+
+def _girdle_rotation(w0: np.ndarray, rest: np.ndarray, seg: np.ndarray, target: np.ndarray,
+                     share: float) -> np.ndarray:
+    """A girdle bone's rotation (3, 3) in its rest frame: ``share`` of its arm's turn to ``target``.
+
+    ``w0`` (4, 4) is the bone's world matrix before it turns, ``rest`` (4, 4)
+    its rest matrix, ``seg`` its arm's segment at rest; the turn is about the
+    axis that raises the arm, so the arm's own aim then does the rest.
+    """
+    now = w0[:3, :3] @ (rest[:3, :3].T @ seg)       # the arm, carried by the girdle unturned
+    now = now / np.linalg.norm(now)
+    goal = target / np.linalg.norm(target)
+    axis = np.cross(now, goal)
+    sin = np.linalg.norm(axis)
+    if sin < 1e-12:
+        return np.eye(3)
+    r = axis_angle_matrix(axis / sin, share * np.arctan2(sin, float(now @ goal)))
+    return w0[:3, :3].T @ r @ w0[:3, :3]
+
+
 def pose_basis(pose: Pose, rig: Rig, skeleton: Skeleton) -> np.ndarray:
     """Each bone's rotation relative to its rest frame, (B, 3, 3), for ``pose`` on this skeleton."""
     basis = np.tile(np.eye(3), (rig.n_bones, 1, 1))
@@ -228,11 +271,14 @@ def pose_basis(pose: Pose, rig: Rig, skeleton: Skeleton) -> np.ndarray:
     if not aims:
         return basis
     rest = skeleton.rest
+    girdles = _girdles(pose, rig, skeleton, aims)
     # Walk the tree parents first, so each aim sees its parents' new pose.
     world = np.empty_like(rest)
     for b, p in enumerate(rig.parents):
         local = rest[b] if p < 0 else rigid_inverse(rest[p]) @ rest[b]
         w0 = local if p < 0 else world[p] @ local
+        if b in girdles:
+            basis[b] = _girdle_rotation(w0, rest[b], *girdles[b], _GIRDLE_SHARE[pose.name])
         if b in aims:
             end, target = aims[b]
             seg_rest = skeleton.heads[end] - skeleton.heads[b]

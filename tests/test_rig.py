@@ -205,18 +205,18 @@ def test_a_glb_we_write_poses_as_our_skinning_does(tmp_path, extremes, resolutio
     assert prim.attributes.TEXCOORD_0 is not None
 
 
-# Mixamo's standard humanoid skeleton (what its animations drive), minus the
-# leaf "_End" bones and the finger tips (4) that carry no skin.
+# Mixamo's standard humanoid skeleton (what its animations drive), with the
+# leaf "_End" bones and the finger tips (4) that carry no skin (issue 21, 17).
 MIXAMO = {"Hips": None, "Spine": "Hips", "Spine1": "Spine", "Spine2": "Spine1",
-          "Neck": "Spine2", "Head": "Neck"}
+          "Neck": "Spine2", "Head": "Neck", "HeadTop_End": "Head"}
 for _s in ("Left", "Right"):
     MIXAMO.update({f"{_s}Shoulder": "Spine2", f"{_s}Arm": f"{_s}Shoulder",
                    f"{_s}ForeArm": f"{_s}Arm", f"{_s}Hand": f"{_s}ForeArm",
                    f"{_s}UpLeg": "Hips", f"{_s}Leg": f"{_s}UpLeg", f"{_s}Foot": f"{_s}Leg",
-                   f"{_s}ToeBase": f"{_s}Foot"})
+                   f"{_s}ToeBase": f"{_s}Foot", f"{_s}Toe_End": f"{_s}ToeBase"})
     for _f in ("Thumb", "Index", "Middle", "Ring", "Pinky"):
         MIXAMO.update({f"{_s}Hand{_f}1": f"{_s}Hand", f"{_s}Hand{_f}2": f"{_s}Hand{_f}1",
-                       f"{_s}Hand{_f}3": f"{_s}Hand{_f}2"})
+                       f"{_s}Hand{_f}3": f"{_s}Hand{_f}2", f"{_s}Hand{_f}4": f"{_s}Hand{_f}3"})
 
 
 def test_mixamo_glb_has_mixamos_bone_names_and_hierarchy(tmp_path):

@@ -9,6 +9,11 @@ joints move with the body under any translation, rotation or scaling), fitted
 over many random MakeHuman bodies as SMPL does. Ends MakeHuman takes from
 body vertices alone keep their own rule (the mean of those vertices).
 
+Each vertex keeps four skin influences, fitted so that they move it as all
+of MakeHuman's weights do (:mod:`~model_builder.makehuman.influences`); the
+``mixamo`` rig gets Mixamo's 13 zero-weight end bones
+(:mod:`~model_builder.makehuman.rig_ends`).
+
 Writes, into ``assets/rigs/``: ``<rig>.npz`` per rig (bones, parents, rolls,
 regressors, 4-influence skin weights), ``uv.npz`` (the base mesh's texture
 layout on the template's quads), ``poses/<rig>-t-pose.json`` (MPFB2's
@@ -28,8 +33,11 @@ from scipy.spatial import cKDTree
 
 from bodyshape_app.atomic import atomic_path, write_text
 from bodyshape_app.errors import BodyShapeError
+from bodyshape_app.skinning import blender_bone_frames, rigid
 from model_builder.makehuman.blend import MakeHumanBody
+from model_builder.makehuman.influences import MAX_DEGREES, N_POSES, fit_influences
 from model_builder.makehuman.regressor import Regressor, fit_regressor, training_set
+from model_builder.makehuman.rig_ends import beyond, end_bones
 from model_builder.makehuman.source import (
     MH_UNIT, N_BODY_VERTICES, Source, parse_base_obj, parse_base_uv, parse_target,
 )
@@ -48,17 +56,20 @@ INFLUENCES = 4
 
 # The limb bones BodyShape's own poses aim (bodyshape_app.poses): each
 # segment runs from its bone's head to the next one's head.
-_SEGMENTS = ("upper_arm", "forearm", "hand", "fingers", "thigh", "shin", "foot", "toes")
+# The shoulder is the girdle's first bone (the clavicle, from the sternum),
+# which carries the upper arm.
+_SEGMENTS = ("upper_arm", "forearm", "hand", "fingers", "thigh", "shin", "foot", "toes",
+             "shoulder")
 _HUMANOID_L = {
     "default": ("upperarm01.L", "lowerarm01.L", "wrist.L", "finger3-1.L",
-                "upperleg01.L", "lowerleg01.L", "foot.L", "toe3-1.L"),
+                "upperleg01.L", "lowerleg01.L", "foot.L", "toe3-1.L", "clavicle.L"),
     "game_engine": ("upperarm_l", "lowerarm_l", "hand_l", "middle_01_l",
-                    "thigh_l", "calf_l", "foot_l", "ball_l"),
+                    "thigh_l", "calf_l", "foot_l", "ball_l", "clavicle_l"),
     "mixamo": ("mixamorig:LeftArm", "mixamorig:LeftForeArm", "mixamorig:LeftHand",
                "mixamorig:LeftHandMiddle1", "mixamorig:LeftUpLeg", "mixamorig:LeftLeg",
-               "mixamorig:LeftFoot", "mixamorig:LeftToeBase"),
+               "mixamorig:LeftFoot", "mixamorig:LeftToeBase", "mixamorig:LeftShoulder"),
     "cmu_mb": ("LeftArm", "LeftForeArm", "LeftHand", "LeftFingerBase",
-               "LeftUpLeg", "LeftLeg", "LeftFoot", "LeftToeBase"),
+               "LeftUpLeg", "LeftLeg", "LeftFoot", "LeftToeBase", "LeftShoulder"),
 }
 
 
@@ -76,7 +87,7 @@ _HEAD = {"default": "head", "game_engine": "head", "mixamo": "mixamorig:Head", "
 
 
 def humanoid_map(rig: str) -> dict[str, str]:
-    """Segment name (``upper_arm.L`` ..., ``head``) to bone name, for BodyShape's named poses."""
+    """Segment name (``upper_arm.L`` ..., ``shoulder.L``, ``head``) to bone name, for the named poses."""
     out = {"head": _HEAD[rig]}
     for seg, bone in zip(_SEGMENTS, _HUMANOID_L[rig]):
         out[f"{seg}.L"] = bone
@@ -161,23 +172,20 @@ def read_rig(name: str, doc: dict, cubes: dict[str, np.ndarray]) -> RigDefinitio
         [_end_vertices(bones[b]["tail"], cubes, f"rig {name}: {b} tail") for b in order])
 
 
-def skin_weights(doc: dict, bones: list[str], n_vertices: int = N_BODY_VERTICES,
-                 k: int = INFLUENCES) -> tuple[np.ndarray, np.ndarray]:
-    """The ``k`` largest influences of each body vertex, normalised.
+def dense_skin_weights(doc: dict, bones: list[str],
+                       n_vertices: int = N_BODY_VERTICES) -> np.ndarray:
+    """Every bone's weight at every body vertex, rows normalised to sum to one.
 
     Parameters
     ----------
     doc : dict
         An MPFB2 ``weights.<rig>.json``: ``{"weights": {bone: [[vertex, w], ...]}}``.
     bones : list of str
-        The rig's bones, in the order the returned indices refer to.
+        The rig's bones, in the order of the returned columns.
 
     Returns
     -------
-    joints : (V, k) uint16
-        Bone indices; unused slots are 0 with weight 0.
-    weights : (V, k) float32
-        Rows sum to one, largest first.
+    (V, B) float64
     """
     index = {b: i for i, b in enumerate(bones)}
     dense = np.zeros((n_vertices, len(bones)))
@@ -188,14 +196,32 @@ def skin_weights(doc: dict, bones: list[str], n_vertices: int = N_BODY_VERTICES,
         v = arr[:, 0].astype(np.int64)
         keep = v < n_vertices               # helper geometry's weights are dropped
         np.add.at(dense[:, index[bone]], v[keep], arr[keep, 1])
+    total = dense.sum(axis=1)
+    if (total <= 0).any():
+        raise BodyShapeError(f"{int((total <= 0).sum())} body vertices have no skin weight")
+    return dense / total[:, None]
+
+
+def skin_weights(doc: dict, bones: list[str], n_vertices: int = N_BODY_VERTICES,
+                 k: int = INFLUENCES) -> tuple[np.ndarray, np.ndarray]:
+    """The ``k`` largest influences of each body vertex, normalised.
+
+    The import fits the four instead (:func:`fit_influences`); this is the
+    plain truncation, for comparison.
+
+    Returns
+    -------
+    joints : (V, k) uint16
+        Bone indices; unused slots are 0 with weight 0.
+    weights : (V, k) float32
+        Rows sum to one, largest first.
+    """
+    dense = dense_skin_weights(doc, bones, n_vertices)
     if dense.shape[1] < k:              # fewer bones than influences: pad
         dense = np.pad(dense, ((0, 0), (0, k - dense.shape[1])))
     order = np.argsort(-dense, axis=1, kind="stable")[:, :k]
     w = np.take_along_axis(dense, order, axis=1)
-    total = w.sum(axis=1)
-    if (total <= 0).any():
-        raise BodyShapeError(f"{int((total <= 0).sum())} body vertices have no skin weight")
-    w /= total[:, None]
+    w /= w.sum(axis=1)[:, None]
     order[w == 0] = 0
     return order.astype(np.uint16), w.astype(np.float32)
 
@@ -217,6 +243,7 @@ class RigImportReport:
     errors_mm: dict[str, tuple[float, float]] = field(default_factory=dict)
     kinds: dict[str, dict[str, int]] = field(default_factory=dict)
     t_poses: list[str] = field(default_factory=list)
+    end_bones: dict[str, int] = field(default_factory=dict)
 
 
 def _helper_deltas(src: Source, body: MakeHumanBody, helpers: list[int]) -> np.ndarray:
@@ -307,12 +334,26 @@ def import_rigs(source: str | Path, body_path: str | Path, out_dir: str | Path,
                 cache[end] = fit_regressor(data, end, all_m[list(end)].mean(axis=0), tree)
         pos = {e: i for i, e in enumerate(ends)}
         regs = [cache[e] for e in ends]
-        joints, weights = skin_weights(
+        # The four influences that move each vertex as all its weights do,
+        # fitted on the skeleton BodyShape gives the base mesh (its regressed
+        # joints, up to 3 cm from MakeHuman's own on this untypical body).
+        at = np.array([r.weights @ body.base[r.vertices] for r in regs])
+        heads_m, tails_m = at[[pos[e] for e in rig.heads]], at[[pos[e] for e in rig.tails]]
+        rest = rigid(blender_bone_frames(heads_m, tails_m, rig.rolls), heads_m)
+        dense = dense_skin_weights(
             json.loads(src.read(f"rigs/standard/weights.{name}.json")), rig.bones)
+        joints, weights = fit_influences(dense, body.base, rig.parents, rest, INFLUENCES)
         fitted = [r for r in regs if r.kind != "exact"]
         errs = [r.error_mm for r in fitted] or [0.0]
         report.errors_mm[name] = (float(np.mean(errs)), float(np.max(errs)))
         report.kinds[name] = {k: sum(r.kind == k for r in regs) for k in ("exact", "convex", "affine")}
+        # End bones: head at the parent's tail, tail past it; no skin.
+        ends_added = end_bones(name, rig.bones)
+        parent_of = [rig.bones.index(p) for _, p in ends_added]
+        bones = rig.bones + [e for e, _ in ends_added]
+        head_rows = [pos[e] for e in rig.heads] + [pos[rig.tails[p]] for p in parent_of]
+        tail_rows = [pos[e] for e in rig.tails] + list(range(len(regs), len(regs) + len(parent_of)))
+        regs = regs + [beyond(cache[rig.heads[p]], cache[rig.tails[p]]) for p in parent_of]
         meta = {
             "format_version": 1, "rig": name,
             "source": f"MakeHuman/MPFB2 rig.{name}.json and weights.{name}.json (CC0), "
@@ -321,29 +362,32 @@ def import_rigs(source: str | Path, body_path: str | Path, out_dir: str | Path,
             "roll": "Blender edit-bone roll (radians), in Blender's frame (+Z up, -Y front)",
             "humanoid": humanoid_map(name) if name in _HUMANOID_L else {},
             "regressor_error_mm": report.errors_mm[name],
+            "end_bones": [e for e, _ in ends_added],
         }
         offsets = np.cumsum([0] + [len(r.vertices) for r in regs])
         target = out_dir / f"{name}.npz"
         with atomic_path(target) as tmp:
             with open(tmp, "wb") as fh:
                 np.savez_compressed(
-                    fh, bone_names=np.array(rig.bones), parents=rig.parents.astype(np.int16),
-                    rolls=rig.rolls.astype(np.float64),
-                    heads=np.array([pos[e] for e in rig.heads], dtype=np.int32),
-                    tails=np.array([pos[e] for e in rig.tails], dtype=np.int32),
+                    fh, bone_names=np.array(bones),
+                    parents=np.concatenate([rig.parents, parent_of]).astype(np.int16),
+                    rolls=np.concatenate([rig.rolls, rig.rolls[parent_of]]).astype(np.float64),
+                    heads=np.array(head_rows, dtype=np.int32),
+                    tails=np.array(tail_rows, dtype=np.int32),
                     regressor_offsets=offsets.astype(np.int32),
                     regressor_vertices=np.concatenate([r.vertices for r in regs]).astype(np.int32),
                     regressor_weights=np.concatenate([r.weights for r in regs]).astype(np.float64),
                     skin_joints=joints, skin_weights=weights,
                     metadata=np.array(json.dumps(meta)))
-        report.rigs[name] = len(rig.bones)
+        report.end_bones[name] = len(ends_added)
+        report.rigs[name] = len(bones)
         report.sizes[f"{name}.npz"] = target.stat().st_size
         pose = _t_pose(src, name, rig.bones)
         if pose is not None:
             write_text(out_dir / "poses" / f"{name}-t-pose.json", json.dumps(pose, indent=1) + "\n")
             report.t_poses.append(name)
-        log.info("rig %s: %d bones, regressor error %.1f mm mean, %.1f mm worst end",
-                 name, len(rig.bones), *report.errors_mm[name])
+        log.info("rig %s: %d bones (%d end bones added), regressor error %.1f mm mean, "
+                 "%.1f mm worst end", name, len(bones), len(ends_added), *report.errors_mm[name])
     target = out_dir / "uv.npz"
     with atomic_path(target) as tmp:
         with open(tmp, "wb") as fh:
@@ -376,8 +420,15 @@ Source: `{source_name}`.
 What the import did:
 
 - kept each rig's bones (parents first), their parents and Blender rolls;
-- kept each body vertex's {INFLUENCES} largest skin weights, normalised to sum to
-  one (helper geometry's weights dropped);
+- gave each body vertex {INFLUENCES} skin influences (helper geometry's weights
+  dropped): its own where it has {INFLUENCES} bones or fewer, elsewhere the
+  {INFLUENCES} bones and non-negative weights (summing to one) that best reproduce,
+  over {N_POSES} random poses (every bone turned up to {MAX_DEGREES:.0f} degrees), where all
+  its weights put it (`model_builder/makehuman/influences.py`); the {INFLUENCES}
+  largest alone fold the skin where several bones meet (the T-pose's neck);
+- added to `mixamo` Mixamo's {sum(rep.end_bones.values())} zero-weight end bones
+  (`HeadTop_End`, the finger tips `...4`, `Toe_End`), each at its parent's
+  tail (`model_builder/makehuman/rig_ends.py`);
 - turned each bone end into a joint regressor from body vertices: "exact"
   where MakeHuman takes it from body vertices (their mean), otherwise fitted
   on {rep.n_train} random MakeHuman bodies (macro values uniform over the adult
