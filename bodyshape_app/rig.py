@@ -61,7 +61,8 @@ class Rig:
         combinations of body vertices (each row sums to one).
     skin_joints : (V, 4) int64
     skin_weights : (V, 4) float64
-        The four largest influences of each vertex, rows summing to one.
+        Four influences of each vertex (where MakeHuman gives more, the four
+        fitted at import to move it as all of them do), rows summing to one.
     humanoid : dict of str to str
         Limb segment (``upper_arm.L``, ``thigh.R`` ...) to bone name, for
         the named poses.

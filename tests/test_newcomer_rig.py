@@ -10,12 +10,15 @@ angle between neighbouring triangles (posed minus rest) beside the neck.
 17: the ``mixamo`` rig carries Mixamo's 65 joints, the 13 end bones included.
 """
 
+import os
 import re
 from pathlib import Path
 
 import numpy as np
 import pygltflib
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from bodyshape_app.cli import main
 from bodyshape_app.model import ShapeModel
@@ -237,3 +240,64 @@ def test_readme_says_what_each_rig_is():
     assert m, "the README's rig line"
     assert [int(x) for x in m.groups()] == [load_rig(r).n_bones for r in RIG_NAMES]
     assert "65 joints" in text and "HeadTop_End" in text
+
+
+@pytest.fixture(scope="module")
+def cmu_skeleton():
+    """A small rig and its skeleton on the template."""
+    rig = load_rig("cmu_mb")
+    rest = rig.skeleton(load_template().vertices).rest
+    return rig, rest
+
+
+@settings(max_examples=int(os.environ.get("BODYSHAPE_FUZZ_EXAMPLES", 25)), deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.data())
+def test_fitted_influences_are_always_four_valid_weights(cmu_skeleton, data):
+    """Whatever the full weights (1 to 9 bones a vertex), the fit gives at most four of
+    those bones, non-negative, largest first, summing to one; four or fewer stay as given."""
+    rig, rest = cmu_skeleton
+    v = load_template().vertices
+    n = data.draw(st.integers(1, 6), label="vertices")
+    rows = data.draw(st.lists(st.integers(0, len(v) - 1), min_size=n, max_size=n),
+                     label="vertex ids")
+    dense = np.zeros((n, rig.n_bones))
+    for i in range(n):
+        bones = data.draw(st.lists(st.integers(0, rig.n_bones - 1), min_size=1, max_size=9,
+                                   unique=True), label="bones")
+        w = data.draw(st.lists(st.floats(0.01, 1.0), min_size=len(bones),
+                               max_size=len(bones)), label="weights")
+        dense[i, bones] = w
+    dense /= dense.sum(axis=1, keepdims=True)
+    joints, weights = fit_influences(dense, v[rows], rig.parents, rest)
+    assert joints.shape == weights.shape == (n, 4)
+    np.testing.assert_allclose(weights.sum(axis=1), 1.0, atol=1e-6)
+    assert (weights >= 0).all() and np.all(np.diff(weights, axis=1) <= 1e-7)
+    for i in range(n):
+        used = joints[i][weights[i] > 0]
+        assert set(used) <= set(np.flatnonzero(dense[i]))
+        if (dense[i] > 0).sum() <= 4:
+            np.testing.assert_allclose(np.sort(weights[i][weights[i] > 0]),
+                                       np.sort(dense[i][dense[i] > 0]), atol=1e-6)
+
+
+@pytest.mark.parametrize("rig", RIG_NAMES)
+def test_t_pose_raises_the_clavicles_a_third_of_the_arm_and_seated_leaves_them(rig):
+    v = load_template().vertices
+    for pose, share in (("t-pose", 1 / 3), ("seated", 0.0)):
+        p = pose_body(v, pose, rig)
+        r = p.rig
+        for side in "LR":
+            girdle = r.bone(r.humanoid[f"shoulder.{side}"])
+            arm = r.bone(r.humanoid[f"upper_arm.{side}"])
+            turned = np.degrees(np.arccos(np.clip((np.trace(p.basis[girdle]) - 1) / 2, -1, 1)))
+            if share == 0:
+                assert turned < 1e-6, (pose, side)
+                continue
+            # The arm's whole turn in the world, from rest to level.
+            end = r.bone(r.humanoid[f"forearm.{side}"])
+            seg0 = p.skeleton.heads[end] - p.skeleton.heads[arm]
+            seg1 = p.joints[end] - p.joints[arm]
+            whole = np.degrees(np.arccos(seg0 @ seg1 / np.linalg.norm(seg0) / np.linalg.norm(seg1)))
+            assert turned == pytest.approx(share * whole, abs=1.0), (side, turned, whole)
+            assert abs(seg1[1]) / np.linalg.norm(seg1) < 0.02            # the arm still level

@@ -1,4 +1,4 @@
-"""Choose each vertex's four skin influences so that they move it as all of MakeHuman's weights do.
+"""Choose each vertex's four skin influences to move it as nearly as all MakeHuman's weights do.
 
 MakeHuman's weights give some vertices up to nine bones; a GLB (and a game
 engine by default) takes four. Keeping the four largest and renormalising
