@@ -1,4 +1,4 @@
-"""The math of rigs: bone frames, rotations, forward kinematics and linear blend skinning.
+"""The math of rigs: bone frames, rotations, forward kinematics, linear blend skinning, its influences.
 
 Pure numpy over arrays. Frames follow Blender's conventions, in which
 MakeHuman's rigs are authored: a bone's local Y axis runs from its head to
@@ -236,3 +236,128 @@ def skin(vertices: np.ndarray, joints: np.ndarray, weights: np.ndarray,
     # Blend the matrices first (V x 3 x 4), then apply once.
     blended = np.einsum("vk,vkij->vij", w, matrices[np.asarray(joints, np.int64)][:, :, :3, :])
     return np.einsum("vij,vj->vi", blended[:, :, :3], v) + blended[:, :, 3]
+
+
+def sampled_skinning(parents: np.ndarray, rest: np.ndarray, n_poses: int = 128,
+                     max_degrees: float = 45.0, seed: int = 0) -> np.ndarray:
+    """Skinning matrices of random poses: every bone turned about a random axis.
+
+    Parameters
+    ----------
+    parents : (B,) int
+        Parents first, -1 for the root.
+    rest : (B, 4, 4) float
+        Rest world matrices of the bones.
+    max_degrees : float
+        Largest turn of a bone (a T-pose raises the upper arm about 45
+        degrees from the rest A-pose).
+
+    Returns
+    -------
+    (P, B, 4, 4) float64
+        ``posed_world @ rest_world⁻¹`` for each pose and bone.
+    """
+    rng = np.random.default_rng(seed)
+    n = len(parents)
+    out = np.empty((n_poses, n, 4, 4))
+    for p in range(n_poses):
+        axes = rng.normal(size=(n, 3))
+        axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+        angles = np.radians(max_degrees) * rng.uniform(-1.0, 1.0, size=n)
+        out[p] = forward_kinematics(parents, rest, axis_angle_matrix(axes, angles)) @ \
+            rigid_inverse(rest)
+    return out
+
+
+def _rows(weights, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(n, m) bones and weights of each row of a weight matrix, largest first, m >= k; counts (n,)."""
+    w = weights.tocsr() if hasattr(weights, "tocsr") else None
+    if w is None:
+        dense = np.asarray(weights, np.float64)
+        if dense.shape[1] < k:                   # fewer bones than influences: pad
+            dense = np.pad(dense, ((0, 0), (0, k - dense.shape[1])))
+        m = max(k, int((dense > 0).sum(axis=1).max()))
+        order = np.argsort(-dense, axis=1, kind="stable")[:, :m]
+        vals = np.take_along_axis(dense, order, axis=1)
+        return order, vals, (dense > 0).sum(axis=1)
+    w.eliminate_zeros()
+    counts = np.diff(w.indptr)
+    m = max(k, int(counts.max()))
+    rows = np.repeat(np.arange(w.shape[0]), counts)
+    order = np.lexsort((-w.data, rows))
+    rank = np.arange(len(order)) - np.repeat(w.indptr[:-1], counts)
+    bones, vals = np.zeros((w.shape[0], m), np.int64), np.zeros((w.shape[0], m))
+    bones[rows[order], rank] = w.indices[order]
+    vals[rows[order], rank] = w.data[order]
+    return bones, vals, counts
+
+
+def fit_influences(weights, vertices: np.ndarray, parents: np.ndarray, rest: np.ndarray,
+                   k: int = 4, n_poses: int = 128, seed: int = 0,
+                   chunk: int = 512) -> tuple[np.ndarray, np.ndarray]:
+    """Each vertex's ``k`` skin influences, fitted where it has more than ``k``.
+
+    Keeping the ``k`` largest weights and renormalising drops a different
+    bone at neighbouring vertices where several bones meet (the base of the
+    neck: neck, spine, clavicle, shoulder, upper arm), so one vertex follows
+    a bone and the next does not, and the skin folds there when posed (the
+    T-pose's fins). Instead each such vertex gets the ``k`` of its bones and
+    the weights (non-negative, summing to one) that best reproduce, in least
+    squares over random poses (:func:`sampled_skinning`), where all its
+    weights put it. Vertices with ``k`` bones or fewer keep theirs.
+
+    Parameters
+    ----------
+    weights : (V, B) float array or scipy sparse matrix
+        Every bone's weight at every vertex, rows summing to one.
+    vertices : (V, 3) float
+        The rest body the weights belong to.
+    parents : (B,) int
+    rest : (B, 4, 4) float
+        The skeleton's rest world matrices on that body.
+
+    Returns
+    -------
+    joints : (V, k) int64
+        Bone indices, largest weight first; unused slots are 0 with weight 0.
+    weights : (V, k) float64
+        Rows sum to one. Where no ``k`` bones fit with non-negative weights,
+        the ``k`` largest, renormalised.
+    """
+    from itertools import combinations
+
+    bones, vals, counts = _rows(weights, k)
+    joints, out = bones[:, :k].copy(), vals[:, :k].copy()
+    many = np.flatnonzero(counts > k)
+    mats = sampled_skinning(parents, rest, n_poses, seed=seed)[:, :, :3, :] if len(many) else None
+    v = np.asarray(vertices, np.float64)
+    for n in np.unique(counts[many]):
+        group = many[counts[many] == n]
+        subsets = np.array(list(combinations(range(n), k)))
+        for start in range(0, len(group), chunk):
+            idx = group[start:start + chunk]
+            b, w = bones[idx, :n], vals[idx, :n] / vals[idx, :n].sum(axis=1, keepdims=True)
+            m = mats[:, b]                                              # (P, c, n, 3, 4)
+            carried = m[..., :3] @ v[idx][None, :, None, :, None] + m[..., 3:]
+            carried = carried[..., 0]                                   # (P, c, n, 3)
+            # Everything the fit needs is the Gram matrix of the carried
+            # positions: |C_S x - C w|^2 = x'G_SS x - 2 x'(G w)_S + w'G w.
+            gram = np.einsum("pcia,pcja->cij", carried, carried)
+            gw = np.einsum("cij,cj->ci", gram, w)
+            best = np.full(len(idx), np.inf)
+            ridge = 1e-12 * np.trace(gram, axis1=1, axis2=2)[:, None, None] * np.eye(k)
+            for sub in subsets:
+                g = gram[:, sub][:, :, sub] + ridge
+                kkt = np.zeros((len(idx), k + 1, k + 1))
+                kkt[:, :k, :k], kkt[:, :k, k], kkt[:, k, :k] = 2 * g, 1.0, 1.0
+                rhs = np.concatenate([2 * gw[:, sub], np.ones((len(idx), 1))], axis=1)
+                x = np.linalg.solve(kkt, rhs[..., None])[:, :k, 0]
+                err = np.einsum("ci,cij,cj->c", x, g, x) - 2 * np.einsum("ci,ci->c", x, gw[:, sub])
+                better = (x >= 0).all(axis=1) & (err < best)
+                best[better] = err[better]
+                rank = np.argsort(-x[better], axis=1, kind="stable")
+                joints[idx[better]] = np.take_along_axis(b[better][:, sub], rank, axis=1)
+                out[idx[better]] = np.take_along_axis(x[better], rank, axis=1)
+    out /= out.sum(axis=1, keepdims=True)
+    joints[out == 0] = 0
+    return joints, out

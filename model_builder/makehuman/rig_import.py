@@ -10,7 +10,7 @@ over many random MakeHuman bodies as SMPL does. Ends MakeHuman takes from
 body vertices alone keep their own rule (the mean of those vertices).
 
 Each vertex keeps four skin influences, fitted so that they move it as all
-of MakeHuman's weights do (:mod:`~model_builder.makehuman.influences`); the
+of MakeHuman's weights do (:func:`bodyshape_app.skinning.fit_influences`); the
 ``mixamo`` rig gets Mixamo's 13 zero-weight end bones
 (:mod:`~model_builder.makehuman.rig_ends`).
 
@@ -33,9 +33,8 @@ from scipy.spatial import cKDTree
 
 from bodyshape_app.atomic import atomic_path, write_text
 from bodyshape_app.errors import BodyShapeError
-from bodyshape_app.skinning import blender_bone_frames, rigid
+from bodyshape_app.skinning import blender_bone_frames, fit_influences, rigid
 from model_builder.makehuman.blend import MakeHumanBody
-from model_builder.makehuman.influences import MAX_DEGREES, N_POSES, fit_influences
 from model_builder.makehuman.regressor import Regressor, fit_regressor, training_set
 from model_builder.makehuman.rig_ends import beyond, end_bones
 from model_builder.makehuman.source import (
@@ -343,6 +342,7 @@ def import_rigs(source: str | Path, body_path: str | Path, out_dir: str | Path,
         dense = dense_skin_weights(
             json.loads(src.read(f"rigs/standard/weights.{name}.json")), rig.bones)
         joints, weights = fit_influences(dense, body.base, rig.parents, rest, INFLUENCES)
+        joints, weights = joints.astype(np.uint16), weights.astype(np.float32)
         fitted = [r for r in regs if r.kind != "exact"]
         errs = [r.error_mm for r in fitted] or [0.0]
         report.errors_mm[name] = (float(np.mean(errs)), float(np.max(errs)))
@@ -423,8 +423,8 @@ What the import did:
 - gave each body vertex {INFLUENCES} skin influences (helper geometry's weights
   dropped): its own where it has {INFLUENCES} bones or fewer, elsewhere the
   {INFLUENCES} bones and non-negative weights (summing to one) that best reproduce,
-  over {N_POSES} random poses (every bone turned up to {MAX_DEGREES:.0f} degrees), where all
-  its weights put it (`model_builder/makehuman/influences.py`); the {INFLUENCES}
+  over 128 random poses (every bone turned up to 45 degrees), where all
+  its weights put it (`bodyshape_app/skinning.py` `fit_influences`); the {INFLUENCES}
   largest alone fold the skin where several bones meet (the T-pose's neck);
 - added to `mixamo` Mixamo's {sum(rep.end_bones.values())} zero-weight end bones
   (`HeadTop_End`, the finger tips `...4`, `Toe_End`), each at its parent's
