@@ -7,7 +7,7 @@ Run from the repository root::
 Prints, for six extreme bodies (tall/short, thin/heavy, male/female, from
 the bundled models): the bone heads of every rig outside the body (winding
 number < 0.5), bone lengths against stature, the T-pose's wrist and
-shoulder heights, the seated body's thigh angle, seat and floor contacts,
+shoulder heights and its largest fold beside the neck, the seated body's thigh angle, seat and floor contacts,
 and its sitting height and sitting knee height beside ANSUR II's subjects of
 the same stature and sex (``--ansur``: the folder of the ANSUR II CSVs; the
 figures are skipped without it). ``--renders`` writes each pose on three
@@ -71,6 +71,32 @@ def knee_height_sitting(posed, side: str = "L") -> float:
     return float(v[near, 1].max())
 
 
+def neck_fold_deg(rest: np.ndarray, posed) -> float:
+    """Largest growth (degrees, posed minus rest) of the angle between neighbouring triangles
+    beside the neck: edges above the shoulder joints, up to 15 cm, and 2 cm inside them
+    (the measure of tests/test_newcomer_rig.py; the T-pose's fins reached 84-95)."""
+    faces = load_template().faces
+    e = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
+    f = np.tile(np.arange(len(faces)), 3)
+    order = np.lexsort((e[:, 1], e[:, 0]))
+    e, f = e[order], f[order]
+    same = (e[1:] == e[:-1]).all(axis=1)
+    pairs, edges = np.stack([f[:-1][same], f[1:][same]], axis=1), e[:-1][same]
+
+    def dihedral(v):
+        t = v[faces]
+        n = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+        n /= np.linalg.norm(n, axis=1, keepdims=True)
+        return np.degrees(np.arccos(np.clip((n[pairs[:, 0]] * n[pairs[:, 1]]).sum(1), -1, 1)))
+
+    rig = posed.rig
+    shoulder = posed.skeleton.heads[[rig.bone(rig.humanoid[f"upper_arm.{s}"]) for s in "LR"]]
+    mid, y0 = rest[edges].mean(axis=1), shoulder[:, 1].mean()
+    near = (mid[:, 1] > y0) & (mid[:, 1] < y0 + 0.15) & \
+        (np.abs(mid[:, 0]) < np.abs(shoulder[:, 0]).max() - 0.02)
+    return float((dihedral(posed.vertices) - dihedral(rest))[near].max())
+
+
 def ansur_rows(folder: Path, sex: str) -> np.ndarray:
     """(n, 3) stature, sitting height, sitting knee height of ANSUR II subjects, metres."""
     path = next(p for p in sorted(folder.glob("*.csv")) if sex.lower() in p.name.lower()
@@ -120,6 +146,12 @@ def main() -> None:
                         - p.joints[rg.bone(rg.humanoid[f"upper_arm.{s}"])][1]) for s in "LR"]
             cells.append(f"{d[0]:+.1f}/{d[1]:+.1f}")
         print(f"{name:<20} " + " ".join(f"{c:>12}" for c in cells))
+
+    print("\n== T-pose: largest fold beside the neck (degrees), per rig ==")
+    print(f"{'body':<20} " + " ".join(f"{r:>12}" for r in RIG_NAMES))
+    for name, v in bodies.items():
+        print(f"{name:<20} " + " ".join(f"{neck_fold_deg(v, pose_body(v, 't-pose', r)):12.0f}"
+                                        for r in RIG_NAMES))
 
     print("\n== seated (default rig) ==")
     print(f"{'body':<20} {'thigh bone':>11} {'thigh skin':>11} {'seat m':>7} "
