@@ -246,7 +246,7 @@ def cmd_trend(args) -> int:
     unit = model.attribute(args.attribute).unit
     labels = [f"{args.attribute}\n{_fmt_value(unit, v, args.units)}" for v, _ in bodies]
     render_strip([(lab, v) for lab, (_, v) in zip(labels, bodies)], model.faces, args.output,
-                 view=args.view)
+                 view=args.view, system=system_of(args.units))
     held = ", ".join(f"{k} {_fmt_value(model.attribute(k).unit, v, args.units)}"
                      for k, v in hold.items())
     print(f"wrote {args.output}: {args.attribute} from its 5th to 95th percentile; "
