@@ -35,11 +35,13 @@ import trimesh
 
 from .errors import BodyShapeError, short_repr, some_names
 from .measure import measure as _measure_vertices
-from .meshes import read_body
+from .fine_measure import fine_measurer
+from .meshes import read_body_file
 from .model import ShapeModel
 from .synth import Body, edit_body, to_si
 from .synth import synthesize as _synthesize
 from .template import load_template
+from .resolution import RESOLUTIONS
 from .units import LENGTH_UNITS
 
 #: What ``others`` may be (:meth:`ShapeModel.predict_weights`).
@@ -122,7 +124,7 @@ def _vertices_of(body) -> np.ndarray:
     if isinstance(body, trimesh.Trimesh):
         return np.asarray(body.vertices, dtype=np.float64)
     if isinstance(body, (str, os.PathLike)):
-        return read_body(Path(body))
+        return read_body_file(Path(body)).vertices
     if isinstance(body, np.ndarray):
         if body.dtype.kind not in "biuf":
             raise BodyShapeError(f"a body's vertex array must hold numbers, not {body.dtype}")
@@ -132,9 +134,22 @@ def _vertices_of(body) -> np.ndarray:
         f"not {type(body).__name__}")
 
 
+def _resolution_of(body, resolution) -> str:
+    """The resolution a body is measured and given at: ``resolution`` if given,
+    else a :class:`Body`'s own or a file's (a fine export is fine), else base."""
+    if resolution is not None:
+        _check_choice("resolution", resolution, RESOLUTIONS)
+        return resolution
+    if isinstance(body, Body):
+        return body.resolution
+    if isinstance(body, (str, os.PathLike)):
+        return read_body_file(Path(body)).resolution
+    return "base"
+
+
 def synthesize(model: ShapeModel, values: dict[str, float] | None = None, *,
                exact: bool = False, others: str = "trend", units: str = "m",
-               **measurements: float) -> Body:
+               resolution: str = "base", **measurements: float) -> Body:
     """The body of the population with the given measurements.
 
     Parameters
@@ -150,6 +165,10 @@ def synthesize(model: ShapeModel, values: dict[str, float] | None = None, *,
         Attributes not given follow the population trend, or stay at the mean.
     units : {"m", "cm", "mm", "in"}
         Unit of the length values given.
+    resolution : {"base", "fine"}
+        The mesh the body is (and :meth:`Body.export` writes by default):
+        ``"fine"``, one Loop subdivision, measured and, with ``exact``, met
+        on that finer mesh itself.
 
     Returns
     -------
@@ -170,12 +189,14 @@ def synthesize(model: ShapeModel, values: dict[str, float] | None = None, *,
     _check_choice("units", units, tuple(LENGTH_UNITS))
     request = {**_check_values(model, values, "values"),
                **_check_values(model, measurements, "synthesize")}
-    return _synthesize(model, to_si(model, request, units), others=others, exact=bool(exact))
+    _check_choice("resolution", resolution, RESOLUTIONS)
+    return _synthesize(model, to_si(model, request, units), others=others, exact=bool(exact),
+                       resolution=resolution)
 
 
 def edit(model: ShapeModel, body, changes: dict[str, float], *,
          hold: list[str] | tuple[str, ...] | None = (), exact: bool = False,
-         units: str = "m") -> Body:
+         units: str = "m", resolution: str | None = None) -> Body:
     """An individual with some measurements changed, keeping its own detail.
 
     Parameters
@@ -191,6 +212,9 @@ def edit(model: ShapeModel, body, changes: dict[str, float], *,
         Make the changed and held measurements exact on the result's mesh.
     units : {"m", "cm", "mm", "in"}
         Unit of the length values in ``changes``.
+    resolution : {"base", "fine"}, optional
+        The mesh measured, held, met and given: the body's own by default (a
+        fine :class:`Body` or file is edited as the fine mesh it is).
 
     Raises
     ------
@@ -206,8 +230,9 @@ def edit(model: ShapeModel, body, changes: dict[str, float], *,
                              "(e.g. {'weight': 70})")
     changes = _check_values(model, changes, "changes")
     hold = _check_hold(model, hold)
+    resolution = _resolution_of(body, resolution)
     return edit_body(model, _vertices_of(body), to_si(model, changes, units),
-                     hold=hold, exact=bool(exact))
+                     hold=hold, exact=bool(exact), resolution=resolution)
 
 
 def measure(body) -> dict[str, float]:
@@ -217,4 +242,6 @@ def measure(body) -> dict[str, float]:
     :class:`Body`.
     """
     v = load_template().check_body(_vertices_of(body), "body")
+    if _resolution_of(body, None) == "fine":     # what the body or file shows
+        return fine_measurer()(v)
     return _measure_vertices(v)

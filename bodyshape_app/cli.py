@@ -17,7 +17,9 @@ from .export import export_options
 from .explore import conditional, trend_bodies
 from .family_cli import EXAMPLES as FAMILY_EXAMPLES, add_commands as add_family_commands
 from .measure import Measurer
-from .meshes import mesh_format, read_body, write_mesh
+from .fine_measure import fine_measurer
+from .meshes import mesh_format, read_body, read_body_file, write_mesh
+from .resolution import fine_operator
 from .model import ShapeModel
 from .population import load_population
 from .poses import parse_pose, pose_body
@@ -33,11 +35,14 @@ log = logging.getLogger(__name__)
 
 def cmd_measure(args) -> int:
     measurer = Measurer()
-    vertices = read_body(args.mesh, measurer.template)
-    values = measurer(vertices)
+    found = read_body_file(args.mesh, measurer.template)
+    # What the file shows is measured: a fine file's own (subdivided) surface.
+    values = (fine_measurer(measurer) if found.resolution == "fine" else measurer)(
+        found.vertices)
     if args.json:
         print(json.dumps({k: round(v, 6) for k, v in values.items()}, indent=1))
         return 0
+    _fine_note(found.resolution)
     # Lengths in the unit asked (m, cm, mm or in), masses in kg or, with in, lb.
     length = args.units or "cm"
     shown = {"m": UNITS[length], "kg": UNITS[mass_unit_of(length)]}
@@ -148,11 +153,18 @@ def _write_body(args, model, vertices) -> None:
     print(f"wrote {args.output}", file=sys.stderr)
 
 
+def _fine_note(resolution: str) -> None:
+    """Say which mesh the table measured, where it is not the base one."""
+    if resolution == "fine":
+        print(f"(measured on the fine mesh written, {fine_operator().n_fine} vertices)")
+
+
 def cmd_synth(args) -> int:
     if args.batch and args.set:
         raise BodyShapeError("--batch and --set do not mix: put the values in the CSV")
     _check_output(args)
     model = ShapeModel.load(args.model)
+    args.resolution = args.resolution or "base"
     if args.batch:
         requests = read_requests(args.batch, model, units=args.units)
         for rid, values in requests:
@@ -170,8 +182,10 @@ def cmd_synth(args) -> int:
     values = model.check_values(to_si(model, parse_assignments(args.set), args.units))
     _warn_outside(model, values, args.units)
     _note_blend(model, values)
-    body = synthesize(model, values, others=args.others, exact=args.exact)
+    body = synthesize(model, values, others=args.others, exact=args.exact,
+                      resolution=args.resolution)
     _print_table(model, values, body.achieved, units=args.units)
+    _fine_note(args.resolution)
     note = body_warning(model, body, args.exact)
     if note:
         print(f"bodyshape: warning: {note}", file=sys.stderr)
@@ -182,16 +196,21 @@ def cmd_synth(args) -> int:
 def cmd_edit(args) -> int:
     _check_output(args)
     model = ShapeModel.load(args.model)
-    vertices = read_body(args.individual, model.template)
+    found = read_body_file(args.individual, model.template)
+    vertices = found.vertices
+    # A fine individual is edited, measured and written as the fine mesh it is.
+    args.resolution = args.resolution or found.resolution
     changes = model.check_values(to_si(model, parse_assignments(args.set), args.units))
     if not changes:
         raise BodyShapeError("nothing to change: give --set NAME=VALUE")
     hold = [h.strip() for h in (args.hold or "").split(",") if h.strip()]
     for h in hold:
         model.attribute(h)
-    body = edit_body(model, vertices, changes, hold=hold, exact=args.exact)
+    body = edit_body(model, vertices, changes, hold=hold, exact=args.exact,
+                     resolution=args.resolution)
     _print_table(model, changes, body.achieved, hold=hold, units=args.units,
                  mark_approximate=False)
+    _fine_note(args.resolution)
     if body.message:
         print(f"bodyshape: warning: {body.message}", file=sys.stderr)
     _write_body(args, model, body.vertices)
@@ -326,8 +345,10 @@ def _add_output_options(s, batch: bool = False) -> None:
     s.add_argument("--format", choices=("ply", "obj", "stl", "glb"),
                    help="mesh format (default: from the file name"
                         + ("; ply for --batch)" if batch else ")"))
-    s.add_argument("--resolution", choices=("base", "fine"), default="base",
-                   help="template resolution (13k vertices) or one Loop subdivision (53k)")
+    s.add_argument("--resolution", choices=("base", "fine"), default=None,
+                   help="template resolution (13k vertices) or one Loop subdivision (53k), "
+                        "measured (and, with --exact, met) as written (default: base; for "
+                        "edit, the individual's own)")
     s.add_argument("--rig", choices=RIG_CHOICES, default="none",
                    help="skeleton and skin weights in a .glb (default none); other formats "
                         "only take the pose it makes")

@@ -444,8 +444,11 @@ class ShapeModel:
         return regression.inverse_regression(self.train_weights, self.train_attributes)
 
     def attributes_of(self, weights: np.ndarray, vertices: np.ndarray | None = None,
-                      names: list[str] | tuple[str, ...] | None = None) -> dict[str, float]:
-        """The attributes of a body: measured on its mesh where measurable.
+                      names: list[str] | tuple[str, ...] | None = None,
+                      measurer=None) -> dict[str, float]:
+        """The attributes of a body: measured on its mesh where measurable
+        (by ``measurer``, the model's own by default; a
+        :class:`~bodyshape_app.fine_measure.FineMeasurer` measures its fine mesh).
 
         Parameters
         ----------
@@ -461,7 +464,7 @@ class ShapeModel:
         # vocabulary has many more, and this runs on every edit.
         wanted = self.attributes if names is None else [self.attribute(n) for n in names]
         measurable = [a.name for a in wanted if a.measured]
-        values, _ = self.measurer.evaluate(v, jacobian=False, names=measurable)
+        values, _ = (measurer or self.measurer).evaluate(v, jacobian=False, names=measurable)
         measured = dict(zip(measurable, values.tolist()))
         predicted = None
         out = {}

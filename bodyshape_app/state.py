@@ -25,6 +25,7 @@ from .meshes import read_body, write_mesh
 from .model import ShapeModel
 from .session import Session, session_document, validate_session, write_session
 from .solve import MET, solve_exact
+from .synth import fine_twin
 from .units import SYSTEMS, check_demographic
 
 #: The state's fields that signal their changes, with the value each emits:
@@ -443,9 +444,18 @@ class AppState:
 
     def export(self, path: str | Path, resolution: str = "base", rig: str | None = None,
                pose=None) -> Path:
-        """Write the current body (base or fine mesh; a rig and pose, see ``write_mesh``)."""
-        return write_mesh(path, self.vertices(), self.model.faces, resolution=resolution,
-                          rig=rig, pose=pose)
+        """Write the current body (base or fine mesh; a rig and pose, see ``write_mesh``).
+
+        With :attr:`exact`, a fine file measures what the window shows on the
+        attributes set or held (:func:`bodyshape_app.synth.fine_twin`).
+        """
+        v = self.vertices()
+        if resolution == "fine" and self.exact:
+            reference = (self.reference if self.reference is not None
+                         else np.zeros_like(self.weights))
+            v = fine_twin(self.model, self.weights, self.offset, [*self.requested, *self.holds],
+                          reference)
+        return write_mesh(path, v, self.model.faces, resolution=resolution, rig=rig, pose=pose)
 
     # ------------------------------------------------------------------
     # Sessions (the format: bodyshape_app.session)

@@ -20,7 +20,8 @@ from .meshes import mesh_format, write_mesh
 from .model import ShapeModel
 from .poses import Pose, parse_pose
 from .readers import CSV_LIMIT, SAFE_ID, iter_csv, parse_number, read_text
-from .resolution import at_resolution
+from .fine_measure import fine_measurer
+from .resolution import RESOLUTIONS, at_resolution
 from .solve import WALL_QUANTILE, solve_exact
 from .units import parse_typed, values_to_si
 
@@ -72,6 +73,11 @@ class Body:
         The exact solver's note on requests it could not meet ('' if none).
     faces : (F, 3) int64
         The template's triangles.
+    resolution : {"base", "fine"}
+        The mesh the body is given as (:meth:`export`'s and
+        :meth:`to_trimesh`'s default), and so the one :attr:`achieved`
+        measures: at ``"fine"``, its Loop subdivision (which lies a little
+        inside the base mesh), met exactly with ``exact``.
     """
 
     weights: np.ndarray
@@ -80,23 +86,30 @@ class Body:
     achieved: dict
     message: str = ""
     faces: np.ndarray | None = None
+    resolution: str = "base"
 
     @property
     def measurements(self) -> dict[str, float]:
         """Every attribute of the body, name -> value (SI units)."""
         return self.achieved
 
-    def to_trimesh(self, resolution: str = "base"):
-        """The body as a :class:`trimesh.Trimesh` (``"fine"``: one Loop subdivision)."""
+    def to_trimesh(self, resolution: str | None = None):
+        """The body as a :class:`trimesh.Trimesh` (``"fine"``: one Loop subdivision;
+        the body's own :attr:`resolution` by default)."""
+        resolution = self.resolution if resolution is None else resolution
         if not isinstance(resolution, str):
             # at_resolution's message would repr it (a ValueError for a huge int).
             raise BodyShapeError(f"unknown resolution {short_repr(resolution)}; use base or fine")
         v, f = at_resolution(self.vertices, self.faces, resolution)
         return trimesh.Trimesh(v, f, process=False)
 
-    def export(self, path: str | Path, resolution: str = "base", fmt: str | None = None,
+    def export(self, path: str | Path, resolution: str | None = None, fmt: str | None = None,
                rig: str | None = None, pose=None) -> Path:
         """Write the mesh (OBJ, PLY, STL or GLB, from the suffix or ``fmt``), atomically.
+
+        ``resolution`` is the body's own by default (the mesh its
+        measurements are of); make the body at ``resolution="fine"`` for a
+        fine file that measures what was asked.
 
         ``rig`` (``default``, ``game_engine``, ``mixamo``, ``cmu_mb``) puts a
         skeleton and skin into a GLB; ``pose`` (``a-pose``, ``t-pose``,
@@ -111,6 +124,7 @@ class Body:
         """
         if not isinstance(path, (str, os.PathLike)):
             raise BodyShapeError(f"export needs a file path, not {short_repr(path)}")
+        resolution = self.resolution if resolution is None else resolution
         # The writer compares these with its tables: another type would be a
         # TypeError or AttributeError there, not a message.
         for name, value, kinds in (("resolution", resolution, (str,)),
@@ -144,8 +158,16 @@ def _measurable(model: ShapeModel, values: dict) -> dict:
     return {k: v for k, v in values.items() if model.attribute(k).measured}
 
 
+def _measurer(model: ShapeModel, resolution: str):
+    """What measures a body given at ``resolution``: the model's own, or its fine mesh's."""
+    if resolution not in RESOLUTIONS:
+        raise BodyShapeError(f"unknown resolution {short_repr(resolution)}; use base or fine")
+    return model.measurer if resolution == "base" else fine_measurer(model.measurer)
+
+
 def synthesize(model: ShapeModel, values: dict[str, float], others: str = "trend",
-               exact: bool = False, hold: tuple[str, ...] | list[str] = ()) -> Body:
+               exact: bool = False, hold: tuple[str, ...] | list[str] = (),
+               resolution: str = "base") -> Body:
     """The body with the given attribute values (SI units).
 
     With ``exact``, the regression's body is refined until its measured
@@ -153,19 +175,25 @@ def synthesize(model: ShapeModel, values: dict[str, float], others: str = "trend
     within the population's range: a request beyond it stops short.  The
     measurements named in ``hold`` (a manikin's key dimensions) are met
     first, as hard constraints, should the others not all be reachable.
+    ``resolution`` is the mesh the body is given as: ``"fine"`` measures
+    (and meets) on the Loop subdivision that a fine file holds.
     """
+    measurer = _measurer(model, resolution)
     w = model.predict_weights(values, others=others)
     message = ""
     if exact:
         targets = _measurable(model, values)
-        res = solve_exact(model, targets, w, hold=[h for h in hold if h in targets])
+        res = solve_exact(model, targets, w, hold=[h for h in hold if h in targets],
+                          measurer=measurer)
         w, message = res.weights, res.message
     v = model.vertices(w)
-    return Body(w, v, dict(values), model.attributes_of(w, v), message, model.faces)
+    return Body(w, v, dict(values), model.attributes_of(w, v, measurer=measurer), message,
+                model.faces, resolution)
 
 
 def edit_body(model: ShapeModel, vertices: np.ndarray, changes: dict[str, float],
-              hold: list[str] | tuple[str, ...] = (), exact: bool = False) -> Body:
+              hold: list[str] | tuple[str, ...] = (), exact: bool = False,
+              resolution: str = "base") -> Body:
     """Edit an individual's attributes, keeping what the model cannot represent.
 
     The body is projected into the model (its weights ``w``), edited there
@@ -174,23 +202,45 @@ def edit_body(model: ShapeModel, vertices: np.ndarray, changes: dict[str, float]
     ``exact``, the changed measurements of the resulting mesh are made the
     requested ones and the held ones keep their current values exactly; the
     plausibility wall is centred on the individual, so it limits how far the
-    change goes, never what is held.
+    change goes, never what is held. ``resolution`` is the mesh measured and
+    given (a fine file's individual is measured, held and met on its fine mesh).
     """
+    measurer = _measurer(model, resolution)
     v0 = model.template.check_body(vertices, "individual")
     w = model.project(v0)
     model_body = model.vertices(w)
     offset = v0 - model_body
-    current = model.attributes_of(w, v0)
+    current = model.attributes_of(w, v0, measurer=measurer)
     w2 = model.edit(w, changes, current, hold=hold)
     message = ""
     if exact:
         held = {n: current[n] for n in hold if n not in changes}
         targets = _measurable(model, {**held, **changes})
         res = solve_exact(model, targets, w2, offset=offset,
-                          hold=[n for n in held if n in targets], origin=w)
+                          hold=[n for n in held if n in targets], origin=w, measurer=measurer)
         w2, message = res.weights, res.message
     v = model.vertices(w2) + offset
-    return Body(w2, v, dict(changes), model.attributes_of(w2, v), message, model.faces)
+    return Body(w2, v, dict(changes), model.attributes_of(w2, v, measurer=measurer), message,
+                model.faces, resolution)
+
+
+def fine_twin(model: ShapeModel, weights: np.ndarray, offset: np.ndarray | None,
+              names, reference: np.ndarray | None = None) -> np.ndarray:
+    """Base vertices (V, 3) whose fine mesh measures ``names`` as the base body does.
+
+    Loop subdivision shrinks a body a little (175.0 cm and 80.0 kg become
+    174.9 cm and 79.4 kg): the window exports at fine resolution the body
+    whose subdivision meets, exactly, what the shown body measures on the
+    attributes the user set or held, the rest following as in any exact edit.
+    """
+    base = model.vertices(weights) + (0.0 if offset is None else offset)
+    names = [n for n in names if model.attribute(n).measured]
+    if not names:
+        return base
+    targets = dict(zip(names, model.measurer.evaluate(base, jacobian=False, names=names)[0]))
+    res = solve_exact(model, targets, weights, offset=offset, hold=names, origin=weights,
+                      reference=reference, measurer=fine_measurer(model.measurer))
+    return model.vertices(res.weights) + (0.0 if offset is None else offset)
 
 
 class BatchRequests:
@@ -316,7 +366,8 @@ def synthesize_batch(model: ShapeModel, requests, out_dir: str | Path, fmt: str 
             w.writerow(["id", *(a if model.attribute(a).measured else f"{a}_predicted"
                                 for a in model.attribute_names)])
             for rid, values in requests:
-                body = synthesize(model, values, others=others, exact=exact)
+                body = synthesize(model, values, others=others, exact=exact,
+                                  resolution=resolution)
                 write_mesh(tmp / f"{rid}.{fmt}", body.vertices, model.faces,
                            resolution=resolution, rig=rig, pose=pose)
                 w.writerow([rid, *(f"{body.achieved[a]:.6g}" for a in model.attribute_names)])

@@ -197,3 +197,75 @@ def test_sex_outside_its_coding_is_refused(tmp_path, capsys, value):
     assert main(["synth", "--set", f"sex={value}", "-o", str(tmp_path / "x.ply")]) == 2
     assert "outside its coding" in capsys.readouterr().err
     assert not (tmp_path / "x.ply").exists()
+
+
+def _file_height_and_weight(path):
+    """A mesh file's own height (bounding box, m) and weight (trimesh's volume x density)."""
+    import numpy as np
+    import trimesh
+
+    from bodyshape_app.vocabulary import BODY_DENSITY
+
+    m = trimesh.load(path, process=False, force="mesh")
+    return float(np.ptp(m.vertices[:, 1])), float(m.volume * BODY_DENSITY)
+
+
+@pytest.mark.parametrize("argv, stature, weight", [
+    (["--model", "male", "--set", "stature=1.75", "--set", "weight=80"], 1.75, 80.0),
+    (["--model", "female", "--units", "cm", "--set", "stature=165", "--set", "weight=62"],
+     1.65, 62.0),
+])
+@pytest.mark.parametrize("fmt", ["ply", "glb"])
+def test_a_fine_mesh_measures_what_was_asked(tmp_path, capsys, argv, stature, weight, fmt):
+    from bodyshape_app.cli import main
+
+    out = tmp_path / f"f.{fmt}"
+    assert main(["synth", *argv, "--exact", "--resolution", "fine", "-o", str(out)]) == 0
+    assert "measured on the fine mesh" in capsys.readouterr().out
+    height, mass = _file_height_and_weight(out)
+    assert abs(height - stature) < 1e-3 and abs(mass - weight) < 0.05
+    assert main(["measure", str(out)]) == 0
+    out_text = capsys.readouterr().out
+    assert "measured on the fine mesh" in out_text
+
+
+def test_a_fine_individual_is_edited_and_written_fine(tmp_path, capsys):
+    from bodyshape_app.cli import main
+    from bodyshape_app.meshes import read_body_file
+
+    fine = tmp_path / "f.ply"
+    assert main(["synth", "--model", "male", "--set", "stature=1.75", "--set", "weight=80",
+                 "--exact", "--resolution", "fine", "-o", str(fine)]) == 0
+    edited = tmp_path / "e.ply"
+    assert main(["edit", str(fine), "--model", "male", "--set", "weight=85", "--hold",
+                 "stature", "--exact", "-o", str(edited)]) == 0
+    assert "measured on the fine mesh" in capsys.readouterr().out
+    assert read_body_file(edited).resolution == "fine"
+    height, mass = _file_height_and_weight(edited)
+    assert abs(height - 1.75) < 1e-3 and abs(mass - 85.0) < 0.05
+
+
+def test_the_windows_fine_export_measures_what_it_shows(tmp_path):
+    from bodyshape_app.model import ShapeModel
+    from bodyshape_app.state import AppState
+
+    state = AppState(ShapeModel.load("male"))
+    state.set_value("stature", 1.88)
+    state.set_hold("stature", True)
+    state.set_value("weight", 95.0)
+    path = state.export(tmp_path / "w.ply", resolution="fine")
+    height, mass = _file_height_and_weight(path)
+    assert abs(height - state.measured["stature"]) < 1e-3
+    assert abs(mass - state.measured["weight"]) < 0.05
+
+
+def test_the_api_makes_and_measures_fine_bodies(tmp_path):
+    import bodyshape_app as bs
+
+    model = bs.load_model("female")
+    body = bs.synthesize(model, stature=1.65, weight=60, exact=True, resolution="fine")
+    path = body.export(tmp_path / "b.glb")
+    height, mass = _file_height_and_weight(path)
+    assert abs(height - 1.65) < 1e-3 and abs(mass - 60.0) < 0.05
+    assert abs(bs.measure(path)["weight"] - 60.0) < 0.05
+    assert bs.edit(model, path, {"weight": 62}, exact=True).resolution == "fine"

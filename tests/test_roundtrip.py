@@ -8,6 +8,7 @@ import trimesh
 
 from bodyshape_app.cli import main
 from bodyshape_app.errors import BodyShapeError
+from bodyshape_app.fine_measure import fine_measurer
 from bodyshape_app.measure import measure
 from bodyshape_app.meshes import FORMATS, read_body, read_mesh, write_mesh
 from bodyshape_app.model import ShapeModel
@@ -46,6 +47,10 @@ def test_synth_export_measures_edits_and_opens_again(tmp_path, capsys, female, b
     path = tmp_path / f"body.{fmt}"
     assert main(["synth", "--model", "female", "--set", "stature=165", "--units", "cm",
                  "--exact", "--resolution", resolution, "-o", str(path)]) == 0
+    # A fine body is exact on its fine mesh (issue 21): it is the body whose
+    # subdivision measures the request, and measure reads that mesh.
+    if resolution == "fine":
+        body = synthesize(female, {"stature": 1.65}, exact=True, resolution="fine").vertices
     # Comes back as the base body, to the file's float32 rounding.
     back = read_body(path)
     assert back.shape == body.shape
@@ -54,7 +59,7 @@ def test_synth_export_measures_edits_and_opens_again(tmp_path, capsys, female, b
     capsys.readouterr()
     assert main(["measure", "--json", str(path)]) == 0
     measured = json.loads(capsys.readouterr().out)
-    expected = measure(body)
+    expected = measure(body) if resolution == "base" else fine_measurer()(body)
     for name in ("stature", "weight", "waist_circumference", "hip_breadth"):
         assert measured[name] == pytest.approx(expected[name], abs=1e-5)
 
