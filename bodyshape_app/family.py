@@ -9,17 +9,13 @@ its body is synthesized with the shipped model of its sex, exactly by
 default, and :func:`write_family` writes the meshes, ``family.csv`` and a
 contact sheet (``family.png``, to scale).
 
-Every manikin is held to the rules a body made by ``bodyshape synth``
-is: a key value no body has (beyond :func:`bodyshape_app.units.plausible_range`,
-as ``synth --set`` refuses it) refuses the family (:func:`check_points`);
-with ``exact``, a manikin beyond the solver's plausibility wall stops at the
-closest plausible body (its key dimensions requested, not held, as
-``synth --exact`` makes them) and says what it misses; without it, a body
-less typical than the wall's 99.9 % says so; a key value outside the
-population's 1st-99th percentiles is an extrapolation
-(:func:`member_warnings`).  An age, which a mesh does not measure, is met
-through the shape's prediction of it, within the model's people's ages.  The table says the coverage the manikins' measured
-key values span (:func:`spanned_coverage`).
+Every manikin is held to synth's rules: a key value no body has refuses the
+family (:func:`check_points`); with ``exact``, a manikin beyond the
+plausibility wall stops at the closest plausible body and says what it
+misses, and any body less typical than 99.9 % of people or extrapolated
+beyond the 1st-99th percentiles is warned of (:func:`member_warnings`). An
+age is met through the shape's prediction of it, within the model's
+people's ages; the table says the coverage the measured key values span.
 """
 
 from __future__ import annotations
@@ -34,6 +30,7 @@ from typing import Callable, Sequence
 from scipy.special import chdtr
 
 from .errors import LISTED_BY_INFO, BodyShapeError, some_names
+from .fine_measure import fine_measurer
 from .keydims import KeyPoint, mahalanobis, percentile
 from .meshes import mesh_format, write_mesh
 from .model import ShapeModel
@@ -49,8 +46,7 @@ from .units import demographic_range, fmt, fmt_range, plausible_range
 CSV_NAME, SHEET_NAME = "family.csv", "family.png"
 #: The sexes of the shipped statistics, in the order a mixed family shows them.
 SEXES = ("female", "male")
-#: A label's sex, short.
-SEX_INITIAL = {"female": "F", "male": "M"}
+SEX_INITIAL = {"female": "F", "male": "M"}   # a label's sex, short
 #: A demographic key value (age) is met when the shape predicts it within
 #: this share of its standard deviation (0.09 y of age) ...
 DEMOGRAPHIC_MET = 0.01
@@ -223,7 +219,7 @@ def member_request(population: Population, sex: str, key_values: dict) -> dict:
 
 
 def make_member(point: KeyPoint, model: ShapeModel, population: Population,
-                exact: bool = True) -> Member:
+                exact: bool = True, resolution: str = "base") -> Member:
     """The manikin at ``point``: its requested values made into a body of ``model``.
 
     The key dimensions are asked of the model (with ``exact``, met on the
@@ -244,8 +240,10 @@ def make_member(point: KeyPoint, model: ShapeModel, population: Population,
         values[n] = min(max(v, lo), hi)
     if "sex" in model.attribute_names:
         values["sex"] = 1.0 if point.sex == "male" else 0.0
-    body = _meet_demographics(model, values, [n for n in point.values if n in values], exact)
-    measured = dict(model.measurer(body.vertices))
+    body = _meet_demographics(model, values, [n for n in point.values if n in values], exact,
+                              resolution)
+    fine = resolution == "fine"       # measured as written: a fine family on its fine meshes
+    measured = dict((fine_measurer(model.measurer) if fine else model.measurer)(body.vertices))
     for a in model.attributes:
         if not a.measured:
             measured[a.name] = body.achieved[a.name]
@@ -253,11 +251,10 @@ def make_member(point: KeyPoint, model: ShapeModel, population: Population,
 
 
 def _meet_demographics(model: ShapeModel, values: dict, keys: Sequence[str],
-                       exact: bool) -> Body:
-    """The body of ``values`` (the key dimensions requested, not held: beyond the
-    wall they stop where a synth body would), its demographic key values (age)
-    met through the shape's prediction of them where a body nearer them is found."""
-    body = synthesize(model, values, exact=exact)
+                       exact: bool, resolution: str = "base") -> Body:
+    """The body of ``values`` (key dimensions requested, not held, as synth does),
+    its age met through the shape's prediction of it where a body nearer is found."""
+    body = synthesize(model, values, exact=exact, resolution=resolution)
     demo = [n for n in keys if not model.attribute(n).measured]
     if not demo:
         return body
@@ -279,7 +276,7 @@ def _meet_demographics(model: ShapeModel, values: dict, keys: Sequence[str],
             step = (target[n] - body.achieved[n]) / slope[n]
             rng = demographic_range(model.attribute(n))
             trial[n] = min(max(given[n] + step, rng[0]), rng[1])
-        nxt = synthesize(model, trial, exact=exact)
+        nxt = synthesize(model, trial, exact=exact, resolution=resolution)
         for n in demo:
             dx = trial[n] - given[n]
             if abs(dx) > 1e-12:
@@ -294,7 +291,8 @@ def _meet_demographics(model: ShapeModel, values: dict, keys: Sequence[str],
 
 def build_family(points: Sequence[KeyPoint], models: dict[str, ShapeModel],
                  population: Population, exact: bool = True,
-                 progress: Callable[[int, int], None] | None = None) -> list[Member]:
+                 progress: Callable[[int, int], None] | None = None,
+                 resolution: str = "base") -> list[Member]:
     """Every point made into a :class:`Member` with the model of its sex.
 
     Parameters
@@ -304,12 +302,14 @@ def build_family(points: Sequence[KeyPoint], models: dict[str, ShapeModel],
         By sex (:func:`family_models`).
     progress : callable, optional
         Called as ``progress(done, total)`` after each member.
+    resolution : {"base", "fine"}
+        The meshes written, which the key dimensions are met and measured on.
 
     Raises
     ------
     BodyShapeError
-        For a family too long for its contact sheet, a point of a sex
-        without a model, or a point no body has (:func:`check_points`).
+        A family too long for its contact sheet, a sex without a model, or
+        a point no body has (:func:`check_points`).
     """
     check_strip(len(points))  # a family too long for its contact sheet, refused first
     check_points(points, models)  # and one with a manikin no body is
@@ -317,7 +317,7 @@ def build_family(points: Sequence[KeyPoint], models: dict[str, ShapeModel],
     for i, point in enumerate(points, start=1):
         if point.sex not in models:
             raise BodyShapeError(f"no model for sex {point.sex!r}")
-        out.append(make_member(point, models[point.sex], population, exact))
+        out.append(make_member(point, models[point.sex], population, exact, resolution))
         # trimesh's girth slices are reference cycles (see synthesize_batch).
         gc.collect(1)
         if progress:

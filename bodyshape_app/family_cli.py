@@ -133,7 +133,7 @@ def _make_and_write(args, points, models, population, title: str,
         # several times slower with threads that contend for a busy core.
         with threadpool_limits(1, user_api="blas"):
             members = build_family(points, models, population, exact=args.exact,
-                                   progress=_progress)
+                                   progress=_progress, resolution=args.resolution)
         if not getattr(args, "json", False):  # --json: stdout is the JSON alone
             _members_table(members, population, system)
         for m in members:

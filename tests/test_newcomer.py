@@ -269,3 +269,18 @@ def test_the_api_makes_and_measures_fine_bodies(tmp_path):
     assert abs(height - 1.65) < 1e-3 and abs(mass - 60.0) < 0.05
     assert abs(bs.measure(path)["weight"] - 60.0) < 0.05
     assert bs.edit(model, path, {"weight": 62}, exact=True).resolution == "fine"
+
+
+def test_a_fine_family_measures_what_it_was_keyed_on(tmp_path, capsys):
+    import csv
+
+    from bodyshape_app.cli import main
+
+    out = tmp_path / "fam"
+    assert main(["family", "--model", "female", "--dims", "stature,weight",
+                 "--resolution", "fine", "-o", str(out)]) == 0
+    for row in csv.DictReader(open(out / "family.csv")):
+        height, mass = _file_height_and_weight(out / f"{row['id']}.ply")
+        assert abs(height - float(row["stature_measured"])) < 1e-3
+        assert abs(mass - float(row["weight_measured"])) < 0.05
+        assert abs(float(row["stature_measured"]) - float(row["stature_requested"])) < 1e-3
