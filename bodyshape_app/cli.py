@@ -17,6 +17,7 @@ from .export import export_options
 from .explore import conditional, trend_bodies
 from .family_cli import EXAMPLES as FAMILY_EXAMPLES, add_commands as add_family_commands
 from .measure import Measurer
+from .atomic import check_writable
 from .fine_measure import fine_measurer
 from .meshes import mesh_format, read_body, read_body_file, write_mesh
 from .resolution import fine_operator
@@ -141,6 +142,8 @@ def cmd_info(args) -> int:
 def _check_output(args) -> None:
     """Refuse an output the command cannot write before any work is done."""
     fmt = args.format if getattr(args, "batch", None) else mesh_format(args.output, args.format)
+    if not getattr(args, "batch", None):
+        check_writable(args.output)     # a folder, a device, /proc/x.ply: before the work
     # A pose file is read and checked now, not after the body is made.
     args.pose, note = export_options(args.rig, args.pose, fmt or "ply")
     if note:
@@ -184,12 +187,13 @@ def cmd_synth(args) -> int:
     _note_blend(model, values)
     body = synthesize(model, values, others=args.others, exact=args.exact,
                       resolution=args.resolution)
-    _print_table(model, values, body.achieved, units=args.units)
-    _fine_note(args.resolution)
+    # The file first: a closed stdout (| head) must not cost the user the file.
+    _write_body(args, model, body.vertices)
     note = body_warning(model, body, args.exact)
     if note:
         print(f"bodyshape: warning: {note}", file=sys.stderr)
-    _write_body(args, model, body.vertices)
+    _print_table(model, values, body.achieved, units=args.units)
+    _fine_note(args.resolution)
     return 0
 
 
@@ -208,21 +212,20 @@ def cmd_edit(args) -> int:
         model.attribute(h)
     body = edit_body(model, vertices, changes, hold=hold, exact=args.exact,
                      resolution=args.resolution)
+    _write_body(args, model, body.vertices)     # before stdout, which may be closed
+    if body.message:
+        print(f"bodyshape: warning: {body.message}", file=sys.stderr)
     _print_table(model, changes, body.achieved, hold=hold, units=args.units,
                  mark_approximate=False)
     _fine_note(args.resolution)
-    if body.message:
-        print(f"bodyshape: warning: {body.message}", file=sys.stderr)
-    _write_body(args, model, body.vertices)
     return 0
 
 
 def cmd_render(args) -> int:
-
-
     if Path(args.output).suffix.lower() != ".png":
         raise BodyShapeError(f"{args.output}: the render is a PNG; name it .png")
     width, height = parse_size(args.size)
+    check_writable(args.output)
     # A pose file is read and checked now, not after the body is made.
     pose = parse_pose(args.pose)
     model = ShapeModel.load(args.model)
@@ -251,10 +254,9 @@ def _hold_values(model, hold_text: str | None, values: dict) -> dict:
 
 
 def cmd_trend(args) -> int:
-
-
     if Path(args.output).suffix.lower() != ".png":
         raise BodyShapeError(f"{args.output}: the strip is a PNG; name it .png")
+    check_writable(args.output)
     if not 2 <= args.n <= MAX_TREND_BODIES:
         raise BodyShapeError(f"-n must be from 2 to {MAX_TREND_BODIES}, got {args.n}")
     model = ShapeModel.load(args.model)

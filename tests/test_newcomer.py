@@ -284,3 +284,39 @@ def test_a_fine_family_measures_what_it_was_keyed_on(tmp_path, capsys):
         assert abs(height - float(row["stature_measured"])) < 1e-3
         assert abs(mass - float(row["weight_measured"])) < 0.05
         assert abs(float(row["stature_measured"]) - float(row["stature_requested"])) < 1e-3
+
+
+@pytest.mark.parametrize("command", [
+    ["synth", "--model", "male", "--set", "stature=1.80", "--set", "weight=75"],
+    ["render", "--model", "male", "--size", "100x150"],
+    ["trend", "stature", "--model", "male", "-n", "2"],
+])
+def test_a_bad_output_is_refused_before_any_work(capsys, command):
+    from bodyshape_app.cli import main
+
+    target = "/proc/x.png" if command[0] != "synth" else "/proc/x.ply"
+    assert main([*command, "-o", target]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and "cannot write /proc/x" in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_closed_stdout_never_costs_the_file(tmp_path):
+    """`synth ... -o p.obj | head -2`: the reader has gone before the table is printed."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    out = tmp_path / "p.obj"
+    for _ in range(3):
+        out.unlink(missing_ok=True)
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "bodyshape_app.cli", "synth", "--model", "male", "--set",
+             "stature=1.80", "--set", "weight=75", "-o", str(out)],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+            env={**os.environ, "PYTHONPATH": str(root)})
+        proc.stdout.close()                      # as head does once it has its lines
+        _, err = proc.communicate(timeout=120)
+        assert proc.returncode == 0, err
+        assert out.is_file() and out.stat().st_size > 100000
