@@ -359,7 +359,7 @@ def _add_output_options(s, batch: bool = False) -> None:
                         "file FILE.json of bone rotations")
 
 
-def _add_model_options(s, csv: bool = False) -> None:
+def _add_model_options(s, csv: bool = False, exact: bool = True) -> None:
     s.add_argument("--model", default=None,
                    help="model file, or a bundled model: male, female, all (default: all)")
     s.add_argument("--set", action="append", metavar="NAME=VALUE",
@@ -370,9 +370,10 @@ def _add_model_options(s, csv: bool = False) -> None:
                         + " (default m); with in, weights are in pounds and tables show "
                           "inches and pounds, else cm and kg; a value may carry its own "
                           "unit: 180cm, 165lb")
-    s.add_argument("--exact", action="store_true",
-                   help="refine the regression's body until its measured values are the "
-                        "requested (and held) ones, to 1 mm and 0.1 kg")
+    if exact:      # predict makes no body: an --exact there would change nothing
+        s.add_argument("--exact", action="store_true",
+                       help="refine the regression's body until its measured values are the "
+                            "requested (and held) ones, to 1 mm and 0.1 kg")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -469,7 +470,7 @@ def build_parser() -> argparse.ArgumentParser:
              "Given some attributes, print the expected value and standard deviation of "
              "every other one in the model's population (optionally the survey's own): "
              "what 'synth' makes the others measure.")
-    _add_model_options(s)
+    _add_model_options(s, exact=False)
     s.add_argument("--population", action="store_true",
                    help="also print the survey's own conditional statistics (per-sex models)")
     s.add_argument("--json", action="store_true", help="one JSON object")

@@ -23,6 +23,7 @@ and written by :mod:`bodyshape_app.model_file`.
 
 from __future__ import annotations
 
+import difflib
 import os
 from functools import cached_property
 from pathlib import Path
@@ -170,7 +171,14 @@ class ShapeModel:
     def _index(self, name: str) -> int:
         try:
             return self._by_name[name]
-        except KeyError:
+        except (KeyError, TypeError):
+            # A typo gets the name it nearly is (--set statur=1.8).
+            typed = name.lower() if isinstance(name, str) and 2 < len(name) <= 200 else None
+            near = (difflib.get_close_matches(typed, self.attribute_names, n=1, cutoff=0.75)
+                    or [n for n in self.attribute_names if typed in n]) if typed else []
+            if near:
+                raise BodyShapeError(f"unknown attribute {short_repr(name)}; did you mean "
+                                     f"{some_names(near, 4)}?") from None
             listed = some_names(self.attribute_names, hint=LISTED_BY_INFO)
             # A name typed or read from a file may be huge: shown cut short.
             raise BodyShapeError(f"unknown attribute {short_repr(name)}; this model has: "

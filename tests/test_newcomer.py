@@ -320,3 +320,21 @@ def test_a_closed_stdout_never_costs_the_file(tmp_path):
         _, err = proc.communicate(timeout=120)
         assert proc.returncode == 0, err
         assert out.is_file() and out.stat().st_size > 100000
+
+
+def test_a_typo_gets_the_name_it_nearly_is(tmp_path, capsys):
+    from bodyshape_app.cli import main
+
+    assert main(["synth", "--set", "statur=1.8", "-o", str(tmp_path / "x.ply")]) == 2
+    assert "did you mean stature?" in capsys.readouterr().err
+    assert main(["synth", "--set", "waist=0.9", "-o", str(tmp_path / "x.ply")]) == 2
+    assert "did you mean waist_circumference" in capsys.readouterr().err
+
+
+def test_predict_has_no_exact_that_changes_nothing(capsys):
+    from bodyshape_app.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["predict", "--model", "male", "--set", "stature=1.8", "--exact"])
+    assert exc.value.code == 2
+    assert "--exact" in capsys.readouterr().err
