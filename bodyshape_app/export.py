@@ -179,10 +179,16 @@ def prepare(vertices: np.ndarray, faces: np.ndarray, resolution: str = "base",
         shown = rest
         if posed is not None:
             joints, weights = fine_skin(posed.rig)
-            # The skeleton stays where the base mesh put it (on the floor);
-            # the fine mesh is not moved after skinning, so the file's skin
-            # and its positions agree.
-            shown = posed.deform(rest, joints, weights)
+            if skinned:
+                # The skeleton stays where the base mesh put it (on the floor);
+                # the fine mesh is not moved after skinning, so the file's skin
+                # and its positions agree.
+                shown = posed.deform(rest, joints, weights)
+            else:
+                # No skin in the file: the posed base body subdivided, which
+                # has no four-influence truncation (the fine skin's creases
+                # beside the neck in the T-pose) and is as smooth as at rest.
+                shown = op.apply(posed.vertices)
     return ExportMesh(rest, shown, out_faces, uv_layout(resolution), posed, joints, weights,
                       skinned, resolution)
 

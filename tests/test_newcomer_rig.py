@@ -300,3 +300,29 @@ def test_t_pose_raises_the_clavicles_a_third_of_the_arm_and_seated_leaves_them(r
             whole = np.degrees(np.arccos(seg0 @ seg1 / np.linalg.norm(seg0) / np.linalg.norm(seg1)))
             assert turned == pytest.approx(share * whole, abs=1.0), (side, turned, whole)
             assert abs(seg1[1]) / np.linalg.norm(seg1) < 0.02            # the arm still level
+
+
+def test_a_fine_t_pose_without_a_skin_in_the_file_does_not_fold(extreme_bodies):
+    """An OBJ, PLY or STL (or an unrigged GLB) at fine resolution holds the posed base
+    body subdivided: no four-influence fine skin to crease beside the neck (81-83
+    degrees with it on the issue's body, 18 without)."""
+    from bodyshape_app.export import prepare
+    from bodyshape_app.resolution import fine_operator
+
+    op = fine_operator()
+    faces = np.asarray(op.faces)
+    pairs, edges = _edge_pairs(faces)
+    t = load_template()
+    for name, v in extreme_bodies.items():
+        e = prepare(v, t.faces, "fine", None, "t-pose")
+        posed = pose_body(v, "t-pose")
+        np.testing.assert_allclose(e.vertices, op.apply(posed.vertices), atol=1e-12)
+        rig = posed.rig
+        shoulder = posed.skeleton.heads[[rig.bone(rig.humanoid[f"upper_arm.{s}"])
+                                         for s in "LR"]]
+        mid = e.rest[edges].mean(axis=1)
+        y0 = shoulder[:, 1].mean()
+        near = (mid[:, 1] > y0) & (mid[:, 1] < y0 + 0.15) & \
+            (np.abs(mid[:, 0]) < np.abs(shoulder[:, 0]).max() - 0.02)
+        grow = _dihedral_deg(e.vertices, faces, pairs) - _dihedral_deg(e.rest, faces, pairs)
+        assert float(grow[near].max()) < FOLD_BOUND_DEG, name
