@@ -7,7 +7,7 @@ A case ``K`` puts ``K`` upper limits (each at the men's 95th percentile) on
 the population's first ``K`` variables; ``band:K`` puts both a lower (the
 women's 5th percentile) and an upper limit on each of the first ``K`` (``2K``
 limits).  For each, one sex's share, its integration and survey standard
-errors and the wall time of :func:`bodyshape_app.accommodate.share_inside`
+errors and the wall time of :func:`bodyshape_app.population.accommodation.share_inside`
 (with its 200 survey draws), then the same by the old method, Genz's
 algorithm in every dimension (``scipy.stats.multivariate_normal.cdf`` at
 1e-5, 8 repeats, and one at 1e-4 per survey draw), only for cases of at most
@@ -24,10 +24,10 @@ import time
 
 import numpy as np
 
-from bodyshape_app.accommodate import SURVEY_DRAWS, box, parse_limits, share_inside
-from bodyshape_app.keydims import moments
-from bodyshape_app.normal_box import REPEATS, genz_share
-from bodyshape_app.population import load_population
+from bodyshape_app.population.accommodation import SURVEY_DRAWS, box, parse_limits, share_inside
+from bodyshape_app.population.keydims import moments
+from bodyshape_app.population.normal_box import REPEATS, genz_share
+from bodyshape_app.population.statistics import load_population
 
 
 def case_limits(population, case: str) -> list[str]:

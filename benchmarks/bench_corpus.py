@@ -30,8 +30,8 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402  (after the BLAS setting)
 
-from bodyshape_app.measure import Measurer  # noqa: E402
-from bodyshape_app.vocabulary import BY_NAME, MEASUREMENT_NAMES  # noqa: E402
+from bodyshape_app.measurement.measurer import Measurer  # noqa: E402
+from bodyshape_app.core.vocabulary import BY_NAME, MEASUREMENT_NAMES  # noqa: E402
 from model_builder.corpus import solver as S  # noqa: E402
 from model_builder.corpus.report import TARGETS  # noqa: E402
 from model_builder.corpus.twins import default_twins_path, read_twins  # noqa: E402

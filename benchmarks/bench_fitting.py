@@ -23,8 +23,8 @@ def main() -> None:
     import trimesh
     from trimesh.registration import nricp_amberg
 
-    from bodyshape_app.meshes import read_mesh
-    from bodyshape_app.template import load_template
+    from bodyshape_app.io.meshes import read_mesh
+    from bodyshape_app.mesh.template import load_template
     from model_builder.fitting import fit_scan, point_to_mesh_distance, similarity
     from model_builder.fitting.simulate import simulate_scan
 

@@ -60,7 +60,7 @@ def main() -> None:
     ap.add_argument("--model", default="male", help="bundled model name or model file")
     args = ap.parse_args()
     app = QtWidgets.QApplication.instance() or QtWidgets.QApplication([])
-    from bodyshape_app.model import ShapeModel
+    from bodyshape_app.model.shape_model import ShapeModel
     from bodyshape_app.qt.main_window import MainWindow
 
     win = MainWindow(ShapeModel.load(args.model))

@@ -17,8 +17,8 @@ import time
 
 import numpy as np
 
-from bodyshape_app.model import ShapeModel
-from bodyshape_app.vocabulary import ESSENTIAL_NAMES
+from bodyshape_app.model.shape_model import ShapeModel
+from bodyshape_app.core.vocabulary import ESSENTIAL_NAMES
 
 
 def timed(fn, bodies) -> float:

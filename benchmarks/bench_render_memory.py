@@ -5,15 +5,15 @@
 Each figure is the peak resident set size (``ru_maxrss``) and the wall time
 of a fresh child process drawing the average man into a square PNG:
 
-- ``tiled``: :func:`bodyshape_app.render.render_png` as shipped, drawing an
-  image wider than :data:`~bodyshape_app.render.TILE_SIDE` in tiles
+- ``tiled``: :func:`bodyshape_app.render.scene.render_png` as shipped, drawing an
+  image wider than :data:`~bodyshape_app.render.scene.TILE_SIDE` in tiles
   (VTK's large-image rendering, then a centre crop);
 - ``one window``: the same scene drawn into one off-screen window of the
   image's size (what ``render`` did before tiling), up to
   ``--baseline-max`` (an 8192-pixel window peaks near 5 GB).
 
 The bytes a pixel costs (peak minus the 1024-pixel run, over the pixels
-added) is what :data:`~bodyshape_app.render.TILED_BYTES_PER_PIXEL` bounds.
+added) is what :data:`~bodyshape_app.render.scene.TILED_BYTES_PER_PIXEL` bounds.
 """
 
 from __future__ import annotations
@@ -33,8 +33,8 @@ ROOT = Path(__file__).resolve().parents[1]
 CHILD = """
 import resource, sys
 import pyvista as pv
-from bodyshape_app.model import ShapeModel
-from bodyshape_app import render
+from bodyshape_app.model.shape_model import ShapeModel
+from bodyshape_app.render import scene as render
 side, mode, out = int(sys.argv[1]), sys.argv[2], sys.argv[3]
 m = ShapeModel.load("male")
 v = m.mean.reshape(-1, 3)

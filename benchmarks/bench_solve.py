@@ -19,10 +19,10 @@ import time
 
 import numpy as np
 
-from bodyshape_app.model import ShapeModel
-from bodyshape_app.solve import solve_exact
-from bodyshape_app.population import load_population
-from bodyshape_app.vocabulary import BY_NAME
+from bodyshape_app.model.shape_model import ShapeModel
+from bodyshape_app.model.solver import solve_exact
+from bodyshape_app.population.statistics import load_population
+from bodyshape_app.core.vocabulary import BY_NAME
 
 
 def stats(ms):

@@ -24,8 +24,8 @@ import numpy as np
 import scipy
 import trimesh
 
-from bodyshape_app.resolution import fine_operator, loop_subdivision
-from bodyshape_app.template import load_template
+from bodyshape_app.mesh.subdivision import fine_operator, loop_subdivision
+from bodyshape_app.mesh.template import load_template
 
 
 def machine() -> str:

@@ -18,7 +18,7 @@ import time
 
 import numpy as np
 
-from bodyshape_app.model import ShapeModel
+from bodyshape_app.model.shape_model import ShapeModel
 
 
 def median_ms(fn, repeats: int) -> float:

@@ -23,10 +23,10 @@ from pathlib import Path
 import numpy as np
 
 from bodyshape_app import load_model, synthesize
-from bodyshape_app.geometry import winding_number
-from bodyshape_app.poses import pose_body, seat_height
-from bodyshape_app.rig import RIG_NAMES, load_rig
-from bodyshape_app.template import load_template
+from bodyshape_app.mesh.geometry import winding_number
+from bodyshape_app.rig.poses import pose_body, seat_height
+from bodyshape_app.rig.skeleton import RIG_NAMES, load_rig
+from bodyshape_app.mesh.template import load_template
 
 
 def extreme_bodies() -> dict[str, np.ndarray]:
@@ -197,7 +197,7 @@ def main() -> None:
                   f"{kh:8.3f} {k.mean():7.3f} +-{k.std():.3f}  {near.sum()}")
 
     if args.renders:
-        from bodyshape_app.render import render_strip
+        from bodyshape_app.render.scene import render_strip
 
         args.renders.mkdir(parents=True, exist_ok=True)
         three = {k: bodies[k] for k in ("male tall-thin", "female short-heavy", "male tall-heavy")}

@@ -17,9 +17,9 @@ The package's core (everything outside :mod:`bodyshape_app.qt`) is Qt-free.
 __version__ = "0.1.0"
 
 from .api import edit, load_model, measure, synthesize  # noqa: E402 (after __version__)
-from .errors import BodyShapeError  # noqa: E402
-from .model import ShapeModel  # noqa: E402
-from .synth import Body  # noqa: E402
+from .core.errors import BodyShapeError  # noqa: E402
+from .model.shape_model import ShapeModel  # noqa: E402
+from .model.synthesis import Body  # noqa: E402
 
 __all__ = ["Body", "BodyShapeError", "ShapeModel", "__version__", "edit", "load_model",
            "measure", "synthesize"]

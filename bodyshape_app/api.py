@@ -33,16 +33,16 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from .errors import BodyShapeError, short_repr, some_names
-from .measure import measure as _measure_vertices
-from .fine_measure import fine_measurer
-from .meshes import read_body_file
-from .model import ShapeModel
-from .synth import Body, edit_body, to_si
-from .synth import synthesize as _synthesize
-from .template import load_template
-from .resolution import RESOLUTIONS
-from .units import LENGTH_UNITS
+from .core.errors import BodyShapeError, short_repr, some_names
+from .measurement.measurer import measure as _measure_vertices
+from .measurement.fine import fine_measurer
+from .io.meshes import read_body_file
+from .model.shape_model import ShapeModel
+from .model.synthesis import Body, edit_body, to_si
+from .model.synthesis import synthesize as _synthesize
+from .mesh.template import load_template
+from .mesh.subdivision import RESOLUTIONS
+from .core.units import LENGTH_UNITS
 
 #: What ``others`` may be (:meth:`ShapeModel.predict_weights`).
 OTHERS = ("trend", "mean")

@@ -12,7 +12,7 @@ from pathlib import Path
 
 from PySide6 import QtWidgets
 
-from bodyshape_app.model import ShapeModel
+from bodyshape_app.model.shape_model import ShapeModel
 from bodyshape_app.qt.main_window import MainWindow
 
 

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import bodyshape_app as bs
 import model_builder as mb
-from bodyshape_app.vocabulary import ESSENTIAL_NAMES
+from bodyshape_app.core.vocabulary import ESSENTIAL_NAMES
 
 
 def main() -> None:

@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 import bodyshape_app as bs
-from bodyshape_app.units import fmt
+from bodyshape_app.core.units import fmt
 
 def main() -> None:
     out = Path(sys.argv[1] if len(sys.argv) > 1 else "example_output")

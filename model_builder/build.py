@@ -12,10 +12,10 @@ from pathlib import Path
 import numpy as np
 
 from bodyshape_app import __version__
-from bodyshape_app.errors import BodyShapeError
-from bodyshape_app.model import ShapeModel
-from bodyshape_app.model_file import save_model
-from bodyshape_app.vocabulary import BY_NAME, MEASUREMENT_NAMES
+from bodyshape_app.core.errors import BodyShapeError
+from bodyshape_app.model.shape_model import ShapeModel
+from bodyshape_app.model.model_file import save_model
+from bodyshape_app.core.vocabulary import BY_NAME, MEASUREMENT_NAMES
 # load_corpus: re-exported, the builder's input (model_builder.build.load_corpus).
 from model_builder.corpus.schema import Corpus, load_corpus
 from model_builder.pca import PCA
@@ -83,8 +83,8 @@ class BuiltModel:
         return int(self.components.shape[0])
 
     def arrays(self) -> dict:
-        """Keyword arguments of :func:`bodyshape_app.model.save_model` (and
-        :meth:`ShapeModel.from_arrays <bodyshape_app.model.ShapeModel.from_arrays>`)."""
+        """Keyword arguments of :func:`bodyshape_app.model.shape_model.save_model` (and
+        :meth:`ShapeModel.from_arrays <bodyshape_app.model.shape_model.ShapeModel.from_arrays>`)."""
         out = {"mean": self.mean, "components": self.components, "stdev": self.stdev,
                "faces": self.faces, "train_weights": self.train_weights,
                "train_attributes": self.train_attributes, "metadata": self.metadata}
@@ -262,13 +262,13 @@ def curvature(model: ShapeModel, step: float = CURVATURE_STEP) -> np.ndarray:
     Central differences of their analytic Jacobians, ``step`` standard
     deviations along each component (2 k measurements with Jacobians).  The
     runtime uses them to tell how much of the average body's shortfall a
-    request leaves (:meth:`bodyshape_app.model.ShapeModel.gap_shift`).
+    request leaves (:meth:`bodyshape_app.model.shape_model.ShapeModel.gap_shift`).
 
     Returns
     -------
     (m, k, k) float64
         Symmetric, in the units of each measurement per squared standard
-        deviation, for :attr:`~bodyshape_app.model.ShapeModel.gap_measurements`.
+        deviation, for :attr:`~bodyshape_app.model.shape_model.ShapeModel.gap_measurements`.
     """
     names = model.gap_measurements
     sigma = model.stdev

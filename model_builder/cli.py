@@ -14,10 +14,10 @@ import numpy as np
 from tqdm import tqdm
 
 from bodyshape_app import __version__
-from bodyshape_app.atomic import check_writable
-from bodyshape_app.errors import BodyShapeError, run_command
-from bodyshape_app.model_file import check_model_path
-from bodyshape_app.population import load_population
+from bodyshape_app.core.atomic import check_writable
+from bodyshape_app.core.errors import BodyShapeError, run_command
+from bodyshape_app.model.model_file import check_model_path
+from bodyshape_app.population.statistics import load_population
 from model_builder.build import build_model, write_model
 from model_builder.corpus import DEFAULT_N, build_twins, generate_corpus, load_corpus
 from model_builder.corpus.report import report

@@ -29,14 +29,14 @@ from pathlib import Path
 import numpy as np
 
 from bodyshape_app import __version__
-from bodyshape_app.atomic import write_text
-from bodyshape_app.errors import BodyShapeError
-from bodyshape_app.measure import measure
-from bodyshape_app.meshes import read_body, write_mesh
-from bodyshape_app.output_dir import atomic_dir
-from bodyshape_app.readers import MiB, read_csv_rows
-from bodyshape_app.template import load_template
-from bodyshape_app.vocabulary import ESSENTIAL_NAMES
+from bodyshape_app.core.atomic import write_text
+from bodyshape_app.core.errors import BodyShapeError
+from bodyshape_app.measurement.measurer import measure
+from bodyshape_app.io.meshes import read_body, write_mesh
+from bodyshape_app.io.output_folder import atomic_dir
+from bodyshape_app.core.readers import MiB, read_csv_rows
+from bodyshape_app.mesh.template import load_template
+from bodyshape_app.core.vocabulary import ESSENTIAL_NAMES
 from model_builder.build import select_attributes
 from model_builder.corpus.schema import (ATTRIBUTES, FORMAT_VERSION, MANIFEST, CorpusRow,
                                          measurement_record, write_corpus)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from bodyshape_app.errors import BodyShapeError
+from bodyshape_app.core.errors import BodyShapeError
 
 
 class PCA:

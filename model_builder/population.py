@@ -1,13 +1,13 @@
 """Survey tables -> population statistics: read ANSUR II, compute, write the JSON.
 
 The offline builder reads the ANSUR II public working databases (one CSV per
-sex), converts the columns named in :data:`bodyshape_app.vocabulary.MEASUREMENTS`
+sex), converts the columns named in :data:`bodyshape_app.core.vocabulary.MEASUREMENTS`
 to SI units, and writes the means, covariances and percentiles of the vocabulary's
 measurements plus age to a small JSON file (``assets/population/ansur2.json``).
 Only that derived file ships with the project; the survey's own files never do.
 
 The file's layout, its reader and its validator are the runtime's
-(:mod:`bodyshape_app.population`); :func:`write_population` validates what
+(:mod:`bodyshape_app.population.statistics`); :func:`write_population` validates what
 it writes with that reader.  Floats are rounded to six significant digits.
 """
 
@@ -24,11 +24,11 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from bodyshape_app import atomic
-from bodyshape_app.errors import BodyShapeError, some_names
-from bodyshape_app.population import FORMAT_VERSION, Population
-from bodyshape_app.readers import MiB, read_bytes_capped
-from bodyshape_app.vocabulary import BY_NAME, MEASUREMENT_NAMES, MEASUREMENTS
+from bodyshape_app.core import atomic
+from bodyshape_app.core.errors import BodyShapeError, some_names
+from bodyshape_app.population.statistics import FORMAT_VERSION, Population
+from bodyshape_app.core.readers import MiB, read_bytes_capped
+from bodyshape_app.core.vocabulary import BY_NAME, MEASUREMENT_NAMES, MEASUREMENTS
 
 logger = logging.getLogger(__name__)
 
@@ -88,7 +88,7 @@ def read_ansur_table(path: str | Path) -> dict[str, np.ndarray]:
     path : str or Path
         CSV file with a header row (UTF-8, optionally with a byte-order mark;
         Latin-1 is accepted as a fallback).  It must hold every column listed
-        in the ``ansur`` field of :data:`bodyshape_app.vocabulary.MEASUREMENTS`
+        in the ``ansur`` field of :data:`bodyshape_app.core.vocabulary.MEASUREMENTS`
         and the ``Age`` column; other columns are ignored (their cells may be
         empty).  Column names match exactly, or else case-insensitively.
 
@@ -96,7 +96,7 @@ def read_ansur_table(path: str | Path) -> dict[str, np.ndarray]:
     -------
     dict of str to numpy.ndarray
         One float64 array of length ``n`` (the number of data rows) per
-        measurement name, in :data:`~bodyshape_app.vocabulary.MEASUREMENT_NAMES`
+        measurement name, in :data:`~bodyshape_app.core.vocabulary.MEASUREMENT_NAMES`
         order: the sum of the measurement's ANSUR columns times its
         ``ansur_scale`` (metres, or kilograms for ``weight``), then ``"age"``
         in years.

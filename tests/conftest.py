@@ -32,7 +32,7 @@ def male_corpus(tmp_path_factory):
     twins' twelve essential measurements only (four times quicker to solve
     than all of them; these tests need bodies, not every measurement met).
     """
-    from bodyshape_app.vocabulary import ESSENTIAL_NAMES
+    from bodyshape_app.core.vocabulary import ESSENTIAL_NAMES
     from model_builder.corpus import generate_corpus
 
     folder = tmp_path_factory.mktemp("shared") / "corpus"

@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from bodyshape_app.model_file import save_model
-from bodyshape_app.vocabulary import ESSENTIAL_NAMES, MEASUREMENTS
+from bodyshape_app.model.model_file import save_model
+from bodyshape_app.core.vocabulary import ESSENTIAL_NAMES, MEASUREMENTS
 
 PERCENTILES = ("1", "5", "10", "25", "50", "75", "90", "95", "99")
 REPO = Path(__file__).resolve().parents[1]

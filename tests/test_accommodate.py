@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from bodyshape_app.accommodate import (accommodation, boundary_points, parse_limits,
+from bodyshape_app.population.accommodation import (accommodation, boundary_points, parse_limits,
                                        share_inside)
-from bodyshape_app.cli import main
-from bodyshape_app.population import load_population
+from bodyshape_app.cli.commands import main
+from bodyshape_app.population.statistics import load_population
 
 
 @pytest.fixture(scope="module")

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 import trimesh
 
-from bodyshape_app.cli import main as app_main
-from bodyshape_app.measure import measure
-from bodyshape_app.meshes import read_body, read_mesh, write_mesh
-from bodyshape_app.template import load_template
-from bodyshape_app.vocabulary import BY_NAME, GROUP_TITLES, GROUPS, MEASUREMENT_NAMES
+from bodyshape_app.cli.commands import main as app_main
+from bodyshape_app.measurement.measurer import measure
+from bodyshape_app.io.meshes import read_body, read_mesh, write_mesh
+from bodyshape_app.mesh.template import load_template
+from bodyshape_app.core.vocabulary import BY_NAME, GROUP_TITLES, GROUPS, MEASUREMENT_NAMES
 from model_builder.cli import main as build_main
 from model_builder.makehuman import MakeHumanBody
 
@@ -104,7 +104,7 @@ def test_missing_and_garbage_files(tmp_path, capsys):
 
 
 def test_bad_mesh_is_refused_and_the_old_file_kept(tmp_path, monkeypatch):
-    from bodyshape_app.errors import BodyShapeError
+    from bodyshape_app.core.errors import BodyShapeError
 
     path = tmp_path / "body.ply"
     path.write_bytes(b"old")
@@ -137,8 +137,8 @@ def test_console_scripts_run():
 
 
 def test_a_model_name_with_terminal_escapes_is_printed_escaped(tmp_path, capsys):
-    from bodyshape_app.model import ShapeModel
-    from bodyshape_app.model_file import save_model
+    from bodyshape_app.model.shape_model import ShapeModel
+    from bodyshape_app.model.model_file import save_model
 
     m = ShapeModel.load("male")
     evil = tmp_path / "evil.npz"
@@ -156,7 +156,7 @@ def test_a_model_name_with_terminal_escapes_is_printed_escaped(tmp_path, capsys)
 
 
 def test_errors_are_one_line_and_runtime_warnings_stay_out(capsys):
-    from bodyshape_app.errors import BodyShapeError, run_command
+    from bodyshape_app.core.errors import BodyShapeError, run_command
 
     def fails(_args):
         with np.errstate(all="warn"):
@@ -175,7 +175,7 @@ def test_help_describes_every_command_and_shows_examples(capsys):
     import argparse
     import shlex
 
-    from bodyshape_app.cli import EPILOG, build_parser
+    from bodyshape_app.cli.commands import EPILOG, build_parser
     from model_builder.cli import EPILOG as BUILD_EPILOG
     from model_builder.cli import build_parser as build_builder
 

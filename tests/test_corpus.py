@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 import trimesh
 
-from bodyshape_app.output_dir import MANIFEST
-from bodyshape_app.errors import BodyShapeError
-from bodyshape_app.measure import Measurer
-from bodyshape_app.meshes import read_mesh
-from bodyshape_app.template import load_template
-from bodyshape_app.vocabulary import BY_NAME, ESSENTIAL_NAMES, MEASUREMENT_NAMES
+from bodyshape_app.io.output_folder import MANIFEST
+from bodyshape_app.core.errors import BodyShapeError
+from bodyshape_app.measurement.measurer import Measurer
+from bodyshape_app.io.meshes import read_mesh
+from bodyshape_app.mesh.template import load_template
+from bodyshape_app.core.vocabulary import BY_NAME, ESSENTIAL_NAMES, MEASUREMENT_NAMES
 from model_builder.cli import main as build_main
 import model_builder.corpus.generate as corpus_mod
 from model_builder.corpus import (age_modifier, generate_corpus, load_corpus, read_attributes,
@@ -93,7 +93,7 @@ def test_requested_measurements_are_achieved(corpus):
 
 def test_bodies_are_closed_standing_and_symmetric(corpus):
     out, _ = corpus
-    from bodyshape_app.assets_path import asset_path
+    from bodyshape_app.core.assets_path import asset_path
 
     with np.load(asset_path("makehuman", "hm08_body.npz")) as z:
         body_mirror = z["mirror"]
@@ -299,8 +299,8 @@ def test_progress_bar_starts_at_the_subjects_resumed(monkeypatch):
 # What a corpus of twins could not carry, in the models built from it
 
 def test_a_model_marks_the_measurements_its_corpus_missed(corpus, tmp_path, capsys):
-    from bodyshape_app.cli import main
-    from bodyshape_app.model import ShapeModel
+    from bodyshape_app.cli.commands import main
+    from bodyshape_app.model.shape_model import ShapeModel
     from model_builder.build import build_model, write_model
 
     out, _ = corpus
@@ -332,7 +332,7 @@ def test_a_model_marks_the_measurements_its_corpus_missed(corpus, tmp_path, caps
 
 
 def test_a_model_of_unrequested_bodies_marks_nothing(male_corpus, tmp_path):
-    from bodyshape_app.model import ShapeModel
+    from bodyshape_app.model.shape_model import ShapeModel
     from model_builder.build import build_model, write_model
 
     # The shared corpus requests the essentials only; a fitted corpus nothing.

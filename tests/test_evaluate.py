@@ -6,8 +6,8 @@ import json
 import numpy as np
 import pytest
 
-from bodyshape_app.errors import BodyShapeError
-from bodyshape_app.vocabulary import ESSENTIAL_NAMES, MEASUREMENT_NAMES
+from bodyshape_app.core.errors import BodyShapeError
+from bodyshape_app.core.vocabulary import ESSENTIAL_NAMES, MEASUREMENT_NAMES
 from model_builder import evaluate as ev
 from model_builder.build import build_model, write_model
 from model_builder.cli import main as build_main
@@ -190,7 +190,7 @@ def test_a_failure_leaves_the_old_report(tiny, tmp_path, monkeypatch):
 def test_wrong_topology_is_one_clear_error(tiny, tmp_path, capsys):
     import shutil
 
-    from bodyshape_app.meshes import write_mesh
+    from bodyshape_app.io.meshes import write_mesh
 
     bad = tmp_path / "corpus"
     shutil.copytree(tiny["corpus_dir"], bad)

@@ -11,16 +11,16 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
-from bodyshape_app import solve
-from bodyshape_app.cli import main
-from bodyshape_app.measure import measure
-from bodyshape_app.meshes import read_mesh, write_mesh
-from bodyshape_app.model import ShapeModel
-from bodyshape_app.session import read_session
-from bodyshape_app.solve import ATTRIBUTE_LIMIT, COMPONENT_LIMIT, solve_exact, wall_radius
-from bodyshape_app.state import AppState
-from bodyshape_app.synth import edit_body, synthesize
-from bodyshape_app.vocabulary import BY_NAME
+from bodyshape_app.model import solver as solve
+from bodyshape_app.cli.commands import main
+from bodyshape_app.measurement.measurer import measure
+from bodyshape_app.io.meshes import read_mesh, write_mesh
+from bodyshape_app.model.shape_model import ShapeModel
+from bodyshape_app.app.session import read_session
+from bodyshape_app.model.solver import ATTRIBUTE_LIMIT, COMPONENT_LIMIT, solve_exact, wall_radius
+from bodyshape_app.app.state import AppState
+from bodyshape_app.model.synthesis import edit_body, synthesize
+from bodyshape_app.core.vocabulary import BY_NAME
 
 
 @pytest.fixture(scope="module")
@@ -323,7 +323,7 @@ def test_app_repeating_a_request_beyond_reach_on_a_loaded_individual_goes_no_fur
 def test_more_requests_than_components_say_so(male):
     # Every measurement of a real person at once: more than the model's
     # components can set; the closest plausible body, and a message that says why.
-    from bodyshape_app.population import load_population
+    from bodyshape_app.population.statistics import load_population
 
     pop = load_population()
     x = pop.sample("male", 1, np.random.default_rng(3))[0]

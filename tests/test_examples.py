@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from bodyshape_app.meshes import read_body, read_mesh
-from bodyshape_app.measure import measure
+from bodyshape_app.io.meshes import read_body, read_mesh
+from bodyshape_app.measurement.measurer import measure
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 

@@ -5,11 +5,11 @@ import json
 import numpy as np
 import pytest
 
-from bodyshape_app import explore
-from bodyshape_app.cli import main
-from bodyshape_app.measure import measure
-from bodyshape_app.model import ShapeModel
-from bodyshape_app.vocabulary import BY_NAME
+from bodyshape_app.population import explore
+from bodyshape_app.cli.commands import main
+from bodyshape_app.measurement.measurer import measure
+from bodyshape_app.model.shape_model import ShapeModel
+from bodyshape_app.core.vocabulary import BY_NAME
 
 
 @pytest.fixture(scope="module")
@@ -18,7 +18,7 @@ def male():
 
 
 def test_conditional_matches_the_survey_within_sampling_error(male):
-    from bodyshape_app.population import load_population
+    from bodyshape_app.population.statistics import load_population
 
     pop = load_population()
     for given in ({"stature": 1.80, "weight": 80.0}, {"stature": 1.65},

@@ -6,12 +6,12 @@ import math
 import numpy as np
 import pytest
 
-from bodyshape_app.cli import main
-from bodyshape_app.keydims import coverage_ellipsoid, family_points
-from bodyshape_app.measure import measure
-from bodyshape_app.meshes import read_mesh
-from bodyshape_app.output_dir import MANIFEST
-from bodyshape_app.population import load_population
+from bodyshape_app.cli.commands import main
+from bodyshape_app.population.keydims import coverage_ellipsoid, family_points
+from bodyshape_app.measurement.measurer import measure
+from bodyshape_app.io.meshes import read_mesh
+from bodyshape_app.io.output_folder import MANIFEST
+from bodyshape_app.population.statistics import load_population
 
 KEYS = ("stature", "weight")
 
@@ -192,8 +192,8 @@ def test_a_rigged_seated_family_carries_its_skeleton(tmp_path):
     names = {n.name for n in g.nodes}
     assert g.skins and "mixamorig:Hips" in names
     # Read back onto the template, the member is its rest body (as measured).
-    from bodyshape_app.measure import measure
-    from bodyshape_app.meshes import read_body
+    from bodyshape_app.measurement.measurer import measure
+    from bodyshape_app.io.meshes import read_body
     with open(out / "family.csv", newline="", encoding="utf-8") as fh:
         row = next(r for r in csv.DictReader(fh) if r["id"] == "male_pc1_plus")
     stature = measure(read_body(out / "male_pc1_plus.glb"))["stature"]
@@ -222,8 +222,8 @@ def test_bad_family_input_is_one_clear_error(tmp_path, capsys, args, message):
 
 @pytest.mark.slow  # two solves beyond reach: ~2-3 s
 def test_key_dimensions_are_met_first_when_the_others_cannot_all_be():
-    from bodyshape_app.model import ShapeModel
-    from bodyshape_app.synth import synthesize
+    from bodyshape_app.model.shape_model import ShapeModel
+    from bodyshape_app.model.synthesis import synthesize
 
     male = ShapeModel.load("male")
     # A short, heavy man with a slim waist: not all three can be had.

@@ -6,9 +6,9 @@ import json
 import numpy as np
 import pytest
 
-from bodyshape_app.errors import BodyShapeError
-from bodyshape_app.model import ShapeModel, resolve_model_path
-from bodyshape_app.vocabulary import MEASUREMENTS
+from bodyshape_app.core.errors import BodyShapeError
+from bodyshape_app.model.shape_model import ShapeModel, resolve_model_path
+from bodyshape_app.core.vocabulary import MEASUREMENTS
 from model_builder import evaluate as ev
 from model_builder.cli import main as build_main
 from model_builder.evaluate.fidelity import CASES, fidelity, read_survey

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bodyshape_app.errors import BodyShapeError
-from bodyshape_app.meshes import read_mesh, write_mesh
-from bodyshape_app.template import load_template
+from bodyshape_app.core.errors import BodyShapeError
+from bodyshape_app.io.meshes import read_mesh, write_mesh
+from bodyshape_app.mesh.template import load_template
 from model_builder.cli import main as build_main
 from model_builder.fitting import (DEFAULT_SCHEDULE, Stage, fit_files, fit_scan, read_scan,
                                    similarity)

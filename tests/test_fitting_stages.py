@@ -12,7 +12,7 @@ from scipy.spatial.transform import Rotation
 from trimesh.registration import procrustes
 from trimesh.triangles import closest_point
 
-from bodyshape_app.errors import BodyShapeError
+from bodyshape_app.core.errors import BodyShapeError
 from model_builder.fitting.align import Alignment, align, check_markers, detect_unit, similarity
 from model_builder.fitting.correspond import (ScanTarget, border_points, estimate_normals,
                                               match_scan, point_to_mesh_distance)

@@ -13,8 +13,8 @@ import types
 import numpy as np
 import pytest
 
-from bodyshape_app.model import ShapeModel
-from bodyshape_app.vocabulary import ESSENTIAL_NAMES, MEASUREMENT_NAMES
+from bodyshape_app.model.shape_model import ShapeModel
+from bodyshape_app.core.vocabulary import ESSENTIAL_NAMES, MEASUREMENT_NAMES
 from model_builder.cli import main as build_main
 
 

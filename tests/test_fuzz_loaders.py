@@ -23,14 +23,14 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from bodyshape_app.cli import main as app_main
-from bodyshape_app.errors import BodyShapeError
-from bodyshape_app.meshes import write_mesh
-from bodyshape_app.model import ShapeModel
-from bodyshape_app.population import default_population_path, load_population
-from bodyshape_app.session import read_session
-from bodyshape_app.state import AppState
-from bodyshape_app.synth import read_requests
+from bodyshape_app.cli.commands import main as app_main
+from bodyshape_app.core.errors import BodyShapeError
+from bodyshape_app.io.meshes import write_mesh
+from bodyshape_app.model.shape_model import ShapeModel
+from bodyshape_app.population.statistics import default_population_path, load_population
+from bodyshape_app.app.session import read_session
+from bodyshape_app.app.state import AppState
+from bodyshape_app.model.synthesis import read_requests
 from hostile import (REPO, ansur_csv, attributes_csv, limit_memory, markers_csv, run_cli,
                      tiny_model)
 from model_builder.corpus import read_attributes
@@ -256,7 +256,7 @@ def test_mesh_through_bodyshape_measure(base, data, fmt):
 
 _DRIVER = r"""
 import contextlib, io, json, sys
-from bodyshape_app.cli import main as app
+from bodyshape_app.cli.commands import main as app
 from model_builder.cli import main as build
 results = []
 for prog, argv in json.loads(sys.argv[1]):

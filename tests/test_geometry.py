@@ -3,8 +3,8 @@
 import numpy as np
 import trimesh
 
-from bodyshape_app.geometry import unique_edges, vertex_face_incidence, vertex_normals
-from bodyshape_app.template import load_template
+from bodyshape_app.mesh.geometry import unique_edges, vertex_face_incidence, vertex_normals
+from bodyshape_app.mesh.template import load_template
 
 
 def _body():

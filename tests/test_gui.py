@@ -12,7 +12,7 @@ pytestmark = pytest.mark.skipif(
 
 @pytest.fixture()
 def window(qtbot):
-    from bodyshape_app.model import ShapeModel
+    from bodyshape_app.model.shape_model import ShapeModel
     from bodyshape_app.qt.main_window import MainWindow
 
     win = MainWindow(ShapeModel.load("male"))
@@ -78,10 +78,10 @@ def test_undo_redo(qtbot, window):
 
 
 def test_open_individual_export_and_reload(qtbot, window, tmp_path):
-    from bodyshape_app.measure import measure
-    from bodyshape_app.meshes import read_mesh, write_mesh
-    from bodyshape_app.model import ShapeModel
-    from bodyshape_app.synth import synthesize
+    from bodyshape_app.measurement.measurer import measure
+    from bodyshape_app.io.meshes import read_mesh, write_mesh
+    from bodyshape_app.model.shape_model import ShapeModel
+    from bodyshape_app.model.synthesis import synthesize
 
     model = ShapeModel.load("male")
     person = synthesize(model, {"stature": 1.70, "weight": 90.0}).vertices

@@ -13,7 +13,7 @@ pytestmark = pytest.mark.skipif(
 
 @pytest.fixture()
 def window(qtbot):
-    from bodyshape_app.model import ShapeModel
+    from bodyshape_app.model.shape_model import ShapeModel
     from bodyshape_app.qt.main_window import MainWindow
 
     win = MainWindow(ShapeModel.load("female"))
@@ -64,7 +64,7 @@ def test_family_window_draws_the_family_and_opens_a_member(qtbot, window, tmp_pa
 
 
 def test_the_accommodation_bar_shows_the_share_inside_the_limits(qtbot, window):
-    from bodyshape_app.population import load_population
+    from bodyshape_app.population.statistics import load_population
 
     bar = window.accommodation
     pop = load_population()

@@ -17,8 +17,8 @@ EXTRA = ("head_circumference", "chest_depth", "wrist_circumference", "calf_circu
 def wide_model():
     """A model with measurements of every group: the shipped male model, or (one
     of the twelve essentials) that model on 40 of its bodies with four more."""
-    from bodyshape_app.model import ShapeModel
-    from bodyshape_app.vocabulary import BY_NAME
+    from bodyshape_app.model.shape_model import ShapeModel
+    from bodyshape_app.core.vocabulary import BY_NAME
 
     base = ShapeModel.load("male")
     if all(n in base.attribute_names for n in EXTRA):
@@ -119,7 +119,7 @@ def test_every_group_open_fits_without_a_horizontal_scroll_bar(qtbot, window):
 
 
 def test_an_approximate_measurement_is_marked_and_explained(qtbot, wide_model):
-    from bodyshape_app.model import ShapeModel
+    from bodyshape_app.model.shape_model import ShapeModel
     from bodyshape_app.qt.main_window import MainWindow
 
     # Chest depth recorded as missed by 3 cm in the corpus, stature as met.

@@ -17,15 +17,15 @@ from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 import bodyshape_app as bs
-from bodyshape_app.cli import main
-from bodyshape_app.errors import BodyShapeError
-from bodyshape_app.population import load_population
-from bodyshape_app.poses import Pose, pose_body, read_pose
-from bodyshape_app.rig import RIG_NAMES, load_rig
-from bodyshape_app.skinning import quaternion_matrix
-from bodyshape_app.state import AppState
-from bodyshape_app.template import load_template
-from bodyshape_app.units import LENGTH_UNITS, check_demographic, demographic_range
+from bodyshape_app.cli.commands import main
+from bodyshape_app.core.errors import BodyShapeError
+from bodyshape_app.population.statistics import load_population
+from bodyshape_app.rig.poses import Pose, pose_body, read_pose
+from bodyshape_app.rig.skeleton import RIG_NAMES, load_rig
+from bodyshape_app.rig.skinning import quaternion_matrix
+from bodyshape_app.app.state import AppState
+from bodyshape_app.mesh.template import load_template
+from bodyshape_app.core.units import LENGTH_UNITS, check_demographic, demographic_range
 from hostile import assert_clean_exit, run_main
 
 EXAMPLES = int(os.environ.get("BODYSHAPE_FUZZ_EXAMPLES", "25"))
@@ -485,7 +485,7 @@ def test_a_session_asking_an_age_beyond_the_models_people_is_refused(male, tmp_p
 
 
 def test_mix_shares_within_the_tolerance_are_reported_summing_to_one(capsys):
-    from bodyshape_app.accommodate import parse_mix
+    from bodyshape_app.population.accommodation import parse_mix
 
     mix = parse_mix("male=0.5000005,female=0.5000005", ("male", "female"))
     assert sum(mix.values()) == pytest.approx(1.0, abs=1e-15)

@@ -19,19 +19,19 @@ import os
 import numpy as np
 import pytest
 
-from bodyshape_app.model import ShapeModel
+from bodyshape_app.model.shape_model import ShapeModel
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from bodyshape_app import family as family_mod
-from bodyshape_app.accommodate import accommodation, check_seed, parse_limits, share_inside
-from bodyshape_app.cli import main
-from bodyshape_app.errors import BodyShapeError
-from bodyshape_app.family import check_points, family_models
-from bodyshape_app.keydims import family_points, moments
-from bodyshape_app.normal_box import GENZ_DIMENSIONS, genz_share
-from bodyshape_app.population import load_population
-from bodyshape_app.units import plausible_range
+from bodyshape_app.population import family as family_mod
+from bodyshape_app.population.accommodation import accommodation, check_seed, parse_limits, share_inside
+from bodyshape_app.cli.commands import main
+from bodyshape_app.core.errors import BodyShapeError
+from bodyshape_app.population.family import check_points, family_models
+from bodyshape_app.population.keydims import family_points, moments
+from bodyshape_app.population.normal_box import GENZ_DIMENSIONS, genz_share
+from bodyshape_app.population.statistics import load_population
+from bodyshape_app.core.units import plausible_range
 from hostile import assert_clean_exit, run_cli, run_main
 
 EXAMPLES = int(os.environ.get("BODYSHAPE_FUZZ_EXAMPLES", "25"))
@@ -166,7 +166,7 @@ def test_many_limits_finish_with_a_stated_error_in_bounded_memory(k, band):
 
 
 def test_a_long_share_shows_a_bar_on_a_terminal(population, monkeypatch):
-    from bodyshape_app import family_cli
+    from bodyshape_app.cli import family as family_cli
 
     class Terminal(io.StringIO):
         def isatty(self):

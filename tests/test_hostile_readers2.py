@@ -31,15 +31,15 @@ import trimesh
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
-import bodyshape_app.readers as readers
-from bodyshape_app.cli import main
-from bodyshape_app.errors import BodyShapeError
-from bodyshape_app.meshes import MESH_LIMIT, read_body, read_mesh, write_mesh
-from bodyshape_app.model import ShapeModel
-from bodyshape_app.model_file import MAX_METADATA_STRING, read_model
-from bodyshape_app.session import read_session, validate_session
-from bodyshape_app.state import AppState
-from bodyshape_app.template import load_template
+import bodyshape_app.core.readers as readers
+from bodyshape_app.cli.commands import main
+from bodyshape_app.core.errors import BodyShapeError
+from bodyshape_app.io.meshes import MESH_LIMIT, read_body, read_mesh, write_mesh
+from bodyshape_app.model.shape_model import ShapeModel
+from bodyshape_app.model.model_file import MAX_METADATA_STRING, read_model
+from bodyshape_app.app.session import read_session, validate_session
+from bodyshape_app.app.state import AppState
+from bodyshape_app.mesh.template import load_template
 from hostile import (REPO, assert_clean_exit, limit_memory, members, npy_of, run_cli, run_main,
                      tiny_model, write_zip)
 from model_builder.fitting import scan_stream
@@ -157,7 +157,7 @@ def test_a_long_string_in_a_session_loads_in_bounded_memory(tmp_path, female):
     (tmp_path / "s.json").write_text(json.dumps(doc))
     assert (tmp_path / "s.json").stat().st_size > 40 << 20
     code = textwrap.dedent(f"""
-        from bodyshape_app.session import read_session
+        from bodyshape_app.app.session import read_session
         doc = read_session({str(tmp_path / "s.json")!r})
         print(len(doc["source"]))
     """)
@@ -177,8 +177,8 @@ def test_a_session_too_large_for_memory_is_one_line(tmp_path):
         fh.write("0]}")
     code = textwrap.dedent(f"""
         import sys
-        from bodyshape_app.errors import BodyShapeError
-        from bodyshape_app.session import read_session
+        from bodyshape_app.core.errors import BodyShapeError
+        from bodyshape_app.app.session import read_session
         try:
             read_session({str(path)!r})
         except BodyShapeError as exc:
@@ -223,7 +223,7 @@ def test_a_14m_character_metadata_string_is_refused_in_bounded_memory(tmp_path):
 def test_a_long_string_deep_in_the_metadata_is_named(tmp_path):
     path = _tiny_with(tmp_path, "ids.npz",
                       subject_ids=["a", "b", "c" * (MAX_METADATA_STRING + 1)])
-    from bodyshape_app.cli import main as cli_main
+    from bodyshape_app.cli.commands import main as cli_main
     proc = run_main(cli_main, "info", str(path))
     one_error_line(proc, "metadata 'subject_ids'[2] is longer than")
     # Exactly at the cap is accepted.

@@ -7,8 +7,8 @@ import zipfile
 import numpy as np
 import pytest
 
-from bodyshape_app.errors import BodyShapeError
-from bodyshape_app.template import quads_to_triangles
+from bodyshape_app.core.errors import BodyShapeError
+from bodyshape_app.mesh.template import quads_to_triangles
 from model_builder import makehuman as mh
 from model_builder.makehuman import MakeHumanBody, import_makehuman, token_weight
 
@@ -226,7 +226,7 @@ def test_shipped_height_targets_span_more_than_people(shipped):
 
 
 def test_shipped_assets_are_small():
-    from bodyshape_app.assets_path import assets_dir
+    from bodyshape_app.core.assets_path import assets_dir
 
     root = assets_dir()
     makehuman = sum(p.stat().st_size for p in (root / "makehuman").rglob("*") if p.is_file())

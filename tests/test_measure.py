@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from bodyshape_app.errors import BodyShapeError
-from bodyshape_app.measure import EXTENTS, GIRTHS, PATHS, Measurer, measure
-from bodyshape_app.template import load_template
-from bodyshape_app.vocabulary import ESSENTIAL_NAMES, GROUPS, MEASUREMENT_NAMES, MEASUREMENTS
+from bodyshape_app.core.errors import BodyShapeError
+from bodyshape_app.measurement.measurer import EXTENTS, GIRTHS, PATHS, Measurer, measure
+from bodyshape_app.mesh.template import load_template
+from bodyshape_app.core.vocabulary import ESSENTIAL_NAMES, GROUPS, MEASUREMENT_NAMES, MEASUREMENTS
 from model_builder.makehuman import MakeHumanBody
 
 
@@ -215,9 +215,9 @@ def test_one_definition_whatever_the_measurer(tmp_path, capsys):
     # the bundled template: both, and `bodyshape measure`, give one answer.
     import json
 
-    from bodyshape_app.cli import main
-    from bodyshape_app.meshes import write_mesh
-    from bodyshape_app.model import ShapeModel
+    from bodyshape_app.cli.commands import main
+    from bodyshape_app.io.meshes import write_mesh
+    from bodyshape_app.model.shape_model import ShapeModel
 
     model = ShapeModel.load("female")
     default = Measurer()
@@ -239,7 +239,7 @@ def test_one_definition_whatever_the_measurer(tmp_path, capsys):
 
 
 def test_exact_thigh_is_what_measure_reports(tmp_path, capsys):
-    from bodyshape_app.cli import main
+    from bodyshape_app.cli.commands import main
 
     out = tmp_path / "t.ply"
     assert main(["synth", "--model", "female", "--set", "thigh_circumference=0.60",

@@ -12,11 +12,11 @@ import zlib
 import numpy as np
 import pytest
 
-from bodyshape_app.measure import (DISTANCE_AXES, DISTANCES, EXTENTS, GIRTHS, HEIGHTS, PATHS,
+from bodyshape_app.measurement.measurer import (DISTANCE_AXES, DISTANCES, EXTENTS, GIRTHS, HEIGHTS, PATHS,
                                    REQUIRED_LANDMARKS, Measurer)
-from bodyshape_app.measure_table import as_point, landmarks_of
-from bodyshape_app.template import Template
-from bodyshape_app.vocabulary import BODY_DENSITY, MEASUREMENT_NAMES
+from bodyshape_app.measurement.table import as_point, landmarks_of
+from bodyshape_app.mesh.template import Template
+from bodyshape_app.core.vocabulary import BODY_DENSITY, MEASUREMENT_NAMES
 
 N = 32          # facets of the prism (a multiple of 8: vertices at every 45 degrees)
 R = 0.05        # its circumradius

@@ -6,11 +6,11 @@ import zipfile
 import numpy as np
 import pytest
 
-from bodyshape_app.errors import BodyShapeError
-from bodyshape_app.model import ShapeModel
-from bodyshape_app.model_file import FORMAT_VERSION, save_model
-from bodyshape_app.synth import edit_body, synthesize
-from bodyshape_app.vocabulary import BY_NAME
+from bodyshape_app.core.errors import BodyShapeError
+from bodyshape_app.model.shape_model import ShapeModel
+from bodyshape_app.model.model_file import FORMAT_VERSION, save_model
+from bodyshape_app.model.synthesis import edit_body, synthesize
+from bodyshape_app.core.vocabulary import BY_NAME
 from model_builder.pca import PCA
 
 SIX = ["stature", "head_breadth", "shoulder_breadth", "arm_length", "hip_breadth",
@@ -130,7 +130,7 @@ def test_truncated_and_foreign_files(male, tmp_path):
 # --- Synthesis, regression, editing ------------------------------------------
 
 def test_synthesis_meets_the_six_attributes_and_weight(male):
-    from bodyshape_app.population import load_population
+    from bodyshape_app.population.statistics import load_population
 
     pop = load_population()
     rng = np.random.default_rng(3)
@@ -224,7 +224,7 @@ def test_bad_values(male):
 def _model_of_the_essentials(model):
     """``model`` on the twelve essentials and age, its file's landmarks only theirs
     (as a model built on them is written)."""
-    from bodyshape_app.measure_table import landmarks_needed
+    from bodyshape_app.measurement.table import landmarks_needed
 
     keep = [i for i, a in enumerate(model.attributes)
             if not a.measured or BY_NAME[a.name].group == "essentials"]
@@ -244,8 +244,8 @@ def test_a_model_of_twelve_measures_all_but_reads_out_its_own():
     # measurement of the vocabulary (the landmarks the model file lacks come
     # from the bundled set), but a body's attributes are only the model's,
     # measured without the rest (the app's hot path).
-    from bodyshape_app.measure import Measurer
-    from bodyshape_app.vocabulary import MEASUREMENT_NAMES
+    from bodyshape_app.measurement.measurer import Measurer
+    from bodyshape_app.core.vocabulary import MEASUREMENT_NAMES
 
     model = _model_of_the_essentials(ShapeModel.load("female"))
     assert len(model.attribute_names) == 13
@@ -293,7 +293,7 @@ def test_a_malformed_corpus_miss_is_refused(male, tmp_path, miss):
 
 
 def test_an_approximate_attribute_says_by_how_much(male):
-    from bodyshape_app.attribute import Attribute
+    from bodyshape_app.model.attribute import Attribute
 
     a = male.attributes[male.attribute_names.index("chest_circumference")]
     fields = {k: getattr(a, k) for k in ("name", "unit", "kind", "definition", "mean", "std",

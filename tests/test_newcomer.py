@@ -48,8 +48,8 @@ def test_exact_keeps_an_ordinary_request_and_stops_the_extreme_one_short():
     the heaviest plausible 150 cm woman, short of 130 and never past it."""
     import numpy as np
 
-    from bodyshape_app.model import ShapeModel
-    from bodyshape_app.solve import solve_exact
+    from bodyshape_app.model.shape_model import ShapeModel
+    from bodyshape_app.model.solver import solve_exact
 
     female = ShapeModel.load("female")
     req = {"stature": 1.50, "weight": 130.0}
@@ -75,7 +75,7 @@ def _skin_rows(path):
 
 
 def test_the_default_render_shows_the_body_large(tmp_path):
-    from bodyshape_app.cli import main
+    from bodyshape_app.cli.commands import main
 
     out = tmp_path / "body.png"
     assert main(["render", "--model", "male", "-o", str(out)]) == 0
@@ -88,8 +88,8 @@ def test_the_ruler_stands_as_deep_as_the_bodys_top():
     import numpy as np
     import pyvista as pv
 
-    from bodyshape_app.model import ShapeModel
-    from bodyshape_app.render import BodyScene
+    from bodyshape_app.model.shape_model import ShapeModel
+    from bodyshape_app.render.scene import BodyScene
 
     male = ShapeModel.load("male")
     v = male.mean.reshape(-1, 3).copy()
@@ -107,7 +107,7 @@ def test_the_ruler_stands_as_deep_as_the_bodys_top():
 
 @pytest.mark.parametrize("fmt", ["obj", "ply", "stl"])
 def test_a_posed_mesh_is_never_measured_or_edited_as_standing(tmp_path, capsys, fmt):
-    from bodyshape_app.cli import main
+    from bodyshape_app.cli.commands import main
 
     posed = tmp_path / f"s.{fmt}"
     assert main(["synth", "--model", "male", "--set", "stature=1.80", "--pose", "seated",
@@ -126,7 +126,7 @@ def test_a_posed_mesh_is_never_measured_or_edited_as_standing(tmp_path, capsys, 
 
 def test_a_posed_glb_is_read_in_its_rest_pose(tmp_path, capsys):
     """A GLB keeps the rest pose under its skeleton's pose: that is what is measured."""
-    from bodyshape_app.cli import main
+    from bodyshape_app.cli.commands import main
 
     glb = tmp_path / "s.glb"
     assert main(["synth", "--model", "male", "--set", "stature=1.80", "--rig", "mixamo",
@@ -138,7 +138,7 @@ def test_a_posed_glb_is_read_in_its_rest_pose(tmp_path, capsys):
 
 
 def test_inches_mean_pounds_and_any_value_may_carry_its_unit(tmp_path, capsys):
-    from bodyshape_app.cli import main
+    from bodyshape_app.cli.commands import main
 
     out = tmp_path / "b.ply"
     assert main(["synth", "--model", "male", "--units", "in", "--set", "stature=70.87",
@@ -161,7 +161,7 @@ def test_inches_mean_pounds_and_any_value_may_carry_its_unit(tmp_path, capsys):
 def test_a_batch_csv_cell_may_carry_its_unit(tmp_path, capsys):
     import csv
 
-    from bodyshape_app.cli import main
+    from bodyshape_app.cli.commands import main
 
     req = tmp_path / "req.csv"
     req.write_text("id,stature,weight\na,70in,165lb\nb,1.6,60\n")
@@ -177,7 +177,7 @@ def test_a_batch_csv_cell_may_carry_its_unit(tmp_path, capsys):
     (None, "175.0 cm", "kg"), ("m", "1.750 m", "kg"), ("mm", "1750 mm", "kg"),
     ("cm", "175.0 cm", "kg"), ("in", "68.90 in", "lb")])
 def test_measure_shows_the_units_asked(tmp_path, capsys, units, stature, weight):
-    from bodyshape_app.cli import main
+    from bodyshape_app.cli.commands import main
 
     body = tmp_path / "b.ply"
     assert main(["synth", "--model", "male", "--set", "stature=1.75", "--exact",
@@ -192,7 +192,7 @@ def test_measure_shows_the_units_asked(tmp_path, capsys, units, stature, weight)
 
 @pytest.mark.parametrize("value", ["2", "-1", "5"])
 def test_sex_outside_its_coding_is_refused(tmp_path, capsys, value):
-    from bodyshape_app.cli import main
+    from bodyshape_app.cli.commands import main
 
     assert main(["synth", "--set", f"sex={value}", "-o", str(tmp_path / "x.ply")]) == 2
     assert "outside its coding" in capsys.readouterr().err
@@ -204,7 +204,7 @@ def _file_height_and_weight(path):
     import numpy as np
     import trimesh
 
-    from bodyshape_app.vocabulary import BODY_DENSITY
+    from bodyshape_app.core.vocabulary import BODY_DENSITY
 
     m = trimesh.load(path, process=False, force="mesh")
     return float(np.ptp(m.vertices[:, 1])), float(m.volume * BODY_DENSITY)
@@ -217,7 +217,7 @@ def _file_height_and_weight(path):
 ])
 @pytest.mark.parametrize("fmt", ["ply", "glb"])
 def test_a_fine_mesh_measures_what_was_asked(tmp_path, capsys, argv, stature, weight, fmt):
-    from bodyshape_app.cli import main
+    from bodyshape_app.cli.commands import main
 
     out = tmp_path / f"f.{fmt}"
     assert main(["synth", *argv, "--exact", "--resolution", "fine", "-o", str(out)]) == 0
@@ -230,8 +230,8 @@ def test_a_fine_mesh_measures_what_was_asked(tmp_path, capsys, argv, stature, we
 
 
 def test_a_fine_individual_is_edited_and_written_fine(tmp_path, capsys):
-    from bodyshape_app.cli import main
-    from bodyshape_app.meshes import read_body_file
+    from bodyshape_app.cli.commands import main
+    from bodyshape_app.io.meshes import read_body_file
 
     fine = tmp_path / "f.ply"
     assert main(["synth", "--model", "male", "--set", "stature=1.75", "--set", "weight=80",
@@ -246,8 +246,8 @@ def test_a_fine_individual_is_edited_and_written_fine(tmp_path, capsys):
 
 
 def test_the_windows_fine_export_measures_what_it_shows(tmp_path):
-    from bodyshape_app.model import ShapeModel
-    from bodyshape_app.state import AppState
+    from bodyshape_app.model.shape_model import ShapeModel
+    from bodyshape_app.app.state import AppState
 
     state = AppState(ShapeModel.load("male"))
     state.set_value("stature", 1.88)
@@ -274,7 +274,7 @@ def test_the_api_makes_and_measures_fine_bodies(tmp_path):
 def test_a_fine_family_measures_what_it_was_keyed_on(tmp_path, capsys):
     import csv
 
-    from bodyshape_app.cli import main
+    from bodyshape_app.cli.commands import main
 
     out = tmp_path / "fam"
     assert main(["family", "--model", "female", "--dims", "stature,weight",
@@ -292,7 +292,7 @@ def test_a_fine_family_measures_what_it_was_keyed_on(tmp_path, capsys):
     ["trend", "stature", "--model", "male", "-n", "2"],
 ])
 def test_a_bad_output_is_refused_before_any_work(capsys, command):
-    from bodyshape_app.cli import main
+    from bodyshape_app.cli.commands import main
 
     target = "/proc/x.png" if command[0] != "synth" else "/proc/x.ply"
     assert main([*command, "-o", target]) == 2
@@ -323,7 +323,7 @@ def test_a_closed_stdout_never_costs_the_file(tmp_path):
 
 
 def test_a_typo_gets_the_name_it_nearly_is(tmp_path, capsys):
-    from bodyshape_app.cli import main
+    from bodyshape_app.cli.commands import main
 
     assert main(["synth", "--set", "statur=1.8", "-o", str(tmp_path / "x.ply")]) == 2
     assert "did you mean stature?" in capsys.readouterr().err
@@ -332,7 +332,7 @@ def test_a_typo_gets_the_name_it_nearly_is(tmp_path, capsys):
 
 
 def test_predict_has_no_exact_that_changes_nothing(capsys):
-    from bodyshape_app.cli import main
+    from bodyshape_app.cli.commands import main
 
     with pytest.raises(SystemExit) as exc:
         main(["predict", "--model", "male", "--set", "stature=1.8", "--exact"])

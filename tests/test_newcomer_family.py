@@ -20,14 +20,14 @@ import trimesh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from bodyshape_app import family as family_mod
-from bodyshape_app import render as render_mod
-from bodyshape_app.cli import main
-from bodyshape_app.errors import BodyShapeError
-from bodyshape_app.family import build_family, family_models, member_warnings
-from bodyshape_app.keydims import family_points
-from bodyshape_app.population import load_population
-from bodyshape_app.units import fmt
+from bodyshape_app.population import family as family_mod
+from bodyshape_app.render import scene as render_mod
+from bodyshape_app.cli.commands import main
+from bodyshape_app.core.errors import BodyShapeError
+from bodyshape_app.population.family import build_family, family_models, member_warnings
+from bodyshape_app.population.keydims import family_points
+from bodyshape_app.population.statistics import load_population
+from bodyshape_app.core.units import fmt
 from hostile import assert_clean_exit, run_main
 
 EXAMPLES = int(os.environ.get("BODYSHAPE_FUZZ_EXAMPLES", "25"))
@@ -290,7 +290,7 @@ def test_the_window_status_lists_every_warning(wide_family):
 @pytest.mark.skipif(not os.environ.get("DISPLAY"),
                     reason="GUI tests need a display: run the suite under xvfb-run")
 def test_the_family_window_says_its_warnings_and_draws_full_width(qtbot):
-    from bodyshape_app.model import ShapeModel
+    from bodyshape_app.model.shape_model import ShapeModel
     from bodyshape_app.qt.main_window import MainWindow
 
     win = MainWindow(ShapeModel.load("female"))
@@ -321,9 +321,9 @@ def test_the_family_window_says_its_warnings_and_draws_full_width(qtbot):
 @pytest.mark.skipif(not os.environ.get("DISPLAY"),
                     reason="GUI tests need a display: run the suite under xvfb-run")
 def test_the_accommodation_bar_example_is_in_the_units_typed(qtbot):
-    from bodyshape_app.model import ShapeModel
+    from bodyshape_app.model.shape_model import ShapeModel
     from bodyshape_app.qt.accommodation_bar import AccommodationBar
-    from bodyshape_app.state import AppState
+    from bodyshape_app.app.state import AppState
 
     state = AppState(ShapeModel.load("female"))
     bar = AccommodationBar(state)

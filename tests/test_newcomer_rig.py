@@ -20,13 +20,13 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from bodyshape_app.cli import main
-from bodyshape_app.model import ShapeModel
-from bodyshape_app.poses import pose_body
-from bodyshape_app.rig import RIG_NAMES, load_rig
-from bodyshape_app.skinning import fit_influences, sampled_skinning, skin
-from bodyshape_app.synth import synthesize
-from bodyshape_app.template import load_template
+from bodyshape_app.cli.commands import main
+from bodyshape_app.model.shape_model import ShapeModel
+from bodyshape_app.rig.poses import pose_body
+from bodyshape_app.rig.skeleton import RIG_NAMES, load_rig
+from bodyshape_app.rig.skinning import fit_influences, sampled_skinning, skin
+from bodyshape_app.model.synthesis import synthesize
+from bodyshape_app.mesh.template import load_template
 from model_builder.makehuman.rig_ends import end_bones
 
 REPO = Path(__file__).resolve().parents[1]
@@ -306,8 +306,8 @@ def test_a_fine_t_pose_without_a_skin_in_the_file_does_not_fold(extreme_bodies):
     """An OBJ, PLY or STL (or an unrigged GLB) at fine resolution holds the posed base
     body subdivided: no four-influence fine skin to crease beside the neck (81-83
     degrees with it on the issue's body, 18 without)."""
-    from bodyshape_app.export import prepare
-    from bodyshape_app.resolution import fine_operator
+    from bodyshape_app.io.export import prepare
+    from bodyshape_app.mesh.subdivision import fine_operator
 
     op = fine_operator()
     faces = np.asarray(op.faces)

@@ -13,10 +13,10 @@ from pathlib import Path
 
 import pytest
 
-from bodyshape_app.atomic import TEMP_TAG, atomic_path, write_text
-from bodyshape_app.cli import main
-from bodyshape_app.output_dir import MANIFEST, PARTIAL_MARKER, atomic_dir
-from bodyshape_app.output_manifest import read_manifest
+from bodyshape_app.core.atomic import TEMP_TAG, atomic_path, write_text
+from bodyshape_app.cli.commands import main
+from bodyshape_app.io.output_folder import MANIFEST, PARTIAL_MARKER, atomic_dir
+from bodyshape_app.io.output_manifest import read_manifest
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -200,7 +200,7 @@ def test_a_killed_single_file_write_is_cleaned_by_the_next(tmp_path):
     target = tmp_path / "x.ply"
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     child = subprocess.Popen([sys.executable, "-c", textwrap.dedent(f"""
-        from bodyshape_app.atomic import atomic_path
+        from bodyshape_app.core.atomic import atomic_path
         with atomic_path({str(target)!r}) as tmp:
             tmp.write_bytes(b"half" * 1000)
             print("ready", flush=True)
@@ -229,7 +229,7 @@ def test_a_killed_run_into_a_folder_is_cleaned_by_the_next(tmp_path, req):
     out = tmp_path / "crowd"
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     child = subprocess.Popen([sys.executable, "-c", textwrap.dedent(f"""
-        from bodyshape_app.output_dir import atomic_dir
+        from bodyshape_app.io.output_folder import atomic_dir
         with atomic_dir({str(out)!r}) as tmp:
             (tmp / "big.ply").write_bytes(b"x" * 1000)
             print("ready", flush=True)
@@ -248,7 +248,7 @@ def test_atomic_path_refuses_a_link_even_to_a_regular_file(tmp_path):
     real = tmp_path / "real.txt"
     real.write_text("mine")
     (tmp_path / "link.txt").symlink_to(real)
-    from bodyshape_app.atomic import OutputError
+    from bodyshape_app.core.atomic import OutputError
     with pytest.raises(OutputError, match="is a link"):
         with atomic_path(tmp_path / "link.txt"):
             pass
@@ -263,7 +263,7 @@ def test_a_nested_folder_entry_is_removed_only_file_by_checked_file(tmp_path):
     claims = read_manifest(out)
     assert claims["sub"]["files"] == {"sub/a.txt": 1}
     (out / "sub" / "later.txt").write_text("added by the user")
-    from bodyshape_app.atomic import OutputError
+    from bodyshape_app.core.atomic import OutputError
     with pytest.raises(OutputError, match="did not write"):
         with atomic_dir(out, force=True) as tmp:
             (tmp / "x").write_text("x")

@@ -10,15 +10,15 @@ from pathlib import Path
 
 import pytest
 
-from bodyshape_app import output_dir
-from bodyshape_app.atomic import OutputError
-from bodyshape_app.output_dir import MANIFEST, atomic_dir
-from bodyshape_app.cli import main
-from bodyshape_app.errors import BodyShapeError
-from bodyshape_app.meshes import read_body, write_mesh
-from bodyshape_app.model import ShapeModel
-from bodyshape_app.synth import read_requests, synthesize_batch
-from bodyshape_app.template import load_template
+from bodyshape_app.io import output_folder as output_dir
+from bodyshape_app.core.atomic import OutputError
+from bodyshape_app.io.output_folder import MANIFEST, atomic_dir
+from bodyshape_app.cli.commands import main
+from bodyshape_app.core.errors import BodyShapeError
+from bodyshape_app.io.meshes import read_body, write_mesh
+from bodyshape_app.model.shape_model import ShapeModel
+from bodyshape_app.model.synthesis import read_requests, synthesize_batch
+from bodyshape_app.mesh.template import load_template
 from model_builder.cli import main as build_main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -75,7 +75,7 @@ def test_second_run_into_the_same_output_is_refused_while_the_first_runs(tmp_pat
 def test_the_lock_is_held_across_processes(tmp_path, req, capsys):
     out = tmp_path / "crowd"
     child = run_python(f"""
-        from bodyshape_app.output_dir import atomic_dir
+        from bodyshape_app.io.output_folder import atomic_dir
         with atomic_dir({str(out)!r}) as tmp:
             print("ready", flush=True)
             input()
@@ -145,7 +145,7 @@ def test_force_replaces_only_what_bodyshape_wrote(tmp_path, req, capsys):
 def test_a_killed_run_leaves_nothing_the_next_run_does_not_clean(tmp_path, req):
     out = tmp_path / "crowd"
     child = run_python(f"""
-        from bodyshape_app.output_dir import atomic_dir
+        from bodyshape_app.io.output_folder import atomic_dir
         with atomic_dir({str(out)!r}) as tmp:
             (tmp / "big.ply").write_bytes(b"x" * 100000)
             print("ready", flush=True)
@@ -169,7 +169,7 @@ def test_a_crash_between_the_two_renames_is_undone_by_the_next_run(tmp_path, req
     # The process dies right after the old folder is moved aside.
     child = run_python(f"""
         import os
-        from bodyshape_app.output_dir import atomic_dir
+        from bodyshape_app.io.output_folder import atomic_dir
         real = os.rename
         def rename(src, dst):
             if ".partial-" in str(src):

@@ -1,5 +1,5 @@
 """Tests of the population statistics (model_builder.population builds them,
-bodyshape_app.population reads them) on synthetic ANSUR-style tables.
+bodyshape_app.population.statistics reads them) on synthetic ANSUR-style tables.
 
 No real survey data is read: every CSV is generated here, in ``tmp_path``,
 from a known multivariate normal with a fixed seed.
@@ -15,9 +15,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bodyshape_app.errors import BodyShapeError
-from bodyshape_app.population import default_population_path, load_population
-from bodyshape_app.vocabulary import BY_NAME, MEASUREMENT_NAMES, MEASUREMENTS
+from bodyshape_app.core.errors import BodyShapeError
+from bodyshape_app.population.statistics import default_population_path, load_population
+from bodyshape_app.core.vocabulary import BY_NAME, MEASUREMENT_NAMES, MEASUREMENTS
 from model_builder import population as pop
 from model_builder.cli import build_parser, cmd_population
 

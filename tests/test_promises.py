@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from bodyshape_app.model import ShapeModel
-from bodyshape_app.solve import solve_exact
+from bodyshape_app.model.shape_model import ShapeModel
+from bodyshape_app.model.solver import solve_exact
 
 #: The README: "its 99.9 % ellipsoid of shape, no component past 4 standard
 #: deviations, and no measurement, as the shape predicts it, past 4 of the

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from bodyshape_app.cli import build_parser as runtime_parser
+from bodyshape_app.cli.commands import build_parser as runtime_parser
 from model_builder.cli import build_parser as builder_parser
 
 README = Path(__file__).resolve().parents[1] / "README.md"

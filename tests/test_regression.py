@@ -10,8 +10,8 @@ import sys
 import numpy as np
 import pytest
 
-from bodyshape_app import regression
-from bodyshape_app.model import ShapeModel
+from bodyshape_app.model import regression
+from bodyshape_app.model.shape_model import ShapeModel
 from hostile import REPO
 from model_builder.evaluate import fit_line
 

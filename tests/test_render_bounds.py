@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from bodyshape_app import render
-from bodyshape_app.cli import main
+from bodyshape_app.render import scene as render
+from bodyshape_app.cli.commands import main
 from hostile import assert_clean_exit, run_cli
 
 

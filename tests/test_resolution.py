@@ -9,11 +9,11 @@ import scipy.sparse as sp
 import trimesh
 from scipy.spatial import cKDTree
 
-from bodyshape_app.errors import BodyShapeError
-from bodyshape_app.meshes import read_mesh, write_mesh
-from bodyshape_app.resolution import (RESOLUTIONS, at_resolution, fine_operator,
+from bodyshape_app.core.errors import BodyShapeError
+from bodyshape_app.io.meshes import read_mesh, write_mesh
+from bodyshape_app.mesh.subdivision import (RESOLUTIONS, at_resolution, fine_operator,
                                       loop_beta, loop_subdivision)
-from bodyshape_app.template import load_template
+from bodyshape_app.mesh.template import load_template
 
 
 @pytest.fixture(scope="module")

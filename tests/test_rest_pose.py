@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from bodyshape_app.model import ShapeModel
-from bodyshape_app.poses import pose_body
-from bodyshape_app.rest_pose import POSED_ANGLE, fit_pose
-from bodyshape_app.solve import solve_exact
+from bodyshape_app.model.shape_model import ShapeModel
+from bodyshape_app.rig.poses import pose_body
+from bodyshape_app.rig.rest_pose import POSED_ANGLE, fit_pose
+from bodyshape_app.model.solver import solve_exact
 
 
 @pytest.fixture(scope="module", params=["male", "female"])
@@ -53,7 +53,7 @@ def test_a_body_turned_as_a_whole_is_not_posed(bodies):
 def test_one_raised_forearm_is_found():
     """A pose other than the named ones (not the skinning that made them): the
     left forearm's vertices turned 45 degrees about the elbow by hand."""
-    from bodyshape_app.rest_pose import _cores
+    from bodyshape_app.rig.rest_pose import _cores
 
     m = ShapeModel.load("male")
     ref = m.mean.reshape(-1, 3)

@@ -9,17 +9,17 @@ import numpy as np
 import pygltflib
 import pytest
 
-from bodyshape_app.cli import main
-from bodyshape_app.errors import BodyShapeError
-from bodyshape_app.geometry import winding_number
-from bodyshape_app.meshes import read_body, write_mesh
-from bodyshape_app.model import ShapeModel
-from bodyshape_app.poses import POSE_NAMES, parse_pose, pose_body, read_pose, seat_height
-from bodyshape_app.resolution import fine_operator
-from bodyshape_app.rig import RIG_NAMES, load_rig
-from bodyshape_app.skinning import quaternion_matrix, rigid
-from bodyshape_app.synth import synthesize
-from bodyshape_app.template import load_template
+from bodyshape_app.cli.commands import main
+from bodyshape_app.core.errors import BodyShapeError
+from bodyshape_app.mesh.geometry import winding_number
+from bodyshape_app.io.meshes import read_body, write_mesh
+from bodyshape_app.model.shape_model import ShapeModel
+from bodyshape_app.rig.poses import POSE_NAMES, parse_pose, pose_body, read_pose, seat_height
+from bodyshape_app.mesh.subdivision import fine_operator
+from bodyshape_app.rig.skeleton import RIG_NAMES, load_rig
+from bodyshape_app.rig.skinning import quaternion_matrix, rigid
+from bodyshape_app.model.synthesis import synthesize
+from bodyshape_app.mesh.template import load_template
 
 
 def body_bones(rig):
@@ -192,7 +192,7 @@ def test_a_glb_we_write_poses_as_our_skinning_does(tmp_path, extremes, resolutio
     if resolution == "base":
         expect = ours.vertices
     else:
-        from bodyshape_app.export import fine_skin
+        from bodyshape_app.io.export import fine_skin
         joints, weights = fine_skin(ours.rig)
         expect = ours.deform(fine_operator().apply(v), joints, weights)
     n = len(expect)
@@ -275,7 +275,7 @@ def test_obj_with_uvs_comes_back_onto_the_template(tmp_path, extremes):
 
 
 def test_fine_uvs_are_the_base_layout_subdivided():
-    from bodyshape_app.uv import uv_layout
+    from bodyshape_app.mesh.uv import uv_layout
 
     base, fine = uv_layout("base"), uv_layout("fine")
     op = fine_operator()

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from bodyshape_app.errors import BodyShapeError
+from bodyshape_app.core.errors import BodyShapeError
 from model_builder.makehuman import import_makehuman
 from model_builder.makehuman.rig_import import import_rigs, read_rig, skin_weights
 from test_makehuman import N, _target, make_tree

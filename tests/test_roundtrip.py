@@ -6,16 +6,16 @@ import numpy as np
 import pytest
 import trimesh
 
-from bodyshape_app.cli import main
-from bodyshape_app.errors import BodyShapeError
-from bodyshape_app.fine_measure import fine_measurer
-from bodyshape_app.measure import measure
-from bodyshape_app.meshes import FORMATS, read_body, read_mesh, write_mesh
-from bodyshape_app.model import ShapeModel
-from bodyshape_app.resolution import RESOLUTIONS, fine_operator
-from bodyshape_app.state import AppState
-from bodyshape_app.synth import synthesize
-from bodyshape_app.template import load_template
+from bodyshape_app.cli.commands import main
+from bodyshape_app.core.errors import BodyShapeError
+from bodyshape_app.measurement.fine import fine_measurer
+from bodyshape_app.measurement.measurer import measure
+from bodyshape_app.io.meshes import FORMATS, read_body, read_mesh, write_mesh
+from bodyshape_app.model.shape_model import ShapeModel
+from bodyshape_app.mesh.subdivision import RESOLUTIONS, fine_operator
+from bodyshape_app.app.state import AppState
+from bodyshape_app.model.synthesis import synthesize
+from bodyshape_app.mesh.template import load_template
 
 
 @pytest.fixture(scope="module")

@@ -3,13 +3,13 @@
 import numpy as np
 import pytest
 
-from bodyshape_app.cli import main
-from bodyshape_app.measure import measure
-from bodyshape_app.meshes import read_mesh
-from bodyshape_app.model import ShapeModel
-from bodyshape_app.solve import solve_exact
-from bodyshape_app.synth import edit_body, synthesize
-from bodyshape_app.vocabulary import BY_NAME
+from bodyshape_app.cli.commands import main
+from bodyshape_app.measurement.measurer import measure
+from bodyshape_app.io.meshes import read_mesh
+from bodyshape_app.model.shape_model import ShapeModel
+from bodyshape_app.model.solver import solve_exact
+from bodyshape_app.model.synthesis import edit_body, synthesize
+from bodyshape_app.core.vocabulary import BY_NAME
 
 
 @pytest.fixture(scope="module")
@@ -19,7 +19,7 @@ def female():
 
 def _requests(model, n, size, seed):
     """Requests inside the population's 5th-95th percentiles."""
-    from bodyshape_app.population import load_population
+    from bodyshape_app.population.statistics import load_population
 
     pop = load_population()
     rng = np.random.default_rng(seed)
@@ -93,7 +93,7 @@ def test_unreachable_request_ends_plausible_with_a_message(female):
 
 
 def test_demographic_attributes_are_refused():
-    from bodyshape_app.errors import BodyShapeError
+    from bodyshape_app.core.errors import BodyShapeError
 
     model = ShapeModel.load("all")
     with pytest.raises(BodyShapeError, match="not measurable"):
@@ -116,7 +116,7 @@ def test_a_trial_body_no_tape_goes_round_is_a_rejected_step(female, monkeypatch)
     # A trial step can go so far that a cross-section loses its loop (seen
     # on held-out survey women asked for all twelve): that step is rejected
     # and halved like any worse one, not an error for the user.
-    from bodyshape_app.errors import BodyShapeError
+    from bodyshape_app.core.errors import BodyShapeError
 
     req = {"stature": 1.70, "weight": 75.0, "waist_circumference": 0.90}
     measurer = female.measurer

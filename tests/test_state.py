@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from bodyshape_app.errors import BodyShapeError
-from bodyshape_app.meshes import write_mesh
-from bodyshape_app.model import ShapeModel
-from bodyshape_app.session import read_session
-from bodyshape_app.state import AppState
+from bodyshape_app.core.errors import BodyShapeError
+from bodyshape_app.io.meshes import write_mesh
+from bodyshape_app.model.shape_model import ShapeModel
+from bodyshape_app.app.session import read_session
+from bodyshape_app.app.state import AppState
 
 
 @pytest.fixture()

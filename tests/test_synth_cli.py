@@ -6,10 +6,10 @@ import re
 import numpy as np
 import pytest
 
-from bodyshape_app.cli import main
-from bodyshape_app.output_dir import MANIFEST
-from bodyshape_app.meshes import read_mesh
-from bodyshape_app.measure import measure
+from bodyshape_app.cli.commands import main
+from bodyshape_app.io.output_folder import MANIFEST
+from bodyshape_app.io.meshes import read_mesh
+from bodyshape_app.measurement.measurer import measure
 
 
 def test_info(capsys):
@@ -193,8 +193,8 @@ def test_edit_holds_and_keeps_the_file_on_error(tmp_path, capsys):
 
 
 def test_many_measurements_without_exact_warn_that_the_regression_extrapolates(tmp_path, capsys):
-    from bodyshape_app.model import ShapeModel
-    from bodyshape_app.population import load_population
+    from bodyshape_app.model.shape_model import ShapeModel
+    from bodyshape_app.population.statistics import load_population
 
     model, pop = ShapeModel.load("male"), load_population()
     x = pop.sample("male", 1, np.random.default_rng(1))[0]
@@ -210,7 +210,7 @@ def test_many_measurements_without_exact_warn_that_the_regression_extrapolates(t
 
 
 def test_synth_marks_the_approximate_measurements_it_did_not_set(tmp_path, capsys):
-    from bodyshape_app.model import ShapeModel
+    from bodyshape_app.model.shape_model import ShapeModel
 
     model = ShapeModel.load("male")
     asked = {"stature": "1.80", "chest_breadth": "0.30"}

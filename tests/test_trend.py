@@ -3,12 +3,12 @@
 import numpy as np
 import pytest
 
-from bodyshape_app import regression
-from bodyshape_app.errors import BodyShapeError
-from bodyshape_app.model import ShapeModel
-from bodyshape_app.model_file import save_model
-from bodyshape_app.state import AppState
-from bodyshape_app.synth import edit_body, synthesize
+from bodyshape_app.model import regression
+from bodyshape_app.core.errors import BodyShapeError
+from bodyshape_app.model.shape_model import ShapeModel
+from bodyshape_app.model.model_file import save_model
+from bodyshape_app.app.state import AppState
+from bodyshape_app.model.synthesis import edit_body, synthesize
 from model_builder.build import curvature, curvature_model_file
 
 GIRTHS = ("chest_circumference", "waist_circumference", "hip_circumference",

@@ -6,8 +6,8 @@ import hashlib
 import numpy as np
 import pytest
 
-from bodyshape_app.errors import BodyShapeError
-from bodyshape_app.vocabulary import BY_NAME, MEASUREMENT_NAMES, MEASUREMENTS
+from bodyshape_app.core.errors import BodyShapeError
+from bodyshape_app.core.vocabulary import BY_NAME, MEASUREMENT_NAMES, MEASUREMENTS
 from model_builder.cli import main as build_main
 from model_builder.corpus.twins import (RULE, TITLE, default_twins_path, measured_names,
                                         read_twins, select_twins, twins_text, write_twins)

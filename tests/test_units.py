@@ -2,9 +2,9 @@
 
 import pytest
 
-from bodyshape_app.errors import BodyShapeError, one_line, printable
-from bodyshape_app.model import ShapeModel
-from bodyshape_app.units import (LENGTH_UNITS, check_plausible, display_unit, fmt, fmt_range,
+from bodyshape_app.core.errors import BodyShapeError, one_line, printable
+from bodyshape_app.model.shape_model import ShapeModel
+from bodyshape_app.core.units import (LENGTH_UNITS, check_plausible, display_unit, fmt, fmt_range,
                                  values_to_si)
 
 

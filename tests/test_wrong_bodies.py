@@ -10,11 +10,11 @@ import os
 import numpy as np
 import pytest
 
-from bodyshape_app.cli import main
-from bodyshape_app.errors import BodyShapeError
-from bodyshape_app.meshes import read_body, write_mesh
-from bodyshape_app.model import ShapeModel
-from bodyshape_app.state import AppState
+from bodyshape_app.cli.commands import main
+from bodyshape_app.core.errors import BodyShapeError
+from bodyshape_app.io.meshes import read_body, write_mesh
+from bodyshape_app.model.shape_model import ShapeModel
+from bodyshape_app.app.state import AppState
 
 
 @pytest.fixture(scope="module")

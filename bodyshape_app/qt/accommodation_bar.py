@@ -6,12 +6,12 @@ import re
 
 from PySide6 import QtCore, QtWidgets
 
-from ..accommodate import accommodation, parse_limits
-from ..errors import BodyShapeError
-from ..family import SEXES
-from ..population import Population, load_population
-from ..state import AppState
-from ..units import SYSTEMS, UNITS
+from ..population.accommodation import accommodation, parse_limits
+from ..core.errors import BodyShapeError
+from ..population.family import SEXES
+from ..population.statistics import Population, load_population
+from ..app.state import AppState
+from ..core.units import SYSTEMS, UNITS
 
 #: Survey re-estimates behind the bar's standard error: fewer than the
 #: command's, so that Enter answers at once; the figure is a rough guide.

@@ -8,8 +8,8 @@ import sys
 
 from threadpoolctl import threadpool_limits
 
-from ..errors import BodyShapeError
-from ..model import ShapeModel
+from ..core.errors import BodyShapeError
+from ..model.shape_model import ShapeModel
 
 #: System libraries Qt's window needs on Linux, as (soname, Debian package).
 #: PySide6 loads them lazily: a missing one aborts the process later, with a

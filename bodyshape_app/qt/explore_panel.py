@@ -7,9 +7,9 @@ from matplotlib.backends.backend_qtagg import FigureCanvasQTAgg
 from matplotlib.figure import Figure
 from PySide6 import QtCore, QtWidgets
 
-from .. import explore
-from ..state import AppState
-from ..units import axis_label, display_unit
+from ..population import explore
+from ..app.state import AppState
+from ..core.units import axis_label, display_unit
 
 #: The training bodies, muted; the current body, the one thing in red.
 TRAIN_COLOUR = "#7a8fa6"

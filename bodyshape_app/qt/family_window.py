@@ -5,20 +5,20 @@ from __future__ import annotations
 from PySide6 import QtCore, QtWidgets
 from pyvistaqt import QtInteractor
 
-from ..errors import BodyShapeError
-from ..family import Member, build_family, check_dimensions, contact_sheet, family_models, \
+from ..core.errors import BodyShapeError
+from ..population.family import Member, build_family, check_dimensions, contact_sheet, family_models, \
     manikins, member_warnings, write_family
-from ..keydims import MAX_POINTS, METHODS, MIN_POINTS, family_points, mahalanobis
-from ..model import BUNDLED
-from ..population import Population, load_population
-from ..session import session_document
-from ..state import AppState
-from ..units import fmt
+from ..population.keydims import MAX_POINTS, METHODS, MIN_POINTS, family_points, mahalanobis
+from ..model.shape_model import BUNDLED
+from ..population.statistics import Population, load_population
+from ..app.session import session_document
+from ..app.state import AppState
+from ..core.units import fmt
 
 
 def status_text(members: list[Member], system: str = "metric") -> str:
     """The window's status line: how many manikins, what the distance is, and
-    each manikin's warnings (:func:`bodyshape_app.family.member_warnings`:
+    each manikin's warnings (:func:`bodyshape_app.population.family.member_warnings`:
     a request the solver stopped short of, a body less typical than synth
     allows, key values beyond the 1st-99th percentiles), as the CLI prints them."""
     lines = [f"{manikins(len(members))}; distance: Mahalanobis of the measured key values"]

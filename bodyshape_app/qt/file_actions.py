@@ -12,10 +12,10 @@ from pathlib import Path
 
 from PySide6 import QtWidgets
 
-from ..atomic import atomic_path
-from ..errors import BodyShapeError
-from ..model import ShapeModel
-from ..session import read_session
+from ..core.atomic import atomic_path
+from ..core.errors import BodyShapeError
+from ..model.shape_model import ShapeModel
+from ..app.session import read_session
 from .pose_controls import ExportDialog
 
 MESH_FILTER = "Meshes (*.ply *.obj *.glb *.stl);;All files (*)"
@@ -23,7 +23,7 @@ MESH_FILTER = "Meshes (*.ply *.obj *.glb *.stl);;All files (*)"
 
 class FileActions:
     """The File menu's actions, for a window with ``state`` (an
-    :class:`~bodyshape_app.state.AppState`), ``poses`` (the pose controls) and
+    :class:`~bodyshape_app.app.state.AppState`), ``poses`` (the pose controls) and
     ``resolution``."""
 
     def show_error(self, title: str, message: str) -> None:

@@ -7,10 +7,10 @@ import time
 from PySide6 import QtCore, QtGui, QtWidgets
 from pyvistaqt import QtInteractor
 
-from ..errors import BodyShapeError
-from ..model import BUNDLED, ShapeModel
-from ..render import VIEWS, BodyScene
-from ..state import AppState
+from ..core.errors import BodyShapeError
+from ..model.shape_model import BUNDLED, ShapeModel
+from ..render.scene import VIEWS, BodyScene
+from ..app.state import AppState
 from .accommodation_bar import AccommodationBar
 from .explore_panel import ExplorePanel
 from .file_actions import FileActions
@@ -19,7 +19,7 @@ from .pose_controls import PoseControls
 from .sliders import SliderPanel
 from .trend_dialog import TrendDialog
 
-#: The plausibility label's colour for each level of :class:`bodyshape_app.state.Plausibility`.
+#: The plausibility label's colour for each level of :class:`bodyshape_app.app.state.Plausibility`.
 PLAUSIBILITY_COLOURS = {"typical": "#070", "unusual": "#b60", "far": "#b00"}
 
 #: The View > Units entries: unit system -> menu text.

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 from PySide6 import QtCore, QtWidgets
 
-from ..export import prepare
-from ..poses import POSE_NAMES
-from ..rig import RIG_CHOICES
+from ..io.export import prepare
+from ..rig.poses import POSE_NAMES
+from ..rig.skeleton import RIG_CHOICES
 
 #: The overlay's bone colour.
 BONE_COLOUR = "#1f5fbf"
@@ -22,7 +22,7 @@ class PoseControls(QtCore.QObject):
     Parameters
     ----------
     toolbar : QtWidgets.QToolBar
-    scene : bodyshape_app.render.BodyScene
+    scene : bodyshape_app.render.scene.BodyScene
         Where the skeleton is drawn.
 
     Signals

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 from PySide6 import QtCore, QtWidgets
 
-from ..model import Attribute
-from ..state import AppState
-from ..units import demographic_range, display_unit, fmt_range
-from ..vocabulary import BY_NAME, GROUP_TITLES
-from ..vocabulary import GROUPS as VOCABULARY_GROUPS
+from ..model.shape_model import Attribute
+from ..app.state import AppState
+from ..core.units import demographic_range, display_unit, fmt_range
+from ..core.vocabulary import BY_NAME, GROUP_TITLES
+from ..core.vocabulary import GROUPS as VOCABULARY_GROUPS
 
 #: Slider positions over an attribute's range: about 0.5 mm of stature a step.
 STEPS = 1000

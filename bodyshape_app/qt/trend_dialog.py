@@ -5,11 +5,11 @@ from __future__ import annotations
 from PySide6 import QtCore, QtWidgets
 from pyvistaqt import QtInteractor
 
-from .. import explore
-from ..errors import BodyShapeError
-from ..render import render_strip
-from ..state import AppState
-from ..units import fmt
+from ..population import explore
+from ..core.errors import BodyShapeError
+from ..render.scene import render_strip
+from ..app.state import AppState
+from ..core.units import fmt
 
 
 class TrendDialog(QtWidgets.QDialog):

@@ -26,13 +26,13 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from bodyshape_app import __version__
-from bodyshape_app.assets_path import asset_path
-from bodyshape_app.errors import BodyShapeError
-from bodyshape_app.measure import Measurer
-from bodyshape_app.meshes import write_mesh
-from bodyshape_app.output_dir import atomic_dir
-from bodyshape_app.template import load_template
-from bodyshape_app.vocabulary import MEASUREMENT_NAMES
+from bodyshape_app.core.assets_path import asset_path
+from bodyshape_app.core.errors import BodyShapeError
+from bodyshape_app.measurement.measurer import Measurer
+from bodyshape_app.io.meshes import write_mesh
+from bodyshape_app.io.output_folder import atomic_dir
+from bodyshape_app.mesh.template import load_template
+from bodyshape_app.core.vocabulary import MEASUREMENT_NAMES
 from model_builder.corpus import controls
 from model_builder.corpus.schema import (FORMAT_VERSION, CorpusRow, measurement_record,
                                          write_corpus)

@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from bodyshape_app.population import load_population
-from bodyshape_app.units import UNITS
-from bodyshape_app.vocabulary import BY_NAME, FAITHFUL, MEASUREMENT_NAMES
+from bodyshape_app.population.statistics import load_population
+from bodyshape_app.core.units import UNITS
+from bodyshape_app.core.vocabulary import BY_NAME, FAITHFUL, MEASUREMENT_NAMES
 from model_builder.corpus.schema import read_attributes
 
 #: Median |achieved - requested| a generated corpus should stay under, per

@@ -33,12 +33,12 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from bodyshape_app.errors import BodyShapeError
-from bodyshape_app.meshes import read_body
-from bodyshape_app.readers import (SAFE_ID, MiB, load_json, parse_number, read_bytes_capped,
+from bodyshape_app.core.errors import BodyShapeError
+from bodyshape_app.io.meshes import read_body
+from bodyshape_app.core.readers import (SAFE_ID, MiB, load_json, parse_number, read_bytes_capped,
                                    read_csv_rows)
-from bodyshape_app.template import Template, load_template
-from bodyshape_app.vocabulary import BY_NAME, ESSENTIAL_NAMES, MEASUREMENT_NAMES
+from bodyshape_app.mesh.template import Template, load_template
+from bodyshape_app.core.vocabulary import BY_NAME, ESSENTIAL_NAMES, MEASUREMENT_NAMES
 
 ATTRIBUTES = "attributes.csv"
 MANIFEST = "corpus.json"
@@ -141,7 +141,7 @@ def write_corpus(folder: str | Path, rows: Sequence[CorpusRow], manifest: Mappin
     """Write ``attributes.csv`` and ``corpus.json`` into a corpus folder being staged.
 
     The meshes are the caller's (``<id>.ply`` beside them); ``folder`` is the
-    staging folder of :func:`bodyshape_app.atomic.atomic_dir`, so a failure
+    staging folder of :func:`bodyshape_app.core.atomic.atomic_dir`, so a failure
     leaves no half corpus.
 
     Parameters

@@ -15,8 +15,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import OptimizeResult, least_squares, lsq_linear
 
-from bodyshape_app.measure import Measurer
-from bodyshape_app.vocabulary import BY_NAME, MEASUREMENT_NAMES
+from bodyshape_app.measurement.measurer import Measurer
+from bodyshape_app.core.vocabulary import BY_NAME, MEASUREMENT_NAMES
 from model_builder.corpus.controls import Control, age_modifier, controls_for
 
 # Weight of the pull towards the random start, relative to the measurements

@@ -35,11 +35,12 @@ from pathlib import Path
 
 import numpy as np
 
-from bodyshape_app import __version__, atomic
-from bodyshape_app.assets_path import asset_path
-from bodyshape_app.errors import BodyShapeError
-from bodyshape_app.readers import MiB, parse_csv, parse_number, read_text
-from bodyshape_app.vocabulary import BY_NAME, MEASUREMENT_NAMES
+from bodyshape_app import __version__
+from bodyshape_app.core import atomic
+from bodyshape_app.core.assets_path import asset_path
+from bodyshape_app.core.errors import BodyShapeError
+from bodyshape_app.core.readers import MiB, parse_csv, parse_number, read_text
+from bodyshape_app.core.vocabulary import BY_NAME, MEASUREMENT_NAMES
 from model_builder.population import (AGE_NAME, HOLDOUT_FRACTION, describe_source,
                                       holdout_mask, read_ansur_table, read_subject_ids)
 

@@ -27,9 +27,10 @@ from pathlib import Path
 
 import numpy as np
 
-from bodyshape_app import __version__, atomic
-from bodyshape_app.atomic import OutputError
-from bodyshape_app.vocabulary import MEASUREMENT_NAMES
+from bodyshape_app import __version__
+from bodyshape_app.core import atomic
+from bodyshape_app.core.atomic import OutputError
+from bodyshape_app.core.vocabulary import MEASUREMENT_NAMES
 from model_builder.corpus import controls, solver
 from model_builder.corpus.solver import Subject
 
@@ -49,8 +50,8 @@ LOCK = ".lock"
 #: Modules whose source decides a body (by name: the package ``bodyshape_app``
 #: exports a function called ``measure``, which hides its module).
 CODE = ("model_builder.corpus.solver", "model_builder.corpus.controls",
-        "model_builder.makehuman.blend", "bodyshape_app.measure", "bodyshape_app.measure_table",
-        "bodyshape_app.sections", "bodyshape_app.vocabulary")
+        "model_builder.makehuman.blend", "bodyshape_app.measurement.measurer", "bodyshape_app.measurement.table",
+        "bodyshape_app.measurement.sections", "bodyshape_app.core.vocabulary")
 
 
 def work_folder_for(output: str | Path) -> Path:

@@ -23,10 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
-from bodyshape_app.atomic import check_writable
-from bodyshape_app.errors import BodyShapeError
-from bodyshape_app.model import ShapeModel
-from bodyshape_app.output_dir import atomic_dir
+from bodyshape_app.core.atomic import check_writable
+from bodyshape_app.core.errors import BodyShapeError
+from bodyshape_app.model.shape_model import ShapeModel
+from bodyshape_app.io.output_folder import atomic_dir
 from model_builder.corpus import Corpus, load_corpus
 from model_builder.evaluate.fidelity import fidelity, read_survey
 from model_builder.evaluate.metrics import (DEFAULT_KS, N_SAMPLES, Evaluation, compactness,

@@ -23,9 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
-from bodyshape_app.errors import BodyShapeError
-from bodyshape_app.model import ShapeModel
-from bodyshape_app.synth import synthesize
+from bodyshape_app.core.errors import BodyShapeError
+from bodyshape_app.model.shape_model import ShapeModel
+from bodyshape_app.model.synthesis import synthesize
 from model_builder.population import holdout_mask, read_ansur_table, read_subject_ids
 
 log = logging.getLogger(__name__)

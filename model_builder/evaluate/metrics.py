@@ -31,10 +31,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bodyshape_app.errors import BodyShapeError
-from bodyshape_app.model import ShapeModel
-from bodyshape_app.regression import line_fit
-from bodyshape_app.solve import solve_exact
+from bodyshape_app.core.errors import BodyShapeError
+from bodyshape_app.model.shape_model import ShapeModel
+from bodyshape_app.model.regression import line_fit
+from bodyshape_app.model.solver import solve_exact
 from model_builder.build import attribute_matrix, build_model
 from model_builder.corpus import Corpus
 from model_builder.pca import PCA
@@ -457,7 +457,7 @@ def pc1_stature(model: ShapeModel) -> Pc1Stature | None:
 
 
 def fit_line(x: np.ndarray, y: np.ndarray) -> dict:
-    """:func:`bodyshape_app.regression.line_fit` as the report's JSON record
+    """:func:`bodyshape_app.model.regression.line_fit` as the report's JSON record
     (``slope``, ``intercept``, ``r2`` (NaN for a constant y), ``n``)."""
     f = line_fit(x, y)
     return {"slope": f.slope, "intercept": f.intercept, "r2": f.r2, "n": f.n}

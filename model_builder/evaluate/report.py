@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 
-from bodyshape_app.units import UNITS
+from bodyshape_app.core.units import UNITS
 from model_builder.evaluate.fidelity import (CASES, TARGET_GIRTH_BIAS, TARGET_RATIO,
                                              Fidelity)
 from model_builder.evaluate.metrics import Evaluation, MeasurementControl
@@ -172,7 +172,7 @@ def _corpus_markdown(rep: dict) -> list[str]:
             f"the {mc['n_test']} held-out subjects (holdout {mc['holdout']:g}, seed {mc['seed']}) "
             "synthesized from its true attributes, (a) all requested together, (b) each "
             "alone with the others following the population trend, (c) all together "
-            "through the exact solver (bodyshape_app.solve), and measured on the mesh. "
+            "through the exact solver (bodyshape_app.model.solver), and measured on the mesh. "
             "Absolute error: mm, kg for weight.", "",
             "| measurement | unit | (a) all: mean | (a) all: p95 | (b) alone: mean "
             "| (b) alone: p95 | (c) exact: mean | (c) exact: p95 |",

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bodyshape_app.errors import BodyShapeError
-from bodyshape_app.units import LENGTH_UNITS
+from bodyshape_app.core.errors import BodyShapeError
+from bodyshape_app.core.units import LENGTH_UNITS
 
 #: Fewer markers leave the similarity and the shape-model start ill-posed.
 MIN_MARKERS = 6

@@ -6,10 +6,10 @@ from pathlib import Path
 
 import numpy as np
 
-from bodyshape_app.atomic import staged_files
-from bodyshape_app.errors import BodyShapeError
-from bodyshape_app.meshes import mesh_format, read_body, write_mesh
-from bodyshape_app.template import Template, load_template
+from bodyshape_app.core.atomic import staged_files
+from bodyshape_app.core.errors import BodyShapeError
+from bodyshape_app.io.meshes import mesh_format, read_body, write_mesh
+from bodyshape_app.mesh.template import Template, load_template
 from model_builder.fitting.fit import fit_scan
 from model_builder.fitting.prior import load_prior
 from model_builder.fitting.register import DEFAULT_SCHEDULE
@@ -34,7 +34,7 @@ def fit_files(scan: str | Path, markers: str | Path, output: str | Path | None =
         The scan (:func:`~model_builder.fitting.scan.read_scan`) and its
         markers CSV.
     output : str or Path, optional
-        The fitted mesh (any format :mod:`bodyshape_app.meshes` writes).
+        The fitted mesh (any format :mod:`bodyshape_app.io.meshes` writes).
     report : str or Path, optional
         The fit report (JSON).
     truth : str or Path, optional

@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-from bodyshape_app.template import Template, load_template
+from bodyshape_app.mesh.template import Template, load_template
 from model_builder.fitting.align import align, check_markers
 from model_builder.fitting.correspond import TANGENT_TOL, ScanTarget
 from model_builder.fitting.prior import ShapePrior, load_prior, start_label, start_shape

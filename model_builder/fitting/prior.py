@@ -15,8 +15,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from bodyshape_app.geometry import vertex_face_incidence, vertex_normals
-from bodyshape_app.model import ShapeModel
+from bodyshape_app.mesh.geometry import vertex_face_incidence, vertex_normals
+from bodyshape_app.model.shape_model import ShapeModel
 from model_builder.fitting.correspond import ScanTarget, normals_agree
 
 #: Correspondence / least-squares rounds of the shape-model fit.

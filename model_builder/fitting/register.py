@@ -26,7 +26,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
-from bodyshape_app.geometry import unique_edges, vertex_face_incidence, vertex_normals
+from bodyshape_app.mesh.geometry import unique_edges, vertex_face_incidence, vertex_normals
 from model_builder.fitting.correspond import TANGENT_TOL, ScanTarget, match_scan
 
 

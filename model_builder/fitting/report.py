@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bodyshape_app.atomic import write_text
+from bodyshape_app.core.atomic import write_text
 from model_builder.fitting.align import Alignment
 from model_builder.fitting.correspond import point_to_mesh_distance
 from model_builder.fitting.register import Registration

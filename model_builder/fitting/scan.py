@@ -18,11 +18,11 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from bodyshape_app.atomic import atomic_path
-from bodyshape_app.errors import BodyShapeError
-from bodyshape_app.geometry import unique_edges, vertex_normals
-from bodyshape_app.meshes import NoSideFiles
-from bodyshape_app.readers import (MiB, open_regular, out_of_memory, parse_number,
+from bodyshape_app.core.atomic import atomic_path
+from bodyshape_app.core.errors import BodyShapeError
+from bodyshape_app.mesh.geometry import unique_edges, vertex_normals
+from bodyshape_app.io.meshes import NoSideFiles
+from bodyshape_app.core.readers import (MiB, open_regular, out_of_memory, parse_number,
                                    read_csv_rows, short_repr)
 from model_builder.fitting import scan_stream
 

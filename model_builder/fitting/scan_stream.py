@@ -16,8 +16,8 @@ import math
 
 import numpy as np
 
-from bodyshape_app.errors import BodyShapeError
-from bodyshape_app.readers import MiB, short_repr
+from bodyshape_app.core.errors import BodyShapeError
+from bodyshape_app.core.readers import MiB, short_repr
 
 #: Most points a fit reads from one scan; beyond, every k-th is kept.
 POINT_BUDGET = 2_000_000

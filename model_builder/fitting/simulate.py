@@ -30,11 +30,11 @@ import trimesh
 from scipy.ndimage import maximum_filter
 from scipy.spatial.transform import Rotation
 
-from bodyshape_app.atomic import staged_files
-from bodyshape_app.errors import BodyShapeError
-from bodyshape_app.meshes import mesh_format, read_body, write_mesh
-from bodyshape_app.template import load_template
-from bodyshape_app.units import LENGTH_UNITS
+from bodyshape_app.core.atomic import staged_files
+from bodyshape_app.core.errors import BodyShapeError
+from bodyshape_app.io.meshes import mesh_format, read_body, write_mesh
+from bodyshape_app.mesh.template import load_template
+from bodyshape_app.core.units import LENGTH_UNITS
 from model_builder.fitting.scan import MIN_POINTS, write_markers, write_point_cloud
 
 log = logging.getLogger(__name__)

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from bodyshape_app.assets_path import asset_path
-from bodyshape_app.errors import BodyShapeError
+from bodyshape_app.core.assets_path import asset_path
+from bodyshape_app.core.errors import BodyShapeError
 from model_builder.makehuman.tokens import MACRO_DEFAULTS, TOKEN_VARIABLE, token_weight
 
 

@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from bodyshape_app.atomic import atomic_path, write_text
-from bodyshape_app.errors import BodyShapeError
+from bodyshape_app.core.atomic import atomic_path, write_text
+from bodyshape_app.core.errors import BodyShapeError
 from model_builder.makehuman.source import (
     MH_UNIT, N_BODY_VERTICES, Source, joint_centres, parse_base_obj, parse_target,
 )

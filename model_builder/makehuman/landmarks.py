@@ -13,7 +13,7 @@ import json
 
 import numpy as np
 
-from bodyshape_app.atomic import write_text
+from bodyshape_app.core.atomic import write_text
 
 # Description of every landmark, in the ISO 7250 / ANSUR sense.
 DESCRIPTIONS = {

@@ -10,7 +10,7 @@ over many random MakeHuman bodies as SMPL does. Ends MakeHuman takes from
 body vertices alone keep their own rule (the mean of those vertices).
 
 Each vertex keeps four skin influences, fitted so that they move it as all
-of MakeHuman's weights do (:func:`bodyshape_app.skinning.fit_influences`); the
+of MakeHuman's weights do (:func:`bodyshape_app.rig.skinning.fit_influences`); the
 ``mixamo`` rig gets Mixamo's 13 zero-weight end bones
 (:mod:`~model_builder.makehuman.rig_ends`).
 
@@ -31,9 +31,9 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
-from bodyshape_app.atomic import atomic_path, write_text
-from bodyshape_app.errors import BodyShapeError
-from bodyshape_app.skinning import blender_bone_frames, fit_influences, rigid
+from bodyshape_app.core.atomic import atomic_path, write_text
+from bodyshape_app.core.errors import BodyShapeError
+from bodyshape_app.rig.skinning import blender_bone_frames, fit_influences, rigid
 from model_builder.makehuman.blend import MakeHumanBody
 from model_builder.makehuman.regressor import Regressor, fit_regressor, training_set
 from model_builder.makehuman.rig_ends import beyond, end_bones
@@ -53,7 +53,7 @@ T_POSES = {"default": "poses/default_fk/t-pose.json",
 #: what game engines take by default).
 INFLUENCES = 4
 
-# The limb bones BodyShape's own poses aim (bodyshape_app.poses): each
+# The limb bones BodyShape's own poses aim (bodyshape_app.rig.poses): each
 # segment runs from its bone's head to the next one's head.
 # The shoulder is the girdle's first bone (the clavicle, from the sternum),
 # which carries the upper arm.

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bodyshape_app.errors import BodyShapeError
+from bodyshape_app.core.errors import BodyShapeError
 
 #: Vertices of the body proper in hm08 (the helpers follow them).
 N_BODY_VERTICES = 13380

@@ -1,0 +1,1 @@
+"""The window's state without Qt: the evented AppState, its undo history, plausibility, session files."""

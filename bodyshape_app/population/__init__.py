@@ -1,0 +1,1 @@
+"""The population behind a model: survey statistics, key dimensions, accommodation, families, exploration."""

@@ -1,0 +1,1 @@
+"""Offscreen pictures of bodies (pyvista): single renders, trend strips, contact sheets."""
