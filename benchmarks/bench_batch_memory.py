@@ -8,7 +8,7 @@ process, so imports and the model are counted once in every row:
 
 - ``import + model``: the child loads the model and synthesizes one body,
   writing nothing (the floor every batch starts from);
-- ``streaming N``: :func:`bodyshape_app.model.synthesis.synthesize_batch` over an
+- ``streaming N``: :func:`bodyshape_app.model.batch.synthesize_batch` over an
   N-row CSV read by :func:`read_requests` (bodies written one by one, only
   ``achieved.csv`` rows kept, on disk);
 - ``keep-all N``: the approach before streaming: the requests read into a
@@ -38,7 +38,8 @@ CHILD = textwrap.dedent("""
     import resource, sys, time
     from pathlib import Path
     from bodyshape_app.model.shape_model import ShapeModel
-    from bodyshape_app.model.synthesis import read_requests, synthesize, synthesize_batch
+    from bodyshape_app.model.batch import read_requests, synthesize_batch
+    from bodyshape_app.model.synthesis import synthesize
 
     mode, model_name, csv_path, out = sys.argv[1:5]
     model = ShapeModel.load(model_name)

@@ -19,7 +19,7 @@ __version__ = "0.1.0"
 from .api import edit, load_model, measure, synthesize  # noqa: E402 (after __version__)
 from .core.errors import BodyShapeError  # noqa: E402
 from .model.shape_model import ShapeModel  # noqa: E402
-from .model.synthesis import Body  # noqa: E402
+from .model.body import Body  # noqa: E402
 
 __all__ = ["Body", "BodyShapeError", "ShapeModel", "__version__", "edit", "load_model",
            "measure", "synthesize"]

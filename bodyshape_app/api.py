@@ -38,7 +38,9 @@ from .measurement.measurer import measure as _measure_vertices
 from .measurement.fine import fine_measurer
 from .io.meshes import read_body_file
 from .model.shape_model import ShapeModel
-from .model.synthesis import Body, edit_body, to_si
+from .model.body import Body
+from .model.edit import edit_body
+from .model.synthesis import to_si
 from .model.synthesis import synthesize as _synthesize
 from .mesh.template import load_template
 from .mesh.subdivision import RESOLUTIONS

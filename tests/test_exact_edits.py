@@ -19,7 +19,8 @@ from bodyshape_app.model.shape_model import ShapeModel
 from bodyshape_app.app.session import read_session
 from bodyshape_app.model.solver import ATTRIBUTE_LIMIT, COMPONENT_LIMIT, solve_exact, wall_radius
 from bodyshape_app.app.state import AppState
-from bodyshape_app.model.synthesis import edit_body, synthesize
+from bodyshape_app.model.edit import edit_body
+from bodyshape_app.model.synthesis import synthesize
 from bodyshape_app.core.vocabulary import BY_NAME
 
 
@@ -344,3 +345,25 @@ def test_more_requests_than_components_say_so(male):
     got = np.array([res.achieved[k] for k in req])
     assert np.sqrt(np.mean(((got - t) / sd) ** 2)) < 0.5 * np.sqrt(np.mean(((lin - t) / sd) ** 2))
     assert abs(res.achieved["stature"] - req["stature"]) < 0.03
+
+
+@pytest.mark.parametrize("exact", [True, False])
+def test_the_window_and_the_api_edit_alike(tmp_path, female, exact):
+    # One edit path (bodyshape_app.model.edit): a scan loaded into the window
+    # and edited there is the body bs.edit makes of the same file and request.
+    import bodyshape_app as bs
+
+    v = _individual(female, {"stature": 1.74, "weight": 78.0}, seed=3, norm=4.0)
+    path = tmp_path / "scan.ply"
+    write_mesh(path, v, female.faces)
+    state = AppState(female, exact=exact)
+    state.load_individual(path)
+    state.set_hold("stature", True)
+    state.set_value("weight", 70.0)
+    api = bs.edit(female, str(path), {"weight": 70.0}, hold=["stature"], exact=exact)
+    np.testing.assert_allclose(state.vertices(), api.vertices, atol=1e-9)
+    assert state.message == api.message
+    if exact:
+        assert state.measured["weight"] == pytest.approx(70.0, abs=0.1)
+        assert state.measured["stature"] == pytest.approx(
+            measure(read_mesh(path)[0], names=["stature"])["stature"], abs=1e-3)

@@ -30,7 +30,7 @@ from bodyshape_app.model.shape_model import ShapeModel
 from bodyshape_app.population.statistics import default_population_path, load_population
 from bodyshape_app.app.session import read_session
 from bodyshape_app.app.state import AppState
-from bodyshape_app.model.synthesis import read_requests
+from bodyshape_app.model.batch import read_requests
 from hostile import (REPO, ansur_csv, attributes_csv, limit_memory, markers_csv, run_cli,
                      tiny_model)
 from model_builder.corpus import read_attributes

@@ -18,7 +18,7 @@ from bodyshape_app.population.statistics import load_population
 from bodyshape_app.core.readers import read_csv_rows
 from bodyshape_app.app.session import read_session
 from bodyshape_app.app.state import AppState
-from bodyshape_app.model.synthesis import read_requests
+from bodyshape_app.model.batch import read_requests
 from hostile import (ansur_csv, assert_clean_exit, attributes_csv, markers_csv, members,
                      npy_bytes, npy_of, patch_member, run_cli, run_main, tiny_model, write_zip)
 from model_builder.cli import main as build_main

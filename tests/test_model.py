@@ -9,7 +9,8 @@ import pytest
 from bodyshape_app.core.errors import BodyShapeError
 from bodyshape_app.model.shape_model import ShapeModel
 from bodyshape_app.model.model_file import FORMAT_VERSION, save_model
-from bodyshape_app.model.synthesis import edit_body, synthesize
+from bodyshape_app.model.edit import edit_body
+from bodyshape_app.model.synthesis import synthesize
 from bodyshape_app.core.vocabulary import BY_NAME
 from model_builder.pca import PCA
 

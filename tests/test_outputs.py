@@ -17,7 +17,7 @@ from bodyshape_app.cli.commands import main
 from bodyshape_app.core.errors import BodyShapeError
 from bodyshape_app.io.meshes import read_body, write_mesh
 from bodyshape_app.model.shape_model import ShapeModel
-from bodyshape_app.model.synthesis import read_requests, synthesize_batch
+from bodyshape_app.model.batch import read_requests, synthesize_batch
 from bodyshape_app.mesh.template import load_template
 from model_builder.cli import main as build_main
 

@@ -8,7 +8,8 @@ from bodyshape_app.measurement.measurer import measure
 from bodyshape_app.io.meshes import read_mesh
 from bodyshape_app.model.shape_model import ShapeModel
 from bodyshape_app.model.solver import solve_exact
-from bodyshape_app.model.synthesis import edit_body, synthesize
+from bodyshape_app.model.edit import edit_body
+from bodyshape_app.model.synthesis import synthesize
 from bodyshape_app.core.vocabulary import BY_NAME
 
 

@@ -8,7 +8,8 @@ from bodyshape_app.core.errors import BodyShapeError
 from bodyshape_app.model.shape_model import ShapeModel
 from bodyshape_app.model.model_file import save_model
 from bodyshape_app.app.state import AppState
-from bodyshape_app.model.synthesis import edit_body, synthesize
+from bodyshape_app.model.edit import edit_body
+from bodyshape_app.model.synthesis import synthesize
 from model_builder.build import curvature, curvature_model_file
 
 GIRTHS = ("chest_circumference", "waist_circumference", "hip_circumference",

@@ -22,11 +22,11 @@ import numpy as np
 from ..core.errors import BodyShapeError
 from ..core.events import Events
 from ..io.meshes import read_body, write_mesh
+from ..model.edit import EditRequest, Individual, edit
 from ..model.shape_model import ShapeModel
 from .session import Session, session_document, validate_session, write_session
-from ..model.solver import MET, solve_exact
 from ..model.synthesis import fine_twin
-from ..core.units import SYSTEMS, check_demographic
+from ..core.units import SYSTEMS
 
 #: The state's fields that signal their changes, with the value each emits:
 #: ``body`` (weights) the shape changed; ``measured`` (dict) the readouts;
@@ -245,8 +245,10 @@ class AppState:
         """Held attribute -> the value it is held at (asked for, else measured)."""
         return {h: self.requested.get(h, self.measured[h]) for h in self.holds}
 
-    def _remeasure(self) -> None:
-        self.measured = self.model.attributes_of(self.weights, self.vertices())
+    def _remeasure(self, vertices: np.ndarray | None = None) -> None:
+        """Measure every attribute of the body (whose base ``vertices`` may be known)."""
+        v = self.vertices() if vertices is None else vertices
+        self.measured = self.model.attributes_of(self.weights, v)
         self.measured_stale = False
 
     # ------------------------------------------------------------------
@@ -310,45 +312,13 @@ class AppState:
         if undoable:
             self.begin_edit()
         t0 = time.perf_counter()
-        changes = self.model.check_values({name: value})
-        # One rule for demographic ranges, the command line's (units.check_demographic).
-        check_demographic(self.model.attribute(name), changes[name])
-        hold = [h for h in self.holds if h != name]
-        # The edit's baseline a is what was asked for, where something was:
-        # w' = w + M (a' - a) then chains exactly along a drag.
-        current = dict(self.measured)
-        current.update({k: v for k, v in self.requested.items() if k in current})
-        # A body made from measurements stands for what was asked (its
-        # shift follows); a loaded individual keeps its own shape.
-        prior = tuple(self.requested) if self.offset is None else None
-        w = self.model.edit(self.weights, changes, current, hold=hold, prior=prior)
-        old_message, self.message = self.message, ""
-        if self.exact:
-            # Held values are hard constraints: what was asked for where the
-            # body meets it (no drift along a drag), else what it measures.
-            held = {}
-            for h in hold:
-                asked, now = self.requested.get(h), self.measured[h]
-                unit = self.model.attribute(h).unit
-                met = asked is not None and abs(asked - now) <= MET.get(unit, 0.0)
-                held[h] = asked if met else now
-            targets = {k: v for k, v in {**held, **changes}.items()
-                       if self.model.attribute(k).measured}
-            # The change starts from the current body; the wall is the
-            # population's for a body made from measurements, centred on the
-            # loaded individual (as loaded, not as edited: asking again for
-            # what it could not reach goes no further) for one.
-            reference = (self.reference if self.reference is not None
-                         else np.zeros_like(self.weights))
-            res = solve_exact(self.model, targets, w, offset=self.offset,
-                              hold=[h for h in held if h in targets], origin=self.weights,
-                              reference=reference)
-            w, self.message = res.weights, res.message
-            solved = res.achieved
-        else:
-            solved = {}
-        self.weights = w
-        self.requested[name] = changes[name]
+        start = Individual(self.weights, self.offset, self.reference, self.measured,
+                           self.requested)
+        body = edit(self.model, EditRequest(start, {name: value}, tuple(self.holds),
+                                            self.exact), measure_all=False)
+        old_message, self.message = self.message, body.message
+        self.weights = body.weights
+        self.requested[name] = body.requested[name]
         # Attributes that are neither held nor just set follow the trend:
         # their old requests no longer apply.
         for k in list(self.requested):
@@ -356,9 +326,9 @@ class AppState:
                 del self.requested[k]
         t1 = time.perf_counter()
         if remeasure:
-            self._remeasure()
+            self._remeasure(body.vertices)
         else:
-            self.measured.update(solved)
+            self.measured.update(body.achieved)   # what the solver measured
             self.measured_stale = True
         self.timings = {"solve": t1 - t0, "measure": time.perf_counter() - t1}
         warned = self.message or self.message != old_message

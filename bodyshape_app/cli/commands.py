@@ -26,8 +26,10 @@ from ..population.statistics import load_population
 from ..rig.poses import parse_pose, pose_body
 from ..rig.skeleton import RIG_CHOICES
 from ..render.scene import MAX_TREND_BODIES, parse_size, render_png, render_strip
-from ..model.synthesis import (body_warning, edit_body, parse_assignments, read_requests, synthesize,
-                    synthesize_batch, to_si)
+from ..model.batch import read_requests, synthesize_batch
+from ..model.edit import edit_body
+from ..model.synthesis import body_warning, synthesize, to_si
+from .options import parse_assignments
 from ..core.units import LENGTH_UNITS, UNITS, fmt, fmt_range, mass_unit_of, system_of
 from ..core.vocabulary import BY_NAME, FAITHFUL, GROUP_TITLES, GROUPS
 

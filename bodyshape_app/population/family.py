@@ -39,7 +39,8 @@ from .statistics import Population
 from ..rig.poses import parse_pose, pose_body
 from ..render.scene import check_strip, render_strip
 from ..model.solver import WALL_QUANTILE
-from ..model.synthesis import Body, synthesize
+from ..model.body import Body
+from ..model.synthesis import synthesize
 from ..core.units import demographic_range, fmt, fmt_range, plausible_range
 
 #: The folder's table and contact sheet.
