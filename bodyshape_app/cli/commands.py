@@ -24,13 +24,13 @@ from ..mesh.subdivision import fine_operator
 from ..model.shape_model import ShapeModel
 from ..population.statistics import load_population
 from ..rig.poses import parse_pose, pose_body
-from ..rig.skeleton import RIG_CHOICES
 from ..render.scene import MAX_TREND_BODIES, parse_size, render_png, render_strip
 from ..model.batch import read_requests, synthesize_batch
 from ..model.edit import edit_body
 from ..model.synthesis import body_warning, synthesize, to_si
-from .options import parse_assignments
-from ..core.units import LENGTH_UNITS, UNITS, fmt, fmt_range, mass_unit_of, system_of
+from .options import (add_exact, add_mesh_options, add_model, add_pose, add_units, add_view,
+                      parse_assignments)
+from ..core.units import UNITS, fmt, fmt_range, mass_unit_of, system_of
 from ..core.vocabulary import BY_NAME, FAITHFUL, GROUP_TITLES, GROUPS
 
 log = logging.getLogger(__name__)
@@ -343,39 +343,30 @@ def _sub(sub, name: str, help: str, description: str, **kw) -> argparse.Argument
 
 
 def _add_output_options(s, batch: bool = False) -> None:
-    s.add_argument("-o", "--output", required=True,
-                   help="mesh file to write (.ply, .obj, .stl, .glb)"
-                        + ("; with --batch, the folder to write" if batch else ""))
-    s.add_argument("--format", choices=("ply", "obj", "stl", "glb"),
-                   help="mesh format (default: from the file name"
-                        + ("; ply for --batch)" if batch else ")"))
-    s.add_argument("--resolution", choices=("base", "fine"), default=None,
-                   help="template resolution (13k vertices) or one Loop subdivision (53k), "
+    add_mesh_options(
+        s, output="mesh file to write (.ply, .obj, .stl, .glb)"
+                   + ("; with --batch, the folder to write" if batch else ""),
+        format_help="mesh format (default: from the file name"
+                    + ("; ply for --batch)" if batch else ")"),
+        resolution_default=None,
+        resolution_help="template resolution (13k vertices) or one Loop subdivision (53k), "
                         "measured (and, with --exact, met) as written (default: base; for "
-                        "edit, the individual's own)")
-    s.add_argument("--rig", choices=RIG_CHOICES, default="none",
-                   help="skeleton and skin weights in a .glb (default none); other formats "
-                        "only take the pose it makes")
-    s.add_argument("--pose", default="a-pose", metavar="POSE",
-                   help="a-pose (as made and measured; default), t-pose, seated, or a pose "
-                        "file FILE.json of bone rotations")
+                        "edit, the individual's own)",
+        rig_help="skeleton and skin weights in a .glb (default none); other formats only "
+                 "take the pose it makes")
 
 
 def _add_model_options(s, csv: bool = False, exact: bool = True) -> None:
-    s.add_argument("--model", default=None,
-                   help="model file, or a bundled model: male, female, all (default: all)")
+    add_model(s)
     s.add_argument("--set", action="append", metavar="NAME=VALUE",
                    help="attribute value (metres, kilograms; see --units); repeatable")
-    s.add_argument("--units", choices=tuple(LENGTH_UNITS), default="m",
-                   help="unit of the lengths given with --set"
-                        + (" or in the CSV" if csv else "")
-                        + " (default m); with in, weights are in pounds and tables show "
-                          "inches and pounds, else cm and kg; a value may carry its own "
-                          "unit: 180cm, 165lb")
+    add_units(s, "m", "unit of the lengths given with --set"
+                      + (" or in the CSV" if csv else "")
+                      + " (default m); with in, weights are in pounds and tables show "
+                        "inches and pounds, else cm and kg; a value may carry its own "
+                        "unit: 180cm, 165lb")
     if exact:      # predict makes no body: an --exact there would change nothing
-        s.add_argument("--exact", action="store_true",
-                       help="refine the regression's body until its measured values are the "
-                            "requested (and held) ones, to 1 mm and 0.1 kg")
+        add_exact(s)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -396,9 +387,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("mesh", help="OBJ, PLY, STL or GLB mesh with the template's vertices")
     s.add_argument("--json", action="store_true",
                    help="one JSON object, name to value in SI units (m, kg)")
-    s.add_argument("--units", choices=tuple(LENGTH_UNITS), default=None,
-                   help="show lengths in this unit (default cm), and weight in pounds "
-                        "with in, else kg")
+    add_units(s, None, "show lengths in this unit (default cm), and weight in pounds "
+                       "with in, else kg")
     s.set_defaults(func=cmd_measure)
 
     s = _sub(sub, "gui", "open the slider window (the default without a command)",
@@ -445,12 +435,10 @@ def build_parser() -> argparse.ArgumentParser:
              "window, with a height ruler.")
     _add_model_options(s)
     s.add_argument("--mesh", help="render this mesh (template topology) instead of --set values")
-    s.add_argument("--view", choices=("front", "side", "back", "three-quarter"),
-                   default="front", help=VIEW_HELP)
+    add_view(s, VIEW_HELP)
     s.add_argument("--size", default="800x900", help="image size WIDTHxHEIGHT (default 800x900)")
     s.add_argument("--no-ruler", action="store_true", help="leave out the height ruler")
-    s.add_argument("--pose", default="a-pose", metavar="POSE",
-                   help="a-pose (default), t-pose, seated or a pose file FILE.json")
+    add_pose(s, "a-pose (default), t-pose, seated or a pose file FILE.json")
     s.add_argument("-o", "--output", required=True, help="PNG to write")
     s.set_defaults(func=cmd_render)
 
@@ -463,8 +451,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="attributes held (at their --set value, else the mean); the others "
                         "follow the population trend")
     s.add_argument("-n", type=int, default=5, help="bodies in the strip (default 5)")
-    s.add_argument("--view", choices=("front", "side", "back", "three-quarter"),
-                   default="front", help=VIEW_HELP)
+    add_view(s, VIEW_HELP)
     s.add_argument("-o", "--output", required=True, help="PNG to write")
     s.set_defaults(func=cmd_trend)
 

@@ -23,8 +23,8 @@ from ..model.shape_model import BUNDLED
 from ..io.output_folder import atomic_dir
 from ..population.statistics import load_population
 from ..rig.poses import parse_pose
-from ..rig.skeleton import RIG_CHOICES
-from ..core.units import LENGTH_UNITS, fmt, system_of
+from .options import add_exact, add_mesh_options, add_model, add_units
+from ..core.units import fmt, system_of
 
 EXAMPLES = """\
   bodyshape family --model female --dims stature,weight --coverage 0.90 -o family/
@@ -266,26 +266,16 @@ def cmd_accommodate(args) -> int:
 
 
 def _common(s: argparse.ArgumentParser, output_required: bool, units_help: str) -> None:
-    s.add_argument("--model", default=None,
-                   help="male, female, all (both, each made with its own model; default) "
-                        "or a model file")
-    s.add_argument("--units", choices=tuple(LENGTH_UNITS), default="m", help=units_help)
-    s.add_argument("--exact", action=argparse.BooleanOptionalAction, default=True,
-                   help="make each manikin's measured values the requested ones (default; "
-                        "--no-exact: the regression's body)")
-    s.add_argument("-o", "--output", required=output_required,
-                   help="folder to write: a mesh per manikin, family.csv, family.png"
-                        + ("" if output_required else " (without it, only the shares)"))
-    s.add_argument("--format", choices=("ply", "obj", "stl", "glb"), default="ply",
-                   help="mesh format (default ply)")
-    s.add_argument("--resolution", choices=("base", "fine"), default="base",
-                   help="template resolution (13k vertices) or one Loop subdivision (53k)")
-    s.add_argument("--rig", choices=RIG_CHOICES, default="none",
-                   help="skeleton and skin weights in .glb meshes (default none)")
-    s.add_argument("--pose", default="a-pose", metavar="POSE",
-                   help="a-pose (as made and measured; default), t-pose, seated, or a pose "
-                        "file FILE.json of bone rotations; the meshes and the contact sheet "
-                        "show it")
+    add_model(s, "male, female, all (both, each made with its own model; default) or a "
+                 "model file")
+    add_units(s, "m", units_help)
+    add_exact(s, "each manikin's")
+    add_mesh_options(
+        s, output="folder to write: a mesh per manikin, family.csv, family.png"
+                   + ("" if output_required else " (without it, only the shares)"),
+        output_required=output_required, format_default="ply",
+        pose_help="a-pose (as made and measured; default), t-pose, seated, or a pose file "
+                  "FILE.json of bone rotations; the meshes and the contact sheet show it")
     s.add_argument("--force", action="store_true", help="replace an earlier output folder")
 
 
