@@ -438,11 +438,12 @@ def test_batch_warns_per_row_of_an_atypical_body(tmp_path, male):
                    + "plain," + ",".join("" if n != "stature" else "1.75" for n in values)
                    + "\n")
     out = tmp_path / "crowd"
-    proc = run_main(main, "synth", "--model", "male", "--batch", str(csv), "-o", str(out))
+    proc = run_main(main, "synth", "--model", "male", "--batch", str(csv), "-o", str(out),
+                    "--no-exact")
     assert proc.returncode == 0, proc.stderr
     warned = [ln for ln in proc.stderr.splitlines() if "less typical than" in ln]
     assert len(warned) == 1 and "warning: everything: " in warned[0], proc.stderr
-    single = run_main(main, "synth", "--model", "male",
+    single = run_main(main, "synth", "--model", "male", "--no-exact",
                       *[f"--set={k}={x:.6g}" for k, x in values.items()],
                       "-o", str(tmp_path / "one.ply"))
     assert "less typical than" in single.stderr

@@ -200,7 +200,8 @@ def test_many_measurements_without_exact_warn_that_the_regression_extrapolates(t
     x = pop.sample("male", 1, np.random.default_rng(1))[0]
     names = [a.name for a in model.attributes if a.measured][:25]
     sets = [f"--set={n}={x[pop.index(n)]:.4f}" for n in names]
-    assert main(["synth", "--model", "male", *sets, "-o", str(tmp_path / "a.ply")]) == 0
+    assert main(["synth", "--model", "male", "--no-exact", *sets,
+                 "-o", str(tmp_path / "a.ply")]) == 0
     err = capsys.readouterr().err
     if len(names) == 25:        # a model of many measurements
         assert "less typical than 99.9 % of people" in err and "--exact" in err
@@ -224,3 +225,26 @@ def test_synth_marks_the_approximate_measurements_it_did_not_set(tmp_path, capsy
         assert line.split()[0] == a.name
         assert ("~ approximate: corpus off by" in line) == (a.approximate
                                                              and a.name not in asked), line
+
+
+def test_every_command_meets_its_requests_exactly_by_default(tmp_path, capsys):
+    # One --exact default for every command and the window (README): on.
+    from bodyshape_app.app.state import AppState
+    from bodyshape_app.cli.commands import build_parser
+    from bodyshape_app.io.meshes import read_mesh
+    from bodyshape_app.measurement.measurer import measure
+    from bodyshape_app.model.shape_model import ShapeModel
+
+    parser = build_parser()
+    for argv in (["synth", "-o", "x.ply"], ["edit", "a.ply", "-o", "x.ply"],
+                 ["render", "-o", "x.png"], ["trend", "stature", "-o", "x.png"],
+                 ["family", "--dims", "stature,weight", "-o", "f"], ["accommodate", "--limit", "stature<=1.9"]):
+        assert parser.parse_args(argv).exact is True, argv
+        assert parser.parse_args([*argv, "--no-exact"]).exact is False, argv
+    assert AppState(ShapeModel.load("male")).exact is True
+    out = tmp_path / "body.ply"
+    assert main(["synth", "--model", "male", "--set", "stature=1.83", "--set",
+                 "chest_circumference=1.10", "-o", str(out)]) == 0
+    got = measure(read_mesh(out)[0], names=["stature", "chest_circumference"])
+    assert got["stature"] == pytest.approx(1.83, abs=1e-3)
+    assert got["chest_circumference"] == pytest.approx(1.10, abs=1e-3)

@@ -34,7 +34,8 @@ def body_warning(model: ShapeModel, body: "Body", exact: bool) -> str:
         return body.message
     if not exact and model.typicality(body.weights) > WALL_QUANTILE:
         return (f"the body is less typical than {100 * WALL_QUANTILE:g} % of people (the "
-                "regression extrapolates from these values); --exact gives the closest "
+                "regression extrapolates from these values); exact control (--exact, the "
+                "default) gives the closest "
                 "plausible body")
     return ""
 

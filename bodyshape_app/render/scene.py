@@ -17,8 +17,8 @@ from ..core.units import Unit, display_unit
 #: body's front, +X its left).
 VIEWS = {
     "front": (0.0, 0.0, 1.0),
-    "back": (0.0, 0.0, -1.0),
     "side": (1.0, 0.0, 0.0),
+    "back": (0.0, 0.0, -1.0),
     "three-quarter": (0.7, 0.0, 0.7),
 }
 BODY_COLOUR = (0.83, 0.68, 0.56)
