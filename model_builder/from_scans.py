@@ -30,7 +30,7 @@ import numpy as np
 
 from bodyshape_app import __version__
 from bodyshape_app.core.atomic import write_text
-from bodyshape_app.core.errors import BodyShapeError
+from bodyshape_app.core.errors import BodyShapeError, missing_extra
 from bodyshape_app.measurement.measurer import measure
 from bodyshape_app.io.meshes import read_body, write_mesh
 from bodyshape_app.io.output_folder import atomic_dir
@@ -328,7 +328,10 @@ def fit_folder(scan_dir: str | Path, work: str | Path | None = None,
     if todo:
         # dask is imported only when there is something to fit: it is slow to
         # import, and a rerun with every scan fitted needs no cluster.
-        from dask.distributed import Client, LocalCluster, as_completed
+        try:
+            from dask.distributed import Client, LocalCluster, as_completed
+        except ModuleNotFoundError as exc:
+            raise missing_extra(exc, "builder", "fitting scans") from None
 
         cluster = None
         if scheduler:

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
-from ..core.errors import BodyShapeError, run_command
+from ..core.errors import BodyShapeError, missing_extra, run_command
 from ..io.export import export_options
 from ..population.explore import conditional, trend_bodies
 from .family import EXAMPLES as FAMILY_EXAMPLES, add_commands as add_family_commands
@@ -104,8 +104,12 @@ def _warn_outside(model, values: dict, units: str = "m", who: str = "") -> None:
 
 def cmd_gui(args) -> int:
     # Deferred on purpose: Qt loads only for the window, never for the
-    # headless commands (and qt.app first checks the system libraries).
-    from ..qt.app import run
+    # headless commands (and qt.app first checks the system libraries); an
+    # install without the window's extra says which to add.
+    try:
+        from ..qt.app import run
+    except ModuleNotFoundError as exc:
+        raise missing_extra(exc, "window", "the window") from None
 
     return run(args.model, args.individual)
 

@@ -126,3 +126,21 @@ def run_command(prog: str, func, args) -> int:
     except KeyboardInterrupt:
         print(f"{prog}: interrupted", file=err)
         return 130
+
+
+def missing_extra(exc: ModuleNotFoundError, extra: str, what: str) -> BodyShapeError:
+    """The one-line error for an optional dependency that is not installed.
+
+    The runtime installs without the window's and the builder's stacks
+    (``pip install bodyshape``); ``pip install 'bodyshape[window]'`` (or
+    ``[render]``, ``[builder]``) adds them.  Used where the import is
+    deferred, so the import stays visible to the import contracts::
+
+        try:
+            import pyvista as pv
+        except ModuleNotFoundError as exc:
+            raise missing_extra(exc, "render", "drawing a body") from None
+    """
+    missing = (exc.name or "a module").split(".")[0]
+    return BodyShapeError(f"{what} needs {missing}, which is not installed: "
+                          f"pip install 'bodyshape[{extra}]'")

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..core.atomic import atomic_path
-from ..core.errors import BodyShapeError
+from ..core.errors import BodyShapeError, missing_extra
 from ..mesh.geometry import vertex_face_incidence, vertex_normals
 from ..core.units import Unit, display_unit
 
@@ -98,7 +98,10 @@ class BodyScene:
     def __init__(self, plotter, vertices: np.ndarray, faces: np.ndarray, ruler: bool = True):
         # pyvista (VTK) is deferred on purpose here and below: it costs about
         # a second to import, and only drawing needs it.
-        import pyvista as pv
+        try:
+            import pyvista as pv
+        except ModuleNotFoundError as exc:
+            raise missing_extra(exc, "render", "drawing a body") from None
 
         self.plotter = plotter
         self.faces = np.asarray(faces, dtype=np.int64)
@@ -244,7 +247,10 @@ def render_png(vertices: np.ndarray, faces: np.ndarray, path, view: str = "front
     ``size`` is (width, height) in pixels, each within
     ``MIN_RENDER_SIDE..MAX_RENDER_SIDE`` (checked before VTK sees it).
     """
-    import pyvista as pv
+    try:
+        import pyvista as pv
+    except ModuleNotFoundError as exc:
+        raise missing_extra(exc, "render", "drawing a body") from None
 
     size = parse_size(f"{int(size[0])}x{int(size[1])}")
     # Tiles: the window is 1/k of the image, drawn k x k times.
@@ -356,7 +362,10 @@ def _floor_ruler(plotter, base: np.ndarray, right: np.ndarray, top: float,
     unit (:func:`ruler_unit`: cm, or inches for ``"imperial"``), written above
     its top label, so that a ruler never reads as the wrong unit.
     """
-    import pyvista as pv
+    try:
+        import pyvista as pv
+    except ModuleNotFoundError as exc:
+        raise missing_extra(exc, "render", "drawing a body") from None
 
     unit = ruler_unit(system)
     steps = [s / unit.scale for s in RULER_STEPS.get(system, RULER_STEPS["metric"])]
@@ -416,7 +425,10 @@ def render_strip(bodies: list[tuple[str, np.ndarray]], faces: np.ndarray, path,
     system : str
         The ruler's unit system: ``"metric"`` (cm) or ``"imperial"`` (inches).
     """
-    import pyvista as pv
+    try:
+        import pyvista as pv
+    except ModuleNotFoundError as exc:
+        raise missing_extra(exc, "render", "drawing a body") from None
 
     check_strip(len(bodies))
     ruler_unit(system)  # an unknown system refused before anything is drawn

@@ -12,6 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
+from bodyshape_app.core.errors import missing_extra
+
 #: Plot -> file name in the report folder.
 PLOTS = {
     "compactness": "compactness.png",
@@ -57,9 +59,13 @@ def write_plots(folder: Path, report: dict, stature: np.ndarray | None = None,
 
 def _figure(width=6.0, height=4.0):
     """A matplotlib Figure on its own Agg canvas (inches)."""
-    # Deferred on purpose: see the module docstring.
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+    # Deferred on purpose: see the module docstring (and the builder's extra
+    # brings matplotlib).
+    try:
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+    except ModuleNotFoundError as exc:
+        raise missing_extra(exc, "builder", "the evaluation's plots") from None
 
     fig = Figure(figsize=(width, height), dpi=110, layout="constrained")
     FigureCanvasAgg(fig)
