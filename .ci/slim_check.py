@@ -43,7 +43,7 @@ def main() -> None:
         out = bodyshape("measure", str(tmp / "b.obj"), "--json").stdout
         assert '"stature": 1.8' in out, out[:300]
         bodyshape("predict", "--model", "male", "--set", "stature=1.8")
-        for args, extra in ((["render", "--set", "stature=1.8", "-o", str(tmp / "x.png")],
+        for args, extra in ((["render", "--model", "male", "--set", "stature=1.8", "-o", str(tmp / "x.png")],
                              "render"),
                             (["gui"], "window")):
             err = bodyshape(*args, expect=2).stderr.strip()

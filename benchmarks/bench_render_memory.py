@@ -13,7 +13,7 @@ of a fresh child process drawing the average man into a square PNG:
   ``--baseline-max`` (an 8192-pixel window peaks near 5 GB).
 
 The bytes a pixel costs (peak minus the 1024-pixel run, over the pixels
-added) is what :data:`~bodyshape_app.render.scene.TILED_BYTES_PER_PIXEL` bounds.
+added) is what :data:`~bodyshape_app.render.memory.TILED_BYTES_PER_PIXEL` bounds.
 """
 
 from __future__ import annotations

@@ -330,3 +330,14 @@ def test_a_hostile_corpus_miss_in_a_file_is_named(male, tmp_path):
     text = json.dumps(meta).replace('"mean": 1,', '"mean": 1' + "0" * 400 + ",", 1)
     with pytest.raises(BodyShapeError, match="mean must be a finite number"):
         ShapeModel.load(_tamper(good, tmp_path / "bad2.npz", metadata=np.array(text)))
+
+
+def test_model_template_and_body_arrays_are_read_only():
+    # vertices() synthesises from float32 copies made at load: a model changed
+    # in place would keep its old shape without a word, so a write is an error.
+    model = ShapeModel.load("male")
+    body = synthesize(model, {"stature": 1.8})
+    for array in (model.mean, model.components, model.stdev, model.faces,
+                  model.template.vertices, model.template.faces, body.vertices, body.weights):
+        with pytest.raises(ValueError, match="read-only"):
+            array[0] = 0

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from bodyshape_app.render import memory
 from bodyshape_app.render import scene as render
 from bodyshape_app.cli.commands import main
 from hostile import assert_clean_exit, run_cli
@@ -47,8 +48,8 @@ def test_an_image_beyond_the_memory_is_one_line(tmp_path):
 
 
 def test_memory_estimate_counts_tiles(monkeypatch):
-    monkeypatch.setattr(render, "available_memory", lambda: 10 << 30)
-    render.check_render_memory((8192, 8192), [2048, 2048])
-    monkeypatch.setattr(render, "available_memory", lambda: 1 << 30)
+    monkeypatch.setattr(memory, "available_memory", lambda: 10 << 30)
+    memory.check_render_memory((8192, 8192), [2048, 2048])
+    monkeypatch.setattr(memory, "available_memory", lambda: 1 << 30)
     with pytest.raises(render.BodyShapeError, match="8192x8192 needs about"):
-        render.check_render_memory((8192, 8192), [2048, 2048])
+        memory.check_render_memory((8192, 8192), [2048, 2048])

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import logging
 import os
@@ -106,10 +107,12 @@ def cmd_gui(args) -> int:
     # Deferred on purpose: Qt loads only for the window, never for the
     # headless commands (and qt.app first checks the system libraries); an
     # install without the window's extra says which to add.
-    try:
-        from ..qt.app import run
-    except ModuleNotFoundError as exc:
-        raise missing_extra(exc, "window", "the window") from None
+    # find_spec looks without importing: PySide6 imported without its system
+    # libraries would abort the process (qt.app checks those first).
+    for module in ("PySide6", "pyvista", "pyvistaqt", "matplotlib"):
+        if importlib.util.find_spec(module) is None:
+            raise missing_extra(ModuleNotFoundError(name=module), "window", "the window")
+    from ..qt.app import run
 
     return run(args.model, args.individual)
 

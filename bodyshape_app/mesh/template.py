@@ -83,6 +83,14 @@ class Template:
     landmarks: dict[str, int]
     descriptions: dict[str, str] = field(default_factory=dict)
 
+    def __post_init__(self):
+        # Read-only, as trimesh tracks its arrays: every body, measurer and
+        # cache shares this topology, so a write would change them all.
+        for name in ("vertices", "faces"):
+            a = np.array(getattr(self, name))
+            a.flags.writeable = False
+            object.__setattr__(self, name, a)
+
     @property
     def n_vertices(self) -> int:
         return int(self.vertices.shape[0])

@@ -47,6 +47,16 @@ class Body:
     faces: np.ndarray | None = None
     resolution: str = "base"
 
+    def __post_init__(self):
+        # Read-only, as trimesh tracks its arrays: a body's measurements are of
+        # these vertices, so changing them in place would make them lie.
+        for name in ("weights", "vertices", "faces"):
+            a = getattr(self, name)
+            if a is not None:
+                a = np.array(a)
+                a.flags.writeable = False
+                setattr(self, name, a)
+
     @property
     def measurements(self) -> dict[str, float]:
         """Every attribute of the body, name -> value (SI units)."""

@@ -110,6 +110,14 @@ class ShapeModel:
         # float32 copies for the hot path: synthesis at slider rate.
         self._mean32 = self.mean.astype(np.float32)
         self._comp32 = self.components.astype(np.float32)
+        # Read-only, every array: vertices() synthesises from the float32
+        # copies above, so a model changed in place would silently keep its
+        # old shape; a write is an error instead (make a new model with
+        # from_arrays).
+        for a in (self.mean, self.components, self.stdev, self.faces, self.train_weights,
+                  self.train_attributes, self.curvature, self._mean32, self._comp32):
+            if a is not None:
+                a.flags.writeable = False
 
     # ------------------------------------------------------------------
     @classmethod

@@ -10,6 +10,7 @@ import numpy as np
 
 from ..core.atomic import atomic_path
 from ..core.errors import BodyShapeError, missing_extra
+from .memory import check_render_memory
 from ..mesh.geometry import vertex_face_incidence, vertex_normals
 from ..core.units import Unit, display_unit
 
@@ -37,13 +38,6 @@ MIN_RENDER_SIDE = 16
 #: about 64 bytes a pixel (an 8192 x 8192 one peaked at 4.8 GB) and a
 #: tiled image 10-20.
 TILE_SIDE = 2048
-#: What a render costs at its peak, bytes: the scene (imports, model,
-#: meshes), each pixel of the window, and, when tiled, each pixel of the
-#: image (the tiles' copy, the crop, the PNG encoder). Upper bounds of
-#: ``benchmarks/bench_render_memory.py``'s figures (430 MiB; 64; 10-20).
-RENDER_BASE_BYTES = 450 << 20
-WINDOW_BYTES_PER_PIXEL = 64
-TILED_BYTES_PER_PIXEL = 20
 #: Room right of the ruler for its labels (m at the body's scale).
 RULER_ROOM = 0.22
 #: Height of a trend strip (px); each body takes 0.45 of it in width.
@@ -281,50 +275,6 @@ def _write_png(image: np.ndarray, size: tuple[int, int], path) -> None:
     top, left = (image.shape[0] - height) // 2, (image.shape[1] - width) // 2
     Image.fromarray(np.ascontiguousarray(image[top:top + height, left:left + width])).save(
         path, format="PNG")
-
-
-def available_memory() -> int | None:
-    """Bytes this process may still allocate: the lesser of the address-space
-    limit's headroom and the machine's available memory (None: unknown)."""
-    import resource
-
-    limits = []
-    soft, _ = resource.getrlimit(resource.RLIMIT_AS)
-    if soft != resource.RLIM_INFINITY:
-        try:
-            with open("/proc/self/statm") as fh:
-                used = int(fh.read().split()[0]) * resource.getpagesize()
-        except (OSError, ValueError, IndexError):
-            used = 0
-        limits.append(soft - used)
-    try:
-        with open("/proc/meminfo") as fh:
-            for line in fh:
-                if line.startswith("MemAvailable:"):
-                    limits.append(int(line.split()[1]) * 1024)
-    except (OSError, ValueError, IndexError):
-        pass
-    return min(limits) if limits else None
-
-
-def check_render_memory(size: tuple[int, int], window: list[int]) -> None:
-    """Refuse, in one line, an image this process has not the memory to draw.
-
-    VTK's out-of-memory is a C++ ``std::bad_alloc`` that aborts the process
-    (no Python exception to catch), so the check comes before VTK starts.
-
-    Raises
-    ------
-    BodyShapeError
-    """
-    need = RENDER_BASE_BYTES + window[0] * window[1] * WINDOW_BYTES_PER_PIXEL
-    if list(window) != list(size):
-        need += size[0] * size[1] * TILED_BYTES_PER_PIXEL
-    have = available_memory()
-    if have is not None and need > have:
-        raise BodyShapeError(
-            f"--size {size[0]}x{size[1]} needs about {need / 2**30:.1f} GiB to draw and "
-            f"{max(have, 0) / 2**30:.1f} GiB is available; choose a smaller --size")
 
 
 def check_strip(n_bodies: int) -> None:
