@@ -63,7 +63,9 @@ class AttributeRow(QtWidgets.QWidget):
         self.measured_label = QtWidgets.QLabel()
         self.measured_label.setObjectName(f"measured_{a.name}")
         self.measured_label.setStyleSheet("color: #335; font-size: 9pt;")
-        self.measured_label.setMinimumWidth(170)  # no relayout as the digits change
+        # A fixed size: a new text then repaints the label alone, where a
+        # label free to grow asks the whole panel to lay out again per frame.
+        self.measured_label.setFixedSize(170, self.measured_label.sizeHint().height())
         self.hold = QtWidgets.QCheckBox("hold")
         self.hold.setObjectName(f"hold_{a.name}")
         self.hold.setToolTip("Keep this value while other attributes change")
@@ -81,6 +83,7 @@ class AttributeRow(QtWidgets.QWidget):
         grid.setColumnStretch(0, 1)
 
         self._dragging = False
+        self._shown: tuple | None = None   # what show_value last showed
         self.slider.sliderPressed.connect(self._on_pressed)
         self.slider.sliderReleased.connect(self._on_released)
         self.slider.valueChanged.connect(self._on_slider)
@@ -109,6 +112,7 @@ class AttributeRow(QtWidgets.QWidget):
 
     def set_units(self, system: str) -> None:
         self.system = system
+        self._shown = None
         a = self.attribute
         kind = "demographic, predicted from the shape" if not a.measured else a.kind
         note = f"<br><i>{a.miss_note(system)}</i>" if a.approximate else ""
@@ -135,7 +139,14 @@ class AttributeRow(QtWidgets.QWidget):
                 a.percentile(5), a.percentile(95), a.unit, system) + rough)
 
     def show_value(self, requested: float | None, measured: float, held: bool) -> None:
-        """Reflect the state without emitting anything (no feedback loop)."""
+        """Reflect the state without emitting anything (no feedback loop).
+
+        Widgets are touched only when what they show changed (a drag moves
+        one value; every widget set is a repaint)."""
+        key = (requested, measured, held, self.system, self._dragging)
+        if key == self._shown:
+            return
+        self._shown = key
         shown = measured if requested is None else requested
         unit = display_unit(self.attribute.unit, self.system)
         with QtCore.QSignalBlocker(self.slider), QtCore.QSignalBlocker(self.spin), \
@@ -313,6 +324,8 @@ class SliderPanel(QtWidgets.QScrollArea):
                 row.hold_toggled.connect(self.state.set_hold)
                 self.rows[a.name] = row
                 section.add_row(row)
+            # A group opened (by hand or by the filter) shows current values.
+            section.header.toggled.connect(lambda on: on and self.show_values())
             self.sections[key] = section
             lay.addWidget(section)
         lay.addStretch(1)
@@ -350,10 +363,17 @@ class SliderPanel(QtWidgets.QScrollArea):
                 for name in (r.name for r in s.rows if not r.isHidden())]
 
     def show_values(self) -> None:
-        """Show the state's requested or measured values and holds (emits nothing)."""
+        """Show the state's requested or measured values and holds (emits nothing).
+
+        While a slider is dragged only the rows on show are updated (the
+        others catch up on the release, or when their group opens): a frame
+        then repaints what moved, not some 60 rows.
+        """
         st = self.state
-        for name, row in self.rows.items():
-            row.show_value(st.requested.get(name), st.measured[name], name in st.holds)
+        names = self.visible_names() if self.dragging else self.rows
+        for name in names:
+            self.rows[name].show_value(st.requested.get(name), st.measured[name],
+                                       name in st.holds)
 
     def _on_model(self, _model) -> None:
         self.build()
