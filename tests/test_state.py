@@ -186,3 +186,38 @@ def test_an_edited_individual_is_judged_on_all_its_measurements(state, tmp_path)
     state.set_value("stature", state.measured["stature"] + 0.01)
     assert state.typicality == pytest.approx(model.attribute_typicality(state.measured))
     assert state.plausibility.level != "typical"
+
+
+def test_state_cannot_go_stale(state):
+    # What the state hands out is read-only: a change goes through the state,
+    # which signals it (napari's evented model); a failed change signals nothing.
+    seen = []
+    for signal in state.events:
+        signal.connect(lambda value, n=signal.name: seen.append((n, value)))
+    with pytest.raises(AttributeError):
+        state.holds.add("stature")
+    with pytest.raises(TypeError):
+        state.measured["stature"] = 2.0
+    with pytest.raises(TypeError):
+        state.requested["stature"] = 2.0
+    with pytest.raises(ValueError, match="read-only"):
+        state.weights[0] = 1.0
+    with pytest.raises(ValueError, match="read-only"):
+        state.vertices()[0, 0] = 1.0
+    assert seen == []
+    with pytest.raises(BodyShapeError):
+        state.set_value("stature", -1.0)
+    assert seen == []
+    state.source = "a scan"             # assigning a field is its change
+    assert seen == [("source", "a scan")]
+    seen.clear()
+    state.set_value("weight", 80.0)
+    names = [n for n, _ in seen]
+    assert names == ["body", "measured"]
+    body, measured = seen[0][1], seen[1][1]
+    assert not body.flags.writeable
+    with pytest.raises(TypeError):
+        measured["weight"] = 1.0
+    assert measured["weight"] == pytest.approx(80.0, abs=0.1)
+    # The body shown is the one measured: vertices follow every change.
+    np.testing.assert_allclose(state.vertices(), state.model.vertices(state.weights))

@@ -14,7 +14,7 @@ the paper's linear ``w + M (a' - a)``.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +24,9 @@ from ..core.events import Events
 from ..io.meshes import read_body, write_mesh
 from ..model.edit import EditRequest, Individual, edit
 from ..model.shape_model import ShapeModel
+from ..core.readonly import frozen_array, frozen_mapping
+from .history import History, Snapshot
+from .plausibility import Plausibility, plausibility_of
 from .session import Session, session_document, validate_session, write_session
 from ..model.synthesis import fine_twin
 from ..core.units import SYSTEMS
@@ -38,61 +41,26 @@ from ..core.units import SYSTEMS
 FIELDS = ("body", "measured", "holds", "model", "units", "exact", "message", "source",
           "history")
 
-#: Undo steps kept: a long drag session, a few hundred KB of weights.
-UNDO_DEPTH = 200
-
-#: Below this share of people further from the average than the body, it is
-#: outside what the data (a few thousand people) can speak for.
-FAR_OUTSIDE_SHARE = 0.001
-#: Below this share, the body is unusual (the conventional 5 % tail).
-UNUSUAL_SHARE = 0.05
-
-
-@dataclass(frozen=True)
-class Plausibility:
-    """How typical the body's combination of measurements is.
-
-    Attributes
-    ----------
-    level : str
-        ``"typical"``, ``"unusual"`` or ``"far"`` (outside the data).
-    further : float
-        Share of the population at least as far from the average (0-1).
-    text : str
-        One line for the user.
-    """
-
-    level: str
-    further: float
-    text: str
+#: The order signals go out in when one change sets several fields: the
+#: model first (widgets rebuild for its attributes), then what is held, the
+#: body and its readouts, and the rest.
+EMIT_ORDER = ("model", "holds", "body", "measured", "message", "source", "units", "exact",
+              "history")
+#: Attributes whose assignment is a change of a field (attribute -> field).
+_EVENTED = {"model": "model", "holds": "holds", "weights": "body", "offset": "body",
+            "measured": "measured", "message": "message", "source": "source",
+            "_units": "units", "_exact": "exact"}
 
 
-def plausibility_of(typicality: float) -> Plausibility:
-    """The :class:`Plausibility` of a body whose typicality is ``typicality``.
-
-    ``typicality`` is the share of people whose measurements are nearer the
-    average; ``1 - typicality`` are at least as far from it as the body.
-    """
-    further = 1.0 - typicality
-    if further < FAR_OUTSIDE_SHARE:
-        return Plausibility("far", further, "far outside the data: fewer than 0.1 % of "
-                            "people are this far from the average")
-    if further < UNUSUAL_SHARE:
-        return Plausibility("unusual", further, f"unusual: only {100 * further:.1f} % of "
-                            "people are this far from the average")
-    return Plausibility("typical", further, f"typical: {100 * further:.0f} % of people are "
-                        "further from the average")
-
-
-@dataclass
-class Snapshot:
-    """What undo restores: the body and what the user asked for."""
-
-    weights: np.ndarray
-    requested: dict
-    holds: frozenset
-    offset: np.ndarray | None
-    reference: np.ndarray | None
+def _read_only(name: str, value):
+    """What a field holds: read-only, so a change always goes through the state."""
+    if name in ("weights", "offset", "reference"):
+        return frozen_array(value)
+    if name in ("measured", "requested"):
+        return frozen_mapping(value)
+    if name == "holds":
+        return frozenset(value)
+    return value
 
 
 class AppState:
@@ -138,28 +106,71 @@ class AppState:
     """
 
     def __init__(self, model: ShapeModel, exact: bool = True):
+        # Set before any field: __setattr__ reads them.
+        object.__setattr__(self, "_changes", None)
+        object.__setattr__(self, "_vertices", None)
         self.events = Events(*FIELDS)
-        self.model = model
-        self._exact = bool(exact)
-        self._units = "metric"
-        self.offset: np.ndarray | None = None
-        self.reference: np.ndarray | None = None
-        self.requested: dict = {}
-        self.holds: set = set()
-        self.measured: dict = {}
-        self.measured_stale = False
-        self.message = ""
-        self.source = "average"
-        self.timings = {"solve": 0.0, "measure": 0.0}
-        self._undo: list[Snapshot] = []
-        self._redo: list[Snapshot] = []
-        self.weights = self.model.predict_weights({})
-        self._remeasure()
+        self.history = History()
+        with self._changing():
+            self.model = model
+            self._exact = bool(exact)
+            self._units = "metric"
+            self.offset = None
+            self.reference = None
+            self.requested = {}
+            self.holds = frozenset()
+            self.measured = {}
+            self.measured_stale = False
+            self.message = ""
+            self.source = "average"
+            self.timings = {"solve": 0.0, "measure": 0.0}
+            self.weights = self.model.predict_weights({})
+            self._remeasure()
+            self._changes.clear()     # a new state announces nothing
+
+    # ------------------------------------------------------------------
+    # Fields: assigning one is its change (napari's evented model), read-only
+    def __setattr__(self, name: str, value) -> None:
+        value = _read_only(name, value)
+        field = _EVENTED.get(name)
+        if field is not None:
+            old = self.__dict__.get(name, _UNSET)
+            if name in ("weights", "offset", "model"):
+                object.__setattr__(self, "_vertices", None)
+                changed = value is not old
+            elif name == "message":
+                changed = bool(value) or value != old   # every warning is shown again
+            else:
+                changed = not (old is not _UNSET and old == value)
+        object.__setattr__(self, name, value)
+        if field is not None and changed:
+            if self._changes is None:
+                self._emit(field)
+            else:
+                self._changes.add(field)
+
+    @contextmanager
+    def _changing(self):
+        """Collect the fields set inside; emit each once, in :data:`EMIT_ORDER`, after
+        the whole state is consistent (and nothing if the change fails)."""
+        if self._changes is not None:     # nested: the outer change emits
+            yield
+            return
+        history = (self.history.can_undo, self.history.can_redo)
+        object.__setattr__(self, "_changes", set())
+        try:
+            yield
+            changes = self._changes
+        finally:
+            object.__setattr__(self, "_changes", None)
+        if (self.history.can_undo, self.history.can_redo) != history:
+            changes.add("history")
+        self._emit(*(f for f in EMIT_ORDER if f in changes))
 
     def _emit(self, *names: str) -> None:
-        """Emit the named fields' signals, in order, with their values."""
+        """Emit the named fields' signals, in order, with their (read-only) values."""
         values = {"body": lambda: self.weights, "measured": lambda: self.measured,
-                  "holds": lambda: frozenset(self.holds), "model": lambda: self.model,
+                  "holds": lambda: self.holds, "model": lambda: self.model,
                   "units": lambda: self._units, "exact": lambda: self._exact,
                   "message": lambda: self.message, "source": lambda: self.source,
                   "history": lambda: (self.can_undo, self.can_redo)}
@@ -179,10 +190,7 @@ class AppState:
         self.set_exact(exact)
 
     def set_exact(self, exact: bool) -> None:
-        exact = bool(exact)
-        if exact != self._exact:
-            self._exact = exact
-            self._emit("exact")
+        self._exact = bool(exact)
 
     @property
     def units(self) -> str:
@@ -198,17 +206,19 @@ class AppState:
         if system not in SYSTEMS:
             raise BodyShapeError(f"unknown unit system {system!r}; use one of "
                                  f"{', '.join(SYSTEMS)}")
-        if system != self._units:
-            self._units = system
-            self._emit("units")
+        self._units = system
 
     # ------------------------------------------------------------------
     # The body
     def vertices(self, resolution: str = "base") -> np.ndarray:
-        """The current body's vertices (V, 3) (or the fine mesh's)."""
-        v = self.model.vertices(self.weights)
-        if self.offset is not None:
-            v = v + self.offset
+        """The current body's vertices (V, 3), read-only (or the fine mesh's)."""
+        v = self._vertices
+        if v is None:      # synthesised once per body, not once per reader
+            v = self.model.vertices(self.weights)
+            if self.offset is not None:
+                v = v + self.offset
+            v.flags.writeable = False
+            object.__setattr__(self, "_vertices", v)
         if resolution == "fine":
             return self.model.fine.apply(v)
         return v
@@ -252,52 +262,42 @@ class AppState:
         self.measured_stale = False
 
     # ------------------------------------------------------------------
-    # Undo
+    # Undo (the stacks: bodyshape_app.app.history)
     def _snapshot(self) -> Snapshot:
-        return Snapshot(self.weights.copy(), dict(self.requested), frozenset(self.holds),
-                        None if self.offset is None else self.offset.copy(),
-                        None if self.reference is None else self.reference.copy())
+        return Snapshot(self.weights, self.requested, self.holds, self.offset, self.reference)
 
     def _restore(self, s: Snapshot) -> None:
-        holds = set(self.holds)
-        self.weights, self.requested = s.weights.copy(), dict(s.requested)
-        self.holds, self.offset, self.reference = set(s.holds), s.offset, s.reference
-        self._remeasure()
-        self._emit("body", "measured", *(["holds"] if self.holds != holds else []),
-                   "history")
+        with self._changing():
+            self.weights, self.requested = s.weights, s.requested
+            self.holds, self.offset, self.reference = s.holds, s.offset, s.reference
+            self._remeasure()
 
     def begin_edit(self) -> None:
         """Mark an undo point (a slider press, a typed value)."""
-        self._undo.append(self._snapshot())
-        self._redo.clear()
-        del self._undo[:-UNDO_DEPTH]
-        self._emit("history")
+        with self._changing():
+            self.history.mark(self._snapshot())
 
     def undo(self) -> bool:
-        if not self._undo:
-            return False
-        self._redo.append(self._snapshot())
-        self._restore(self._undo.pop())
-        return True
+        with self._changing():
+            s = self.history.undo(self._snapshot())
+            if s is not None:
+                self._restore(s)
+        return s is not None
 
     def redo(self) -> bool:
-        if not self._redo:
-            return False
-        self._undo.append(self._snapshot())
-        self._restore(self._redo.pop())
-        return True
+        with self._changing():
+            s = self.history.redo(self._snapshot())
+            if s is not None:
+                self._restore(s)
+        return s is not None
 
     @property
     def can_undo(self) -> bool:
-        return bool(self._undo)
+        return self.history.can_undo
 
     @property
     def can_redo(self) -> bool:
-        return bool(self._redo)
-
-    def _clear_history(self) -> None:
-        self._undo.clear()
-        self._redo.clear()
+        return self.history.can_redo
 
     # ------------------------------------------------------------------
     # Edits
@@ -316,23 +316,22 @@ class AppState:
                            self.requested)
         body = edit(self.model, EditRequest(start, {name: value}, tuple(self.holds),
                                             self.exact), measure_all=False)
-        old_message, self.message = self.message, body.message
-        self.weights = body.weights
-        self.requested[name] = body.requested[name]
-        # Attributes that are neither held nor just set follow the trend:
-        # their old requests no longer apply.
-        for k in list(self.requested):
-            if k != name and k not in self.holds:
-                del self.requested[k]
-        t1 = time.perf_counter()
-        if remeasure:
-            self._remeasure(body.vertices)
-        else:
-            self.measured.update(body.achieved)   # what the solver measured
-            self.measured_stale = True
-        self.timings = {"solve": t1 - t0, "measure": time.perf_counter() - t1}
-        warned = self.message or self.message != old_message
-        self._emit("body", "measured", *(["message"] if warned else []))
+        with self._changing():
+            self.weights = body.weights
+            object.__setattr__(self, "_vertices", body.vertices)   # already made
+            # Attributes that are neither held nor just set follow the trend:
+            # their old requests no longer apply.
+            self.requested = {**{k: v for k, v in self.requested.items()
+                                 if k != name and k in self.holds},
+                              name: body.requested[name]}
+            t1 = time.perf_counter()
+            if remeasure:
+                self._remeasure(body.vertices)
+            else:
+                self.measured = {**self.measured, **body.achieved}   # what the solver measured
+                self.measured_stale = True
+            self.message = body.message
+            self.timings = {"solve": t1 - t0, "measure": time.perf_counter() - t1}
 
     def remeasure(self, names: list[str] | tuple[str, ...] | None = None) -> None:
         """Bring :attr:`measured` up to date (after edits with ``remeasure=False``).
@@ -345,39 +344,37 @@ class AppState:
         if names is None:
             self._remeasure()
         else:
-            self.measured.update(self.model.attributes_of(
-                self.weights, self.vertices(), names=[n for n in names if n in self.measured]))
-        self._emit("measured")
+            self.measured = {**self.measured, **self.model.attributes_of(
+                self.weights, self.vertices(), names=[n for n in names if n in self.measured])}
 
     def set_hold(self, name: str, held: bool) -> None:
         """Keep ``name`` at its value (asked for, else measured) while others change."""
         self.model.attribute(name)
-        if held:
-            self.holds.add(name)
-            self.requested.setdefault(name, self.measured[name])
-        else:
-            self.holds.discard(name)
-        self._emit("holds")
+        with self._changing():
+            if held:
+                self.requested = {name: self.measured[name], **self.requested}
+                self.holds = self.holds | {name}
+            else:
+                self.holds = self.holds - {name}
+            self._changes.add("holds")     # a click is answered, changed or not
 
     def release_holds(self) -> None:
         """Let every attribute follow the trend again (one ``holds`` signal)."""
-        if self.holds:
-            self.holds.clear()
-            self._emit("holds")
+        self.holds = frozenset()
 
     def reset(self) -> None:
         """Back to the population's average body (undoable)."""
         self.begin_edit()
-        holds = bool(self.holds)
-        self.weights = self.model.predict_weights({})
-        self.offset = self.reference = None
-        self.requested.clear()
-        self.holds.clear()
-        self.source = "average"
-        old_message, self.message = self.message, ""
-        self._remeasure()
-        self._emit("body", "measured", *(["holds"] if holds else []),
-                   *(["message"] if old_message else []), "source")
+        with self._changing():
+            self.weights = self.model.predict_weights({})
+            self.offset = self.reference = None
+            self.requested = {}
+            self.holds = frozenset()
+            self.source = "average"
+            if self.message:
+                self.message = ""
+            self._remeasure()
+            self._changes.update({"body", "source"})
 
     def set_model(self, model: ShapeModel) -> None:
         """Switch population: the body keeps its measured values where the new
@@ -385,15 +382,15 @@ class AppState:
         keep = {k: v for k, v in self.measured.items()
                 if k in model.attribute_names and model.attribute(k).measured}
         old_holds = {h for h in self.holds if h in model.attribute_names}
-        self.model = model
-        self.offset = self.reference = None
-        self.weights = model.predict_weights(keep)
-        self.requested = {h: keep[h] for h in old_holds if h in keep}
-        self.holds = old_holds
-        self._clear_history()
-        self._remeasure()
-        # The model first: widgets rebuild for its attributes before the rest.
-        self._emit("model", "holds", "body", "measured", "source", "history")
+        with self._changing():
+            self.model = model
+            self.offset = self.reference = None
+            self.weights = model.predict_weights(keep)
+            self.requested = {h: keep[h] for h in old_holds if h in keep}
+            self.holds = old_holds
+            self.history.clear()
+            self._remeasure()
+            self._changes.update({"holds", "measured", "source", "history"})
 
     def load_individual(self, path: str | Path) -> None:
         """Start from a mesh in template topology: project it, keep its detail.
@@ -404,13 +401,14 @@ class AppState:
         v = read_body(path, self.model.template)   # any format, base or fine
         self.begin_edit()
         w = self.model.project(v)
-        self.weights = w
-        self.reference = w.copy()
-        self.offset = v - self.model.vertices(w)
-        self.requested.clear()
-        self.source = Path(path).name
-        self._remeasure()
-        self._emit("body", "measured", "source")
+        with self._changing():
+            self.weights = w
+            self.reference = w
+            self.offset = v - self.model.vertices(w)
+            self.requested = {}
+            self.source = Path(path).name
+            self._remeasure()
+            self._changes.update({"measured", "source"})
 
     def export(self, path: str | Path, resolution: str = "base", rig: str | None = None,
                pose=None) -> Path:
@@ -432,7 +430,7 @@ class AppState:
     def session(self) -> dict:
         """What :meth:`load_session` restores: model, body, requests, holds."""
         return session_document(self.model, self.weights, self.offset, self.reference,
-                                self.requested, self.holds, self.exact, self.source)
+                                dict(self.requested), self.holds, self.exact, self.source)
 
     def save_session(self, path: str | Path) -> None:
         write_session(path, self.session())
@@ -451,13 +449,16 @@ class AppState:
         vertices = s.model.vertices(s.weights) + (0 if s.offset is None else s.offset)
         measured = s.model.attributes_of(s.weights, vertices)
         # Measured: commit.
-        exact_changed = s.exact != self._exact
-        self.model, self.weights, self.offset, self.reference = (
-            s.model, s.weights, s.offset, s.reference)
-        self.requested, self.holds = dict(s.requested), set(s.holds)
-        self._exact = s.exact
-        self.source = s.source
-        self._clear_history()
-        self.measured, self.measured_stale = measured, False
-        self._emit("model", "holds", "body", "measured", "source", "history",
-                   *(["exact"] if exact_changed else []))
+        with self._changing():
+            self.model, self.weights, self.offset, self.reference = (
+                s.model, s.weights, s.offset, s.reference)
+            self.requested, self.holds = s.requested, s.holds
+            self._exact = s.exact
+            self.source = s.source
+            self.history.clear()
+            self.measured, self.measured_stale = measured, False
+            self._changes.update({"model", "holds", "body", "measured", "source", "history"})
+
+
+#: No value yet (a field's first assignment).
+_UNSET = object()

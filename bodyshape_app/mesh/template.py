@@ -11,6 +11,7 @@ import numpy as np
 
 from ..core.assets_path import asset_path
 from ..core.errors import BodyShapeError
+from ..core.readonly import frozen_array
 from .geometry import unique_edges, vertex_face_incidence, vertex_normals
 
 
@@ -87,9 +88,7 @@ class Template:
         # Read-only, as trimesh tracks its arrays: every body, measurer and
         # cache shares this topology, so a write would change them all.
         for name in ("vertices", "faces"):
-            a = np.array(getattr(self, name))
-            a.flags.writeable = False
-            object.__setattr__(self, name, a)
+            object.__setattr__(self, name, frozen_array(getattr(self, name)))
 
     @property
     def n_vertices(self) -> int:

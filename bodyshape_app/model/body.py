@@ -10,6 +10,7 @@ import numpy as np
 import trimesh
 
 from ..core.errors import BodyShapeError, short_repr
+from ..core.readonly import frozen_array
 from ..io.meshes import write_mesh
 from ..mesh.subdivision import at_resolution
 from ..rig.poses import Pose
@@ -51,11 +52,7 @@ class Body:
         # Read-only, as trimesh tracks its arrays: a body's measurements are of
         # these vertices, so changing them in place would make them lie.
         for name in ("weights", "vertices", "faces"):
-            a = getattr(self, name)
-            if a is not None:
-                a = np.array(a)
-                a.flags.writeable = False
-                setattr(self, name, a)
+            setattr(self, name, frozen_array(getattr(self, name)))
 
     @property
     def measurements(self) -> dict[str, float]:

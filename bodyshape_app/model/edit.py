@@ -14,23 +14,15 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from types import MappingProxyType
 
 import numpy as np
 
+from ..core.readonly import frozen_array, frozen_mapping
 from ..core.units import check_demographic
 from .body import Body
 from .shape_model import ShapeModel
 from .solver import MET, solve_exact
 from .synthesis import measurable, measurer_for
-
-
-def _frozen(a: np.ndarray | None) -> np.ndarray | None:
-    if a is None:
-        return None
-    a = np.array(a, dtype=float)
-    a.flags.writeable = False
-    return a
 
 
 @dataclass(frozen=True)
@@ -62,11 +54,11 @@ class Individual:
     asked: Mapping[str, float] = field(default_factory=dict)
 
     def __post_init__(self):
-        object.__setattr__(self, "weights", _frozen(self.weights))
-        object.__setattr__(self, "offset", _frozen(self.offset))
-        object.__setattr__(self, "reference", _frozen(self.reference))
-        object.__setattr__(self, "measured", MappingProxyType(dict(self.measured)))
-        object.__setattr__(self, "asked", MappingProxyType(dict(self.asked)))
+        object.__setattr__(self, "weights", frozen_array(self.weights))
+        object.__setattr__(self, "offset", frozen_array(self.offset))
+        object.__setattr__(self, "reference", frozen_array(self.reference))
+        object.__setattr__(self, "measured", frozen_mapping(self.measured))
+        object.__setattr__(self, "asked", frozen_mapping(self.asked))
 
     @classmethod
     def from_vertices(cls, model: ShapeModel, vertices: np.ndarray,
@@ -106,7 +98,7 @@ class EditRequest:
     resolution: str = "base"
 
     def __post_init__(self):
-        object.__setattr__(self, "changes", MappingProxyType(dict(self.changes)))
+        object.__setattr__(self, "changes", frozen_mapping(self.changes))
         object.__setattr__(self, "hold", tuple(self.hold))
 
 
