@@ -194,7 +194,7 @@ def _path_stop(monkeypatch, *args, **kwargs):
     """What the solver gives without its refinement: the better of the path's
     last plausible point and the (plausible) start."""
     with monkeypatch.context() as m:
-        m.setattr(solve, "_refine", lambda z, v, vals, *a: (z, v, vals, 0))
+        m.setattr(solve, "_refine", lambda p, z, v, vals, *a, **k: (z, v, vals, 0))
         return solve_exact(*args, **kwargs)
 
 

@@ -41,69 +41,98 @@ def miss(vals, t, tol, held):
     return float(r @ r)
 
 
-def refine(z, v, vals, t, tol, met, held, lo, hi, evaluate, beyond, zr, radius, limit,
-            slab, least_gain=1.0, iterations=REFINE_ITERATIONS):
-    """From a plausible ``z``, the closest plausible body to the targets ``t``.
-
-    Minimises :func:`miss` subject to the held values, the wall (``beyond``
-    <= 0: the ball of ``radius``, the box ``limit`` about ``zr`` and the
-    attributes' ``slab``) and
-    ``lo <= values <= hi`` for the requests (no overshoot), by Gauss-Newton
-    steps whose linearised problem is solved by SLSQP.  Only plausible,
-    closer bodies are accepted, so the result is never further than ``z``.
-
-    Returns (z, vertices, values, steps).
-    """
+def pull_back(problem, z, v, vals, J, lo, hi, tol):
+    """Pull a trial back onto held values, the bounds ``lo``/``hi`` and the wall
+    (minimum-norm steps with ``J``, the Jacobian (m, k) of the step's start;
+    misses in ``tol``).  Returns (z, vertices, values, ok)."""
+    t, met, held = problem.targets, problem.met, problem.held
+    wall = problem.wall
+    zr, radius, limit, slab = wall.centre, wall.radius, wall.limit, wall.slab
     req = ~held
     slack = 0.05 * met  # overshoot allowed in a result: well inside "met"
+    r_in = radius * (1 - WALL_MARGIN)
+    l_in = limit * (1 - WALL_MARGIN)
+    P, s_in = slab[0], slab[1] * (1 - WALL_MARGIN)
+    ident = np.eye(len(z))
+    for _ in range(3):
+        over = req & (vals > hi + slack)
+        under = req & (vals < lo - slack)
+        off = held & (np.abs(vals - t) > 0.1 * met)
+        d = z - zr
+        outside = np.linalg.norm(d) > radius
+        boxed = np.abs(d) > limit
+        slabbed = np.abs(P @ d) > slab[1]
+        if not (over.any() or under.any() or off.any() or outside or boxed.any()
+                or slabbed.any()):
+            return z, v, vals, True
+        rows = held | over | under
+        goal = np.where(over, hi, np.where(under, lo, t))
+        A = [J[rows] / tol[rows, None]]
+        b = [(goal - vals)[rows] / tol[rows]]
+        # Rows normalised so the wall's (in standard deviations) weigh
+        # alike with the measurements'.
+        scale = np.maximum(np.linalg.norm(A[0], axis=1, keepdims=True), 1e-12)
+        A, b = [A[0] / scale], [b[0] / scale[:, 0]]
+        if outside:
+            n = d / np.linalg.norm(d)
+            A.append(n[None])
+            b.append([r_in - np.linalg.norm(d)])
+        if boxed.any():
+            A.append(ident[boxed])
+            b.append(np.sign(d[boxed]) * l_in[boxed] - d[boxed])
+        if slabbed.any():
+            Pd = P[slabbed] @ d
+            A.append(P[slabbed])
+            b.append(np.sign(Pd) * s_in[slabbed] - Pd)
+        dz = np.linalg.lstsq(np.vstack(A), np.concatenate(b), rcond=1e-10)[0]
+        got = try_body(problem.evaluate, z + dz)
+        if got is None:
+            return z, v, vals, False
+        z = z + dz
+        v, vals, _ = got
+    return z, v, vals, False
+
+
+def refine(problem, z, v, vals, lo, hi, scale=None, least_gain=1.0,
+           iterations=REFINE_ITERATIONS):
+    """From a plausible ``z``, the closest plausible body to the problem's targets.
+
+    Minimises :func:`miss` (each miss in ``scale``, the problem's
+    tolerances by default) subject to the held values, the wall
+    (``problem.beyond`` <= 0: the ball, the box and the attributes' slabs
+    about its centre) and ``lo <= values <= hi`` for the requests (no
+    overshoot), by Gauss-Newton steps whose linearised problem is solved by
+    SLSQP.  Only plausible, closer bodies are accepted, so the result is
+    never further than ``z``.
+
+    Parameters
+    ----------
+    problem : bodyshape_app.model.problem.Problem
+    z : (k,) float
+        A plausible start, and its vertices ``v`` (V, 3) and values ``vals`` (m,).
+    lo, hi : (m,) float
+        Bounds on the requested values (``-inf``, ``inf``: none).
+    scale : (m,) float, optional
+    least_gain : float
+        Stop once a step gains less than this (in scaled misses).
+    iterations : int
+
+    Returns
+    -------
+    (z, vertices, values, steps)
+    """
+    t, met, held = problem.targets, problem.met, problem.held
+    tol = problem.tol if scale is None else scale
+    evaluate, beyond = problem.evaluate, problem.beyond
+    wall = problem.wall
+    zr, radius, limit, slab = wall.centre, wall.radius, wall.limit, wall.slab
+    req = ~held
     # The programme's wall lies a little inside the real one, so the
     # correction of a step has room to move without leaving it.
     r_in = radius * (1 - WALL_MARGIN)
     l_in = limit * (1 - WALL_MARGIN)
     P, s_in = slab[0], slab[1] * (1 - WALL_MARGIN)
     k = len(z)
-    ident = np.eye(k)
-
-    def correct(z, v, vals, J):
-        """Pull a trial back onto held values and bounds (minimum norm, with
-        the Jacobian of the step's start).  Returns (z, v, vals, ok)."""
-        for _ in range(3):
-            over = req & (vals > hi + slack)
-            under = req & (vals < lo - slack)
-            off = held & (np.abs(vals - t) > 0.1 * met)
-            d = z - zr
-            outside = np.linalg.norm(d) > radius
-            boxed = np.abs(d) > limit
-            slabbed = np.abs(P @ d) > slab[1]
-            if not (over.any() or under.any() or off.any() or outside or boxed.any()
-                    or slabbed.any()):
-                return z, v, vals, True
-            rows = held | over | under
-            goal = np.where(over, hi, np.where(under, lo, t))
-            A = [J[rows] / tol[rows, None]]
-            b = [(goal - vals)[rows] / tol[rows]]
-            # Rows normalised so the wall's (in standard deviations) weigh
-            # alike with the measurements'.
-            scale = np.maximum(np.linalg.norm(A[0], axis=1, keepdims=True), 1e-12)
-            A, b = [A[0] / scale], [b[0] / scale[:, 0]]
-            if outside:
-                n = d / np.linalg.norm(d)
-                A.append(n[None])
-                b.append([r_in - np.linalg.norm(d)])
-            if boxed.any():
-                A.append(ident[boxed])
-                b.append(np.sign(d[boxed]) * l_in[boxed] - d[boxed])
-            if slabbed.any():
-                Pd = P[slabbed] @ d
-                A.append(P[slabbed])
-                b.append(np.sign(Pd) * s_in[slabbed] - Pd)
-            dz = np.linalg.lstsq(np.vstack(A), np.concatenate(b), rcond=1e-10)[0]
-            got = try_body(evaluate, z + dz)
-            if got is None:
-                return z, v, vals, False
-            z = z + dz
-            v, vals, _ = got
-        return z, v, vals, False
 
     F = miss(vals, t, tol, held)
     steps = 0
@@ -150,7 +179,7 @@ def refine(z, v, vals, t, tol, met, held, lo, hi, evaluate, beyond, zr, radius, 
                 step = step / 2
                 continue
             v_t, vals_t, _ = got
-            trial, v_t, vals_t, ok = correct(trial, v_t, vals_t, J)
+            trial, v_t, vals_t, ok = pull_back(problem, trial, v_t, vals_t, J, lo, hi, tol)
             F_t = miss(vals_t, t, tol, held)
             if ok and beyond(trial) <= 0 and F_t < F:
                 break

@@ -51,31 +51,27 @@ measurements) towards the requests:
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import lru_cache
+from typing import NamedTuple
 
 import numpy as np
 from scipy.linalg import solve_triangular
 
+from ..core.errors import BodyShapeError, some_names
+from ..core.vocabulary import BY_NAME
 from .closest import WALL_MARGIN
 from .closest import miss as _miss
 from .closest import refine as _refine
 from .closest import try_body as _trial
-from ..core.errors import BodyShapeError, some_names
-from ..core.vocabulary import BY_NAME
+from .problem import Problem, Trial
+from .wall import ATTRIBUTE_LIMIT, COMPONENT_LIMIT, WALL_QUANTILE, Wall, wall_radius
+
+__all__ = ["ATTRIBUTE_LIMIT", "COMPONENT_LIMIT", "MET", "SolveResult", "WALL_QUANTILE",
+           "solve_exact", "wall_radius"]
 
 # What counts as met, by unit (1 mm, 0.1 kg), for callers holding a unit
 # (the app state's held values): the vocabulary's table, whose kinds of one
 # unit share it.
 MET = {info.unit: info.tolerance.met for info in BY_NAME.values()}
-WALL_QUANTILE = 0.999
-# ... and no single component beyond this many standard deviations: the
-# chi-square ball alone would allow 8 SD along one axis (a 2.3 m man).
-COMPONENT_LIMIT = 4.0
-# ... and no measured attribute, as the shape predicts it, beyond this many
-# of the people's standard deviations from the reference's: with many
-# measurements in the model, weight is spread over many components, and
-# the ball and the box alone admitted a 250 kg man.
-ATTRIBUTE_LIMIT = 4.0
 # With more requests than components each step measures them all: fewer steps.
 OVERDETERMINED_ITERATIONS = 4
 
@@ -120,16 +116,6 @@ class SolveResult:
                 + some_names(parts))
 
 
-@lru_cache(maxsize=8)
-def wall_radius(n_components: int) -> float:
-    """Mahalanobis radius of the population's 99.9 % ellipsoid (chi-square)."""
-    # Deferred on purpose: scipy.stats costs ~0.9 s to import, and only the
-    # first exact solve needs it (once per component count).
-    from scipy.stats import chi2
-
-    return float(np.sqrt(chi2.ppf(WALL_QUANTILE, df=n_components)))
-
-
 def solve_exact(model, targets: dict[str, float], start: np.ndarray,
                 offset: np.ndarray | None = None, hold: tuple[str, ...] | list[str] = (),
                 origin: np.ndarray | None = None, reference: np.ndarray | None = None,
@@ -171,6 +157,172 @@ def _ordinary(model, name: str, value: float) -> bool:
         return False
 
 
+def _problem(model, targets: dict[str, float], start: np.ndarray,
+             offset: np.ndarray | None, hold, origin: np.ndarray | None,
+             reference: np.ndarray | None, max_iterations: int, measurer) -> Problem | None:
+    """The frozen :class:`~bodyshape_app.model.problem.Problem` of a solve (its
+    parameters are :func:`_solve`'s), or None when nothing measurable is asked."""
+    targets = model.check_values(targets)
+    measurer = measurer or model.measurer
+    names = [n for n in model.attribute_names if n in targets]
+    bad = [n for n in names if n not in measurer.names]
+    if bad:
+        raise BodyShapeError(f"{', '.join(bad)}: not measurable on a mesh; the exact solver "
+                             "takes measurements only")
+    unknown = [h for h in hold if h not in targets]
+    if unknown:
+        raise BodyShapeError(f"held {', '.join(unknown)}: no value given to hold")
+    if not names:
+        return None
+    sigma = model.stdev
+    zs = np.asarray(start, float) / sigma
+    zo = np.zeros_like(zs) if origin is None else np.asarray(origin, float) / sigma
+    zr = zo if reference is None else np.asarray(reference, float) / sigma
+    # Steps are shortest where the measurements nobody asked for move least.
+    r_inv = solve_triangular(model.follow_factor(names), np.eye(len(zs)))
+    return Problem(
+        model=model, measurer=measurer, names=tuple(names),
+        targets=np.array([targets[n] for n in names]),
+        held=np.array([n in hold for n in names]),
+        tol=np.array([BY_NAME[n].tolerance.exact for n in names]),   # residual scales
+        met=np.array([BY_NAME[n].tolerance.met for n in names]),
+        start=zs, origin=zo, offset=offset, r_inv=r_inv,
+        comps=(model.components * sigma[:, None]).T,   # d vertices / d z, (3V, k)
+        wall=Wall.around(model, zo, zr),               # widened to include the origin
+        max_iterations=max_iterations)
+
+
+class Met(NamedTuple):
+    """Where :func:`meet` ended: the body, what it measures, whether it met the goal."""
+
+    z: np.ndarray
+    vertices: np.ndarray
+    values: np.ndarray
+    converged: bool
+    iterations: int
+
+
+def _misfit(p: Problem, goal: np.ndarray, got: Trial | None) -> float:
+    return np.inf if got is None else np.max(np.abs((goal - got[1]) / p.tol))
+
+
+def meet(p: Problem, goal: np.ndarray, centre: np.ndarray, z: np.ndarray,
+         first: Trial | None = None) -> Met:
+    """The body nearest ``centre`` whose measurements are ``goal``, from ``z``.
+
+    Gauss-Newton on the analytic Jacobians; ``first`` is ``p.evaluate(z, True)``
+    when already known.
+    """
+    iterations = 0
+    v, vals, J = p.evaluate(z, jacobian=True) if first is None else first
+    tol, met, r_inv = p.tol, p.met, p.r_inv
+    for _ in range(p.max_iterations):
+        if np.all(np.abs(vals - goal) < 0.1 * met):
+            return Met(z, v, vals, True, iterations)
+        iterations += 1
+        if J is None:  # trials are measured without it (half the cost)
+            _, _, J = p.evaluate(z, jacobian=True)
+        Js = J / tol[:, None]
+        r = (goal - vals) / tol
+        # Minimum-norm step onto the linearised constraints from the
+        # centre, in the metric R^T R (the shape and the measurements
+        # that follow the trend): at convergence R (z - centre) lies in
+        # the span of the rows of Js R^-1, so z is the constrained point
+        # nearest the centre.
+        Jr = Js @ r_inv
+        step = centre - z + r_inv @ np.linalg.lstsq(Jr, r - Js @ (centre - z), rcond=1e-10)[0]
+        err = np.max(np.abs(r))
+        got = _trial(p.evaluate, z + step)
+        if _misfit(p, goal, got) > 0.5 * err:
+            # The step back towards the centre reaches over the
+            # measurements' curvature (a surface path's, 1 cm off its
+            # linear prediction over a standard deviation) and can
+            # oscillate: the plain Gauss-Newton step from z competes.
+            plain = r_inv @ np.linalg.lstsq(Jr, r, rcond=1e-10)[0]
+            got_p = _trial(p.evaluate, z + plain)
+            if _misfit(p, goal, got_p) < _misfit(p, goal, got):
+                step, got = plain, got_p
+        for halvings in range(8):  # halve the step until the misfit shrinks
+            if halvings:
+                step = step / 2
+                got = _trial(p.evaluate, z + step)
+            if _misfit(p, goal, got) < err:
+                break
+        else:
+            return Met(z, v, vals, False, iterations)
+        z, (v, vals, _), J = z + step, got, None
+    return Met(z, v, vals, bool(np.all(np.abs(vals - goal) < 0.1 * met)), iterations)
+
+
+def _pull_inside(p: Problem, zs: np.ndarray) -> np.ndarray:
+    """``zs``, or, beyond the wall, the last point inside it on the line from the
+    wall's centre (bisection)."""
+    zr = p.wall.centre
+    if p.beyond(zs) <= 0:
+        return zs
+    lo_s, hi_s = 0.0, 1.0
+    while hi_s - lo_s > 1e-3:
+        mid = 0.5 * (lo_s + hi_s)
+        lo_s, hi_s = (mid, hi_s) if p.beyond(zr + mid * (zs - zr)) <= 0 else (lo_s, mid)
+    return zr + lo_s * (zs - zr)
+
+
+def _path_stop(p: Problem, a0: np.ndarray, end: Met) -> tuple[Met, int]:
+    """The last plausible point of the path from the origin (``s = 0``, values
+    ``a0``) to the requests (``s = 1``, where ``end`` was reached), by regula
+    falsi (Illinois) on the wall's function of ``s``.  Returns (the point,
+    iterations)."""
+    zo, zs, t = p.origin, p.start, p.targets
+
+    def point(s, z):
+        return meet(p, a0 + s * (t - a0), zo + s * (zs - zo), z)
+
+    lo = point(0.0, zo)
+    best, iterations = lo, lo.iterations
+    if len(p.names) > len(zs):
+        # With more measurements than components the path's inner points
+        # cannot be met, so it stays at the origin.
+        return best, iterations
+    s_lo, f_lo = 0.0, min(p.beyond(lo.z), 0.0)
+    s_hi, f_hi = 1.0, p.beyond(end.z) if end.converged else 1.0
+    side = 0
+    for _ in range(30):
+        if s_hi - s_lo < 1e-4:
+            break
+        s = s_lo + (s_hi - s_lo) * (-f_lo) / (f_hi - f_lo)
+        s = min(max(s, s_lo + 0.02 * (s_hi - s_lo)), s_hi - 0.02 * (s_hi - s_lo))
+        trial = point(s, best.z)
+        iterations += trial.iterations
+        f = p.beyond(trial.z) if trial.converged else 1.0
+        if f <= 0:
+            s_lo, f_lo, best = s, f, trial
+            if f >= -WALL_MARGIN:
+                break
+            if side == -1:
+                f_hi /= 2
+            side = -1
+        else:
+            s_hi, f_hi = s, f
+            if side == 1:
+                f_lo /= 2
+            side = 1
+    return best, iterations
+
+
+def _start_competes(p: Problem, first: Trial, a0: np.ndarray, vals: np.ndarray) -> bool:
+    """Whether the start (the linear answer, measured as ``first``) is a body
+    the user could be given instead of one measuring ``vals``: plausible,
+    holding what is held, overshooting nothing, and closer."""
+    t, met, held = p.targets, p.met, p.held
+    lo_b, hi_b = np.minimum(a0, t), np.maximum(a0, t)
+    slack = 0.05 * met
+    vals_s = first.values
+    return bool(p.beyond(p.start) <= 0
+                and np.all(np.abs(vals_s - t)[held] <= 0.1 * met[held])
+                and np.all(((vals_s >= lo_b - slack) & (vals_s <= hi_b + slack))[~held])
+                and _miss(vals_s, t, p.tol, held) < _miss(vals, t, p.tol, held))
+
+
 def _solve(model, targets: dict[str, float], start: np.ndarray,
            offset: np.ndarray | None = None, hold: tuple[str, ...] | list[str] = (),
            origin: np.ndarray | None = None, reference: np.ndarray | None = None,
@@ -204,194 +356,49 @@ def _solve(model, targets: dict[str, float], start: np.ndarray,
     max_iterations : int
         Gauss-Newton iterations per point of the path.
     """
-    targets = model.check_values(targets)
-    measurer = measurer or model.measurer
-    names = [n for n in model.attribute_names if n in targets]
-    bad = [n for n in names if n not in measurer.names]
-    if bad:
-        raise BodyShapeError(f"{', '.join(bad)}: not measurable on a mesh; the exact solver "
-                             "takes measurements only")
-    unknown = [h for h in hold if h not in targets]
-    if unknown:
-        raise BodyShapeError(f"held {', '.join(unknown)}: no value given to hold")
-    sigma = model.stdev
-    zs = np.asarray(start, float) / sigma
-    zo = np.zeros_like(zs) if origin is None else np.asarray(origin, float) / sigma
-    zr = zo if reference is None else np.asarray(reference, float) / sigma
-    if not names:
-        w = zs * sigma
+    p = _problem(model, targets, start, offset, hold, origin, reference, max_iterations,
+                 measurer)
+    if p is None:
+        w = np.asarray(start, float) / model.stdev * model.stdev   # as a solve's z * sigma
         v = model.vertices(w) + (0.0 if offset is None else offset)
         return SolveResult(w, v, {})
-    t = np.array([targets[n] for n in names])
-    held = np.array([n in hold for n in names])
-    tol = np.array([BY_NAME[n].tolerance.exact for n in names])   # residual scales
-    met = np.array([BY_NAME[n].tolerance.met for n in names])
-    comps_t = (model.components * sigma[:, None]).T  # d vertices / d z, (3V, k)
-    # Steps are shortest where the measurements nobody asked for move least.
-    r_inv = solve_triangular(model.follow_factor(names), np.eye(len(zs)))
-    # The wall, widened to include the origin.
-    radius = max(wall_radius(model.n_components), float(np.linalg.norm(zo - zr)))
-    limit = np.maximum(COMPONENT_LIMIT, np.abs(zo - zr))
-    slab = _attribute_slab(model, zo - zr)
-
-    def evaluate(z, jacobian):
-        v = model.vertices(z * sigma)
-        if offset is not None:
-            v = v + offset
-        vals, jac = measurer.evaluate(v, jacobian=jacobian, names=names)
-        J = jac.reshape(len(names), -1) @ comps_t if jacobian else None
-        return v, vals, J
-
-    def beyond(z):
-        """How far beyond the wall (<= 0 inside), in shares of its size."""
-        d = z - zr
-        return max(np.linalg.norm(d) / radius, float(np.max(np.abs(d) / limit)),
-                   float(np.max(np.abs(slab[0] @ d) / slab[1], initial=0.0))) - 1.0
-
-    iterations = 0
-
-    def meet(goal, centre, z, first=None):
-        """The body nearest ``centre`` whose measurements are ``goal``, from ``z``.
-
-        ``first`` is ``evaluate(z, True)`` when already known.  Returns
-        (z, vertices, values, converged).
-        """
-        nonlocal iterations
-
-        def misfit(got):
-            return np.inf if got is None else np.max(np.abs((goal - got[1]) / tol))
-
-        v, vals, J = evaluate(z, jacobian=True) if first is None else first
-        for _ in range(max_iterations):
-            if np.all(np.abs(vals - goal) < 0.1 * met):
-                return z, v, vals, True
-            iterations += 1
-            if J is None:  # trials are measured without it (half the cost)
-                _, _, J = evaluate(z, jacobian=True)
-            Js = J / tol[:, None]
-            r = (goal - vals) / tol
-            # Minimum-norm step onto the linearised constraints from the
-            # centre, in the metric R^T R (the shape and the measurements
-            # that follow the trend): at convergence R (z - centre) lies in
-            # the span of the rows of Js R^-1, so z is the constrained point
-            # nearest the centre.
-            Jr = Js @ r_inv
-            step = centre - z + r_inv @ np.linalg.lstsq(Jr, r - Js @ (centre - z), rcond=1e-10)[0]
-            err = np.max(np.abs(r))
-            got = _trial(evaluate, z + step)
-            if misfit(got) > 0.5 * err:
-                # The step back towards the centre reaches over the
-                # measurements' curvature (a surface path's, 1 cm off its
-                # linear prediction over a standard deviation) and can
-                # oscillate: the plain Gauss-Newton step from z competes.
-                plain = r_inv @ np.linalg.lstsq(Jr, r, rcond=1e-10)[0]
-                got_p = _trial(evaluate, z + plain)
-                if misfit(got_p) < misfit(got):
-                    step, got = plain, got_p
-            for halvings in range(8):  # halve the step until the misfit shrinks
-                if halvings:
-                    step = step / 2
-                    got = _trial(evaluate, z + step)
-                if misfit(got) < err:
-                    break
-            else:
-                return z, v, vals, False
-            z, (v, vals, _), J = z + step, got, None
-        return z, v, vals, bool(np.all(np.abs(vals - goal) < 0.1 * met))
-
-    if len(names) > len(zs):
+    t, held = p.targets, p.held
+    zs, iterations = p.start, 0
+    overdetermined = len(p.names) > len(zs)
+    if overdetermined:
         # More requests than components: no body meets them all, and a path
         # that may overshoot none of them barely leaves the origin (all 58
         # of a man's measurements ended 14 cm short in stature).  The
         # compromise instead: from the linear answer (pulled straight back
         # inside the wall when beyond it), the plausible body whose misses,
         # each in the people's spread, are least, holding what is held.
-        if beyond(zs) > 0:     # bisect the line from the reference (inside) to it
-            lo_s, hi_s = 0.0, 1.0
-            while hi_s - lo_s > 1e-3:
-                mid = 0.5 * (lo_s + hi_s)
-                lo_s, hi_s = (mid, hi_s) if beyond(zr + mid * (zs - zr)) <= 0 else (lo_s, mid)
-            zs = zr + lo_s * (zs - zr)
-    first = evaluate(zs, jacobian=True)
-    if len(names) > len(zs):
-        spread = np.array([max(model.attribute(n).std, 1e-9) for n in names])
-        free = np.full(len(names), np.inf)
-        z, v, vals, steps = _refine(zs, first[0], first[1], t, spread, met, held, -free, free,
-                                    evaluate, beyond, zr, radius, limit, slab, 1e-3,
-                                    OVERDETERMINED_ITERATIONS)
+        zs = _pull_inside(p, zs)
+    first = p.evaluate(zs, jacobian=True)
+    if overdetermined:
+        spread = np.array([max(model.attribute(n).std, 1e-9) for n in p.names])
+        free = np.full(len(p.names), np.inf)
+        z, v, vals, steps = _refine(p, zs, first[0], first[1], -free, free, scale=spread,
+                                    least_gain=1e-3, iterations=OVERDETERMINED_ITERATIONS)
         iterations += steps
         ok = True
     else:
-        z, v, vals, ok = meet(t, zs, zs, first)
-    if not (ok and beyond(z) <= 0):
+        end = meet(p, t, zs, zs, first)
+        z, v, vals, ok, iterations = end
+    if not (ok and p.beyond(z) <= 0):
         # The origin's own values start the path of the requested
         # measurements; held ones keep their targets all along it.
-        _, a0, _ = evaluate(zo, jacobian=False)
-        a0 = np.where(held, t, a0)
-
-        def point(s, z):
-            return meet(a0 + s * (t - a0), zo + s * (zs - zo), z)
-
-        lo = point(0.0, zo)
-        best = lo
-        if len(names) <= len(zs):
-            # Beyond the wall (or not reachable): the last plausible point
-            # of the path, by regula falsi (Illinois) on the wall's function
-            # of s.  (With more measurements than components the path's
-            # inner points cannot be met, so it stays at the origin.)
-            s_lo, f_lo = 0.0, min(beyond(lo[0]), 0.0)
-            s_hi, f_hi = 1.0, beyond(z) if ok else 1.0
-            side = 0
-            for _ in range(30):
-                if s_hi - s_lo < 1e-4:
-                    break
-                s = s_lo + (s_hi - s_lo) * (-f_lo) / (f_hi - f_lo)
-                s = min(max(s, s_lo + 0.02 * (s_hi - s_lo)), s_hi - 0.02 * (s_hi - s_lo))
-                trial = point(s, best[0])
-                f = beyond(trial[0]) if trial[3] else 1.0
-                if f <= 0:
-                    s_lo, f_lo, best = s, f, trial
-                    if f >= -WALL_MARGIN:
-                        break
-                    if side == -1:
-                        f_hi /= 2
-                    side = -1
-                else:
-                    s_hi, f_hi = s, f
-                    if side == 1:
-                        f_lo /= 2
-                    side = 1
-        z, v, vals, _ = best
-        # The start (the linear answer) competes when it is itself a body
-        # the user could be given: plausible, holding what is held and
-        # overshooting nothing.
-        lo_b, hi_b = np.minimum(a0, t), np.maximum(a0, t)
-        slack = 0.05 * met
-        v_s, vals_s, _ = first
-        if (beyond(zs) <= 0 and np.all(np.abs(vals_s - t)[held] <= 0.1 * met[held])
-                and np.all(((vals_s >= lo_b - slack) & (vals_s <= hi_b + slack))[~held])
-                and _miss(vals_s, t, tol, held) < _miss(vals, t, tol, held)):
-            z, v, vals = zs, v_s, vals_s
-        z, v, vals, steps = _refine(z, v, vals, t, tol, met, held, lo_b, hi_b, evaluate,
-                                    beyond, zr, radius, limit, slab)
+        a0 = np.where(held, t, p.evaluate(p.origin, jacobian=False).values)
+        end = Met(z, v, vals, ok, 0)
+        best, steps = _path_stop(p, a0, end)
         iterations += steps
-    w = z * sigma
-    achieved = dict(zip(names, vals.tolist()))
-    unmet = {n: float(a - b) for n, a, b, m in zip(names, vals, t, met) if abs(a - b) > m}
+        z, v, vals = best.z, best.vertices, best.values
+        # The start (the linear answer) competes when it is itself a body
+        # the user could be given.
+        if _start_competes(p, first, a0, vals):
+            z, v, vals = zs, first.vertices, first.values
+        z, v, vals, steps = _refine(p, z, v, vals, np.minimum(a0, t), np.maximum(a0, t))
+        iterations += steps
+    w = z * p.sigma
+    achieved = dict(zip(p.names, vals.tolist()))
+    unmet = {n: float(a - b) for n, a, b, m in zip(p.names, vals, t, p.met) if abs(a - b) > m}
     return SolveResult(w, v, achieved, unmet, iterations)
-
-
-def _attribute_slab(model, origin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The wall's slabs: (P (p, k), L (p,)) with ``|P (z - reference)| <= L``.
-
-    ``P`` is each measured attribute's change, in the people's standard
-    deviations, per standard deviation of each component; ``L`` is
-    :data:`ATTRIBUTE_LIMIT`, widened to include the origin (``origin`` is
-    its offset from the reference, in standard deviations).
-    """
-    idx = [i for i, a in enumerate(model.attributes) if a.measured]
-    if not idx:
-        return np.zeros((0, model.n_components)), np.zeros(0)
-    sd = np.maximum(np.std(model.train_attributes[:, idx], axis=0), 1e-12)
-    P = model.attribute_slopes[idx] / sd[:, None]
-    return P, np.maximum(ATTRIBUTE_LIMIT, np.abs(P @ origin))
