@@ -21,6 +21,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from bodyshape_app.population import family as family_mod
+from bodyshape_app.population import family_files
 from bodyshape_app.render import scene as render_mod
 from bodyshape_app.cli.commands import main
 from bodyshape_app.core.errors import BodyShapeError
@@ -88,13 +89,13 @@ def rulers(monkeypatch):
 def strips(monkeypatch):
     """The bodies of every contact sheet drawn: a list of [(label, (V, 3)), ...]."""
     drawn = []
-    real = family_mod.render_strip
+    real = family_files.render_strip
 
     def spy(bodies, *args, **kwargs):
         drawn.append([(label, np.array(v, float)) for label, v in bodies])
         return real(bodies, *args, **kwargs)
 
-    monkeypatch.setattr(family_mod, "render_strip", spy)
+    monkeypatch.setattr(family_files, "render_strip", spy)
     return drawn
 
 

@@ -10,12 +10,11 @@ import os
 import sys
 from pathlib import Path
 
-import numpy as np
 
 from .. import __version__
 from ..core.errors import BodyShapeError, missing_extra, run_command
 from ..io.export import export_options
-from ..population.explore import conditional, trend_bodies
+from ..population.explore import conditional, survey_conditional, trend_bodies
 from .family import EXAMPLES as FAMILY_EXAMPLES, add_commands as add_family_commands
 from ..measurement.measurer import Measurer
 from ..core.atomic import check_writable
@@ -23,7 +22,6 @@ from ..measurement.fine import fine_measurer
 from ..io.meshes import mesh_format, read_body, read_body_file, write_mesh
 from ..mesh.subdivision import fine_operator
 from ..model.shape_model import ShapeModel
-from ..population.statistics import load_population
 from ..rig.poses import parse_pose, pose_body
 from ..render.scene import MAX_TREND_BODIES, parse_size, render_png, render_strip
 from ..model.batch import read_requests, synthesize_batch
@@ -291,16 +289,7 @@ def cmd_predict(args) -> int:
     if not given:
         raise BodyShapeError("give what you know with --set NAME=VALUE")
     mean, sd = conditional(model, given)
-    pop = None
-    if args.population:
-        sex = model.metadata["sex"]
-        if sex not in ("male", "female"):
-            raise BodyShapeError("--population needs a per-sex model (male or female)")
-        population = load_population()
-        usable = {k: v for k, v in given.items() if k in population.variables}
-        pm, pc = population.conditional(sex, usable)
-        pop = {n: (pm[i], float(np.sqrt(max(pc[i, i], 0.0))))
-               for i, n in enumerate(population.variables)}
+    pop = survey_conditional(model, given) if args.population else None
     if args.json:
         out = {n: {"mean": mean[n], "sd": sd[n]} for n in model.attribute_names}
         if pop:

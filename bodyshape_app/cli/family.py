@@ -13,14 +13,13 @@ from tqdm import tqdm
 from ..population.accommodation import accommodation, boundary_points, check_seed, parse_limits, parse_mix
 from ..core.errors import BodyShapeError
 from ..io.export import export_options
-from ..population.family import (SEXES, Member, build_family, check_dimensions, check_points,
-                     family_models, manikins, member_warnings, spanned_coverage,
-                     write_family_files)
+from ..population.family import (SEXES, Member, check_dimensions, check_points, family_models,
+                                 manikins, member_warnings)
+from ..population.family_files import make_family, percent
 from ..population.keydims import (METHODS, check_ellipse, check_names, coverage_radius, family_points,
                       mahalanobis)
 from ..io.meshes import mesh_format
 from ..model.shape_model import BUNDLED
-from ..io.output_folder import atomic_dir
 from ..population.statistics import load_population
 from ..rig.poses import parse_pose
 from .options import add_exact, add_mesh_options, add_model, add_units
@@ -31,18 +30,6 @@ EXAMPLES = """\
   bodyshape accommodate --model all --limit 'stature<=1.90' --limit 'hip_breadth<=0.32'"""
 
 
-#: A family spans the coverage asked when the radius of the ellipsoid its
-#: manikins span is within this share of the one asked (the exact solver's
-#: 1 mm and an age met to 0.09 y are far closer; a manikin stopped at the
-#: plausibility wall is not).
-SPAN_TOLERANCE = 0.01
-
-
-def _percent(share: float, like: float | None = None) -> str:
-    """``0.9`` -> ``"90.0 %"``; ``0.99996`` -> ``"99.9960 %"``: the digits that tell it
-    (or ``like``, shown beside it) from 100 %."""
-    digits = max(1, -math.floor(math.log10(max(1.0 - max(share, like or 0.0), 1e-15))) - 1)
-    return f"{100 * share:.{min(digits, 12)}f} %"
 
 
 def _posed(pose, before: str = ", ", after: str = "") -> str:
@@ -118,45 +105,30 @@ def _members_table(members: list[Member], population, system: str) -> None:
 
 def _make_and_write(args, points, models, population, title: str,
                     coverage: float | None = None) -> None:
-    """The manikins made and written into ``-o``: the folder, refused first if it
-    may not be written, is locked and staged meanwhile.  Each manikin beyond
-    synth's rules is named in a warning; with ``coverage`` (a family's), the
-    coverage its manikins span is said where it falls short, and put in the
-    contact sheet's title."""
+    """The manikins made and written into ``-o`` (:func:`make_family`), then told:
+    the table, each manikin beyond synth's rules, and, with ``coverage`` (a
+    family's), the coverage its manikins span where it falls short."""
     system = system_of(args.units)
     # A pose file is read and checked now, not after the manikins are made.
     args.pose, note = export_options(args.rig, args.pose, args.format)
     if note:
         print(f"bodyshape: note: {note}", file=sys.stderr)
-    with atomic_dir(args.output, force=args.force) as tmp:
-        # One BLAS thread, as in the window: the solver's small products are
-        # several times slower with threads that contend for a busy core.
-        with threadpool_limits(1, user_api="blas"):
-            members = build_family(points, models, population, exact=args.exact,
-                                   progress=_progress, resolution=args.resolution)
-        if not getattr(args, "json", False):  # --json: stdout is the JSON alone
-            _members_table(members, population, system)
-        for m in members:
-            for warning in member_warnings(m, system):
-                print(f"bodyshape: warning: {m.id}: {warning}", file=sys.stderr)
-        short = sum(1 for m in members if m.message)
-        if coverage is None and short:
-            title += (f"; {short} manikin{'s' if short > 1 else ''} short of "
-                      f"{'its limit' if short == 1 else 'their limits'} (closest plausible)")
-        span = spanned_coverage(members, population) if coverage is not None else None
-        if span is not None:
-            title += f"; the manikins span {_percent(span)}"
-            d = len(points[0].values)
-            if span < coverage and (span <= 0.0 or coverage_radius(span, d)
-                                    < (1 - SPAN_TOLERANCE) * coverage_radius(coverage, d)):
-                print(f"bodyshape: warning: the manikins' measured key values span "
-                      f"{_percent(span, coverage)} of the population, not the "
-                      f"{_percent(coverage)} "
-                      "asked (see key_coverage_measured in family.csv)", file=sys.stderr)
-        write_family_files(tmp, members, population, fmt=args.format,
-                           resolution=args.resolution, system=system, title=title,
-                           rig=args.rig, pose=args.pose)
-    print(f"wrote {manikins(len(members))}, family.csv and family.png to {args.output}",
+    made = make_family(args.output, points, models, population, title, coverage=coverage,
+                       exact=args.exact, resolution=args.resolution, fmt=args.format,
+                       rig=args.rig, pose=args.pose, force=args.force, system=system,
+                       progress=_progress)
+    # Told after the files are written: a closed stdout loses nothing.
+    if not getattr(args, "json", False):  # --json: stdout is the JSON alone
+        _members_table(made.members, population, system)
+    for m in made.members:
+        for warning in member_warnings(m, system):
+            print(f"bodyshape: warning: {m.id}: {warning}", file=sys.stderr)
+    if made.short_of_coverage:
+        print(f"bodyshape: warning: the manikins' measured key values span "
+              f"{percent(made.span, coverage)} of the population, not the "
+              f"{percent(coverage)} asked (see key_coverage_measured in family.csv)",
+              file=sys.stderr)
+    print(f"wrote {manikins(len(made.members))}, family.csv and family.png to {args.output}",
           file=sys.stderr)
 
 

@@ -15,6 +15,7 @@ from ..model.shape_model import ShapeModel
 # before they moved beside the model's other statistics.
 from ..model.regression import Fit, gaussian_conditional, line_fit  # noqa: F401
 from ..model.synthesis import synthesize
+from .statistics import load_population
 
 
 def attribute_table(model: ShapeModel) -> np.ndarray:
@@ -80,6 +81,32 @@ def conditional(model: ShapeModel, given: dict[str, float]) -> tuple[dict, dict]
     mean, cov = model.conditional(given)
     sd = np.sqrt(np.clip(np.diag(cov), 0, None))
     return dict(zip(names, mean.tolist())), dict(zip(names, sd.tolist()))
+
+
+def survey_conditional(model: ShapeModel, given: dict[str, float],
+                       population=None) -> dict[str, tuple[float, float]]:
+    """The survey's own expected value and standard deviation of every variable
+    given some (ANSUR II's Gaussian conditional for the model's sex), beside
+    what the model expects (:func:`conditional`): ``predict --population``.
+
+    Returns
+    -------
+    dict
+        Variable -> (mean, sd), SI units.
+
+    Raises
+    ------
+    BodyShapeError
+        The model is the combined one: the survey's statistics are per sex.
+    """
+    sex = model.metadata["sex"]
+    if sex not in ("male", "female"):
+        raise BodyShapeError("--population needs a per-sex model (male or female)")
+    population = load_population() if population is None else population
+    usable = {k: v for k, v in given.items() if k in population.variables}
+    pm, pc = population.conditional(sex, usable)
+    return {n: (float(pm[i]), float(np.sqrt(max(pc[i, i], 0.0))))
+            for i, n in enumerate(population.variables)}
 
 
 def trend_values(model: ShapeModel, name: str, n: int = 5,

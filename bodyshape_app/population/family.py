@@ -1,4 +1,4 @@
-"""Manikin families: a body at each key point, every other measurement at its conditional expectation, written as a folder.
+"""Manikin families: a body at each key point, every other measurement at its conditional expectation.
 
 A family is a list of :class:`~bodyshape_app.population.keydims.KeyPoint` (the ends of
 a coverage ellipsoid's axes, points around its ellipse, the most likely
@@ -6,8 +6,8 @@ points on accommodation limits) made into bodies.  Each member's other
 population variables are set to their Gaussian conditional expectation given
 its key values (:meth:`bodyshape_app.population.statistics.Population.conditional`),
 its body is synthesized with the shipped model of its sex, exactly by
-default, and :func:`write_family` writes the meshes, ``family.csv`` and a
-contact sheet (``family.png``, to scale).
+default, and :mod:`bodyshape_app.population.family_files` writes the meshes,
+``family.csv`` and a contact sheet (``family.png``, to scale).
 
 Every manikin is held to synth's rules: a key value no body has refuses the
 family (:func:`check_points`); with ``exact``, a manikin beyond the
@@ -20,7 +20,6 @@ people's ages; the table says the coverage the measured key values span.
 
 from __future__ import annotations
 
-import csv
 import gc
 import math
 from dataclasses import dataclass
@@ -32,19 +31,14 @@ from scipy.special import chdtr
 from ..core.errors import LISTED_BY_INFO, BodyShapeError, some_names
 from ..measurement.fine import fine_measurer
 from .keydims import KeyPoint, mahalanobis, percentile
-from ..io.meshes import mesh_format, write_mesh
 from ..model.shape_model import ShapeModel
-from ..io.output_folder import atomic_dir
 from .statistics import Population
-from ..rig.poses import parse_pose, pose_body
-from ..render.scene import check_strip, render_strip
+from ..render.scene import check_strip
 from ..model.solver import WALL_QUANTILE
 from ..model.body import Body
 from ..model.synthesis import synthesize
 from ..core.units import demographic_range, fmt, fmt_range, plausible_range
 
-#: The folder's table and contact sheet.
-CSV_NAME, SHEET_NAME = "family.csv", "family.png"
 #: The sexes of the shipped statistics, in the order a mixed family shows them.
 SEXES = ("female", "male")
 SEX_INITIAL = {"female": "F", "male": "M"}   # a label's sex, short
@@ -331,51 +325,6 @@ def manikins(n: int) -> str:
     return f"{n} manikin{'' if n == 1 else 's'}"
 
 
-def key_names(members: Sequence[Member]) -> tuple[str, ...]:
-    """The key dimensions of a family, in the order its first member gives them."""
-    names: list[str] = []
-    for m in members:
-        names += [n for n in m.point.values if n not in names]
-    return tuple(names)
-
-
-def member_label(member: Member, system: str = "metric", sexes: bool = False) -> str:
-    """A member's contact-sheet label: its role, then each key value as its body measures
-    it, the body drawn (the asked one where it has none; ``sexes``: the sex too)."""
-    head = (SEX_INITIAL.get(member.sex, member.sex) + " " if sexes else "") + member.point.role
-    units = {a.name: a.unit for a in member.model.attributes}
-    lines = [fmt(member.measured.get(n, v), units.get(n, "m"), system)
-             for n, v in member.point.values.items()]
-    return "\n".join([head, *lines])
-
-
-def contact_sheet(members: Sequence[Member], path, system: str = "metric", title=None,
-                  plotter=None, pose=None, rig: str | None = None) -> None:
-    """The family side by side on one floor, to scale, each labelled, with a height ruler.
-
-    Parameters
-    ----------
-    members : sequence of Member
-    path : path-like or None
-        PNG to write (atomically); None with ``plotter`` (the app's view).
-    system : str
-        Unit system of the labels and the ruler (``"imperial"``: inches).
-    plotter : pyvista.Plotter, optional
-        Draw into it instead of an off-screen one.
-    pose, rig : optional
-        As :func:`write_member` poses the files: each body is drawn so.
-    """
-    if not members:
-        raise BodyShapeError("an empty family has no contact sheet")
-    mixed = len({m.sex for m in members}) > 1
-    pose = parse_pose(pose)
-    bodies = [(member_label(m, system, mixed),
-               m.body.vertices if pose.is_rest else pose_body(m.body.vertices, pose, rig).vertices)
-              for m in members]
-    render_strip(bodies, members[0].model.faces, path, plotter=plotter, ruler=True,
-                 title=title, system=system)
-
-
 def key_coverage(population: Population, sex: str, values: dict) -> float:
     """The share (0-1) of ``sex`` inside the coverage ellipsoid through ``values``
     (key dimension -> SI value): chi-square of its squared Mahalanobis distance."""
@@ -390,111 +339,3 @@ def spanned_coverage(members: Sequence[Member], population: Population) -> float
                            {n: m.measured.get(n, v) for n, v in m.point.values.items()})
               for m in members if m.point.role != "centre"]
     return min(shares) if shares else None
-
-
-def family_table(members: Sequence[Member], population: Population
-                 ) -> tuple[list[str], list[list[str]]]:
-    """The rows of ``family.csv``: header and one row per member.
-
-    Columns: ``id, sex, role, model, key_dims``, the Mahalanobis distance in
-    the key dimensions of the requested and of the measured key values and
-    the coverage of the ellipsoid through the measured ones
-    (:func:`key_coverage`), then
-    for every variable (the population's, then any other measurement of the
-    meshes) ``NAME_requested``, ``NAME_measured`` (``NAME_predicted`` for a
-    demographic such as age, predicted from the shape) and
-    ``NAME_percentile``: the percentile (0-100) of the measured (else the
-    requested) value among the member's sex, under the normal of the shipped
-    statistics.  Blank: not requested, not measurable, or no statistics.
-    """
-    keys = key_names(members)
-    names = list(population.variables)
-    for m in members:
-        names += [n for n in m.measured if n not in names]
-    demographic = {a.name for m in members for a in m.model.attributes if not a.measured}
-    header = ["id", "sex", "role", "model", "key_dims", "key_mahalanobis_requested",
-              "key_mahalanobis_measured", "key_coverage_measured"]
-    for n in names:
-        header += [f"{n}_requested", f"{n}_predicted" if n in demographic else f"{n}_measured",
-                   f"{n}_percentile"]
-
-    def num(x) -> str:
-        return "" if x is None else f"{x:.6g}"
-
-    rows = []
-    for m in members:
-        measured_keys = {n: m.measured.get(n, m.point.values[n]) for n in m.point.values}
-        row = [m.id, m.sex, m.point.role, m.model.name, "+".join(keys),
-               num(mahalanobis(population, m.sex, m.point.values)),
-               num(mahalanobis(population, m.sex, measured_keys)),
-               num(key_coverage(population, m.sex, measured_keys))]
-        for n in names:
-            req, got = m.requested.get(n), m.measured.get(n)
-            value = got if got is not None else req
-            pct = (percentile(population, m.sex, n, value)
-                   if n in population.variables and value is not None else None)
-            row += [num(req), num(got), num(pct)]
-        rows.append(row)
-    return header, rows
-
-
-def write_member(path: str | Path, member: Member, fmt: str | None = None,
-                 resolution: str = "base", rig: str | None = None, pose=None) -> Path:
-    """Write one member's mesh (OBJ, PLY, STL or GLB), atomically.
-
-    The one place a member becomes a file: ``rig`` puts a skeleton and skin
-    into a GLB, ``pose`` poses the body (:mod:`bodyshape_app.rig.poses`); the
-    member's measurements stay its rest pose's.
-    """
-    return write_mesh(path, member.body.vertices, member.model.faces, fmt=fmt,
-                      resolution=resolution, rig=rig, pose=pose)
-
-
-def write_family_files(folder: Path, members: Sequence[Member], population: Population,
-                       fmt: str = "ply", resolution: str = "base", system: str = "metric",
-                       title: str | None = None, rig: str | None = None, pose=None) -> None:
-    """Write the family's files into an existing (staging) ``folder``; see :func:`write_family`."""
-    fmt = mesh_format(f"x.{fmt}")
-    header, rows = family_table(members, population)
-    for m in members:
-        write_member(Path(folder) / f"{m.id}.{fmt}", m, resolution=resolution, rig=rig,
-                     pose=pose)
-    with open(Path(folder) / CSV_NAME, "w", encoding="utf-8", newline="") as fh:
-        writer = csv.writer(fh, lineterminator="\n")
-        writer.writerow(header)
-        writer.writerows(rows)
-    contact_sheet(members, Path(folder) / SHEET_NAME, system, title, pose=pose, rig=rig)
-
-
-def write_family(out_dir: str | Path, members: Sequence[Member], population: Population,
-                 fmt: str = "ply", resolution: str = "base", force: bool = False,
-                 system: str = "metric", title: str | None = None, rig: str | None = None,
-                 pose=None) -> Path:
-    """The family folder: ``<id>.<fmt>`` per member, ``family.csv`` and ``family.png``.
-
-    Written whole (:func:`bodyshape_app.io.output_folder.atomic_dir`): a failure
-    leaves ``out_dir`` as it was.
-
-    Parameters
-    ----------
-    out_dir : path-like
-    members : sequence of Member
-    population : Population
-        The statistics the members' percentiles and distances are taken in.
-    fmt : str
-        Mesh format: ply, obj, stl or glb.
-    resolution : {"base", "fine"}
-    force : bool
-        Replace an earlier BodyShape output folder.
-    system : str
-        Unit system of the contact sheet's labels.
-    title : str, optional
-        The contact sheet's title.
-    rig, pose : optional
-        As :func:`write_member` takes them.
-    """
-    mesh_format(f"x.{fmt}")
-    with atomic_dir(out_dir, force=force) as tmp:
-        write_family_files(tmp, members, population, fmt, resolution, system, title,
-                           rig=rig, pose=pose)
-    return Path(out_dir)

@@ -6,8 +6,9 @@ from PySide6 import QtCore, QtWidgets
 from pyvistaqt import QtInteractor
 
 from ..core.errors import BodyShapeError
-from ..population.family import Member, build_family, check_dimensions, contact_sheet, family_models, \
-    manikins, member_warnings, write_family
+from ..population.family import Member, build_family, check_dimensions, family_models, manikins, \
+    member_warnings
+from ..population.family_files import contact_sheet, write_family
 from ..population.keydims import MAX_POINTS, METHODS, MIN_POINTS, family_points, mahalanobis
 from ..model.shape_model import BUNDLED
 from ..population.statistics import Population, load_population
