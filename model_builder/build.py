@@ -14,7 +14,9 @@ import numpy as np
 from bodyshape_app import __version__
 from bodyshape_app.core.errors import BodyShapeError
 from bodyshape_app.model.shape_model import ShapeModel
-from bodyshape_app.model.model_file import save_model
+from bodyshape_app.core.atomic import check_writable
+from bodyshape_app.model.model_file import check_model_path, save_model
+from bodyshape_app.population.statistics import load_population
 from bodyshape_app.core.vocabulary import BY_NAME, MEASUREMENT_NAMES
 # load_corpus: re-exported, the builder's input (model_builder.build.load_corpus).
 from model_builder.corpus.schema import Corpus, load_corpus
@@ -373,3 +375,22 @@ def build_model(corpus: Corpus, sex: str = "all", n_components: int | None = Non
 def write_model(path: str | Path, built: BuiltModel) -> Path:
     """Save the result of :func:`build_model` as a model file."""
     return save_model(path, **built.arrays())
+
+
+def model_from_corpus(corpus_dir: str | Path, output: str | Path, sex: str = "all",
+                      n_components: int | None = None, variance: float | None = None,
+                      attributes: list[str] | None = None, progress=None) -> BuiltModel:
+    """``bodyshape-build model CORPUS -o OUT``: a corpus folder into a model file.
+
+    ``output`` is checked before the corpus is read (a model file's name,
+    writable); a per-sex model takes its percentiles from the shipped
+    population statistics.  ``progress(done, total)`` follows the reading.
+    """
+    check_model_path(output)   # before reading the corpus and building
+    check_writable(output)
+    corpus = load_corpus(corpus_dir, progress=progress)
+    population = load_population() if sex != "all" else None
+    built = build_model(corpus, sex=sex, n_components=n_components, variance=variance,
+                        attributes=attributes, population=population)
+    write_model(output, built)
+    return built

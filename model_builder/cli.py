@@ -4,9 +4,7 @@ from __future__ import annotations
 
 import argparse
 import logging
-import os
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -14,18 +12,16 @@ import numpy as np
 from tqdm import tqdm
 
 from bodyshape_app import __version__
-from bodyshape_app.core.atomic import check_writable
 from bodyshape_app.core.errors import BodyShapeError, run_command
-from bodyshape_app.model.model_file import check_model_path
-from bodyshape_app.population.statistics import load_population
-from model_builder.build import build_model, write_model
-from model_builder.corpus import DEFAULT_N, build_twins, generate_corpus, load_corpus
+from model_builder.build import model_from_corpus
+from model_builder.default_models import build_default_models
+from model_builder.corpus import DEFAULT_N, build_twins, generate_corpus
 from model_builder.corpus.report import report
-from model_builder.corpus.work import WorkFolder, work_folder_for
 from model_builder.evaluate import evaluate
 from model_builder.fitting import fit_files
+from model_builder.fitting.files import truth_beside
 from model_builder.fitting.simulate import random_pose, simulate_scan_files
-from model_builder.from_scans import check_subjects, fit_folder
+from model_builder.from_scans import model_from_scans
 from model_builder.makehuman import MakeHumanBody, import_makehuman
 from model_builder.makehuman.landmarks import pick_landmarks, write_landmarks
 from model_builder.makehuman.rig_import import has_rigs, import_rigs
@@ -131,57 +127,26 @@ def _attribute_list(text: str) -> list[str]:
 
 
 def cmd_model(args) -> int:
-    check_model_path(args.output)   # before reading the corpus and building
-    check_writable(args.output)
     t0 = time.monotonic()
-    corpus = load_corpus(args.corpus, progress=_Progress("reading corpus"))
-    population = load_population() if args.sex != "all" else None
-    built = build_model(corpus, sex=args.sex, n_components=args.components,
-                        variance=args.variance, attributes=args.attributes,
-                        population=population)
-    write_model(args.output, built)
-    log.info("wrote %s: %s model of %d subjects, %d components (%.4f of the variance), "
-             "%d attributes, in %.1f s", args.output, args.sex, built.metadata["n_subjects"],
-             built.n_components, built.explained_variance_ratio.sum(),
-             len(built.metadata["attributes"]), time.monotonic() - t0)
+    built = model_from_corpus(args.corpus, args.output, sex=args.sex,
+                              n_components=args.components, variance=args.variance,
+                              attributes=args.attributes, progress=_Progress("reading corpus"))
+    _log_model(args.output, args.sex, built, time.monotonic() - t0)
     return 0
 
 
+def _log_model(output, sex: str, built, seconds: float) -> None:
+    log.info("wrote %s: %s model of %d subjects, %d components (%.4f of the variance), "
+             "%d attributes, in %.1f s", output, sex, built.metadata["n_subjects"],
+             built.n_components, built.explained_variance_ratio.sum(),
+             len(built.metadata["attributes"]), seconds)
+
+
 def cmd_default_models(args) -> int:
-    out = Path(args.output)
-    existing = [f"{sex}.npz" for sex in ("all", "male", "female")
-                if os.path.lexists(out / f"{sex}.npz")]
-    if existing and not args.force:
-        # In a checkout, assets/models holds the app's own bundled models.
-        raise BodyShapeError(f"{out} already holds {', '.join(existing)}; pass --force to "
-                             "replace them, or choose another -o")
-    for sex in ("all", "male", "female"):
-        check_writable(out / f"{sex}.npz")   # before minutes of corpus and PCA
-    t0 = time.monotonic()
-    work = Path(args.work) if args.work else work_folder_for(out)
-    with tempfile.TemporaryDirectory(prefix="bodyshape-corpus-") as tmp:
-        folder = args.corpus
-        if folder is None:
-            folder = Path(tmp) / "corpus"
-            # The work folder outlives the temporary corpus: an interrupted
-            # run, started again, keeps the bodies already solved.
-            generate_corpus(folder, n_male=args.n_male, n_female=args.n_female,
-                                       seed=args.seed, jobs=args.jobs, twins_path=args.twins,
-                                       work=work, keep_work=True,
-                                       progress=_Progress("corpus"))
-        corpus = load_corpus(folder, progress=_Progress("reading corpus"))
-        t1 = time.monotonic()
-        population = load_population()
-        for sex in ("male", "female", "all"):
-            built = build_model(corpus, sex=sex, n_components=args.components,
-                                population=population if sex != "all" else None)
-            write_model(out / f"{sex}.npz", built)
-            log.info("wrote %s (%d subjects, %d components)", out / f"{sex}.npz",
-                     built.metadata["n_subjects"], built.n_components)
-    if args.corpus is None:
-        WorkFolder(work, 0).remove()
-    log.info("models built in %.1f s (%.1f s in all, corpus included)",
-             time.monotonic() - t1, time.monotonic() - t0)
+    build_default_models(args.output, force=args.force, corpus=args.corpus, n_male=args.n_male,
+                         n_female=args.n_female, seed=args.seed, jobs=args.jobs,
+                         twins=args.twins, work=args.work, n_components=args.components,
+                         progress=_Progress)
     return 0
 
 
@@ -207,8 +172,7 @@ def cmd_fit(args) -> int:
     scan = Path(args.scan)
     truth = args.truth
     if truth is None and not args.no_truth:
-        guess = scan.with_name(scan.stem + "_truth.ply")
-        truth = guess if guess.is_file() else None
+        truth = truth_beside(scan)
     prior = None if args.no_prior else (args.prior or "default")
     res = fit_files(scan, args.markers, args.output, report=args.report, truth=truth,
                     frame=args.frame, progress=_Progress("fit"), prior=prior)
@@ -232,21 +196,14 @@ def cmd_model_from_scans(args) -> int:
         return cmd_model(args)
     if args.corpus is not None:
         raise BodyShapeError("model: give either a CORPUS_DIR or --from-scans SCAN_DIR, not both")
-    check_model_path(args.output)   # before any scan is fitted
-
-    # subjects.csv against the model asked for, before hours of fits.
-    attributes, notes = check_subjects(args.from_scans, work=args.work, sex=args.sex,
-                                       attributes=args.attributes)
-    for note in notes:
-        log.warning("%s", note)
-    res = fit_folder(args.from_scans, work=args.work, scheduler=args.scheduler,
-                     workers=args.workers, progress=_Progress("fitting scans"))
-    log.info("%d scans fitted (%d resumed), %d failed%s; corpus in %s", len(res.fitted),
-             len(res.resumed), len(res.failed),
-             (": " + ", ".join(sorted(res.failed))) if res.failed else "", res.corpus)
-    args.corpus = str(res.corpus)
-    args.attributes = attributes
-    return cmd_model(args)
+    t0 = time.monotonic()
+    _, built = model_from_scans(args.from_scans, args.output, sex=args.sex,
+                                attributes=args.attributes, work=args.work,
+                                scheduler=args.scheduler, workers=args.workers,
+                                n_components=args.components, variance=args.variance,
+                                progress=_Progress)
+    _log_model(args.output, args.sex, built, time.monotonic() - t0)
+    return 0
 
 
 EPILOG = """\

@@ -37,7 +37,8 @@ from bodyshape_app.io.output_folder import atomic_dir
 from bodyshape_app.core.readers import MiB, read_csv_rows
 from bodyshape_app.mesh.template import load_template
 from bodyshape_app.core.vocabulary import ESSENTIAL_NAMES
-from model_builder.build import select_attributes
+from bodyshape_app.model.model_file import check_model_path
+from model_builder.build import BuiltModel, model_from_corpus, select_attributes
 from model_builder.corpus.schema import (ATTRIBUTES, FORMAT_VERSION, MANIFEST, CorpusRow,
                                          measurement_record, write_corpus)
 from model_builder.fitting import fit_files
@@ -378,3 +379,39 @@ def fit_folder(scan_dir: str | Path, work: str | Path | None = None,
         {"fitted": result.fitted, "resumed": result.resumed, "failed": result.failed},
         indent=1) + "\n")
     return result
+
+
+def model_from_scans(scan_dir: str | Path, output: str | Path, sex: str = "all",
+                     attributes: list[str] | None = None, work: str | Path | None = None,
+                     scheduler: str | None = None, workers: int | None = None,
+                     n_components: int | None = None, variance: float | None = None,
+                     progress=None) -> tuple[FolderFit, "BuiltModel"]:
+    """``bodyshape-build model --from-scans SCAN_DIR -o OUT``: scans to a model file.
+
+    Checks ``output`` and ``subjects.csv`` against the model asked for (its
+    notes logged) before hours of fits, fits every scan (:func:`fit_folder`,
+    resuming), then builds the model from the fitted corpus.
+
+    Parameters
+    ----------
+    progress : callable, optional
+        ``progress(label)`` -> a ``(done, total)`` callback for that stage.
+
+    Returns
+    -------
+    (FolderFit, BuiltModel)
+    """
+    check_model_path(output)   # before any scan is fitted
+    bar = progress or (lambda label: None)
+    attributes, notes = check_subjects(scan_dir, work=work, sex=sex, attributes=attributes)
+    for note in notes:
+        log.warning("%s", note)
+    res = fit_folder(scan_dir, work=work, scheduler=scheduler, workers=workers,
+                     progress=bar("fitting scans"))
+    log.info("%d scans fitted (%d resumed), %d failed%s; corpus in %s", len(res.fitted),
+             len(res.resumed), len(res.failed),
+             (": " + ", ".join(sorted(res.failed))) if res.failed else "", res.corpus)
+    built = model_from_corpus(res.corpus, output, sex=sex, n_components=n_components,
+                              variance=variance, attributes=attributes,
+                              progress=bar("reading corpus"))
+    return res, built

@@ -17,6 +17,16 @@ from model_builder.fitting.report import FitResult, fit_report_text
 from model_builder.fitting.scan import read_markers, read_scan
 
 FRAMES = ("body", "scan")
+#: What a simulated scan's ground truth is called beside it (``simulate-scan --truth``).
+TRUTH_SUFFIX = "_truth.ply"
+
+
+def truth_beside(scan: str | Path) -> Path | None:
+    """The ground-truth body written beside a simulated scan (``scan_truth.ply``
+    for ``scan.ply``), if there is one: a fit of it reports its error against it."""
+    scan = Path(scan)
+    guess = scan.with_name(scan.stem + TRUTH_SUFFIX)
+    return guess if guess.is_file() else None
 
 
 def fit_files(scan: str | Path, markers: str | Path, output: str | Path | None = None,
