@@ -31,22 +31,37 @@ def test_conditional_matches_the_survey_within_sampling_error(male):
         g = [pop.index(k) for k in given]
         dg = np.array(list(given.values())) - pop.mean("male")[g]
         d2 = float(dg @ np.linalg.solve(pop.cov("male")[np.ix_(g, g)], dg))
+        checked = 0
         for i, name in enumerate(pop.variables):
             if name not in mean:
                 continue   # a survey measurement the model was not built on
-            if name in BY_NAME and BY_NAME[name].group != "essentials":
-                # MakeHuman cannot carry some of the others as the survey's
-                # people do (its heads are 16 mm longer, ...): corpus-report
-                # names them; the essentials it meets.
+            if male.attribute(name).approximate:
+                # MakeHuman cannot carry some measurements as the survey's
+                # people do (its heads are 16 mm longer, ...): the model marks
+                # them approximate, with their miss; every other one (the
+                # essentials and the faithful rest) it must follow.
                 continue
             if name in given:
                 assert mean[name] == given[name] and sd[name] == 0
                 continue
             psd = float(np.sqrt(pc[i, i]))
             # The corpus is a sample of n people: allow 4 standard errors
-            # of its conditional mean and a 35 % error on its spread.
-            assert abs(mean[name] - pm[i]) < 4 * psd * np.sqrt((1 + d2) / n), (given, name)
+            # of its conditional mean and a 35 % error on its spread.  Beyond
+            # the twelve essentials the corpus is faithful on its median miss
+            # but may carry a bias, which the model file records (the mean
+            # miss, shown by `bodyshape info`; lower thigh girth +5.7 mm): the
+            # model follows the survey within that too.
+            allowed = 4 * psd * np.sqrt((1 + d2) / n)
+            miss = male.attribute(name).corpus_miss
+            if name in BY_NAME and BY_NAME[name].group != "essentials" and miss:
+                allowed += abs(miss["mean"])
+            assert abs(mean[name] - pm[i]) < allowed, (given, name)
             assert 0.65 < sd[name] / psd < 1.35, (given, name)
+            checked += 1
+        # Every faithful measurement the model carries, not only the twelve.
+        faithful = [a for a in male.attributes if not a.approximate
+                    and a.name in pop.variables and a.name not in given]
+        assert checked == len(faithful) > 12
 
 
 def test_fits_and_variance_explained(male):
