@@ -6,6 +6,7 @@ fit whose fitting must never start.
 """
 
 import csv
+import json
 import shutil
 import sys
 import types
@@ -164,3 +165,30 @@ def test_corpus_model_without_some_ages(male_corpus, tmp_path, capsys, caplog):
     err = capsys.readouterr().err
     assert "'age' has no value for 2 of 8 subjects" in err and "(M0002, M0005)" in err
     assert not other.exists()
+
+
+@pytest.mark.slow
+def test_a_scan_is_fitted_on_a_real_one_worker_cluster(male_corpus, tmp_path, caplog):
+    # The dask path of `model --from-scans`, for real: a one-worker
+    # LocalCluster fits a simulated scan (markers, holes, noise), the fit
+    # joins the resumed ones in the corpus, and the model is built from all.
+    import logging
+
+    from model_builder.fitting.simulate import simulate_scan_files
+
+    scans = scan_folder(tmp_path, male_corpus, ["S0", "S1", "S2"],
+                        subjects="id,sex\nS0,male\nS1,male\nS2,male\nS3,male\n")
+    body = sorted(male_corpus.glob("M*.ply"))[3]
+    simulate_scan_files(body, scans / "S3.ply", n_points=60_000, seed=5)
+    out = tmp_path / "scanned.npz"
+    with caplog.at_level(logging.INFO):
+        assert _build(scans, out, "--workers", "1") == 0
+    assert "4 scans fitted (3 resumed), 0 failed" in caplog.text
+    # The worker's fit, judged against the simulated truth beside the scan (the
+    # README's 3.2 mm is at 250,000 points; this scan has 60,000).
+    report = json.loads((scans / "fits" / "S3.json").read_text())
+    assert report["converged"] and report["truth_file"].endswith("S3_truth.ply")
+    assert report["truth"]["correspondence"]["mean_mm"] < 6.0
+    assert report["truth"]["scan_to_true_surface"]["mean_mm"] < 2.5
+    model = ShapeModel.load(out)
+    assert model.metadata["n_subjects"] == 4
