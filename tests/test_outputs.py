@@ -328,3 +328,31 @@ def test_stale_partial_of_a_live_process_is_kept(tmp_path):
         (tmp / "x").write_text("x")
     assert live.is_dir()
     assert sorted(p.name for p in out.iterdir()) == sorted([MANIFEST, "x"])
+
+
+@pytest.mark.slow
+def test_a_batch_streams_in_flat_memory(tmp_path):
+    # README: rows are read and bodies written one at a time, so a batch's
+    # memory stays flat. Peak RSS of a fresh process per batch: 1,000 rows
+    # against 100 (a kept body is ~0.3 MB: keeping them all would add ~300 MB).
+    import resource  # noqa: F401  (the child's)
+    import subprocess
+    import sys
+
+    child = ("import resource, sys\n"
+             "from bodyshape_app.model.shape_model import ShapeModel\n"
+             "from bodyshape_app.model.batch import read_requests, synthesize_batch\n"
+             "model = ShapeModel.load('male')\n"
+             "synthesize_batch(model, read_requests(sys.argv[1], model), sys.argv[2])\n"
+             "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n")
+    peaks = {}
+    for rows in (100, 1000):
+        csv_path = tmp_path / f"req{rows}.csv"
+        csv_path.write_text("id,stature,weight\n" + "".join(
+            f"b{i:05d},{1.60 + 0.3 * (i % 97) / 96:.4f},{60 + 40 * (i % 89) / 88:.2f}\n"
+            for i in range(rows)))
+        out = subprocess.run([sys.executable, "-c", child, str(csv_path), str(tmp_path / f"o{rows}")],
+                             capture_output=True, text=True, check=True, cwd=tmp_path)
+        peaks[rows] = int(out.stdout.split()[-1]) / 1024
+        assert len(list((tmp_path / f"o{rows}").glob("*.ply"))) == rows
+    assert peaks[1000] - peaks[100] < 20, peaks     # MiB
