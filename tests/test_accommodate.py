@@ -106,6 +106,7 @@ def test_boundary_manikins_are_the_most_likely_points_on_each_limit(population):
     assert points[1].values["stature"] == pytest.approx(1.80)
 
 
+@pytest.mark.slow
 def test_accommodate_writes_the_limit_manikins_as_a_family(tmp_path, capsys):
     out = tmp_path / "limits"
     rc = main(["accommodate", "--model", "female", "--units", "cm", "--limit", "stature<=175",

@@ -129,6 +129,7 @@ def test_import_makehuman_bad_source_exit_code(tmp_path, capsys):
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_console_scripts_run():
     for mod in ("bodyshape_app.cli", "model_builder.cli"):
         res = subprocess.run([sys.executable, "-m", mod, "--help"], capture_output=True,

@@ -39,6 +39,7 @@ def _digest(folder):
             for p in sorted(folder.iterdir())}
 
 
+@pytest.mark.slow
 def test_layout_and_progress(corpus):
     out, seen = corpus
     names = sorted(p.name for p in out.iterdir())
@@ -162,6 +163,7 @@ def test_existing_output_is_kept(tmp_path, capsys):
     assert (out / "precious.txt").read_text() == "keep me"
 
 
+@pytest.mark.slow
 def test_failure_midway_leaves_no_corpus_and_the_rerun_resumes(tmp_path, monkeypatch):
     """An interrupted run writes no corpus; started again, it keeps the bodies already
     solved and ends with the corpus an uninterrupted run writes."""
@@ -194,6 +196,7 @@ def test_failure_midway_leaves_no_corpus_and_the_rerun_resumes(tmp_path, monkeyp
             assert digest == whole[name], name
 
 
+@pytest.mark.slow
 def test_a_saved_body_is_reused_only_if_it_is_whole_and_from_the_same_inputs(tmp_path):
     from model_builder.corpus.work import WorkFolder
     out, work = tmp_path / "out", tmp_path / "w"
@@ -241,6 +244,7 @@ def test_generated_corpus_follows_the_schema(corpus):
     assert load_corpus(out).manifest == manifest
 
 
+@pytest.mark.slow
 def test_fitted_corpus_has_the_generators_columns_and_a_manifest(male_corpus, tmp_path):
     subjects = {"M0000": {"id": "M0000", "sex": "male", "age": "40.25"},
                 "M0001": {"id": "M0001", "sex": "Male", "age": ""}}

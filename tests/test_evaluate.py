@@ -35,6 +35,7 @@ def tiny(tmp_path_factory, male_corpus):
             "model": model_path, "out": out, "report": report}
 
 
+@pytest.mark.slow
 def test_report_files_exist_and_agree(tiny):
     out, report = tiny["out"], tiny["report"]
     assert (out / "report.md").is_file() and (out / "report.json").is_file()
@@ -118,6 +119,7 @@ def test_measurement_control_table(tiny):
             assert r[f"{key}_mean"] <= r[f"{key}_p95"] + 1e-9 <= errs.max() + 2e-9
 
 
+@pytest.mark.slow
 def test_all_attribute_errors_are_sane(tiny, tmp_path):
     # Three attributes on six training bodies: a determined regression.
     names = ["stature", "weight", "hip_circumference"]
@@ -171,6 +173,7 @@ def test_bad_holdout_and_foreign_folder_are_refused(tiny, tmp_path):
     assert (busy / "notes.txt").read_text() == "mine"
 
 
+@pytest.mark.slow
 def test_a_failure_leaves_the_old_report(tiny, tmp_path, monkeypatch):
     out = tmp_path / "r"
     out.mkdir()

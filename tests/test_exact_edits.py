@@ -220,6 +220,7 @@ def _heaviest_plausible(model):
     return -sol.fun
 
 
+@pytest.mark.slow
 def test_a_weight_beyond_reach_gives_the_heaviest_plausible_body(male, monkeypatch):
     req = {"weight": 250.0}
     start = male.predict_weights(req)
@@ -238,6 +239,7 @@ def test_a_weight_beyond_reach_gives_the_heaviest_plausible_body(male, monkeypat
         assert abs(got - 250) <= abs(measure(male.vertices(start))["weight"] - 250)
 
 
+@pytest.mark.slow
 def test_a_plausible_start_is_never_bettered_by_a_worse_result(male, monkeypatch):
     # A plausible start for a 250 kg request heavier than where the path from
     # the average stops: the answer may be no further from 250 kg than the start.

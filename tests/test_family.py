@@ -38,6 +38,7 @@ def _key_stats(population, sex):
     return population.mean(sex)[idx], population.cov(sex)[np.ix_(idx, idx)]
 
 
+@pytest.mark.slow
 def test_the_family_lies_on_the_survey_ellipse(women, population):
     out, rows = women
     mu, cov = _key_stats(population, "female")

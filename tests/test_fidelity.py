@@ -74,6 +74,7 @@ def test_the_held_out_people_are_the_holdout_masks(survey_csv):
     assert np.all(s.train_male == 1.0)
 
 
+@pytest.mark.slow
 def test_the_linear_limit_and_the_mean_are_fitted_on_the_training_people(fid, survey_csv):
     s = read_survey({"male": survey_csv[0]})
     cols = [s.names.index(n) for n in fid.names]
@@ -128,6 +129,7 @@ def test_report_rows_and_targets(fid):
                 abs(r["bias"]) <= 5.0 for r in free if r["kind"] == "girth"))
 
 
+@pytest.mark.slow
 def test_evaluate_without_a_corpus(male, survey_csv, tmp_path, capsys):
     out = tmp_path / "r"
     rc = build_main(["evaluate", str(resolve_model_path("male")), "--ansur-male",

@@ -214,6 +214,7 @@ def test_implausible_scale_is_refused(body):
         fit_scan(scan.points * 37.0, mk, scan.normals, schedule=QUICK)
 
 
+@pytest.mark.slow
 def test_a_fit_that_does_not_converge_is_flagged_and_not_written(scanned, tmp_path):
     d, _ = scanned
     one = (Stage(0.0, 1.0, 10.0, np.inf, 1), Stage(1.0, 0.01, 0.1, 0.05, 1))

@@ -77,6 +77,7 @@ def test_undo_redo(qtbot, window):
     np.testing.assert_allclose(window.state.weights, w1)
 
 
+@pytest.mark.slow
 def test_open_individual_export_and_reload(qtbot, window, tmp_path):
     from bodyshape_app.measurement.measurer import measure
     from bodyshape_app.io.meshes import read_mesh, write_mesh
@@ -175,6 +176,7 @@ def test_plausibility_warns_far_outside_the_data(qtbot, window):
     assert "far outside the data" in window.plausibility.text()
 
 
+@pytest.mark.slow
 def test_explore_plots_follow_the_sliders(qtbot, window):
     window.act_explore.trigger()
     qtbot.waitUntil(window.explore.isVisible)
@@ -195,6 +197,7 @@ def test_explore_plots_follow_the_sliders(qtbot, window):
     assert table.item(row, 2).text() == "given"
 
 
+@pytest.mark.slow
 def test_trend_strip_window(qtbot, window, tmp_path):
     window.panel.rows["weight"].hold.setChecked(True)
     dialog = window.open_trend()
@@ -220,6 +223,7 @@ def test_session_names_a_bundled_model_by_name(window, tmp_path):
     assert json.loads((tmp_path / "s.json").read_text())["model"] == "male"
 
 
+@pytest.mark.slow
 def test_camera_never_moves_on_update(qtbot, window):
     window.plotter.camera.azimuth = 30
     before = window.plotter.camera_position
@@ -229,6 +233,7 @@ def test_camera_never_moves_on_update(qtbot, window):
     assert window.plotter.camera_position == before
 
 
+@pytest.mark.slow
 def test_imperial_units_reach_the_explore_panel_and_the_trend_strip(qtbot, window):
     from PySide6 import QtGui
 

@@ -24,6 +24,7 @@ def window(qtbot):
     win.close()
 
 
+@pytest.mark.slow
 def test_family_window_draws_the_family_and_opens_a_member(qtbot, window, tmp_path):
     window.exact_box.setChecked(False)  # the regression's bodies: quick
     dialog = window.open_family()

@@ -342,6 +342,7 @@ def _as_body(kind, body, tmp):
             "none": None}[kind]
 
 
+@pytest.mark.slow
 @FUZZ
 @given(kind=_bodies, changes=_values, exact=_flag,
        hold=_mostly(st.one_of(st.none(), st.sampled_from([(), ["stature"], ("weight",),
@@ -367,6 +368,7 @@ def test_fuzz_api_edit_and_measure(male, body, tmp_path, kind, changes, exact, h
                    st.one_of(st.just("kinect"), _junk)),
        pose=_mostly(st.sampled_from([None, "a-pose", "t-pose", "seated", "x.json"]),
                     st.one_of(st.just("sitting"), _junk)))
+@pytest.mark.slow
 def test_fuzz_body_export(body, tmp_path, name, resolution, fmt, rig, pose):
     path = tmp_path / name if isinstance(name, str) else name
     if isinstance(pose, str) and pose.endswith(".json"):

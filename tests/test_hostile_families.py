@@ -122,6 +122,7 @@ def test_beyond_three_dimensions_the_share_is_plain_qmc_and_agrees_with_genz(pop
     assert abs(share.share - old) < 4 * math.hypot(share.se, old_se)
 
 
+@pytest.mark.slow
 def test_fifty_nine_limits_agree_with_plain_draws(population):
     limits = parse_limits(_limits(population, 59), population)
     share = share_inside(population, "female", limits, seed=5, survey_draws=20)
@@ -146,6 +147,7 @@ def test_the_progress_counts_every_step_to_its_total(population):
     assert total == 2 * (8 + 10)  # each sex: 8 scrambles, 10 survey draws
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("k, band", [(16, False), (20, True), (59, False)])
 def test_many_limits_finish_with_a_stated_error_in_bounded_memory(k, band):
     # 40 band limits took over 120 s, 59 over 600 s; the timeout only
@@ -259,6 +261,7 @@ def test_a_manikin_beyond_the_wall_is_the_closest_plausible_body(tmp_path, women
             assert rng[0] <= float(value) <= rng[1], (a.name, value)
 
 
+@pytest.mark.slow
 def test_a_family_beyond_the_wall_says_the_coverage_its_manikins_span(tmp_path):
     out = tmp_path / "fam"
     proc = run_main(main, "family", "--model", "female", "--dims", "stature,weight",

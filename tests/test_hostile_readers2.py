@@ -147,6 +147,7 @@ def test_deep_nesting_is_still_refused_before_parsing(tmp_path):
         readers.load_json(path)
 
 
+@pytest.mark.slow
 def test_a_long_string_in_a_session_loads_in_bounded_memory(tmp_path, female):
     """The issue's 228 MB session took 21 GB in the depth check's regex; a
     40 MB one here (escapes and all) is checked and read under a 1 GiB cap."""
@@ -166,6 +167,7 @@ def test_a_long_string_in_a_session_loads_in_bounded_memory(tmp_path, female):
     assert proc.stdout.split() == [str(len(doc["source"]))]
 
 
+@pytest.mark.slow
 def test_a_session_too_large_for_memory_is_one_line(tmp_path):
     """A 200 MB session of numbers, read under a cap that leaves too little
     memory to parse it: one BodyShapeError line, not a MemoryError."""
@@ -214,6 +216,7 @@ def _tiny_with(tmp_path, name, **changes):
     return write_zip(tmp_path / name, files)
 
 
+@pytest.mark.slow
 def test_a_14m_character_metadata_string_is_refused_in_bounded_memory(tmp_path):
     path = _tiny_with(tmp_path, "long.npz", description="x" * 14_000_000)
     proc = run_cli("bodyshape_app.cli", "info", str(path), memory=CHILD_MEMORY)
@@ -234,6 +237,7 @@ def test_a_long_string_deep_in_the_metadata_is_named(tmp_path):
 # --------------------------------------------------------------------------
 # 5. Size caps: body meshes refused up front, scans read in bounded memory
 
+@pytest.mark.slow
 @pytest.mark.parametrize("suffix", ["ply", "obj", "stl", "glb"])
 def test_a_mesh_far_over_any_body_file_is_refused_before_reading(tmp_path, suffix):
     """A 686 MB PLY took trimesh to 3.65 GB: now refused on its size (a
@@ -252,6 +256,7 @@ def test_a_mesh_far_over_any_body_file_is_refused_before_reading(tmp_path, suffi
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_the_largest_body_files_fit_under_the_cap(tmp_path, body, female):
     for fmt in ("obj", "ply", "stl", "glb"):
         path = write_mesh(tmp_path / f"fine.{fmt}", body, female.faces, resolution="fine",
@@ -277,6 +282,7 @@ def _binary_ply_header(count: int, props=("x", "y", "z")) -> bytes:
     return ("\n".join(lines) + "\n").encode()
 
 
+@pytest.mark.slow
 def test_a_large_binary_scan_is_subsampled_in_bounded_memory(tmp_path):
     """A 300 MB point cloud (25M points) is read under the 1 GiB cap, one
     point in 13 kept (the 2,000,000-point budget), not refused."""
@@ -361,6 +367,7 @@ def _glb_with_outside_buffer(src, dst, uri):
     return dst
 
 
+@pytest.mark.slow
 def test_fifo_side_files_do_not_hang_measure(tmp_path, body, female):
     os.mkfifo(tmp_path / "body.mtl")
     os.mkfifo(tmp_path / "side.bin")

@@ -210,6 +210,7 @@ def test_wrong_topology_is_one_clear_error(measurer):
         measure(bad)
 
 
+@pytest.mark.slow
 def test_one_definition_whatever_the_measurer(tmp_path, capsys):
     # A model's Measurer rests on the model's mean body, the default one on
     # the bundled template: both, and `bodyshape measure`, give one answer.

@@ -23,6 +23,7 @@ def test_default_models_needs_o_and_never_overwrites_without_force(tmp_path, cap
     assert (out / "male.npz").read_bytes() == b"the user's model"
 
 
+@pytest.mark.slow
 def test_an_unguarded_builder_script_fails_fast_with_one_reason(tmp_path):
     """The README's builder snippet as a top-level script: spawned workers
     re-run it; the run stops at once, saying why, instead of respawning."""
@@ -271,6 +272,7 @@ def test_the_api_makes_and_measures_fine_bodies(tmp_path):
     assert bs.edit(model, path, {"weight": 62}, exact=True).resolution == "fine"
 
 
+@pytest.mark.slow
 def test_a_fine_family_measures_what_it_was_keyed_on(tmp_path, capsys):
     import csv
 
@@ -300,6 +302,7 @@ def test_a_bad_output_is_refused_before_any_work(capsys, command):
     assert out == "" and "cannot write /proc/x" in err and len(err.strip().splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_a_closed_stdout_never_costs_the_file(tmp_path):
     """`synth ... -o p.obj | head -2`: the reader has gone before the table is printed."""
     import os

@@ -288,6 +288,7 @@ def test_the_window_status_lists_every_warning(wide_family):
     assert "1 manikin;" in status_text(wide_family[:1])
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not os.environ.get("DISPLAY"),
                     reason="GUI tests need a display: run the suite under xvfb-run")
 def test_the_family_window_says_its_warnings_and_draws_full_width(qtbot):

@@ -308,6 +308,7 @@ def test_accessor_errors(population):
         population.index("wingspan")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sex", ["male", "female"])
 def test_sample_matches_mean_and_cov(population, sex):
     n = 200_000

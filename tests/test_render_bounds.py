@@ -38,6 +38,7 @@ def test_a_tiled_render_matches_one_window(tmp_path, monkeypatch):
     assert (np.abs(a - b).max(axis=2) > 40).mean() < 0.02
 
 
+@pytest.mark.slow
 def test_an_image_beyond_the_memory_is_one_line(tmp_path):
     """Under a 2 GiB address-space cap an 8192 x 8192 render cannot fit: refused before VTK."""
     proc = run_cli("bodyshape_app.cli", "render", "--model", "male", "--size", "8192x8192",

@@ -199,6 +199,7 @@ def glb_accessor(path, attribute: str) -> np.ndarray:
     return np.frombuffer(data, np.float32).reshape(acc.count, -1).astype(np.float64)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("fmt", ["ply", "obj", "glb"])
 @pytest.mark.parametrize("resolution", RESOLUTIONS)
 def test_written_meshes_carry_normals_and_keep_their_order(tmp_path, template, op, fmt,

@@ -40,6 +40,7 @@ def test_fine_to_base_is_exact_in_float64():
     assert residual < 1e-9
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("resolution", RESOLUTIONS)
 @pytest.mark.parametrize("fmt", FORMATS)
 def test_synth_export_measures_edits_and_opens_again(tmp_path, capsys, female, body, fmt,

@@ -36,6 +36,7 @@ def _requests(model, n, size, seed):
     return out
 
 
+@pytest.mark.slow
 def test_requests_are_met_exactly(female):
     for req in _requests(female, 8, 5, seed=11):
         linear = synthesize(female, req)

@@ -129,6 +129,7 @@ def test_demographics_are_labelled_predicted(tmp_path, capsys):
     assert age and "predicted" in age[0]
 
 
+@pytest.mark.slow
 def test_batch(tmp_path):
     req = tmp_path / "req.csv"
     req.write_text("id,stature,weight,hip_breadth\n"

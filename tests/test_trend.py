@@ -49,6 +49,7 @@ def _shortfall(model, people, given, shift=True):
     return dict(zip(GIRTHS, np.mean(out, axis=0)))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("given", [[], ["stature", "weight"]])
 def test_the_unrequested_girths_measure_their_conditional_expectation(curved, given):
     people = curved.train_attributes[::9]
@@ -112,6 +113,7 @@ def test_the_app_drag_follows_the_trend_in_measurement_space(curved):
         assert abs(state.measured[g] - expected[i]) < 0.5 * sd, g
 
 
+@pytest.mark.slow
 def test_curvature_round_trips_and_old_files_still_load(male, curved, tmp_path):
     path = save_model(tmp_path / "c.npz", **_arrays(curved, curvature=curved.curvature))
     again = ShapeModel.load(path)
