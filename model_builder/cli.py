@@ -12,7 +12,8 @@ import numpy as np
 from tqdm import tqdm
 
 from bodyshape_app import __version__
-from bodyshape_app.core.errors import BodyShapeError, run_command
+from bodyshape_app.core.errors import BodyShapeError
+from bodyshape_app.core.runner import run_command
 from model_builder.build import model_from_corpus
 from model_builder.default_models import build_default_models
 from model_builder.corpus import DEFAULT_N, build_twins, generate_corpus

@@ -157,7 +157,8 @@ def test_a_model_name_with_terminal_escapes_is_printed_escaped(tmp_path, capsys)
 
 
 def test_errors_are_one_line_and_runtime_warnings_stay_out(capsys):
-    from bodyshape_app.core.errors import BodyShapeError, run_command
+    from bodyshape_app.core.errors import BodyShapeError
+    from bodyshape_app.core.runner import run_command
 
     def fails(_args):
         with np.errstate(all="warn"):

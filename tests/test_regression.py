@@ -10,7 +10,7 @@ import sys
 import numpy as np
 import pytest
 
-from bodyshape_app.model import regression
+from bodyshape_app.model import regression, typicality
 from bodyshape_app.model.shape_model import ShapeModel
 from hostile import REPO
 from model_builder.evaluate import fit_line
@@ -75,12 +75,12 @@ def test_inverse_regression_recovers_a_linear_attribute():
 
 def test_typicality_helpers(male):
     w = male.stdev * 0.5
-    assert regression.mahalanobis(w, male.stdev) == pytest.approx(0.5 * math.sqrt(len(w)))
-    assert regression.typicality(np.zeros(len(w)), male.stdev) == 0.0
-    assert male.typicality(w) == regression.typicality(w, male.stdev)
-    assert regression.chi2_share(1.0, 1) == pytest.approx(0.6826894921370859)
-    mean, prec = regression.attribute_moments(male.train_attributes[:, :2])
-    assert regression.attribute_typicality(mean, mean, prec) == 0.0
+    assert typicality.mahalanobis(w, male.stdev) == pytest.approx(0.5 * math.sqrt(len(w)))
+    assert typicality.typicality(np.zeros(len(w)), male.stdev) == 0.0
+    assert male.typicality(w) == typicality.typicality(w, male.stdev)
+    assert typicality.chi2_share(1.0, 1) == pytest.approx(0.6826894921370859)
+    mean, prec = typicality.attribute_moments(male.train_attributes[:, :2])
+    assert typicality.attribute_typicality(mean, mean, prec) == 0.0
 
 
 def test_gaussian_conditional_of_a_pair():

@@ -12,7 +12,8 @@ from pathlib import Path
 
 
 from .. import __version__
-from ..core.errors import BodyShapeError, missing_extra, run_command
+from ..core.errors import BodyShapeError, missing_extra
+from ..core.runner import run_command
 from ..io.export import export_options
 from ..population.explore import conditional, survey_conditional, trend_bodies
 from .family import EXAMPLES as FAMILY_EXAMPLES, add_commands as add_family_commands

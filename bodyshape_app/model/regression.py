@@ -1,4 +1,4 @@
-"""The model's linear statistics as pure functions: M = W A+, its inverse, Gaussian conditionals.
+"""The model's linear statistics as pure functions: M = W A+, its inverse, Gaussian conditionals, line fits.
 
 The paper's regression maps attributes ``a = [x_1 ... x_q 1]`` to shape
 weights ``w = M a`` with ``M = W A+`` over the training bodies; it can be
@@ -20,9 +20,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-# chdtr(k, x) is scipy.stats.chi2.cdf(x, df=k), bit for bit, without
-# importing all of scipy.stats (over a second at start-up).
-from scipy.special import chdtr
 
 #: Smallest column scale when standardising attributes: a constant column
 #: (sex in a one-sex subset) must not divide by zero.
@@ -289,39 +286,3 @@ def line_fit(x: np.ndarray, y: np.ndarray) -> Fit:
     ss_tot = float(np.sum((y - y.mean()) ** 2))
     r2 = 1.0 - ss_res / ss_tot if ss_tot > 0 else float("nan")
     return Fit(float(slope), float(intercept), r2, int(len(x)))
-
-
-def mahalanobis(weights: np.ndarray, stdev: np.ndarray) -> float:
-    """Distance of weights (k,) from the mean of independent components of stdev (k,), in sds."""
-    return float(np.sqrt(np.sum((np.asarray(weights) / stdev) ** 2)))
-
-
-def chi2_share(d2: float, df: int) -> float:
-    """Share (0-1) of a ``df``-dimensional standard normal nearer the mean than squared distance ``d2``."""
-    return float(chdtr(df, d2))
-
-
-def typicality(weights: np.ndarray, stdev: np.ndarray) -> float:
-    """Share (0-1) of the population nearer the mean than weights (k,) of component sds stdev (k,).
-
-    Under the Gaussian shape model the squared Mahalanobis distance is
-    chi-square with k degrees of freedom.
-    """
-    return chi2_share(mahalanobis(weights, stdev) ** 2, len(stdev))
-
-
-def attribute_moments(attributes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Mean (q,) and precision (q, q) (pseudo-inverse covariance) of attributes (n, q)."""
-    A = np.asarray(attributes, np.float64)
-    cov = np.atleast_2d(np.cov(A, rowvar=False))
-    return A.mean(axis=0), np.linalg.pinv(cov)
-
-
-def attribute_typicality(values: np.ndarray, mean: np.ndarray, precision: np.ndarray) -> float:
-    """Share (0-1) of the population whose attributes (q,) are nearer the mean than ``values``.
-
-    ``mean`` and ``precision`` are :func:`attribute_moments`'; the squared
-    Mahalanobis distance is taken as chi-square with q degrees of freedom.
-    """
-    d = np.asarray(values, np.float64) - mean
-    return chi2_share(float(d @ precision @ d), len(d))

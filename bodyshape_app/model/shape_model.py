@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import regression
+from . import regression, typicality
 from ..core.assets_path import asset_path
 from .attribute import ATTRIBUTE_KEYS, Attribute
 from ..core.errors import LISTED_BY_INFO, BodyShapeError, some_names
@@ -235,7 +235,7 @@ class ShapeModel:
 
     def mahalanobis(self, weights: np.ndarray) -> float:
         """Distance of a body (weights (k,)) from the training population, in standard deviations."""
-        return regression.mahalanobis(weights, self.stdev)
+        return typicality.mahalanobis(weights, self.stdev)
 
     def typicality(self, weights: np.ndarray) -> float:
         """Share of the population (0-1) closer to the mean than this body.
@@ -243,7 +243,7 @@ class ShapeModel:
         Under the Gaussian shape model the squared Mahalanobis distance is
         chi-square with k degrees of freedom.
         """
-        return regression.typicality(weights, self.stdev)
+        return typicality.typicality(weights, self.stdev)
 
     def attribute_typicality(self, values: dict[str, float]) -> float:
         """Share of the training population (0-1) whose attributes are nearer
@@ -259,10 +259,10 @@ class ShapeModel:
         if not names:
             return 0.0
         if names not in self._moments:
-            self._moments[names] = regression.attribute_moments(
+            self._moments[names] = typicality.attribute_moments(
                 self.train_attributes[:, [self._index(n) for n in names]])
         mean, prec = self._moments[names]
-        return regression.attribute_typicality([values[n] for n in names], mean, prec)
+        return typicality.attribute_typicality([values[n] for n in names], mean, prec)
 
     # ------------------------------------------------------------------
     # Regression

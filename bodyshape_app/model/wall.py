@@ -16,6 +16,8 @@ from functools import lru_cache
 
 import numpy as np
 
+from .typicality import chi2_radius
+
 WALL_QUANTILE = 0.999
 # ... and no single component beyond this many standard deviations: the
 # chi-square ball alone would allow 8 SD along one axis (a 2.3 m man).
@@ -30,11 +32,7 @@ ATTRIBUTE_LIMIT = 4.0
 @lru_cache(maxsize=8)
 def wall_radius(n_components: int) -> float:
     """Mahalanobis radius of the population's 99.9 % ellipsoid (chi-square)."""
-    # Deferred on purpose: scipy.stats costs ~0.9 s to import, and only the
-    # first exact solve needs it (once per component count).
-    from scipy.stats import chi2
-
-    return float(np.sqrt(chi2.ppf(WALL_QUANTILE, df=n_components)))
+    return chi2_radius(WALL_QUANTILE, n_components)
 
 
 def attribute_slab(model, origin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -26,8 +26,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Sequence
 
-from scipy.special import chdtr
-
 from ..core.errors import LISTED_BY_INFO, BodyShapeError, some_names
 from ..measurement.fine import fine_measurer
 from .keydims import KeyPoint, mahalanobis, percentile
@@ -35,6 +33,7 @@ from ..model.shape_model import ShapeModel
 from .statistics import Population
 from ..render.scene import check_strip
 from ..model.solver import WALL_QUANTILE
+from ..model.typicality import chi2_share
 from ..model.body import Body
 from ..model.synthesis import synthesize
 from ..core.units import demographic_range, fmt, fmt_range, plausible_range
@@ -328,7 +327,7 @@ def manikins(n: int) -> str:
 def key_coverage(population: Population, sex: str, values: dict) -> float:
     """The share (0-1) of ``sex`` inside the coverage ellipsoid through ``values``
     (key dimension -> SI value): chi-square of its squared Mahalanobis distance."""
-    return float(chdtr(len(values), mahalanobis(population, sex, values) ** 2))
+    return chi2_share(mahalanobis(population, sex, values) ** 2, len(values))
 
 
 def spanned_coverage(members: Sequence[Member], population: Population) -> float | None:

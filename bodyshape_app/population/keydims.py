@@ -22,11 +22,12 @@ from dataclasses import dataclass
 from typing import Mapping, Sequence
 
 import numpy as np
-# chdtri(k, y) is scipy.stats.chi2.isf(y, df=k) and ndtr the normal CDF,
-# without importing all of scipy.stats (over a second at start-up).
-from scipy.special import chdtri, ndtr
+# ndtr is the normal CDF without importing all of scipy.stats (over a second
+# at start-up).
+from scipy.special import ndtr
 
 from ..core.errors import BodyShapeError
+from ..model.typicality import chi2_radius, distance
 from .statistics import Population
 
 #: The two ways of placing a family on the ellipsoid (see :func:`family_points`).
@@ -93,8 +94,7 @@ def mahalanobis(population: Population, sex: str, values: Mapping[str, float]) -
     """
     names = list(values)
     mu, cov = moments(population, sex, names)
-    d = np.array([values[n] for n in names], float) - mu
-    return float(np.sqrt(max(d @ np.linalg.solve(cov, d), 0.0)))
+    return distance(np.array([values[n] for n in names], float) - mu, cov)
 
 
 def percentile(population: Population, sex: str, name: str, value: float) -> float:
@@ -124,7 +124,7 @@ def coverage_radius(coverage: float, n_dims: int) -> float:
     if not 0.0 < c < 1.0:
         raise BodyShapeError(f"coverage must lie strictly between 0 and 1 (0.90 for 90 %), "
                              f"got {coverage!r}")
-    return float(np.sqrt(chdtri(n_dims, 1.0 - c)))
+    return chi2_radius(c, n_dims)
 
 
 @dataclass(frozen=True)
