@@ -24,7 +24,8 @@ import time
 
 import numpy as np
 
-from bodyshape_app.population.accommodation import SURVEY_DRAWS, box, parse_limits, share_inside
+from bodyshape_app.population.accommodation import SURVEY_DRAWS, share_inside
+from bodyshape_app.population.limits import box, parse_limits
 from bodyshape_app.population.keydims import moments
 from bodyshape_app.population.normal_box import REPEATS, genz_share
 from bodyshape_app.population.statistics import load_population

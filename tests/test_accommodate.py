@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from bodyshape_app.population.accommodation import (accommodation, boundary_points, parse_limits,
-                                       share_inside)
+from bodyshape_app.population.accommodation import accommodation, boundary_points, share_inside
+from bodyshape_app.population.limits import parse_limits
 from bodyshape_app.cli.commands import main
 from bodyshape_app.population.statistics import load_population
 

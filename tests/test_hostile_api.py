@@ -488,7 +488,7 @@ def test_a_session_asking_an_age_beyond_the_models_people_is_refused(male, tmp_p
 
 
 def test_mix_shares_within_the_tolerance_are_reported_summing_to_one(capsys):
-    from bodyshape_app.population.accommodation import parse_mix
+    from bodyshape_app.population.limits import parse_mix
 
     mix = parse_mix("male=0.5000005,female=0.5000005", ("male", "female"))
     assert sum(mix.values()) == pytest.approx(1.0, abs=1e-15)

@@ -24,7 +24,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from bodyshape_app.population import family as family_mod
-from bodyshape_app.population.accommodation import accommodation, check_seed, parse_limits, share_inside
+from bodyshape_app.population.accommodation import accommodation, share_inside
+from bodyshape_app.population.limits import check_seed, parse_limits
 from bodyshape_app.cli.commands import main
 from bodyshape_app.core.errors import BodyShapeError
 from bodyshape_app.population.family import check_points, family_models

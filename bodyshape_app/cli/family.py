@@ -10,7 +10,8 @@ import sys
 from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
-from ..population.accommodation import accommodation, boundary_points, check_seed, parse_limits, parse_mix
+from ..population.accommodation import accommodation, boundary_points
+from ..population.limits import check_seed, parse_limits, parse_mix
 from ..core.errors import BodyShapeError
 from ..io.export import export_options
 from ..population.family import (SEXES, Member, check_dimensions, check_points, family_models,

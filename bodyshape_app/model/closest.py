@@ -121,7 +121,7 @@ def refine(problem, z, v, vals, lo, hi, scale=None, least_gain=1.0,
     -------
     (z, vertices, values, steps)
     """
-    t, met, held = problem.targets, problem.met, problem.held
+    t, held = problem.targets, problem.held
     tol = problem.tol if scale is None else scale
     evaluate, beyond = problem.evaluate, problem.beyond
     wall = problem.wall

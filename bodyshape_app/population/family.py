@@ -28,7 +28,7 @@ from typing import Callable, Sequence
 
 from ..core.errors import LISTED_BY_INFO, BodyShapeError, some_names
 from ..measurement.fine import fine_measurer
-from .keydims import KeyPoint, mahalanobis, percentile
+from .keydims import KeyPoint, mahalanobis
 from ..model.shape_model import ShapeModel
 from .statistics import Population
 from ..render.scene import check_strip

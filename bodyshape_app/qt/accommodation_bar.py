@@ -6,7 +6,8 @@ import re
 
 from PySide6 import QtCore, QtWidgets
 
-from ..population.accommodation import accommodation, parse_limits
+from ..population.accommodation import accommodation
+from ..population.limits import parse_limits
 from ..core.errors import BodyShapeError
 from ..population.family import SEXES
 from ..population.statistics import Population, load_population
