@@ -318,3 +318,47 @@ def test_pose_chooser_skeleton_overlay_and_rigged_export(qtbot, window, tmp_path
         window.poses.skeleton_box.setChecked(False)
     assert window.poses.skeleton_actor is None
     np.testing.assert_allclose(window.scene.mesh.points, window.state.vertices(), atol=1e-6)
+
+
+def test_a_drag_touches_only_the_rows_on_show_and_never_relayouts(qtbot, window):
+    # While a slider is dragged, only the rows on show change their widgets
+    # and nothing lays the window out again (a frame repaints what moved);
+    # the rows out of sight catch up on the release.
+    from PySide6 import QtCore, QtWidgets
+
+    panel, st = window.panel, window.state
+    hidden = panel.rows["chest_breadth"]          # a collapsed group's row
+    assert "chest_breadth" not in panel.visible_names()
+    layouts = []
+
+    class Spy(QtCore.QObject):
+        def eventFilter(self, obj, event):
+            if event.type() == QtCore.QEvent.Type.LayoutRequest:
+                layouts.append((type(obj).__name__, obj.objectName(), type(obj.parent()).__name__ if obj.parent() else None))
+            return False
+
+    spy = Spy()
+    row = panel.rows["stature"]
+    qtbot.wait(50)          # the window's first layout passes, before the drag
+    row.slider.sliderPressed.emit()
+    touched = []
+    real_show = hidden.show_value
+    hidden.show_value = lambda *a: touched.append(a)
+    app = QtWidgets.QApplication.instance()
+    app.installEventFilter(spy)
+    try:
+        for value in (1.80, 1.84, 1.88):
+            with qtbot.waitSignal(window.frame_rendered, timeout=5000):
+                row.slider.setValue(row._to_slider(value))
+            qtbot.wait(20)     # the frame's paint and any layout pass
+    finally:
+        app.removeEventFilter(spy)
+    assert layouts == []
+    assert touched == []                       # out of sight: not even asked
+    hidden.show_value = real_show
+    with qtbot.waitSignal(window.frame_rendered, timeout=5000):
+        row.slider.sliderReleased.emit()
+    qtbot.waitUntil(lambda: not st.measured_stale, timeout=5000)
+    unit = "cm"
+    assert hidden.measured_label.text() == \
+        f"measured {100 * st.measured['chest_breadth']:.1f} {unit}"   # caught up

@@ -15,7 +15,7 @@ from .. import __version__
 from ..core.errors import BodyShapeError, missing_extra
 from ..core.runner import run_command
 from ..io.export import export_options
-from ..population.explore import conditional, survey_conditional, trend_bodies
+from ..population.explore import conditional, held_at, survey_conditional, trend_bodies
 from .family import EXAMPLES as FAMILY_EXAMPLES, add_commands as add_family_commands
 from ..measurement.measurer import Measurer
 from ..core.atomic import check_writable
@@ -29,7 +29,7 @@ from ..model.batch import read_requests, synthesize_batch
 from ..model.edit import edit_body
 from ..model.synthesis import body_warning, synthesize, to_si
 from .options import (add_exact, add_mesh_options, add_model, add_pose, add_units, add_view,
-                      parse_assignments)
+                      parse_assignments, parse_names)
 from ..core.units import UNITS, fmt, fmt_range, mass_unit_of, system_of
 from ..core.vocabulary import BY_NAME, FAITHFUL, GROUP_TITLES, GROUPS
 
@@ -215,7 +215,7 @@ def cmd_edit(args) -> int:
     changes = model.check_values(to_si(model, parse_assignments(args.set), args.units))
     if not changes:
         raise BodyShapeError("nothing to change: give --set NAME=VALUE")
-    hold = [h.strip() for h in (args.hold or "").split(",") if h.strip()]
+    hold = parse_names(args.hold)
     for h in hold:
         model.attribute(h)
     body = edit_body(model, vertices, changes, hold=hold, exact=args.exact,
@@ -253,14 +253,6 @@ def cmd_render(args) -> int:
     return 0
 
 
-def _hold_values(model, hold_text: str | None, values: dict) -> dict:
-    """``--hold a,b``: held at the value given with --set, else at the model's mean."""
-    hold = {}
-    for h in [t.strip() for t in (hold_text or "").split(",") if t.strip()]:
-        hold[h] = values.get(h, model.attribute(h).mean)
-    return hold
-
-
 def cmd_trend(args) -> int:
     if Path(args.output).suffix.lower() != ".png":
         raise BodyShapeError(f"{args.output}: the strip is a PNG; name it .png")
@@ -270,7 +262,7 @@ def cmd_trend(args) -> int:
     model = ShapeModel.load(args.model)
     model.attribute(args.attribute)
     values = model.check_values(to_si(model, parse_assignments(args.set), args.units))
-    hold = _hold_values(model, args.hold, values)
+    hold = held_at(model, parse_names(args.hold), values)
     bodies = trend_bodies(model, args.attribute, n=args.n, hold=hold, exact=args.exact)
     unit = model.attribute(args.attribute).unit
     labels = [f"{args.attribute}\n{_fmt_value(unit, v, args.units)}" for v, _ in bodies]

@@ -37,6 +37,11 @@ def parse_assignments(items: list[str] | None) -> dict[str, float | tuple[float,
     return out
 
 
+def parse_names(text: str | None) -> list[str]:
+    """``"stature, weight"`` -> ``["stature", "weight"]`` (``--hold A,B,...``; blanks dropped)."""
+    return [t.strip() for t in (text or "").split(",") if t.strip()]
+
+
 #: Every command that makes a body meets its requests exactly unless told
 #: ``--no-exact``, as the window does: a body asked for at 180 cm measures
 #: 180 cm on the mesh written (the regression alone is off by up to a few

@@ -116,6 +116,12 @@ def trend_values(model: ShapeModel, name: str, n: int = 5,
     return np.linspace(a.percentile(low), a.percentile(high), n)
 
 
+def held_at(model: ShapeModel, names, values: dict[str, float]) -> dict[str, float]:
+    """What a trend strip holds: each of ``names`` at its value in ``values``
+    (the ``--set`` ones), else at the model's mean."""
+    return {n: values.get(n, model.attribute(n).mean) for n in names}
+
+
 def trend_bodies(model: ShapeModel, name: str, n: int = 5, hold: dict | None = None,
                  exact: bool = False) -> list[tuple[float, np.ndarray]]:
     """The paper's Fig. 3 rows: bodies along one attribute's range.

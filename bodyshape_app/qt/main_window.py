@@ -10,6 +10,7 @@ from pyvistaqt import QtInteractor
 from ..core.errors import BodyShapeError
 from ..model.shape_model import BUNDLED, ShapeModel
 from ..render.scene import VIEWS, BodyScene
+from ..app.plausibility import plausibility_of
 from ..app.state import AppState
 from .accommodation_bar import AccommodationBar
 from .explore_panel import ExplorePanel
@@ -202,6 +203,13 @@ class MainWindow(FileActions, QtWidgets.QMainWindow):
             "population: the share of the training population whose measurements are "
             "nearer the average (Mahalanobis distance, chi-square) on the measurements you "
             "set or hold, or on all of them for the average or a loaded individual")
+        # As wide as its longest line, fixed: a new text each frame of a drag
+        # then repaints the label, not the toolbar's and the window's layout.
+        metrics = self.plausibility.fontMetrics()
+        longest = max((plausibility_of(t).text for t in (0.5, 0.99, 0.99999)), key=len)
+        self.plausibility.setFixedSize(
+            metrics.horizontalAdvance(f" Plausibility: {longest} ") + 16,
+            self.plausibility.sizeHint().height())
         tb.addWidget(self.plausibility)
         self.source_label = QtWidgets.QLabel()
         self.statusBar().addPermanentWidget(self.source_label)

@@ -55,7 +55,6 @@ class AttributeRow(QtWidgets.QWidget):
         self.spin = QtWidgets.QDoubleSpinBox()
         self.spin.setObjectName(f"spin_{a.name}")
         self.spin.setKeyboardTracking(False)  # apply typed values on Enter, not per key
-        self.spin.setMinimumWidth(84)
         self.unit_label = QtWidgets.QLabel()
         self.range_label = QtWidgets.QLabel()
         self.range_label.setObjectName(f"range_{a.name}")
@@ -128,6 +127,12 @@ class AttributeRow(QtWidgets.QWidget):
             else:                        # nothing typed beyond what the model accepts
                 self.spin.setRange(self.lo * factor, self.hi * factor)
             self.spin.setSingleStep(10 ** -decimals * (5 if decimals else 1))
+            # Fixed, as the readout is: a value typed or dragged in repaints
+            # the box, not a relayout of the panel.
+            self.spin.setMinimumSize(0, 0)
+            self.spin.setMaximumSize(16777215, 16777215)
+            hint = self.spin.sizeHint()
+            self.spin.setFixedSize(max(84, hint.width()), hint.height())
         a = self.attribute
         if a.name == "sex":
             self.range_label.setText("0 female - 1 male")
