@@ -1,9 +1,10 @@
-"""Template fitting vs trimesh's non-rigid ICP (Amberg), same scans, same markers.
+"""Template fitting (with markers and without) vs trimesh's non-rigid ICP (Amberg), same scans.
 
     python benchmarks/bench_fitting.py BODY.ply [BODY.ply ...] [--points 250000]
 
 Each body is scanned with the simulator (holes, 2 mm noise, markers), then
-fitted by ``model_builder.fitting.fit_scan`` and by
+fitted by ``model_builder.fitting.fit_scan`` with its markers, by the same
+without them (the scan oriented from its points), and by
 ``trimesh.registration.nricp_amberg`` (default steps, the markers as its
 landmarks, metres, starting from the same marker similarity so its
 ``distance_threshold`` of 0.1 is in sensible units).  Printed per fitter:
@@ -50,7 +51,13 @@ def main() -> None:
 
         t0 = time.perf_counter()
         res = fit_scan(scan.points, scan.markers, scan.normals)
-        rows.append((path, "fit_scan (ours)", time.perf_counter() - t0,
+        rows.append((path, "fit_scan (ours), markers", time.perf_counter() - t0,
+                     *errors(res.scan_vertices)))
+        print(*rows[-1], flush=True)
+        # The same scan without its markers: oriented from its points.
+        t0 = time.perf_counter()
+        res = fit_scan(scan.points, None, scan.normals)
+        rows.append((path, "fit_scan (ours), no markers", time.perf_counter() - t0,
                      *errors(res.scan_vertices)))
         print(*rows[-1], flush=True)
         if args.skip_nricp:

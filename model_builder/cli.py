@@ -175,8 +175,11 @@ def cmd_fit(args) -> int:
     if truth is None and not args.no_truth:
         truth = truth_beside(scan)
     prior = None if args.no_prior else (args.prior or "default")
+    if args.markers is None and args.no_prior:
+        raise BodyShapeError("fit without --markers starts from the shape model: drop "
+                             "--no-prior, or give --markers")
     res = fit_files(scan, args.markers, args.output, report=args.report, truth=truth,
-                    frame=args.frame, progress=_Progress("fit"), prior=prior)
+                    frame=args.frame, progress=_Progress("fit"), prior=prior, unit=args.units)
     rep = res.report
     msg = (f"fitted {scan} in {rep['run_time_s']:.1f} s: scan-to-surface mean "
            f"{rep['scan_to_surface']['mean_mm']:.2f} mm, 95th {rep['scan_to_surface']['p95_mm']:.2f} mm")
@@ -248,8 +251,11 @@ DESCRIPTIONS = {
                 "Markdown, JSON and plots in a folder.",
     "simulate-scan": "Simulate a whole-body range scan of a body (holes, range noise, "
                      "landmark markers with placement error) for tests and demos.",
-    "fit": "Fit the template to a scan with landmark markers (per-vertex affine transforms, "
-           "Allen et al. 2003), writing the fitted body only if the fit converged.",
+    "fit": "Fit the template to a scan (per-vertex affine transforms, Allen et al. 2003), "
+           "writing the fitted body only if the fit converged. With --markers the markers "
+           "align it; without, its up axis, heading, unit, floor and loose parts are found "
+           "from its points and the shape model of its height starts the fit (a person "
+           "standing about as the template does: arms down and out, not posed).",
 }
 
 
@@ -419,11 +425,16 @@ def build_parser() -> argparse.ArgumentParser:
                    help="units of the written scan (default m)")
     s.set_defaults(func=cmd_simulate_scan)
 
-    s = sub.add_parser("fit", help="fit the template to a scan with landmark markers "
-                                   "(per-vertex affine, Allen et al. 2003)")
+    s = sub.add_parser("fit", help="fit the template to a scan, with landmark markers or "
+                                   "without (per-vertex affine, Allen et al. 2003)")
     s.add_argument("scan", metavar="SCAN", help="scan: PLY/OBJ/STL point cloud or mesh")
-    s.add_argument("--markers", required=True, metavar="MARKERS.csv",
-                   help="landmark markers, CSV name,x,y,z in the scan's frame and units")
+    s.add_argument("--markers", metavar="MARKERS.csv",
+                   help="landmark markers, CSV name,x,y,z in the scan's frame and units "
+                        "(without: the scan's up axis, heading, unit, floor and loose parts "
+                        "are found from its points; a person standing about as the "
+                        "template does)")
+    s.add_argument("--units", choices=("m", "cm", "mm"), default=None,
+                   help="without markers: the scan's unit (default: from the body's height)")
     s.add_argument("-o", "--output", required=True, metavar="FITTED.ply",
                    help="fitted body in template topology (written only if the fit converged)")
     s.add_argument("--report", metavar="fit.json", help="accuracy report (JSON)")

@@ -1,7 +1,8 @@
-"""Raw scans with markers -> a corpus of fitted bodies -> a shape model.
+"""Raw scans -> a corpus of fitted bodies -> a shape model.
 
 ``bodyshape-build model --from-scans SCAN_DIR -o MODEL.npz`` fits every scan
-in ``SCAN_DIR`` (``<name>.ply`` with ``<name>_markers.csv`` beside it) on a
+in ``SCAN_DIR`` (``<name>.ply``, with ``<name>_markers.csv`` beside it or,
+without, oriented from its points: :mod:`model_builder.fitting.orient`) on a
 dask.distributed cluster (a local cluster of worker processes, or an existing
 one given by its scheduler address), writes each fitted body into a work
 folder as it arrives, skips and reports scans that fail, and on a rerun fits
@@ -88,11 +89,12 @@ def find_scans(folder: str | Path) -> list[tuple[str, Path, Path]]:
             continue
         out.append((p.stem, p, p.with_name(p.stem + "_markers.csv")))
     if not out:
-        raise BodyShapeError(f"{folder}: no scans (.ply/.obj/.stl with <name>_markers.csv)")
+        raise BodyShapeError(f"{folder}: no scans (.ply/.obj/.stl, with <name>_markers.csv "
+                             "or without)")
     return out
 
 
-def _fit_task(scan: str, markers: str, truth: str | None, prior):
+def _fit_task(scan: str, markers: str | None, truth: str | None, prior):
     """Run on a worker: fit one scan; returns (vertices, report) or (None, error text)."""
     try:
         res = fit_files(scan, markers, None, truth=truth, prior=prior)
@@ -149,7 +151,7 @@ def read_subjects(folder: Path) -> dict[str, dict]:
 
 def _to_fit(scans, work: Path) -> list[str]:
     """Names of the scans that will be in the corpus if their fits succeed."""
-    return [name for name, _, markers in scans if markers.is_file() or _fitted(work, name)]
+    return [name for name, _, _ in scans]     # with markers or without
 
 
 def _fitted(work: Path, name: str) -> bool:
@@ -314,11 +316,11 @@ def fit_folder(scan_dir: str | Path, work: str | Path | None = None,
     for name, scan, markers in scans:
         if _fitted(work, name):
             result.resumed.append(name)
-        elif not markers.is_file():
-            result.failed[name] = f"no markers file {markers.name}"
         else:
+            # A scan without its markers file is fitted without markers.
             truth = scan.with_name(name + "_truth.ply")
-            todo.append((name, str(scan), str(markers), str(truth) if truth.is_file() else None))
+            todo.append((name, str(scan), str(markers) if markers.is_file() else None,
+                         str(truth) if truth.is_file() else None))
     if result.resumed:
         log.info("resuming: %d of %d scans already fitted in %s", len(result.resumed),
                  len(scans), work)

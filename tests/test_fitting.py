@@ -237,18 +237,21 @@ def test_from_scans_resumes_skips_failures_and_writes_a_corpus(scanned, tmp_path
     scans.mkdir()
     shutil.copy(d / "s.ply", scans / "A.ply")
     shutil.copy(d / "s_markers.csv", scans / "A_markers.csv")
-    shutil.copy(d / "s.ply", scans / "B.ply")                  # no markers: fails
+    shutil.copy(d / "s.ply", scans / "B.ply")
+    # (without a markers file B would be fitted without markers; one with too
+    # few markers fails)
+    (scans / "B_markers.csv").write_text("name,x,y,z\n")
     work = scans / "fits"
     work.mkdir()
     # Fitted before (the scanned body stands in for its fit): resumed.
     shutil.copy(d / "body.ply", work / "A.ply")
     (work / "A.json").write_text("{}\n")
-    (scans / "subjects.csv").write_text("id,sex,age\nA,male,30\n")
+    (scans / "subjects.csv").write_text("id,sex,age\nA,male,30\nB,male,31\n")
     res = fit_folder(scans)
     assert res.resumed == ["A"] and res.fitted == ["A"] and "B" in res.failed
     table = read_attributes(res.corpus)
     assert list(table["id"]) == ["A"] and table["sex"][0] == "male"
     assert 1.5 < table["stature"][0] < 2.1
     (scans / "subjects.csv").unlink()
-    with pytest.raises(BodyShapeError, match=r"no sex .* \(A\)"):
+    with pytest.raises(BodyShapeError, match=r"no sex .* \(A, B\)"):
         fit_folder(scans)

@@ -177,18 +177,37 @@ def test_a_scan_is_fitted_on_a_real_one_worker_cluster(male_corpus, tmp_path, ca
     from model_builder.fitting.simulate import simulate_scan_files
 
     scans = scan_folder(tmp_path, male_corpus, ["S0", "S1", "S2"],
-                        subjects="id,sex\nS0,male\nS1,male\nS2,male\nS3,male\n")
-    body = sorted(male_corpus.glob("M*.ply"))[3]
-    simulate_scan_files(body, scans / "S3.ply", n_points=60_000, seed=5)
+                        subjects="id,sex\nS0,male\nS1,male\nS2,male\nS3,male\nS4,male\n"
+                                 "S5,male\n")
+    bodies = sorted(male_corpus.glob("M*.ply"))
+    simulate_scan_files(bodies[3], scans / "S3.ply", n_points=60_000, seed=5)
+    # S4 and S5 have no markers files: fitted without markers.  S4 is a body
+    # the shipped model makes; S5 a corpus twin whose arms stand further out
+    # than the model's start puts them: its fit misses them and is refused
+    # (an articulated start would reach them: issue 23, item 2).
+    from bodyshape_app.io.meshes import write_mesh
+    from bodyshape_app.model.synthesis import synthesize
+
+    male = ShapeModel.load("male")
+    write_mesh(tmp_path / "s4_body.ply", synthesize(male, {"stature": 1.78, "weight": 84}).vertices,
+               male.faces)
+    simulate_scan_files(tmp_path / "s4_body.ply", scans / "S4.ply", n_points=60_000, seed=6)
+    simulate_scan_files(bodies[4], scans / "S5.ply", n_points=60_000, seed=7)
+    for name in ("S4", "S5"):
+        (scans / f"{name}_markers.csv").unlink()
     out = tmp_path / "scanned.npz"
     with caplog.at_level(logging.INFO):
         assert _build(scans, out, "--workers", "1") == 0
-    assert "4 scans fitted (3 resumed), 0 failed" in caplog.text
+    assert "5 scans fitted (3 resumed), 1 failed: S5" in caplog.text
+    assert "a part of the body" in (scans / "fits" / "S5.failed.txt").read_text()
     # The worker's fit, judged against the simulated truth beside the scan (the
     # README's 3.2 mm is at 250,000 points; this scan has 60,000).
     report = json.loads((scans / "fits" / "S3.json").read_text())
     assert report["converged"] and report["truth_file"].endswith("S3_truth.ply")
     assert report["truth"]["correspondence"]["mean_mm"] < 6.0
     assert report["truth"]["scan_to_true_surface"]["mean_mm"] < 2.5
+    markerless = json.loads((scans / "fits" / "S4.json").read_text())
+    assert markerless["markers"] is None and markerless["converged"]
+    assert markerless["truth"]["correspondence"]["mean_mm"] < 8.0
     model = ShapeModel.load(out)
-    assert model.metadata["n_subjects"] == 4
+    assert model.metadata["n_subjects"] == 5

@@ -29,11 +29,11 @@ def truth_beside(scan: str | Path) -> Path | None:
     return guess if guess.is_file() else None
 
 
-def fit_files(scan: str | Path, markers: str | Path, output: str | Path | None = None,
+def fit_files(scan: str | Path, markers: str | Path | None, output: str | Path | None = None,
               report: str | Path | None = None, truth: str | Path | None = None,
               frame: str = "body", progress=None, template: Template | None = None,
-              prior="default", schedule=DEFAULT_SCHEDULE) -> FitResult:
-    """Fit a scan file with its marker CSV; write the fitted body (if converged) and report.
+              prior="default", schedule=DEFAULT_SCHEDULE, unit: str | None = None) -> FitResult:
+    """Fit a scan file (with its marker CSV, or without); write the fitted body (if converged) and report.
 
     A fit that does not converge is not written; the report (if asked for)
     is, and a BodyShapeError says why.
@@ -42,7 +42,8 @@ def fit_files(scan: str | Path, markers: str | Path, output: str | Path | None =
     ----------
     scan, markers : str or Path
         The scan (:func:`~model_builder.fitting.scan.read_scan`) and its
-        markers CSV.
+        markers CSV; None: no markers (the scan is oriented from its points:
+        :func:`~model_builder.fitting.orient.orient`).
     output : str or Path, optional
         The fitted mesh (any format :mod:`bodyshape_app.io.meshes` writes).
     report : str or Path, optional
@@ -53,6 +54,8 @@ def fit_files(scan: str | Path, markers: str | Path, output: str | Path | None =
         Write the body upright in metres, or in the scan's frame and units.
     progress, schedule : see :func:`~model_builder.fitting.fit.fit_scan`
     prior : "default", a model file path, a ShapePrior or None
+    unit : {"m", "cm", "mm"}, optional
+        Without markers, the scan's unit (else from the body's height).
 
     Returns
     -------
@@ -63,7 +66,7 @@ def fit_files(scan: str | Path, markers: str | Path, output: str | Path | None =
         raise BodyShapeError(f"frame must be body or scan, not {frame!r}")
     out_fmt = mesh_format(output) if output is not None else None
     s = read_scan(scan)
-    mk = read_markers(markers)
+    mk = read_markers(markers) if markers is not None else None
     tv = None
     if truth is not None:
         tv = read_body(truth, template)
@@ -75,8 +78,9 @@ def fit_files(scan: str | Path, markers: str | Path, output: str | Path | None =
         tmp_out = staged.add(output) if output is not None else None
         tmp_report = staged.add(report) if report is not None else None
         res = fit_scan(s.points, mk, s.normals, template=template, truth=tv, notes=s.notes,
-                       progress=progress, prior=prior, schedule=schedule)
-        res.report.update({"scan": str(scan), "markers": str(markers),
+                       progress=progress, prior=prior, schedule=schedule, unit=unit)
+        res.report.update({"scan": str(scan),
+                           "markers": None if markers is None else str(markers),
                            "truth_file": None if truth is None else str(truth),
                            "output": None, "frame": frame})
         if tmp_out is not None:

@@ -8,32 +8,43 @@ the alignment maps the scan into it and the result back.
 
 from __future__ import annotations
 
+import logging
 import time
 
 import numpy as np
+from scipy.spatial import cKDTree
 
+from bodyshape_app.core.errors import BodyShapeError
 from bodyshape_app.mesh.template import Template, load_template
-from model_builder.fitting.align import align, check_markers
+from bodyshape_app.model.shape_model import ShapeModel
+from model_builder.fitting.align import Alignment, align, check_markers
 from model_builder.fitting.correspond import TANGENT_TOL, ScanTarget
-from model_builder.fitting.prior import ShapePrior, load_prior, start_label, start_shape
+from model_builder.fitting.orient import orient
+from model_builder.fitting.prior import ShapePrior, fit_prior, load_prior, start_label, start_shape
 from model_builder.fitting.register import DEFAULT_SCHEDULE, register
 from model_builder.fitting.report import FitResult, fit_report
 from model_builder.fitting.scan import as_scan_points
+
+log = logging.getLogger(__name__)
 
 
 def fit_scan(points: np.ndarray, markers: dict, normals: np.ndarray | None = None,
              template: Template | None = None, truth: np.ndarray | None = None,
              schedule=DEFAULT_SCHEDULE, notes: list | None = None,
              progress=None, check_points: int = 20_000, seed: int = 0,
-             tangent_tol: float = TANGENT_TOL, warp: bool = True, prior="default") -> FitResult:
+             tangent_tol: float = TANGENT_TOL, warp: bool = True, prior="default",
+             unit: str | None = None) -> FitResult:
     """Fit the template to a scan.
 
     Parameters
     ----------
     points : (N, 3) float
         Scan points, any frame, metres / centimetres / millimetres.
-    markers : dict of str to (3,) float
+    markers : dict of str to (3,) float, or None
         Landmark name (the template's) to marker position, scan frame.
+        Without markers (None or empty) the scan is oriented from its points
+        (:func:`~model_builder.fitting.orient.orient`: up, unit, floor,
+        loose parts, heading) and the start is the shape model fitted to it.
     normals : (N, 3) float, optional
         Outward unit normals of the points; estimated (unoriented) if absent.
     template : Template, optional
@@ -50,6 +61,8 @@ def fit_scan(points: np.ndarray, markers: dict, normals: np.ndarray | None = Non
         See :func:`~model_builder.fitting.correspond.match_scan`.
     warp : bool
         Without a prior, thin-plate warp the template to the markers.
+    unit : {"m", "cm", "mm"}, optional
+        Without markers, the scan's unit when known (else from its height).
     prior : ShapePrior, tuple (mean, components, stdev[, path]), "default" or None
         A PCA shape model whose body, fitted to the markers and the scan, is
         the starting shape ("default": the bundled combined model); None
@@ -69,32 +82,116 @@ def fit_scan(points: np.ndarray, markers: dict, normals: np.ndarray | None = Non
     template = template or load_template()
     notes = list(notes or [])
     pts = as_scan_points(points)
-    # Bad markers are refused before the prior is loaded or anything fitted.
-    names, mk = check_markers(markers, template.landmarks)
-    if isinstance(prior, str) and prior == "default":
-        prior = load_prior()
-    prior = None if prior is None else ShapePrior(*prior)
-    lm_idx = np.array([template.landmarks[n] for n in names])
-    base = template.vertices if prior is None else prior.mean.reshape(-1, 3)
-
-    al = align(base[lm_idx], mk, names)
-    if al.unit != "m":
-        notes.append(f"scan in {al.unit}: scaled by {al.factor:g} to metres")
-    M = al.to_work(mk)
-    scan = ScanTarget.build(al.to_work(pts),
-                            None if normals is None else al.directions_to_work(normals))
+    if markers is None:
+        # Without markers the start is the shape model's, fitted to the scan
+        # alone in each heading the points allow.
+        if prior is None:
+            raise BodyShapeError("a scan without markers needs the shape-model start "
+                                 "(drop --no-prior, or give --markers)")
+        if isinstance(prior, str) and prior == "default":
+            prior = load_prior()
+        prior = ShapePrior(*prior)
+        al, keep, names, mk, lm_idx, rest, scan = _markerless_start(
+            pts, normals, prior, template, unit, notes)
+        pts = pts[keep]
+    else:
+        # Bad markers are refused before the prior is loaded or anything fitted.
+        names, mk = check_markers(markers, template.landmarks)
+        if isinstance(prior, str) and prior == "default":
+            prior = load_prior()
+        prior = None if prior is None else ShapePrior(*prior)
+        lm_idx = np.array([template.landmarks[n] for n in names])
+        base = template.vertices if prior is None else prior.mean.reshape(-1, 3)
+        al = align(base[lm_idx], mk, names)
+        if al.unit != "m":
+            notes.append(f"scan in {al.unit}: scaled by {al.factor:g} to metres")
+        scan = ScanTarget.build(al.to_work(pts),
+                                None if normals is None else al.directions_to_work(normals))
+        rest = None
+    M = al.to_work(mk) if len(mk) else np.zeros((0, 3))
     if not scan.oriented:
         notes.append("the scan has no normals: estimated from neighbours (unoriented)")
-
-    rest = start_shape(template.vertices, template.faces, lm_idx, M, al.body_scale, prior,
-                       scan, warp=warp)
+    if rest is None:
+        rest = start_shape(template.vertices, template.faces, lm_idx, M, al.body_scale, prior,
+                           scan, warp=warp)
     reg = register(rest, template.faces, lm_idx, M, scan, schedule, tangent_tol, progress)
 
     tw = None if truth is None else al.to_work(template.check_vertices(truth, "truth"))
     rep = fit_report(reg, al, scan.points, scan.border, template.faces, template.landmarks,
-                     names, M, start_label(prior, warp), notes, truth=tw,
+                     names, M, start_label(prior, warp) + ("" if len(names) else ", no markers"),
+                     notes, truth=tw,
                      check_points=check_points, seed=seed)
     body = reg.vertices.copy()
     body[:, 1] -= body[:, 1].min()
     rep["run_time_s"] = round(time.monotonic() - t0, 2)
     return FitResult(body, al.to_scan(reg.vertices), rep["converged"], rep, reg.accepted)
+
+
+#: Scan points each heading candidate is tried on, and the prior's
+#: iterations for the trial (the chosen one is fitted in full).
+TRIAL_POINTS = 20_000
+TRIAL_ITERATIONS = 4
+#: The crown of the head a scanner's horizontal heads barely see (metres):
+#: the scan's height falls short of the stature by about this.
+CROWN_UNSEEN = 0.01
+#: The chosen heading's start: more iterations than with markers (it starts
+#: from the mean body, centimetres off).
+MARKERLESS_ITERATIONS = 40
+#: Matches farther than this (metres) are ignored in a trial's score.
+TRIAL_CUTOFF = 0.05
+
+
+def _markerless_start(pts, normals, prior: ShapePrior, template: Template, unit, notes):
+    """Orient a scan without markers and fit the shape model to it.
+
+    Each heading :func:`~model_builder.fitting.orient.orient` allows is
+    tried on a subsample (the shape model fitted to it, scored by the mean
+    capped distance of the scan's points to the body); the best is kept,
+    its placement refined to the body's, and the start fitted in full.
+
+    Returns
+    -------
+    (Alignment, keep (N,) bool, names [], markers (0, 3), lm_idx (0,), start (V, 3),
+    ScanTarget)
+    """
+    o = orient(pts, unit)
+    notes.extend(o.notes)
+    body = pts[o.keep]
+    nb = None if normals is None else np.asarray(normals, float)[o.keep]
+    # The start: the model's body of the scan's height (the regression on
+    # stature), not its average one: nothing else fixes the height, since
+    # point-to-plane matches slide along the body's vertical walls.
+    height = float(np.ptp(o.candidates[0].to_work(body)[:, 1])) + CROWN_UNSEEN
+    try:
+        w0 = ShapeModel.load(prior.path).predict_weights({"stature": height})
+        prior = ShapePrior(prior.mean + w0 @ prior.components, prior.components,
+                           prior.stdev, prior.path)
+    except (BodyShapeError, OSError):
+        pass      # a prior without a regression (a bare PCA): its mean body
+    mean = prior.mean.reshape(-1, 3)
+    # The mean body's own placement: feet on the floor, its middle.
+    anchor = np.array([np.median(mean[:, 0]), mean[:, 1].min(), np.median(mean[:, 2])])
+    rng = np.random.default_rng(0)
+    sub = rng.choice(len(body), size=min(TRIAL_POINTS, len(body)), replace=False)
+    none = np.zeros(0, np.int64), np.zeros((0, 3))
+    best = None
+    for cand in o.candidates:
+        al = Alignment(cand.scale, cand.rotation,
+                       cand.translation - cand.rotation @ (anchor / cand.factor),
+                       cand.unit, cand.factor)
+        trial = ScanTarget.build(al.to_work(body[sub]),
+                                 None if nb is None else al.directions_to_work(nb[sub]))
+        y = fit_prior(prior.mean, prior.components, prior.stdev, *none, trial,
+                      faces=template.faces, iterations=TRIAL_ITERATIONS, max_dist=0.15,
+                      robust_scale=0.05, floor=anchor[1])
+        d, _ = cKDTree(y).query(trial.points, k=1, workers=-1)
+        score = float(np.mean(np.minimum(d, TRIAL_CUTOFF)))
+        log.debug("heading candidate: mean capped distance %.1f mm", 1000 * score)
+        if best is None or score < best[0]:
+            best = (score, al)
+    al = best[1]
+    scan = ScanTarget.build(al.to_work(body), None if nb is None else al.directions_to_work(nb))
+    y = fit_prior(prior.mean, prior.components, prior.stdev, *none, scan,
+                  faces=template.faces, iterations=MARKERLESS_ITERATIONS, max_dist=0.15,
+                  robust_scale=0.05, floor=anchor[1])
+    return al, o.keep, [], none[1], none[0], y, scan

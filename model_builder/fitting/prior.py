@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from bodyshape_app.mesh.geometry import vertex_face_incidence, vertex_normals
 from bodyshape_app.model.shape_model import ShapeModel
@@ -31,6 +32,10 @@ PRIOR_P2P = 0.1
 PRIOR_MARKER_WEIGHT = 10.0
 #: Geman-McClure scale of the point-to-plane residual (metres): it starts
 #: loose and tightens each round to its floor.
+#: The mean body's lowest vertices, held on the floor without markers.
+SOLE_VERTICES = 40
+#: Scan points matched back to the body (``both_ways``).
+BACK_POINTS = 20_000
 ROBUST_SCALE = 0.01
 ROBUST_SCALE_MIN = 0.004
 
@@ -96,8 +101,9 @@ def thin_plate_warp(src: np.ndarray, dst: np.ndarray, points: np.ndarray,
 def fit_prior(mean: np.ndarray, components: np.ndarray, stdev: np.ndarray,
               lm_idx: np.ndarray, markers: np.ndarray, scan: ScanTarget | None = None,
               faces: np.ndarray | None = None, iterations: int = PRIOR_ITERATIONS,
-              reg: float = PRIOR_REG, p2p: float = PRIOR_P2P, max_dist: float = 0.05
-              ) -> np.ndarray:
+              reg: float = PRIOR_REG, p2p: float = PRIOR_P2P, max_dist: float = 0.05,
+              robust_scale: float = ROBUST_SCALE, floor: float | None = None,
+              both_ways: bool = False) -> np.ndarray:
     """Fit a PCA body model to markers (and the scan): the fit's starting shape.
 
     Minimises wm^2 |y_lm(w) + d - markers|^2
@@ -124,6 +130,17 @@ def fit_prior(mean: np.ndarray, components: np.ndarray, stdev: np.ndarray,
         Without it, the body fitted to the markers alone.
     faces : (F, 3) int, optional
         The body's triangles, for the normal test.
+    max_dist, robust_scale : float
+        Matches farther than ``max_dist`` (metres) are rejected; the robust
+        weight's scale starts at ``robust_scale`` and shrinks each iteration
+        (a start without markers is centimetres off: both larger).
+    floor : float, optional
+        Height (work frame) of the floor the body stands on: the soles (the
+        mean body's lowest vertices) are held there.  Without markers
+        nothing else fixes the body's height above the floor: the scan's
+        walls are vertical, and point-to-plane matches slide along them.
+    both_ways : bool
+        Also match a sample of scan points to their nearest body vertices.
 
     Returns
     -------
@@ -143,6 +160,12 @@ def fit_prior(mean: np.ndarray, components: np.ndarray, stdev: np.ndarray,
     wmark = PRIOR_MARKER_WEIGHT
     A_m = block(lm_idx)
     b_m = (markers - mu[lm_idx]).ravel()
+    if floor is not None:
+        # One row: the soles' mean height is the floor's.
+        soles = np.argsort(mu[:, 1])[:SOLE_VERTICES]
+        A_f = block(soles).reshape(len(soles), 3, k + 3)[:, 1, :].mean(0, keepdims=True)
+        A_m = np.vstack([A_m, A_f * np.sqrt(len(soles))])
+        b_m = np.r_[b_m, (floor - mu[soles, 1].mean()) * np.sqrt(len(soles))]
     R = np.diag(np.r_[np.sqrt(reg) / stdev, np.zeros(3)])
     sol = np.linalg.lstsq(np.vstack([wmark * A_m, R]),
                           np.r_[wmark * b_m, np.zeros(k + 3)], rcond=None)[0]
@@ -151,24 +174,37 @@ def fit_prior(mean: np.ndarray, components: np.ndarray, stdev: np.ndarray,
         return y
     B = block(np.arange(V)).reshape(V, 3, k + 3)
     incidence = None if faces is None else vertex_face_incidence(faces, V)
-    scale = ROBUST_SCALE
+    scale = robust_scale
+    if both_ways:
+        rng = np.random.default_rng(0)
+        back = rng.choice(len(scan.points), size=min(BACK_POINTS, len(scan.points)),
+                          replace=False)
+        back = back[~scan.border[back]]
     for _ in range(iterations):
         dist, nn = scan.tree.query(y, k=1, workers=-1)
         ok = (dist < max_dist) & ~scan.border[nn]
         if faces is not None:
             yn = vertex_normals(y, faces, incidence)
             ok &= normals_agree(np.einsum("ij,ij->i", yn, scan.normals[nn]), scan.oriented)
-        q, n, Bi = scan.points[nn[ok]], scan.normals[nn[ok]], B[ok]
-        r_pl = np.einsum("nc,nc->n", n, y[ok] - q)
-        rw = 1.0 / (1.0 + (r_pl / scale) ** 2)       # sqrt of the Geman-McClure weight
-        A_d = rw[:, None] * np.einsum("nc,nck->nk", n, Bi)
-        b_d = rw * np.einsum("nc,nc->n", n, q - mu[ok])
-        rows = [wmark * A_m, A_d, R]
-        rhs = [wmark * b_m, b_d, np.zeros(k + 3)]
-        if p2p > 0:
-            s = np.sqrt(p2p) * rw[:, None]
-            rows.append((s[:, :, None] * Bi).reshape(-1, k + 3))
-            rhs.append((s * (q - mu[ok])).ravel())
+        pairs = [(np.flatnonzero(ok), scan.points[nn[ok]], scan.normals[nn[ok]])]
+        if both_ways:
+            # Scan to body too: a body reaching past what was scanned (a head
+            # above the crown) has no scan point pulling it back otherwise.
+            d_b, vi = cKDTree(y).query(scan.points[back], k=1, workers=-1)
+            keep = d_b < max_dist
+            pairs.append((vi[keep], scan.points[back[keep]], scan.normals[back[keep]]))
+        rows = [wmark * A_m, R]
+        rhs = [wmark * b_m, np.zeros(k + 3)]
+        for idx, q, n in pairs:
+            Bi = B[idx]
+            r_pl = np.einsum("nc,nc->n", n, y[idx] - q)
+            rw = 1.0 / (1.0 + (r_pl / scale) ** 2)       # sqrt of the Geman-McClure weight
+            rows.append(rw[:, None] * np.einsum("nc,nck->nk", n, Bi))
+            rhs.append(rw * np.einsum("nc,nc->n", n, q - mu[idx]))
+            if p2p > 0:
+                s = np.sqrt(p2p) * rw[:, None]
+                rows.append((s[:, :, None] * Bi).reshape(-1, k + 3))
+                rhs.append((s * (q - mu[idx])).ravel())
         sol = np.linalg.lstsq(np.vstack(rows), np.concatenate(rhs), rcond=None)[0]
         y = mu + np.einsum("k,kvc->vc", sol[:k], C) + sol[k:]
         scale = max(ROBUST_SCALE_MIN, 0.7 * scale)

@@ -28,6 +28,11 @@ MIN_ACCEPTED = 0.4
 MAX_SCAN_TO_SURFACE = 0.01
 #: A landmark this far (metres) from its marker: the markers were not met.
 MAX_MARKER_MISS = 0.05
+#: Without markers: a fit leaving more than this share of the scan's points
+#: over UNCOVERED_DISTANCE (metres) from its surface has missed a part of
+#: the body (a limb held away from where the shape model puts it).
+MAX_UNCOVERED_SHARE = 0.01
+UNCOVERED_DISTANCE = 0.02
 
 
 @dataclass
@@ -85,8 +90,13 @@ def not_converged_because(last_step: float, accepted: np.ndarray, scan_to_surfac
         reasons.append(f"only {100 * accepted.mean():.0f}% of the template matched the scan")
     if np.mean(scan_to_surface) > MAX_SCAN_TO_SURFACE:
         reasons.append(f"mean scan-to-surface distance {1000 * np.mean(scan_to_surface):.1f} mm")
-    if marker_miss.max() > MAX_MARKER_MISS:
+    if len(marker_miss) and marker_miss.max() > MAX_MARKER_MISS:
         reasons.append(f"a landmark ended {1000 * marker_miss.max():.0f} mm from its marker")
+    uncovered = float(np.mean(np.asarray(scan_to_surface) > UNCOVERED_DISTANCE))
+    if not len(marker_miss) and uncovered > MAX_UNCOVERED_SHARE:
+        reasons.append(f"{100 * uncovered:.1f} % of the scan lies over "
+                       f"{1000 * UNCOVERED_DISTANCE:.0f} mm from the fit: a part of the body "
+                       "(a limb posed away from the template's) was missed; give --markers")
     return reasons
 
 
@@ -129,8 +139,8 @@ def fit_report(reg: Registration, alignment: Alignment, points: np.ndarray, bord
     rng = np.random.default_rng(seed)
     sel = rng.choice(len(points), size=min(check_points, len(points)), replace=False)
     s2f = point_to_mesh_distance(points[sel], x, faces)
-    lm_idx = np.array([landmarks[n] for n in names])
-    lm_fit = np.linalg.norm(x[lm_idx] - markers, axis=1)
+    lm_idx = np.array([landmarks[n] for n in names], dtype=np.int64)
+    lm_fit = np.linalg.norm(x[lm_idx] - np.reshape(markers, (-1, 3)), axis=1)
     rep = {
         "unit": alignment.unit, "scale_to_metres": alignment.factor,
         "similarity": {"scale": round(float(alignment.body_scale), 5),
@@ -143,7 +153,7 @@ def fit_report(reg: Registration, alignment: Alignment, points: np.ndarray, bord
         "accepted_vertices": int(accepted.sum()),
         "accepted_fraction": round(float(accepted.mean()), 4),
         "scan_to_surface": stats_mm(s2f),
-        "marker_to_landmark": stats_mm(lm_fit),
+        "marker_to_landmark": stats_mm(lm_fit) if len(lm_fit) else None,
         "iterations": reg.history,
         "notes": notes,
     }
