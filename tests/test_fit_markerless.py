@@ -145,3 +145,29 @@ def test_without_markers_the_bare_template_start_is_refused(tmp_path):
     assert proc.returncode == 2
     assert_clean_exit(proc)
     assert "without --markers starts from the shape model" in proc.stderr
+
+
+@pytest.mark.parametrize("z_up, unit, heading", [(True, "mm", 130.0), (False, "m", 250.0),
+                                                 (True, "m", 10.0)])
+def test_orient_finds_up_unit_floor_and_the_two_headings(z_up, unit, heading):
+    # The orientation stage alone, on the template's points: one of the two
+    # candidates is the true rotation, the unit and the floor are found.
+    from model_builder.fitting.orient import orient
+
+    rng = np.random.default_rng(1)
+    v = load_template().vertices
+    pts = np.repeat(v, 4, axis=0) + rng.normal(0, 0.002, (4 * len(v), 3))
+    floor = np.column_stack([rng.uniform(-1, 1, 8000), rng.normal(0, 0.001, 8000),
+                             rng.uniform(-1, 1, 8000)])
+    rot = _turn(1, heading)
+    if z_up:
+        rot = _turn(0, 90) @ rot
+    per_m = 1000.0 if unit == "mm" else 1.0
+    o = orient(np.vstack([pts, floor]) @ rot.T * per_m)
+    assert o.unit == unit
+    # The floor goes, and with it the soles within its 12 mm layer (the model
+    # fills them in, as any unseen part).
+    assert (~o.keep[len(pts):]).mean() > 0.95 and o.keep[:len(pts)].mean() > 0.95
+    assert any(np.abs(c.rotation - rot).max() < 0.05 for c in o.candidates)
+    work = o.candidates[0].to_work(pts @ rot.T * per_m)
+    assert abs(np.ptp(work[:, 1]) - np.ptp(v[:, 1])) < 0.01     # upright, in metres

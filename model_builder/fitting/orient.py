@@ -7,7 +7,8 @@ give or take) is oriented from its points alone:
 - **up** is the file's axis (x, y or z) along which the points reach
   furthest once a floor is taken off (a standing person is taller than
   wide, arms down or out at 45 degrees); a floor is a thin layer at one end
-  of that axis, wider than any slice of a body, and is removed;
+  of that axis, wider than any slice of a body, and is removed (with the
+  soles inside its 12 mm layer: the model fills them in, as any unseen part);
 - **the unit** is the one (m, cm, mm) that makes that height a person's,
   1.0-2.3 m (``unit`` overrides);
 - **loose parts** (a stray object, a second blob) are the point clusters
