@@ -98,6 +98,13 @@ def test_a_scan_without_markers_becomes_the_persons_body(tmp_path, seed, z_up, u
     if seed == 21:
         assert "removed loose parts" in notes
     assert rep["markers"] is None and rep["n_markers"] == 0 and rep["converged"]
+    # The report speaks per body region and per stage.
+    regions = rep["regions"]
+    assert set(regions) == {"head and neck", "left arm", "right arm", "left leg", "right leg",
+                            "torso"}
+    assert all(0 < r["coverage"] <= 1 and r["scan_to_surface"]["mean_mm"] < 5
+               for r in regions.values())
+    assert set(rep["timings_s"]) == {"align_and_start", "register", "report"}
     fitted, _ = read_mesh(out)
     # In the body's frame (feet on y = 0): placed alike left-right and
     # front-back, the vertices are the person's.

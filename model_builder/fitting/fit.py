@@ -114,8 +114,10 @@ def fit_scan(points: np.ndarray, markers: dict, normals: np.ndarray | None = Non
     if rest is None:
         rest = start_shape(template.vertices, template.faces, lm_idx, M, al.body_scale, prior,
                            scan, warp=warp)
+    t_start = time.monotonic()
     reg = register(rest, template.faces, lm_idx, M, scan, schedule, tangent_tol, progress)
 
+    t_register = time.monotonic()
     tw = None if truth is None else al.to_work(template.check_vertices(truth, "truth"))
     rep = fit_report(reg, al, scan.points, scan.border, template.faces, template.landmarks,
                      names, M, start_label(prior, warp) + ("" if len(names) else ", no markers"),
@@ -123,7 +125,11 @@ def fit_scan(points: np.ndarray, markers: dict, normals: np.ndarray | None = Non
                      check_points=check_points, seed=seed)
     body = reg.vertices.copy()
     body[:, 1] -= body[:, 1].min()
-    rep["run_time_s"] = round(time.monotonic() - t0, 2)
+    t_end = time.monotonic()
+    rep["run_time_s"] = round(t_end - t0, 2)
+    rep["timings_s"] = {"align_and_start": round(t_start - t0, 2),
+                        "register": round(t_register - t_start, 2),
+                        "report": round(t_end - t_register, 2)}
     return FitResult(body, al.to_scan(reg.vertices), rep["converged"], rep, reg.accepted)
 
 

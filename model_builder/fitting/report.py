@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from bodyshape_app.core.atomic import write_text
+from bodyshape_app.rig.skeleton import load_rig
 from model_builder.fitting.align import Alignment
 from model_builder.fitting.correspond import point_to_mesh_distance
 from model_builder.fitting.register import Registration
@@ -66,6 +67,41 @@ def stats_mm(d: np.ndarray) -> dict:
     d = np.asarray(d, float) * 1000.0
     return {"mean_mm": round(float(d.mean()), 3), "p95_mm": round(float(np.percentile(d, 95)), 3),
             "max_mm": round(float(d.max()), 3)}
+
+
+#: The report's body regions: the rig's bone whose subtree holds them (the
+#: torso is what none of them holds).
+REGIONS = {"head and neck": "neck01", "left arm": "clavicle.L", "right arm": "clavicle.R",
+           "left leg": "upperleg01.L", "right leg": "upperleg01.R"}
+
+
+def vertex_regions(rig_name: str = "default") -> tuple[list[str], np.ndarray]:
+    """Each template vertex's body region, by its dominant bone: (names, (V,) int index)."""
+    rig = load_rig(rig_name)
+    bone = rig.dominant_bone()
+    names = [*REGIONS, "torso"]
+    label = np.full(len(bone), len(REGIONS), np.int64)
+    for i, root in enumerate(REGIONS.values()):
+        label[rig.subtree(root)[bone]] = i
+    return names, label
+
+
+def region_stats(points: np.ndarray, s2f: np.ndarray, vertices: np.ndarray,
+                 accepted: np.ndarray) -> dict:
+    """Per body region: the scan's distance to the fit (points (n, 3) assigned to
+    the region of their nearest fitted vertex) and the share of the region's
+    vertices matched to the scan (its coverage; the rest came from the start)."""
+    from scipy.spatial import cKDTree
+
+    names, label = vertex_regions()
+    _, nearest = cKDTree(vertices).query(points, k=1, workers=-1)
+    point_region = label[nearest]
+    out = {}
+    for i, name in enumerate(names):
+        here = point_region == i
+        out[name] = {"scan_to_surface": stats_mm(s2f[here]) if here.any() else None,
+                     "coverage": round(float(accepted[label == i].mean()), 4)}
+    return out
 
 
 def not_converged_because(last_step: float, accepted: np.ndarray, scan_to_surface: np.ndarray,
@@ -153,6 +189,7 @@ def fit_report(reg: Registration, alignment: Alignment, points: np.ndarray, bord
         "accepted_vertices": int(accepted.sum()),
         "accepted_fraction": round(float(accepted.mean()), 4),
         "scan_to_surface": stats_mm(s2f),
+        "regions": region_stats(points[sel], s2f, x, accepted),
         "marker_to_landmark": stats_mm(lm_fit) if len(lm_fit) else None,
         "iterations": reg.history,
         "notes": notes,
