@@ -22,7 +22,7 @@ import numpy as np
 from ..core.errors import BodyShapeError
 from ..core.events import Events
 from ..io.meshes import read_body, write_mesh
-from ..model.edit import EditRequest, Individual, edit
+from ..model.edit import EditRequest, Individual, edit, wall_centre
 from ..model.shape_model import ShapeModel
 from ..core.readonly import frozen_array, frozen_mapping
 from .history import History, Snapshot
@@ -399,15 +399,14 @@ class AppState:
         exact solver's plausibility wall for every edit of it.
         """
         v = read_body(path, self.model.template)   # any format, base or fine
+        # Projected, its detail kept and measured as bs.edit starts from a file.
+        start = Individual.from_vertices(self.model, v)
         self.begin_edit()
-        w = self.model.project(v)
         with self._changing():
-            self.weights = w
-            self.reference = w
-            self.offset = v - self.model.vertices(w)
+            self.weights, self.reference, self.offset = start.weights, start.reference, start.offset
             self.requested = {}
             self.source = Path(path).name
-            self._remeasure()
+            self.measured, self.measured_stale = start.measured, False
             self._changes.update({"measured", "source"})
 
     def export(self, path: str | Path, resolution: str = "base", rig: str | None = None,
@@ -419,10 +418,8 @@ class AppState:
         """
         v = self.vertices()
         if resolution == "fine" and self.exact:
-            reference = (self.reference if self.reference is not None
-                         else np.zeros_like(self.weights))
             v = fine_twin(self.model, self.weights, self.offset, [*self.requested, *self.holds],
-                          reference)
+                          wall_centre(self.reference, self.weights))
         return write_mesh(path, v, self.model.faces, resolution=resolution, rig=rig, pose=pose)
 
     # ------------------------------------------------------------------

@@ -102,6 +102,13 @@ class EditRequest:
         object.__setattr__(self, "hold", tuple(self.hold))
 
 
+def wall_centre(reference: np.ndarray | None, weights: np.ndarray) -> np.ndarray:
+    """Centre (k,) of the exact solver's plausibility wall for an edit: the
+    individual as loaded, or the population's average (zeros) for a body of
+    the model (``reference`` None)."""
+    return reference if reference is not None else np.zeros_like(weights)
+
+
 def held_targets(model: ShapeModel, start: Individual, hold) -> dict[str, float]:
     """Held attribute -> the value it is held at: what was asked for where the
     body meets it within :data:`~bodyshape_app.model.solver.MET` (no drift
@@ -153,11 +160,10 @@ def edit(model: ShapeModel, request: EditRequest, measure_all: bool = True) -> B
         # The change starts from the start's body; the wall is centred on the
         # individual as loaded (asking again for what it could not reach
         # goes no further), or on the population for a body of the model.
-        reference = (start.reference if start.reference is not None
-                     else np.zeros_like(start.weights))
         res = solve_exact(model, targets, w, offset=start.offset,
                           hold=[h for h in held if h in targets], origin=start.weights,
-                          reference=reference, measurer=measurer)
+                          reference=wall_centre(start.reference, start.weights),
+                          measurer=measurer)
         w, message, solved = res.weights, res.message, res.achieved
     v = model.vertices(w)
     if start.offset is not None:

@@ -91,9 +91,9 @@ def fit_scan(points: np.ndarray, markers: dict, normals: np.ndarray | None = Non
         if isinstance(prior, str) and prior == "default":
             prior = load_prior()
         prior = ShapePrior(*prior)
-        al, keep, names, mk, lm_idx, rest, scan = _markerless_start(
-            pts, normals, prior, template, unit, notes)
+        al, keep, rest, scan = _markerless_start(pts, normals, prior, template, unit, notes)
         pts = pts[keep]
+        names, mk, lm_idx = [], np.zeros((0, 3)), np.zeros(0, np.int64)
     else:
         # Bad markers are refused before the prior is loaded or anything fitted.
         names, mk = check_markers(markers, template.landmarks)
@@ -108,7 +108,7 @@ def fit_scan(points: np.ndarray, markers: dict, normals: np.ndarray | None = Non
         scan = ScanTarget.build(al.to_work(pts),
                                 None if normals is None else al.directions_to_work(normals))
         rest = None
-    M = al.to_work(mk) if len(mk) else np.zeros((0, 3))
+    M = al.to_work(mk)
     if not scan.oriented:
         notes.append("the scan has no normals: estimated from neighbours (unoriented)")
     if rest is None:
@@ -141,8 +141,11 @@ TRIAL_ITERATIONS = 4
 #: the scan's height falls short of the stature by about this.
 CROWN_UNSEEN = 0.01
 #: The chosen heading's start: more iterations than with markers (it starts
-#: from the mean body, centimetres off).
+#: centimetres off: 16 left arms 25 mm astray), with matches taken from
+#: further and weighed more loosely at first.
 MARKERLESS_ITERATIONS = 40
+MARKERLESS_MAX_DIST = 0.15
+MARKERLESS_ROBUST_SCALE = 0.05
 #: Matches farther than this (metres) are ignored in a trial's score.
 TRIAL_CUTOFF = 0.05
 
@@ -157,8 +160,7 @@ def _markerless_start(pts, normals, prior: ShapePrior, template: Template, unit,
 
     Returns
     -------
-    (Alignment, keep (N,) bool, names [], markers (0, 3), lm_idx (0,), start (V, 3),
-    ScanTarget)
+    (Alignment, keep (N,) bool, start (V, 3), ScanTarget)
     """
     o = orient(pts, unit)
     notes.extend(o.notes)
@@ -179,7 +181,9 @@ def _markerless_start(pts, normals, prior: ShapePrior, template: Template, unit,
     anchor = np.array([np.median(mean[:, 0]), mean[:, 1].min(), np.median(mean[:, 2])])
     rng = np.random.default_rng(0)
     sub = rng.choice(len(body), size=min(TRIAL_POINTS, len(body)), replace=False)
-    none = np.zeros(0, np.int64), np.zeros((0, 3))
+    none = np.zeros(0, np.int64), np.zeros((0, 3))     # no markers
+    markerless = dict(faces=template.faces, max_dist=MARKERLESS_MAX_DIST,
+                      robust_scale=MARKERLESS_ROBUST_SCALE, floor=anchor[1])
     best = None
     for cand in o.candidates:
         al = Alignment(cand.scale, cand.rotation,
@@ -188,8 +192,7 @@ def _markerless_start(pts, normals, prior: ShapePrior, template: Template, unit,
         trial = ScanTarget.build(al.to_work(body[sub]),
                                  None if nb is None else al.directions_to_work(nb[sub]))
         y = fit_prior(prior.mean, prior.components, prior.stdev, *none, trial,
-                      faces=template.faces, iterations=TRIAL_ITERATIONS, max_dist=0.15,
-                      robust_scale=0.05, floor=anchor[1])
+                      iterations=TRIAL_ITERATIONS, **markerless)
         d, _ = cKDTree(y).query(trial.points, k=1, workers=-1)
         score = float(np.mean(np.minimum(d, TRIAL_CUTOFF)))
         log.debug("heading candidate: mean capped distance %.1f mm", 1000 * score)
@@ -198,6 +201,5 @@ def _markerless_start(pts, normals, prior: ShapePrior, template: Template, unit,
     al = best[1]
     scan = ScanTarget.build(al.to_work(body), None if nb is None else al.directions_to_work(nb))
     y = fit_prior(prior.mean, prior.components, prior.stdev, *none, scan,
-                  faces=template.faces, iterations=MARKERLESS_ITERATIONS, max_dist=0.15,
-                  robust_scale=0.05, floor=anchor[1])
-    return al, o.keep, [], none[1], none[0], y, scan
+                  iterations=MARKERLESS_ITERATIONS, **markerless)
+    return al, o.keep, y, scan

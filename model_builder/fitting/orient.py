@@ -29,6 +29,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
@@ -105,8 +106,6 @@ def _loose(points: np.ndarray, factor: float, seed: int = 0) -> np.ndarray:
     sample = points[idx] * factor
     tree = cKDTree(sample)
     pairs = tree.query_pairs(PART_LINK, output_type="ndarray")
-    from scipy.sparse import coo_matrix
-
     graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])),
                        shape=(len(sample), len(sample)))
     _, labels = connected_components(graph, directed=False)
@@ -160,16 +159,16 @@ def orient(points: np.ndarray, unit: str | None = None) -> Orientation:
     else:
         axis, sign, floor = int(np.argmax(spread)), 0.0, np.zeros(len(p), bool)
     height = float(np.ptp(p[~floor, axis]))
-    factors = {u: LENGTH_UNITS[u] for u in SCAN_UNITS}
     if unit is None:
-        fits = [u for u in SCAN_UNITS if PERSON_HEIGHT[0] <= height * factors[u] <= PERSON_HEIGHT[1]]
+        fits = [u for u in SCAN_UNITS
+                if PERSON_HEIGHT[0] <= height * LENGTH_UNITS[u] <= PERSON_HEIGHT[1]]
         if not fits:
             raise BodyShapeError(
                 f"the scan is {height:.4g} units tall: no standing person in metres, "
                 "centimetres or millimetres (a part of a body, or not a body); --units "
                 "tells its unit")
         unit = fits[0]
-    factor = factors[unit]
+    factor = LENGTH_UNITS[unit]
     if not PERSON_HEIGHT[0] <= height * factor <= PERSON_HEIGHT[1]:
         raise BodyShapeError(f"the scan is {height * factor:.2f} m tall in {unit}: not a "
                              "standing person (a part of a body, or not a body)")
@@ -194,7 +193,7 @@ def orient(points: np.ndarray, unit: str | None = None) -> Orientation:
     height = float(np.ptp(h)) * factor
     horiz = body - np.outer(body @ e_up, e_up)
     centred = horiz - horiz.mean(0)
-    _, s, vt = np.linalg.svd(centred[:: max(1, len(centred) // 50_000)], full_matrices=False)
+    _, _, vt = np.linalg.svd(centred[:: max(1, len(centred) // 50_000)], full_matrices=False)
     left = vt[0]
     widths = np.array([np.ptp(centred @ vt[0]), np.ptp(centred @ vt[1])]) * factor
     if widths.min() < MIN_WIDTH * height or widths.min() > MAX_DEPTH * height:

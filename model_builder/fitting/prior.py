@@ -14,7 +14,6 @@ from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from bodyshape_app.mesh.geometry import vertex_face_incidence, vertex_normals
 from bodyshape_app.model.shape_model import ShapeModel
@@ -30,12 +29,10 @@ PRIOR_REG = 0.001
 PRIOR_P2P = 0.1
 #: Weight of the markers against the data matches.
 PRIOR_MARKER_WEIGHT = 10.0
-#: Geman-McClure scale of the point-to-plane residual (metres): it starts
-#: loose and tightens each round to its floor.
 #: The mean body's lowest vertices, held on the floor without markers.
 SOLE_VERTICES = 40
-#: Scan points matched back to the body (``both_ways``).
-BACK_POINTS = 20_000
+#: Geman-McClure scale of the point-to-plane residual (metres): it starts
+#: loose and tightens each round to its floor.
 ROBUST_SCALE = 0.01
 ROBUST_SCALE_MIN = 0.004
 
@@ -102,8 +99,7 @@ def fit_prior(mean: np.ndarray, components: np.ndarray, stdev: np.ndarray,
               lm_idx: np.ndarray, markers: np.ndarray, scan: ScanTarget | None = None,
               faces: np.ndarray | None = None, iterations: int = PRIOR_ITERATIONS,
               reg: float = PRIOR_REG, p2p: float = PRIOR_P2P, max_dist: float = 0.05,
-              robust_scale: float = ROBUST_SCALE, floor: float | None = None,
-              both_ways: bool = False) -> np.ndarray:
+              robust_scale: float = ROBUST_SCALE, floor: float | None = None) -> np.ndarray:
     """Fit a PCA body model to markers (and the scan): the fit's starting shape.
 
     Minimises wm^2 |y_lm(w) + d - markers|^2
@@ -139,8 +135,6 @@ def fit_prior(mean: np.ndarray, components: np.ndarray, stdev: np.ndarray,
         mean body's lowest vertices) are held there.  Without markers
         nothing else fixes the body's height above the floor: the scan's
         walls are vertical, and point-to-plane matches slide along them.
-    both_ways : bool
-        Also match a sample of scan points to their nearest body vertices.
 
     Returns
     -------
@@ -175,36 +169,23 @@ def fit_prior(mean: np.ndarray, components: np.ndarray, stdev: np.ndarray,
     B = block(np.arange(V)).reshape(V, 3, k + 3)
     incidence = None if faces is None else vertex_face_incidence(faces, V)
     scale = robust_scale
-    if both_ways:
-        rng = np.random.default_rng(0)
-        back = rng.choice(len(scan.points), size=min(BACK_POINTS, len(scan.points)),
-                          replace=False)
-        back = back[~scan.border[back]]
     for _ in range(iterations):
         dist, nn = scan.tree.query(y, k=1, workers=-1)
         ok = (dist < max_dist) & ~scan.border[nn]
         if faces is not None:
             yn = vertex_normals(y, faces, incidence)
             ok &= normals_agree(np.einsum("ij,ij->i", yn, scan.normals[nn]), scan.oriented)
-        pairs = [(np.flatnonzero(ok), scan.points[nn[ok]], scan.normals[nn[ok]])]
-        if both_ways:
-            # Scan to body too: a body reaching past what was scanned (a head
-            # above the crown) has no scan point pulling it back otherwise.
-            d_b, vi = cKDTree(y).query(scan.points[back], k=1, workers=-1)
-            keep = d_b < max_dist
-            pairs.append((vi[keep], scan.points[back[keep]], scan.normals[back[keep]]))
-        rows = [wmark * A_m, R]
-        rhs = [wmark * b_m, np.zeros(k + 3)]
-        for idx, q, n in pairs:
-            Bi = B[idx]
-            r_pl = np.einsum("nc,nc->n", n, y[idx] - q)
-            rw = 1.0 / (1.0 + (r_pl / scale) ** 2)       # sqrt of the Geman-McClure weight
-            rows.append(rw[:, None] * np.einsum("nc,nck->nk", n, Bi))
-            rhs.append(rw * np.einsum("nc,nc->n", n, q - mu[idx]))
-            if p2p > 0:
-                s = np.sqrt(p2p) * rw[:, None]
-                rows.append((s[:, :, None] * Bi).reshape(-1, k + 3))
-                rhs.append((s * (q - mu[idx])).ravel())
+        q, n, Bi = scan.points[nn[ok]], scan.normals[nn[ok]], B[ok]
+        r_pl = np.einsum("nc,nc->n", n, y[ok] - q)
+        rw = 1.0 / (1.0 + (r_pl / scale) ** 2)       # sqrt of the Geman-McClure weight
+        A_d = rw[:, None] * np.einsum("nc,nck->nk", n, Bi)
+        b_d = rw * np.einsum("nc,nc->n", n, q - mu[ok])
+        rows = [wmark * A_m, A_d, R]
+        rhs = [wmark * b_m, b_d, np.zeros(k + 3)]
+        if p2p > 0:
+            s = np.sqrt(p2p) * rw[:, None]
+            rows.append((s[:, :, None] * Bi).reshape(-1, k + 3))
+            rhs.append((s * (q - mu[ok])).ravel())
         sol = np.linalg.lstsq(np.vstack(rows), np.concatenate(rhs), rcond=None)[0]
         y = mu + np.einsum("k,kvc->vc", sol[:k], C) + sol[k:]
         scale = max(ROBUST_SCALE_MIN, 0.7 * scale)
