@@ -18,9 +18,10 @@ from bodyshape_app.core.errors import BodyShapeError
 from bodyshape_app.mesh.template import Template, load_template
 from bodyshape_app.model.shape_model import ShapeModel
 from model_builder.fitting.align import Alignment, align, check_markers
+from model_builder.fitting.articulated import Articulated, fit_articulated, fitted_pose, unpose
 from model_builder.fitting.correspond import TANGENT_TOL, ScanTarget
 from model_builder.fitting.orient import orient
-from model_builder.fitting.prior import ShapePrior, fit_prior, load_prior, start_label, start_shape
+from model_builder.fitting.prior import ShapePrior, load_prior, start_label, start_shape
 from model_builder.fitting.register import DEFAULT_SCHEDULE, register
 from model_builder.fitting.report import FitResult, fit_report
 from model_builder.fitting.scan import as_scan_points
@@ -91,7 +92,9 @@ def fit_scan(points: np.ndarray, markers: dict, normals: np.ndarray | None = Non
         if isinstance(prior, str) and prior == "default":
             prior = load_prior()
         prior = ShapePrior(*prior)
-        al, keep, rest, scan = _markerless_start(pts, normals, prior, template, unit, notes)
+        al, keep, art, scan, model = _markerless_start(pts, normals, prior, template, unit,
+                                                        notes)
+        rest = art.posed
         pts = pts[keep]
         names, mk, lm_idx = [], np.zeros((0, 3)), np.zeros(0, np.int64)
     else:
@@ -107,7 +110,7 @@ def fit_scan(points: np.ndarray, markers: dict, normals: np.ndarray | None = Non
             notes.append(f"scan in {al.unit}: scaled by {al.factor:g} to metres")
         scan = ScanTarget.build(al.to_work(pts),
                                 None if normals is None else al.directions_to_work(normals))
-        rest = None
+        rest = art = None
     M = al.to_work(mk)
     if not scan.oriented:
         notes.append("the scan has no normals: estimated from neighbours (unoriented)")
@@ -123,29 +126,34 @@ def fit_scan(points: np.ndarray, markers: dict, normals: np.ndarray | None = Non
                      names, M, start_label(prior, warp) + ("" if len(names) else ", no markers"),
                      notes, truth=tw,
                      check_points=check_points, seed=seed)
-    body = reg.vertices.copy()
+    if art is None:
+        body = reg.vertices.copy()
+        pose = None
+    else:
+        # The registration is in the scan's pose: unposed by the pose the
+        # articulated start found, the body stands as the template does.
+        body = unpose(model, reg.vertices, art.rotations, art.translation, art.rest)
+        pose = fitted_pose(model, body, art)
+        rep["pose"] = pose.report()
     body[:, 1] -= body[:, 1].min()
     t_end = time.monotonic()
     rep["run_time_s"] = round(t_end - t0, 2)
     rep["timings_s"] = {"align_and_start": round(t_start - t0, 2),
                         "register": round(t_register - t_start, 2),
                         "report": round(t_end - t_register, 2)}
-    return FitResult(body, al.to_scan(reg.vertices), rep["converged"], rep, reg.accepted)
+    return FitResult(body, al.to_scan(reg.vertices), rep["converged"], rep, reg.accepted,
+                     pose=pose)
 
 
-#: Scan points each heading candidate is tried on, and the prior's
-#: iterations for the trial (the chosen one is fitted in full).
+#: Scan points each heading candidate is tried on, the articulated fit's
+#: rounds (pose and placement only) and scan samples for the trial (the
+#: chosen one is fitted in full).
 TRIAL_POINTS = 20_000
-TRIAL_ITERATIONS = 4
+TRIAL_ITERATIONS = 6
+TRIAL_SCAN_SAMPLES = 3000
 #: The crown of the head a scanner's horizontal heads barely see (metres):
 #: the scan's height falls short of the stature by about this.
 CROWN_UNSEEN = 0.01
-#: The chosen heading's start: more iterations than with markers (it starts
-#: centimetres off: 16 left arms 25 mm astray), with matches taken from
-#: further and weighed more loosely at first.
-MARKERLESS_ITERATIONS = 40
-MARKERLESS_MAX_DIST = 0.15
-MARKERLESS_ROBUST_SCALE = 0.05
 #: Matches farther than this (metres) are ignored in a trial's score.
 TRIAL_CUTOFF = 0.05
 
@@ -176,14 +184,12 @@ def _markerless_start(pts, normals, prior: ShapePrior, template: Template, unit,
                            prior.stdev, prior.path)
     except (BodyShapeError, OSError):
         pass      # a prior without a regression (a bare PCA): its mean body
+    model = Articulated(prior.mean, prior.components, prior.stdev, template.faces)
     mean = prior.mean.reshape(-1, 3)
     # The mean body's own placement: feet on the floor, its middle.
     anchor = np.array([np.median(mean[:, 0]), mean[:, 1].min(), np.median(mean[:, 2])])
     rng = np.random.default_rng(0)
     sub = rng.choice(len(body), size=min(TRIAL_POINTS, len(body)), replace=False)
-    none = np.zeros(0, np.int64), np.zeros((0, 3))     # no markers
-    markerless = dict(faces=template.faces, max_dist=MARKERLESS_MAX_DIST,
-                      robust_scale=MARKERLESS_ROBUST_SCALE, floor=anchor[1])
     best = None
     for cand in o.candidates:
         al = Alignment(cand.scale, cand.rotation,
@@ -191,15 +197,14 @@ def _markerless_start(pts, normals, prior: ShapePrior, template: Template, unit,
                        cand.unit, cand.factor)
         trial = ScanTarget.build(al.to_work(body[sub]),
                                  None if nb is None else al.directions_to_work(nb[sub]))
-        y = fit_prior(prior.mean, prior.components, prior.stdev, *none, trial,
-                      iterations=TRIAL_ITERATIONS, **markerless)
-        d, _ = cKDTree(y).query(trial.points, k=1, workers=-1)
+        fit = fit_articulated(model, trial, floor=anchor[1], iterations=TRIAL_ITERATIONS,
+                              shape_only=TRIAL_ITERATIONS, scan_samples=TRIAL_SCAN_SAMPLES)
+        d, _ = cKDTree(fit.posed).query(trial.points, k=1, workers=-1)
         score = float(np.mean(np.minimum(d, TRIAL_CUTOFF)))
         log.debug("heading candidate: mean capped distance %.1f mm", 1000 * score)
         if best is None or score < best[0]:
             best = (score, al)
     al = best[1]
     scan = ScanTarget.build(al.to_work(body), None if nb is None else al.directions_to_work(nb))
-    y = fit_prior(prior.mean, prior.components, prior.stdev, *none, scan,
-                  iterations=MARKERLESS_ITERATIONS, **markerless)
-    return al, o.keep, y, scan
+    fit = fit_articulated(model, scan, floor=anchor[1])
+    return al, o.keep, fit, scan, model

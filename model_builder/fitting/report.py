@@ -53,6 +53,10 @@ class FitResult:
     accepted : (V,) bool
         Vertices matched to the scan in the last iteration; the others (holes,
         hidden parts) were filled by the template.
+    pose : FittedPose or None
+        Without markers, the pose the scan was fitted in
+        (:class:`~model_builder.fitting.articulated.FittedPose`): ``vertices``
+        are unposed from it, ``scan_vertices`` are in it.
     """
 
     vertices: np.ndarray
@@ -60,6 +64,7 @@ class FitResult:
     converged: bool
     report: dict
     accepted: np.ndarray
+    pose: object = None
 
 
 def stats_mm(d: np.ndarray) -> dict:
