@@ -179,7 +179,8 @@ def cmd_fit(args) -> int:
         raise BodyShapeError("fit without --markers starts from the shape model: drop "
                              "--no-prior, or give --markers")
     res = fit_files(scan, args.markers, args.output, report=args.report, truth=truth,
-                    frame=args.frame, progress=_Progress("fit"), prior=prior, unit=args.units)
+                    frame=args.frame, progress=_Progress("fit"), prior=prior, unit=args.units,
+                    posed=args.posed, pose_out=args.pose_out)
     rep = res.report
     msg = (f"fitted {scan} in {rep['run_time_s']:.1f} s: scan-to-surface mean "
            f"{rep['scan_to_surface']['mean_mm']:.2f} mm, 95th {rep['scan_to_surface']['p95_mm']:.2f} mm")
@@ -438,6 +439,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("-o", "--output", required=True, metavar="FITTED.ply",
                    help="fitted body in template topology (written only if the fit converged)")
     s.add_argument("--report", metavar="fit.json", help="accuracy report (JSON)")
+    s.add_argument("--posed", metavar="POSED.glb",
+                   help="without markers: also write the fit in the scan's own pose (GLB: "
+                        "with the skeleton in that pose; PLY/OBJ/STL: the posed positions)")
+    s.add_argument("--pose-out", metavar="POSE.json",
+                   help="without markers: the pose recovered from the scan, as a pose file "
+                        "(poses any body: bodyshape synth --pose POSE.json)")
     s.add_argument("--truth", metavar="TRUTH.ply",
                    help="true body, scan frame (default: <SCAN>_truth.ply if it exists)")
     s.add_argument("--no-truth", action="store_true", help="ignore a <SCAN>_truth.ply beside")

@@ -77,11 +77,20 @@ SCAN_SAMPLES = 8000
 SHAPE_REG = 1e-7
 POSE_REG = 1e-6
 LEAN_REG = 1e-3
-#: Bones held nearer rest than the others (times POSE_REG): a scan sees a
-#: hand and a foot from few points, and a wrist's or ankle's turn moves
-#: many vertices (a quarter of the template's are the hands') that it
-#: barely sees.
-STIFFNESS = {"wrist": 30.0, "foot": 10.0}
+#: How firmly each bone is held at rest (times POSE_REG), about its hinge
+#: axis (across the bone, in the body's frontal plane: a knee's or elbow's
+#: flexion), its own length (twist) and the third axis (a knee bending
+#: sideways).  A knee or elbow hinges and barely does anything else; a
+#: limb's twist is seen only from its cross-section's shape; a scan sees a
+#: hand and a foot from few points while a wrist's or ankle's turn moves
+#: many vertices (a quarter of the template's are the hands'), and a foot
+#: stands flat; the spine bends little in a standing scan, and a bend
+#: there trades off against the shape's height.
+STIFFNESS = {"lowerleg01": (1.0, 100.0, 1000.0), "lowerarm01": (1.0, 10.0, 1000.0),
+             "upperleg01": (1.0, 10.0, 1.0), "upperarm01": (1.0, 10.0, 1.0),
+             "clavicle": (3.0, 10.0, 3.0), "spine04": (10.0, 10.0, 10.0),
+             "spine02": (10.0, 10.0, 10.0), "neck01": (3.0, 3.0, 3.0),
+             "wrist": (30.0, 30.0, 30.0), "foot": (100.0, 100.0, 100.0)}
 FLOOR_WEIGHT = 4000.0
 #: Levenberg-Marquardt damping of each step (a share of each unknown's own
 #: curvature: the shape weights' columns are far smaller than the turns').
@@ -156,12 +165,25 @@ class Articulated:
         self.S = sp.csr_matrix((self.weights.ravel(), self.joints.ravel(),
                                 np.arange(0, 4 * V + 1, 4)), shape=(V, B))
         self.below = np.stack([r.subtree(r.bone_names[b]) for b in self.fit], axis=1)  # (B, nF)
-        self.inside = self.below[self.joints]                         # (V, 4, nF)
-        self.share = np.einsum("vk,vkf->vf", self.weights, self.inside)
+        inside = self.below[self.joints].astype(float)                # (V, 4, nF)
+        self.inside_t = np.ascontiguousarray(inside.transpose(0, 2, 1))
+        self.share = np.einsum("vk,vkf->vf", self.weights, inside)
+        self.C_t = np.ascontiguousarray(self.C.transpose(1, 2, 0))      # (V, 3, k)
         self.soles = np.argsort(self.mu[:, 1])[:SOLE_VERTICES]
         # The parent's index of each fitted bone (-1 for the root).
         self.fit_parent = r.parents[self.fit]
-        self.stiffness = np.array([STIFFNESS.get(n.split(".")[0], 1.0) for n in FIT_BONES])
+        self.stiffness = np.array([STIFFNESS.get(n.split(".")[0], (1.0, 1.0, 1.0))
+                                   for n in FIT_BONES])
+        # Each fitted bone's hinge, length and third axis on the mean body.
+        sk = self.rig.skeleton(self.mu)
+        along = sk.tails[self.fit] - sk.heads[self.fit]
+        along /= np.linalg.norm(along, axis=1, keepdims=True)
+        hinge = np.cross(along, [0.0, 0.0, 1.0])
+        small = np.linalg.norm(hinge, axis=1) < 0.3          # a bone pointing forward
+        hinge[small] = [1.0, 0.0, 0.0]
+        hinge -= np.einsum("bi,bi->b", hinge, along)[:, None] * along
+        hinge /= np.linalg.norm(hinge, axis=1, keepdims=True)
+        self.axes = np.stack([hinge, along, np.cross(hinge, along)], axis=2)  # (nF, 3, 3)
 
     def rest(self, w: np.ndarray) -> np.ndarray:
         """(V, 3) the rest body of weights w (k,)."""
@@ -196,25 +218,21 @@ class Articulated:
         """
         D, jp, j = self.kinematics(rest, G, shift)
         t = jp - np.einsum("bij,bj->bi", D, j)
-        carried = np.einsum("vkij,vj->vki", D[self.joints], rest) + t[self.joints]
+        carried = (D[self.joints] @ rest[:, None, :, None])[..., 0] + t[self.joints]
         posed = np.einsum("vk,vki->vi", self.weights, carried)
         return posed, carried, D, jp, j
 
-    def jacobian(self, carried, D, jp, with_shape: bool) -> np.ndarray:
-        """(V, 3, n) d(posed vertex)/d(params): [w (k) if with_shape, e_b (3 nF), shift (3)]."""
-        V = self.V
-        # u_vb = sum over the influences below b of weight * carried - share * head_b.
-        u = np.einsum("vk,vkf,vki->vfi", self.weights, self.inside, carried) \
+    def linearize(self, carried, D, jp) -> Linearization:
+        """The posed body's first-order response to the parameters at this pose.
+
+        Parameters are ordered [w (k), e_b (3 per fitted bone), shift (3)],
+        ``e_b`` a world-frame turn of fitted bone b (and all below it) about
+        its posed head.
+        """
+        # u_vb = sum over the influences below b of weight * carried - share * head_b:
+        # a turn e_b moves vertex v by e_b x u_vb.
+        u = self.inside_t @ (self.weights[:, :, None] * carried) \
             - self.share[:, :, None] * jp[self.fit][None]
-        # d/de (e x u) = -[u]x : (V, 3, 3) per fitted bone.
-        cross = np.zeros((V, len(self.fit), 3, 3))
-        cross[..., 0, 1], cross[..., 0, 2] = u[..., 2], -u[..., 1]
-        cross[..., 1, 0], cross[..., 1, 2] = -u[..., 2], u[..., 0]
-        cross[..., 2, 0], cross[..., 2, 1] = u[..., 1], -u[..., 0]
-        Jp = cross.transpose(0, 2, 1, 3).reshape(V, 3, -1)
-        Jt = np.broadcast_to(np.eye(3), (V, 3, 3))
-        if not with_shape:
-            return np.concatenate([Jp, Jt], axis=2)
         # Shape: each bone turns its share of the rest change (D_b C_v), and
         # its head's move is carried down the tree (dt_b = djp_b - D_b dj_b).
         djp = np.empty((self.B, 3, self.k))
@@ -222,9 +240,42 @@ class Articulated:
             djp[b] = self.dheads[b] if p < 0 else djp[p] + D[p] @ (self.dheads[b] - self.dheads[p])
         dt = djp - np.einsum("bij,bjk->bik", D, self.dheads)
         A = np.einsum("vk,vkij->vij", self.weights, D[self.joints])        # (V, 3, 3)
-        Js = np.einsum("vij,kvj->vik", A, self.C) \
-            + (self.S @ dt.reshape(self.B, -1)).reshape(V, 3, self.k)
-        return np.concatenate([Js, Jp, Jt], axis=2)
+        Sdt = (self.S @ dt.reshape(self.B, -1)).reshape(self.V, 3, self.k)
+        return Linearization(self, u, A, Sdt)
+
+
+@dataclass
+class Linearization:
+    """d(posed vertex)/d(parameters) at one pose, projected on directions on demand.
+
+    Attributes
+    ----------
+    model : Articulated
+    u : (V, nF, 3) float
+        A turn e_b of fitted bone b moves vertex v by ``e_b x u[v, b]``.
+    A : (V, 3, 3) float
+        Each vertex's blended skin rotation (applied to a rest change).
+    Sdt : (V, 3, k) float
+        Each vertex's move through its bones' heads, per shape weight.
+    """
+
+    model: Articulated
+    u: np.ndarray
+    A: np.ndarray
+    Sdt: np.ndarray
+
+    @property
+    def n(self) -> int:
+        """Number of parameters."""
+        return self.model.k + 3 * len(self.model.fit) + 3
+
+    def rows(self, vertices: np.ndarray, directions: np.ndarray) -> np.ndarray:
+        """(m, n) d(direction . posed vertex)/d(parameters) for vertices (m,) and directions (m, 3)."""
+        v, d = vertices, directions
+        shape = ((np.einsum("mji,mj->mi", self.A[v], d))[:, None, :] @ self.model.C_t[v])[:, 0] \
+            + (d[:, None, :] @ self.Sdt[v])[:, 0]
+        pose = np.cross(self.u[v], d[:, None, :]).reshape(len(v), -1)
+        return np.concatenate([shape, pose, d], axis=1)
 
 
 def _step_rotations(G, D, fit, fit_parent, e):
@@ -284,27 +335,31 @@ def fit_articulated(model: Articulated, scan: ScanTarget, w0: np.ndarray | None 
         rest = m.rest(w)
         y, carried, D, jp, _ = m.pose(rest, G, shift)
         yn = vertex_normals(y, m.faces, m.incidence)
-        J = m.jacobian(carried, D, jp, True)                            # (V, 3, n)
-        n = J.shape[2]
-        # Body to scan.
-        dist, nn = scan.tree.query(y, k=1, workers=-1)
-        ok = (dist < max_dist) & ~scan.border[nn]
+        lin = m.linearize(carried, D, jp)
+        n = lin.n
+        # Body to scan (queries bounded: a far vertex is dropped anyway).
+        dist, nn = scan.tree.query(y, k=1, distance_upper_bound=max_dist, workers=-1)
+        ok = np.isfinite(dist)
+        nn = np.where(ok, nn, 0)
+        ok &= ~scan.border[nn]
         ok &= normals_agree(np.einsum("ij,ij->i", yn, scan.normals[nn]), scan.oriented)
+        vi1 = np.flatnonzero(ok)
         q, qn = scan.points[nn[ok]], scan.normals[nn[ok]]
         r_pl = np.einsum("ic,ic->i", qn, y[ok] - q)
         rw = 1.0 / (1.0 + (r_pl / scale) ** 2)
-        Ja = rw[:, None] * np.einsum("ic,icn->in", qn, J[ok])
+        Ja = rw[:, None] * lin.rows(vi1, qn)
         ba = -rw * r_pl
         # Scan to body.
-        dist2, vi = cKDTree(y).query(sp_pts, k=1, workers=-1)
-        ok2 = dist2 < max_dist
+        dist2, vi = cKDTree(y).query(sp_pts, k=1, distance_upper_bound=max_dist, workers=-1)
+        ok2 = np.isfinite(dist2)
+        vi = np.where(ok2, vi, 0)
         ok2 &= normals_agree(np.einsum("ij,ij->i", yn[vi], sp_nrm), scan.oriented)
         v2, p2 = vi[ok2], sp_pts[ok2]
         r2 = np.einsum("ic,ic->i", yn[v2], y[v2] - p2)
         rw2 = 1.0 / (1.0 + (r2 / scale) ** 2)
         # The two directions weigh alike whatever their counts.
         s2 = np.sqrt(max(1, ok.sum()) / max(1, ok2.sum()))
-        Jc = (s2 * rw2)[:, None] * np.einsum("ic,icn->in", yn[v2], J[v2])
+        Jc = (s2 * rw2)[:, None] * lin.rows(v2, yn[v2])
         bc = -s2 * rw2 * r2
         rows, rhs = [Ja, Jc], [ba, bc]
         # Priors, scaled by the matches' count (so they weigh the same
@@ -316,18 +371,27 @@ def fit_articulated(model: Articulated, scan: ScanTarget, w0: np.ndarray | None 
         rows.append(Rs)
         rhs.append(-np.sqrt(SHAPE_REG * nd) * w / m.stdev)
         theta = np.stack([Rotation.from_matrix(G[b]).as_rotvec() for b in m.fit])
+        # Each turn's rotation vector (theta + Dp^T e to first order), on
+        # the bone's own axes.
         Rp = np.zeros((3 * nF, n))
+        proj = np.einsum("fij->fji", m.axes)                            # (nF, 3, 3): F^T
         for i, p in enumerate(m.fit_parent):
-            Rp[3 * i:3 * i + 3, k + 3 * i:k + 3 * i + 3] = np.eye(3) if p < 0 else D[p].T
-        lam = np.sqrt(POSE_REG * nd * np.repeat(m.stiffness, 3))
+            Rp[3 * i:3 * i + 3, k + 3 * i:k + 3 * i + 3] = proj[i] @ (np.eye(3) if p < 0
+                                                                       else D[p].T)
+        lam = np.sqrt(POSE_REG * nd * m.stiffness.ravel())
+        target = np.einsum("fij,fj->fi", proj, theta).ravel()
         # The scan was stood upright on its floor: the whole body's lean is
         # held firmly (the shape model's components can lean it too, and
         # the two would drift together), its heading loosely.
-        lam[[0, 2]] = np.sqrt(LEAN_REG * nd)
+        Rp[:3] = 0.0
+        Rp[:3, k:k + 3] = np.eye(3)
+        target[:3] = theta[0]
+        lam[:3] = np.sqrt(nd * np.array([LEAN_REG, POSE_REG, LEAN_REG]))
         rows.append(lam[:, None] * Rp)
-        rhs.append(-lam * theta.ravel())
+        rhs.append(-lam * target)
         if floor is not None:
-            Jf = J[m.soles, 1, :].mean(0, keepdims=True)
+            Jf = lin.rows(m.soles, np.tile([0.0, 1.0, 0.0], (len(m.soles), 1))).mean(0,
+                                                                                  keepdims=True)
             rows.append(np.sqrt(FLOOR_WEIGHT) * Jf)
             rhs.append(np.sqrt(FLOOR_WEIGHT) * np.array([floor - y[m.soles, 1].mean()]))
         A = np.vstack(rows)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -32,7 +33,8 @@ def truth_beside(scan: str | Path) -> Path | None:
 def fit_files(scan: str | Path, markers: str | Path | None, output: str | Path | None = None,
               report: str | Path | None = None, truth: str | Path | None = None,
               frame: str = "body", progress=None, template: Template | None = None,
-              prior="default", schedule=DEFAULT_SCHEDULE, unit: str | None = None) -> FitResult:
+              prior="default", schedule=DEFAULT_SCHEDULE, unit: str | None = None,
+              posed: str | Path | None = None, pose_out: str | Path | None = None) -> FitResult:
     """Fit a scan file (with its marker CSV, or without); write the fitted body (if converged) and report.
 
     A fit that does not converge is not written; the report (if asked for)
@@ -56,6 +58,15 @@ def fit_files(scan: str | Path, markers: str | Path | None, output: str | Path |
     prior : "default", a model file path, a ShapePrior or None
     unit : {"m", "cm", "mm"}, optional
         Without markers, the scan's unit (else from the body's height).
+    posed : str or Path, optional
+        Without markers: the fit in the pose the scan was taken in (a GLB
+        carries the default rig's skeleton in that pose, bound to the rest
+        body; other formats the posed positions), metres, +Y up, feet on
+        y = 0; with ``frame="scan"`` a PLY/OBJ/STL is in the scan's frame
+        and units, over the scan.
+    pose_out : str or Path, optional
+        Without markers: the recovered pose as a pose file (the project's
+        schema, :mod:`bodyshape_app.rig.poses`), which poses any body.
 
     Returns
     -------
@@ -65,6 +76,12 @@ def fit_files(scan: str | Path, markers: str | Path | None, output: str | Path |
     if frame not in FRAMES:
         raise BodyShapeError(f"frame must be body or scan, not {frame!r}")
     out_fmt = mesh_format(output) if output is not None else None
+    posed_fmt = mesh_format(posed) if posed is not None else None
+    if markers is not None and (posed is not None or pose_out is not None):
+        raise BodyShapeError("--posed and --pose-out come from a fit without --markers (a "
+                             "marker fit is made in the template's pose)")
+    if pose_out is not None and Path(pose_out).suffix.lower() != ".json":
+        raise BodyShapeError(f"{pose_out}: a pose file is JSON (.json)")
     s = read_scan(scan)
     mk = read_markers(markers) if markers is not None else None
     tv = None
@@ -77,6 +94,8 @@ def fit_files(scan: str | Path, markers: str | Path | None, output: str | Path |
     with staged_files() as staged:
         tmp_out = staged.add(output) if output is not None else None
         tmp_report = staged.add(report) if report is not None else None
+        tmp_posed = staged.add(posed) if posed is not None else None
+        tmp_pose = staged.add(pose_out) if pose_out is not None else None
         res = fit_scan(s.points, mk, s.normals, template=template, truth=tv, notes=s.notes,
                        progress=progress, prior=prior, schedule=schedule, unit=unit)
         res.report.update({"scan": str(scan),
@@ -90,6 +109,22 @@ def fit_files(scan: str | Path, markers: str | Path | None, output: str | Path |
                 res.report["output"] = str(output)
             else:
                 staged.drop(tmp_out)
+        for tmp in (tmp_posed, tmp_pose):
+            if tmp is not None and not res.converged:
+                staged.drop(tmp)
+        if tmp_posed is not None and res.converged:
+            if frame == "scan" and posed_fmt != "glb":
+                write_mesh(tmp_posed, res.scan_vertices, template.faces, fmt=posed_fmt,
+                           dtype=np.float64)
+            else:
+                write_mesh(tmp_posed, res.vertices, template.faces, fmt=posed_fmt,
+                           dtype=np.float64, rig="default" if posed_fmt == "glb" else None,
+                           pose=res.pose.pose())
+            res.report["posed_output"] = str(posed)
+        if tmp_pose is not None and res.converged:
+            doc = res.pose.pose_document(f"the pose of {Path(scan).name}, fitted by BodyShape")
+            tmp_pose.write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8")
+            res.report["pose_output"] = str(pose_out)
         if tmp_report is not None:
             tmp_report.write_text(fit_report_text(res.report), encoding="utf-8")
     if not res.converged:
