@@ -80,14 +80,15 @@ LEAN_REG = 1e-3
 #: How firmly each bone is held at rest (times POSE_REG), about its hinge
 #: axis (across the bone, in the body's frontal plane: a knee's or elbow's
 #: flexion), its own length (twist) and the third axis (a knee bending
-#: sideways).  A knee or elbow hinges and barely does anything else; a
-#: limb's twist is seen only from its cross-section's shape; a scan sees a
-#: hand and a foot from few points while a wrist's or ankle's turn moves
-#: many vertices (a quarter of the template's are the hands'), and a foot
-#: stands flat; the spine bends little in a standing scan, and a bend
+#: sideways).  A knee or elbow hinges and barely does anything else (a
+#: forearm twists some); a shoulder is a ball joint, held alike about every
+#: axis; a hip's twist is seen only from the thigh's cross-section; a scan
+#: sees a hand and a foot from few points while a wrist's or ankle's turn
+#: moves many vertices (a quarter of the template's are the hands'), and a
+#: foot stands flat; the spine bends little in a standing scan, and a bend
 #: there trades off against the shape's height.
 STIFFNESS = {"lowerleg01": (1.0, 100.0, 1000.0), "lowerarm01": (1.0, 10.0, 1000.0),
-             "upperleg01": (1.0, 10.0, 1.0), "upperarm01": (1.0, 10.0, 1.0),
+             "upperleg01": (1.0, 10.0, 1.0),
              "clavicle": (3.0, 10.0, 3.0), "spine04": (10.0, 10.0, 10.0),
              "spine02": (10.0, 10.0, 10.0), "neck01": (3.0, 3.0, 3.0),
              "wrist": (30.0, 30.0, 30.0), "foot": (100.0, 100.0, 100.0)}

@@ -159,33 +159,34 @@ TRIAL_CUTOFF = 0.05
 
 
 def _markerless_start(pts, normals, prior: ShapePrior, template: Template, unit, notes):
-    """Orient a scan without markers and fit the shape model to it.
+    """Orient a scan without markers and fit the posed shape model to it.
 
     Each heading :func:`~model_builder.fitting.orient.orient` allows is
-    tried on a subsample (the shape model fitted to it, scored by the mean
-    capped distance of the scan's points to the body); the best is kept,
-    its placement refined to the body's, and the start fitted in full.
+    tried on a subsample (the shape model and its placement fitted to it,
+    the pose held, scored by the mean capped distance of the scan's points
+    to the body); the best is kept and the articulated start
+    (:func:`~model_builder.fitting.articulated.fit_articulated`: shape, pose
+    and placement) fitted in full.
 
     Returns
     -------
-    (Alignment, keep (N,) bool, start (V, 3), ScanTarget)
+    (Alignment, keep (N,) bool, ArticulatedFit, ScanTarget, Articulated)
     """
     o = orient(pts, unit)
     notes.extend(o.notes)
     body = pts[o.keep]
     nb = None if normals is None else np.asarray(normals, float)[o.keep]
     # The start: the model's body of the scan's height (the regression on
-    # stature), not its average one: nothing else fixes the height, since
-    # point-to-plane matches slide along the body's vertical walls.
+    # stature), not its average one.  Only the start: the prior stays the
+    # population's, since the scan's height misses the unseen crown by an
+    # amount no constant knows, and a prior centred on a guess keeps its bias.
     height = float(np.ptp(o.candidates[0].to_work(body)[:, 1])) + CROWN_UNSEEN
     try:
         w0 = ShapeModel.load(prior.path).predict_weights({"stature": height})
-        prior = ShapePrior(prior.mean + w0 @ prior.components, prior.components,
-                           prior.stdev, prior.path)
     except (BodyShapeError, OSError):
-        pass      # a prior without a regression (a bare PCA): its mean body
+        w0 = np.zeros(len(prior.components))   # a bare PCA: its mean body
     model = Articulated(prior.mean, prior.components, prior.stdev, template.faces)
-    mean = prior.mean.reshape(-1, 3)
+    mean = model.rest(w0)
     # The mean body's own placement: feet on the floor, its middle.
     anchor = np.array([np.median(mean[:, 0]), mean[:, 1].min(), np.median(mean[:, 2])])
     rng = np.random.default_rng(0)
@@ -197,7 +198,7 @@ def _markerless_start(pts, normals, prior: ShapePrior, template: Template, unit,
                        cand.unit, cand.factor)
         trial = ScanTarget.build(al.to_work(body[sub]),
                                  None if nb is None else al.directions_to_work(nb[sub]))
-        fit = fit_articulated(model, trial, floor=anchor[1], iterations=TRIAL_ITERATIONS,
+        fit = fit_articulated(model, trial, w0, floor=anchor[1], iterations=TRIAL_ITERATIONS,
                               shape_only=TRIAL_ITERATIONS, scan_samples=TRIAL_SCAN_SAMPLES)
         d, _ = cKDTree(fit.posed).query(trial.points, k=1, workers=-1)
         score = float(np.mean(np.minimum(d, TRIAL_CUTOFF)))
@@ -206,5 +207,5 @@ def _markerless_start(pts, normals, prior: ShapePrior, template: Template, unit,
             best = (score, al)
     al = best[1]
     scan = ScanTarget.build(al.to_work(body), None if nb is None else al.directions_to_work(nb))
-    fit = fit_articulated(model, scan, floor=anchor[1])
+    fit = fit_articulated(model, scan, w0, floor=anchor[1])
     return al, o.keep, fit, scan, model

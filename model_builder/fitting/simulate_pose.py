@@ -50,8 +50,14 @@ def random_person_pose(rng: np.random.Generator, ranges: dict | None = None) -> 
     return out
 
 
-def pose_turns(pose: dict) -> dict:
-    """Bone name (default rig) to its turn (3, 3) in the body's rest frame."""
+def pose_turns(pose: dict, forearms: dict | None = None) -> dict:
+    """Bone name (default rig) to its turn (3, 3) in the body's rest frame.
+
+    ``forearms`` maps ``L`` and ``R`` to each forearm's rest direction (3,):
+    an elbow bends about its hinge, across the forearm in the body's frontal
+    plane (about the body's left-right axis only for an arm hanging straight
+    down); without it, about the left-right axis.
+    """
     turns = {}
     for side, sign in (("L", 1.0), ("R", -1.0)):
         def get(name):
@@ -61,8 +67,13 @@ def pose_turns(pose: dict) -> dict:
         arm = Rotation.from_rotvec([-get("shoulder_flexion"), 0, 0]) * \
             Rotation.from_rotvec([0, 0, sign * get("shoulder_abduction")])
         turns[f"upperarm01.{side}"] = arm.as_matrix()
+        hinge = np.array([-1.0, 0.0, 0.0])
+        if forearms is not None:
+            hinge = np.cross(forearms[side], [0.0, 0.0, 1.0])
+            hinge /= np.linalg.norm(hinge)
+        # A positive turn about d x front brings the hand forward.
         turns[f"lowerarm01.{side}"] = Rotation.from_rotvec(
-            [-get("elbow_flexion"), 0, 0]).as_matrix()
+            get("elbow_flexion") * hinge).as_matrix()
         turns[f"upperleg01.{side}"] = Rotation.from_rotvec(
             [0, 0, sign * get("hip_abduction")]).as_matrix()
     turns["head"] = Rotation.from_rotvec([0, np.radians(pose.get("head_turn", 0.0)), 0]).as_matrix()
@@ -116,8 +127,9 @@ def pose_person(rest: np.ndarray, pose: dict, rig: Rig | None = None) -> np.ndar
     """
     rig = rig or load_rig("default")
     rest = np.asarray(rest, float)
-    turns = pose_turns(pose)
     j = rig.regressor[:rig.n_bones] @ rest
+    forearms = {s: j[rig.bone(f"wrist.{s}")] - j[rig.bone(f"lowerarm01.{s}")] for s in "LR"}
+    turns = pose_turns(pose, forearms)
     D = np.empty((rig.n_bones, 3, 3))
     jp = np.empty((rig.n_bones, 3))
     for b, p in enumerate(rig.parents):
