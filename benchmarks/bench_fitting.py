@@ -26,7 +26,7 @@ def main() -> None:
 
     from bodyshape_app.io.meshes import read_mesh
     from bodyshape_app.mesh.template import load_template
-    from model_builder.fitting import fit_scan, point_to_mesh_distance, similarity
+    from bodyshape_app.fitting import fit_scan, point_to_mesh_distance, similarity
     from model_builder.fitting.simulate import simulate_scan
 
     ap = argparse.ArgumentParser()

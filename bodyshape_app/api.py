@@ -13,6 +13,10 @@ Everything here is re-exported by :mod:`bodyshape_app`::
     person = bs.edit(model, "scan_fitted.ply", {"weight": 70}, hold=["stature"], exact=True)
     bs.measure("body.ply")                         # every measurement of a mesh file
 
+    me = bs.fit_scan("my_scan.ply")                # a scan, no markers, in its own pose
+    me.report["scan_to_surface"], me.pose.report() # how well, and the pose it stood in
+    bs.edit(model, me, {"weight": 70}, exact=True) # the scanned person, edited
+
 Values are SI (metres, kilograms) unless ``units`` says otherwise; masses
 stay kilograms whatever ``units`` is.
 
@@ -28,6 +32,7 @@ from __future__ import annotations
 import numbers
 import os
 from collections.abc import Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -39,7 +44,7 @@ from .measurement.fine import fine_measurer
 from .io.meshes import read_body_file
 from .model.shape_model import ShapeModel
 from .model.body import Body
-from .model.edit import edit_body
+from .model.edit import Individual, edit_body
 from .model.synthesis import to_si
 from .model.synthesis import synthesize as _synthesize
 from .mesh.template import load_template
@@ -235,6 +240,93 @@ def edit(model: ShapeModel, body, changes: dict[str, float], *,
     resolution = _resolution_of(body, resolution)
     return edit_body(model, _vertices_of(body), to_si(model, changes, units),
                      hold=hold, exact=bool(exact), resolution=resolution)
+
+
+@dataclass(eq=False)
+class FittedBody(Body):
+    """A scan fitted: the person's body in the rest pose, and how it was found.
+
+    Attributes
+    ----------
+    report : dict
+        The fit report (:mod:`bodyshape_app.fitting.report`): scan-to-surface
+        distance and coverage per body region, what was removed, timings.
+    pose : FittedPose or None
+        Without markers, the pose the scan stood in
+        (:class:`~bodyshape_app.fitting.articulated.FittedPose`: ``report()``
+        in degrees, ``pose()`` to pose any body with it).
+    posed_vertices : (V, 3) float64 or None
+        The fit in the scan's frame, units and pose.
+    """
+
+    report: dict = field(default_factory=dict)
+    pose: object = None
+    posed_vertices: np.ndarray | None = None
+
+
+def fit_scan(scan, markers=None, *, model=None, units: str | None = None,
+             progress=None) -> FittedBody:
+    """Fit the template to a person's scan: their body, in the rest pose, ready to edit.
+
+    Parameters
+    ----------
+    scan : path or (N, 3) array
+        A scan file (PLY, OBJ, STL, GLB: a mesh or a point cloud; any up
+        axis, heading and unit) or its points.
+    markers : path or dict of str to (3,) float, optional
+        Landmark markers (a CSV ``name,x,y,z``, or a dict) in the scan's
+        frame and units.  Without them the scan is oriented from its points
+        and the shape model is fitted to it with a pose (the person standing
+        as they stood), then unposed.
+    model : ShapeModel, optional
+        The shape model whose individual the result is (its PCA weights and
+        measurements); the bundled combined model by default.  The fit's
+        start is always the bundled combined model.
+    units : {"m", "cm", "mm"}, optional
+        Without markers, the scan's unit (else from the body's height).
+    progress : callable(done, total), optional
+        Called as the registration proceeds.
+
+    Returns
+    -------
+    FittedBody
+        Its ``vertices`` in the body's frame (metres, +Y up, feet on y = 0).
+
+    Raises
+    ------
+    BodyShapeError
+        A scan that is no standing person, bad markers, or a fit that did
+        not converge (why, in one line).
+    """
+    from .fitting.fit import fit_scan as _fit
+    from .fitting.scan import read_markers, read_scan
+
+    if units is not None:
+        _check_choice("units", units, ("m", "cm", "mm"))
+    model = load_model() if model is None else model
+    _check_model(model)
+    notes, normals = [], None
+    if isinstance(scan, (str, os.PathLike)):
+        s = read_scan(scan)
+        points, normals, notes = s.points, s.normals, s.notes
+    elif isinstance(scan, np.ndarray):
+        points = scan
+    else:
+        raise BodyShapeError(f"scan must be a path or an (N, 3) array of points, "
+                             f"not {type(scan).__name__}")
+    if isinstance(markers, (str, os.PathLike)):
+        markers = read_markers(markers)
+    elif markers is not None and not isinstance(markers, Mapping):
+        raise BodyShapeError("markers must be a CSV path or a dict, name -> (x, y, z)")
+    res = _fit(points, dict(markers) if markers else None, normals, notes=notes,
+               progress=progress, unit=units)
+    if not res.converged:
+        raise BodyShapeError("the fit did not converge: "
+                             + "; ".join(res.report["not_converged_because"]))
+    individual = Individual.from_vertices(model, res.vertices)
+    return FittedBody(individual.weights, res.vertices, {}, dict(individual.measured),
+                      faces=model.template.faces, report=res.report, pose=res.pose,
+                      posed_vertices=res.scan_vertices)
 
 
 def measure(body) -> dict[str, float]:

@@ -17,7 +17,7 @@ I/O); the runtime never imports the builder.
 from bodyshape_app import __version__
 from model_builder.build import build_model, write_model
 from model_builder.corpus import generate_corpus, load_corpus
-from model_builder.fitting import fit_files, fit_scan
+from bodyshape_app.fitting import fit_files, fit_scan
 
 __all__ = ["__version__", "build_model", "fit_files", "fit_scan", "generate_corpus",
            "load_corpus", "write_model"]

@@ -19,8 +19,8 @@ from model_builder.default_models import build_default_models
 from model_builder.corpus import DEFAULT_N, build_twins, generate_corpus
 from model_builder.corpus.report import report
 from model_builder.evaluate import evaluate
-from model_builder.fitting import fit_files
-from model_builder.fitting.files import truth_beside
+from bodyshape_app.fitting import fit_files
+from bodyshape_app.fitting.files import truth_beside
 from model_builder.fitting.simulate import random_pose, simulate_scan_files
 from model_builder.from_scans import model_from_scans
 from model_builder.makehuman import MakeHumanBody, import_makehuman

@@ -2,7 +2,7 @@
 
 ``bodyshape-build model --from-scans SCAN_DIR -o MODEL.npz`` fits every scan
 in ``SCAN_DIR`` (``<name>.ply``, with ``<name>_markers.csv`` beside it or,
-without, oriented from its points: :mod:`model_builder.fitting.orient`) on a
+without, oriented from its points: :mod:`bodyshape_app.fitting.orient`) on a
 dask.distributed cluster (a local cluster of worker processes, or an existing
 one given by its scheduler address), writes each fitted body into a work
 folder as it arrives, skips and reports scans that fail, and on a rerun fits
@@ -42,8 +42,8 @@ from bodyshape_app.model.model_file import check_model_path
 from model_builder.build import BuiltModel, model_from_corpus, select_attributes
 from model_builder.corpus.schema import (ATTRIBUTES, FORMAT_VERSION, MANIFEST, CorpusRow,
                                          measurement_record, write_corpus)
-from model_builder.fitting import fit_files
-from model_builder.fitting.report import write_fit_report
+from bodyshape_app.fitting import fit_files
+from bodyshape_app.fitting.report import write_fit_report
 
 log = logging.getLogger(__name__)
 
@@ -291,7 +291,7 @@ def fit_folder(scan_dir: str | Path, work: str | Path | None = None,
     scheduler : str, optional
         Address of an existing dask scheduler (``tcp://host:8786``); a local
         cluster of ``workers`` processes otherwise.
-    prior : see :func:`model_builder.fitting.fit_scan`
+    prior : see :func:`bodyshape_app.fitting.fit_scan`
     progress : callable(done, total), optional
 
     Returns

@@ -18,7 +18,7 @@ from bodyshape_app.model.shape_model import ShapeModel
 from bodyshape_app.model.synthesis import synthesize
 from hostile import assert_clean_exit, run_main
 from model_builder.cli import main as build_main
-from model_builder.fitting.scan import write_point_cloud
+from bodyshape_app.fitting.scan import write_point_cloud
 from model_builder.fitting.simulate import simulate_scan
 
 
@@ -162,7 +162,7 @@ def test_without_markers_the_bare_template_start_is_refused(tmp_path):
 def test_orient_finds_up_unit_floor_and_the_two_headings(z_up, unit, heading):
     # The orientation stage alone, on the template's points: one of the two
     # candidates is the true rotation, the unit and the floor are found.
-    from model_builder.fitting.orient import orient
+    from bodyshape_app.fitting.orient import orient
 
     rng = np.random.default_rng(1)
     v = load_template().vertices

@@ -22,11 +22,10 @@ from bodyshape_app.model.synthesis import synthesize
 from bodyshape_app.rig.poses import pose_body, read_pose
 from hostile import run_main
 from model_builder.cli import main as build_main
-from model_builder.fitting.articulated import (
-    Articulated, ArticulatedFit, _step_rotations, fitted_pose, unpose,
-)
-from model_builder.fitting.prior import load_prior
-from model_builder.fitting.scan import write_point_cloud
+from bodyshape_app.fitting.articulated import ArticulatedFit, fitted_pose, unpose
+from bodyshape_app.fitting.posed_model import Articulated, step_rotations
+from bodyshape_app.fitting.prior import load_prior
+from bodyshape_app.fitting.scan import write_point_cloud
 from model_builder.fitting.simulate import simulate_scan
 from model_builder.fitting.simulate_pose import pose_person, pose_turns, random_person_pose
 
@@ -58,7 +57,7 @@ def test_the_skin_jacobian_is_the_finite_difference_of_the_posed_body(model):
     k, nF = model.k, len(model.fit)
     for _ in range(3):
         x = rng.normal(size=lin.n) * 1e-6
-        G2 = _step_rotations(G, D, model.fit, model.fit_parent, x[k:k + 3 * nF].reshape(nF, 3))
+        G2 = step_rotations(G, D, model.fit, model.fit_parent, x[k:k + 3 * nF].reshape(nF, 3))
         y2 = model.pose(model.rest(w + x[:k]), G2, shift + x[k + 3 * nF:])[0]
         moved = np.einsum("mi,mi->m", y2[vertices] - y[vertices], directions)
         np.testing.assert_allclose(rows @ x, moved, rtol=1e-4, atol=1e-11)
@@ -169,3 +168,36 @@ def test_a_posed_scan_without_markers_becomes_the_persons_rest_body(tmp_path):
     r = u @ np.diag([1, 1, np.sign(np.linalg.det(u @ vt))]) @ vt
     assert np.linalg.norm(a @ r - b, axis=1).mean() < 0.008
     np.testing.assert_allclose(read_body(glb), fitted, atol=1e-5)   # bound to the rest body
+
+
+def test_fit_scan_refuses_what_is_no_scan_in_one_error():
+    import bodyshape_app as bs
+
+    with pytest.raises(bs.BodyShapeError, match="needs at least"):
+        bs.fit_scan(np.zeros((10, 3)))
+    with pytest.raises(bs.BodyShapeError, match="scan must be a path"):
+        bs.fit_scan({"x": 1})
+    with pytest.raises(bs.BodyShapeError, match="units"):
+        bs.fit_scan(np.zeros((10, 3)), units="furlong")
+
+
+@pytest.mark.slow
+def test_the_api_fits_a_posed_scan_into_an_individual_to_edit(tmp_path):
+    import bodyshape_app as bs
+
+    model = bs.load_model("female")
+    truth = synthesize(model, {"stature": 1.62, "weight": 64.0}).vertices
+    posed = pose_person(truth, {"shoulder_abduction.L": -15.0, "shoulder_abduction.R": 20.0,
+                                "elbow_flexion.L": 20.0, "head_turn": -8.0})
+    tpl = load_template()
+    sc = simulate_scan(posed, tpl.faces, tpl.landmarks, n_points=150_000, seed=32)
+    scan = tmp_path / "scan.ply"
+    write_point_cloud(scan, sc.points, sc.normals)
+    me = bs.fit_scan(scan, model=model)
+    assert isinstance(me, bs.Body) and me.report["converged"]
+    assert abs(me.measurements["stature"] - 1.62) < 0.008
+    assert me.pose.report()["bones"]["lowerarm01.L"]["angle_deg"] > 12
+    assert me.posed_vertices.shape == truth.shape
+    heavier = bs.edit(model, me, {"weight": 70.0}, hold=["stature"], exact=True)
+    assert abs(heavier.measurements["weight"] - 70.0) < 0.1
+    assert abs(heavier.measurements["stature"] - me.measurements["stature"]) < 0.002

@@ -9,9 +9,9 @@ from bodyshape_app.core.errors import BodyShapeError
 from bodyshape_app.io.meshes import read_mesh, write_mesh
 from bodyshape_app.mesh.template import load_template
 from model_builder.cli import main as build_main
-from model_builder.fitting import (DEFAULT_SCHEDULE, Stage, fit_files, fit_scan, read_scan,
+from bodyshape_app.fitting import (DEFAULT_SCHEDULE, Stage, fit_files, fit_scan, read_scan,
                                    similarity)
-from model_builder.fitting.scan import read_markers, write_markers, write_point_cloud
+from bodyshape_app.fitting.scan import read_markers, write_markers, write_point_cloud
 from model_builder.fitting.simulate import random_pose, simulate_scan, simulate_scan_files
 
 # A short schedule for the tests that check behaviour rather than accuracy.
@@ -152,9 +152,9 @@ def _run_fit(d, markers, extra=()):
 ])
 def test_bad_markers_exit_2_and_write_nothing(scanned, tmp_path, case, message, capsys,
                                               monkeypatch):
-    import model_builder.fitting.fit as fit
-    import model_builder.fitting.prior as prior
-    import model_builder.fitting.register as register
+    import bodyshape_app.fitting.fit as fit
+    import bodyshape_app.fitting.prior as prior
+    import bodyshape_app.fitting.register as register
 
     def no_fitting(*a, **k):
         raise AssertionError("bad markers must be refused before any fitting work")

@@ -13,13 +13,13 @@ from trimesh.registration import procrustes
 from trimesh.triangles import closest_point
 
 from bodyshape_app.core.errors import BodyShapeError
-from model_builder.fitting.align import Alignment, align, check_markers, detect_unit, similarity
-from model_builder.fitting.correspond import (ScanTarget, border_points, estimate_normals,
+from bodyshape_app.fitting.align import Alignment, align, check_markers, detect_unit, similarity
+from bodyshape_app.fitting.correspond import (ScanTarget, border_points, estimate_normals,
                                               match_scan, point_to_mesh_distance)
-from model_builder.fitting.prior import fit_prior, thin_plate_warp
-from model_builder.fitting.register import AffineSystem, Stage, register
-from model_builder.fitting.report import fit_report_text, not_converged_because, stats_mm
-from model_builder.fitting.scan import read_markers, write_markers
+from bodyshape_app.fitting.prior import fit_prior, thin_plate_warp
+from bodyshape_app.fitting.register import AffineSystem, Stage, register
+from bodyshape_app.fitting.report import fit_report_text, not_converged_because, stats_mm
+from bodyshape_app.fitting.scan import read_markers, write_markers
 
 
 def _rotation(seed):

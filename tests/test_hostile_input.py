@@ -25,7 +25,7 @@ from model_builder.cli import main as build_main
 from model_builder.corpus import load_corpus, read_attributes
 from model_builder.from_scans import read_subjects
 from model_builder.population import read_ansur_table
-from model_builder.fitting.scan import read_markers
+from bodyshape_app.fitting.scan import read_markers
 
 
 @pytest.fixture(scope="module")

@@ -42,8 +42,8 @@ from bodyshape_app.app.state import AppState
 from bodyshape_app.mesh.template import load_template
 from hostile import (REPO, assert_clean_exit, limit_memory, members, npy_of, run_cli, run_main,
                      tiny_model, write_zip)
-from model_builder.fitting import scan_stream
-from model_builder.fitting.scan import read_scan, write_point_cloud
+from bodyshape_app.fitting import scan_stream
+from bodyshape_app.fitting.scan import read_scan, write_point_cloud
 
 EXAMPLES = int(os.environ.get("BODYSHAPE_FUZZ_EXAMPLES", "25"))
 FUZZ = settings(max_examples=EXAMPLES, deadline=None, database=None,
@@ -295,7 +295,7 @@ def test_a_large_binary_scan_is_subsampled_in_bounded_memory(tmp_path):
         for _ in range(n // 1_000_000):
             fh.write(rng.normal(size=(1_000_000, 3)).astype("<f4").tobytes())
     code = textwrap.dedent(f"""
-        from model_builder.fitting.scan import read_scan
+        from bodyshape_app.fitting.scan import read_scan
         s = read_scan({str(path)!r})
         print(len(s.points), s.normals is None, "|".join(s.notes))
     """)
@@ -309,7 +309,7 @@ def test_a_large_binary_scan_is_subsampled_in_bounded_memory(tmp_path):
 def test_streamed_scans_are_the_files_points(tmp_path, monkeypatch):
     """The chunked readers keep exactly every k-th point (PLY with normals,
     STL corners with their triangle's normal), across chunk boundaries."""
-    import model_builder.fitting.scan as scan
+    import bodyshape_app.fitting.scan as scan
     rng = np.random.default_rng(1)
     pts, nrm = rng.normal(size=(20_000, 3)), rng.normal(size=(20_000, 3))
     nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
@@ -338,7 +338,7 @@ def test_streamed_scans_are_the_files_points(tmp_path, monkeypatch):
 
 
 def test_a_scan_header_cannot_declare_more_than_the_file_holds(tmp_path, monkeypatch):
-    import model_builder.fitting.scan as scan
+    import bodyshape_app.fitting.scan as scan
     path = tmp_path / "liar.ply"
     path.write_bytes(_binary_ply_header(10**12) + b"\0" * 12_000)
     monkeypatch.setattr(scan, "SCAN_IN_MEMORY", 1000)

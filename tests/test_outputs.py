@@ -301,7 +301,7 @@ def test_simulate_scan_failure_midway_leaves_nothing(tmp_path, body_ply, monkeyp
 
 
 def test_fit_refuses_an_unwritable_report_before_fitting(tmp_path, body_ply, monkeypatch):
-    import model_builder.fitting.files as fitting
+    import bodyshape_app.fitting.files as fitting
     from model_builder.fitting.simulate import simulate_scan_files
 
     scan = tmp_path / "scan.ply"

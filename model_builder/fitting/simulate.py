@@ -16,7 +16,7 @@ horizontally, moving up the body) gives from a body in template topology:
 The true body stays known: it is written beside the scan, in the scan's frame
 and units.  Files: the scan is a PLY point cloud with normals (``x y z nx ny
 nz``, what a scanner's range grid gives), the markers a CSV ``name,x,y,z``,
-both written by :mod:`model_builder.fitting.scan`.
+both written by :mod:`bodyshape_app.fitting.scan`.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ from bodyshape_app.core.errors import BodyShapeError
 from bodyshape_app.io.meshes import mesh_format, read_body, write_mesh
 from bodyshape_app.mesh.template import load_template
 from bodyshape_app.core.units import LENGTH_UNITS
-from model_builder.fitting.scan import MIN_POINTS, write_markers, write_point_cloud
+from bodyshape_app.fitting.scan import MIN_POINTS, write_markers, write_point_cloud
 
 log = logging.getLogger(__name__)
 

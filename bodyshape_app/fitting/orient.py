@@ -35,7 +35,7 @@ from scipy.spatial import cKDTree
 
 from bodyshape_app.core.errors import BodyShapeError
 from bodyshape_app.core.units import LENGTH_UNITS
-from model_builder.fitting.align import SCAN_UNITS, Alignment
+from bodyshape_app.fitting.align import SCAN_UNITS, Alignment
 
 #: A standing person's height, metres: what decides the scan's unit.
 PERSON_HEIGHT = (1.0, 2.3)

@@ -16,9 +16,9 @@ import numpy as np
 
 from bodyshape_app.core.atomic import write_text
 from bodyshape_app.rig.skeleton import load_rig
-from model_builder.fitting.align import Alignment
-from model_builder.fitting.correspond import point_to_mesh_distance
-from model_builder.fitting.register import Registration
+from bodyshape_app.fitting.align import Alignment
+from bodyshape_app.fitting.correspond import point_to_mesh_distance
+from bodyshape_app.fitting.register import Registration
 
 #: A fit whose last iteration still moved 1% of the vertices more (metres)
 #: has not settled.
@@ -55,7 +55,7 @@ class FitResult:
         hidden parts) were filled by the template.
     pose : FittedPose or None
         Without markers, the pose the scan was fitted in
-        (:class:`~model_builder.fitting.articulated.FittedPose`): ``vertices``
+        (:class:`~bodyshape_app.fitting.articulated.FittedPose`): ``vertices``
         are unposed from it, ``scan_vertices`` are in it.
     """
 

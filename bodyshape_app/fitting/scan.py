@@ -24,7 +24,7 @@ from bodyshape_app.mesh.geometry import unique_edges, vertex_normals
 from bodyshape_app.io.meshes import NoSideFiles
 from bodyshape_app.core.readers import (MiB, open_regular, out_of_memory, parse_number,
                                    read_csv_rows, short_repr)
-from model_builder.fitting import scan_stream
+from bodyshape_app.fitting import scan_stream
 
 #: Fewer points than this cannot be a whole-body scan.
 MIN_POINTS = 1000
@@ -74,8 +74,8 @@ def read_scan(path: str | Path) -> Scan:
     used when present.  Only the file itself is read (no material file beside
     it).  A file over :data:`SCAN_IN_MEMORY` is read in bounded memory if it
     is a binary PLY or STL, or an OBJ (its points only;
-    :mod:`~model_builder.fitting.scan_stream`), and
-    any scan over :data:`~model_builder.fitting.scan_stream.POINT_BUDGET`
+    :mod:`~bodyshape_app.fitting.scan_stream`), and
+    any scan over :data:`~bodyshape_app.fitting.scan_stream.POINT_BUDGET`
     points is subsampled to it (stated in ``notes``).
 
     Raises

@@ -17,7 +17,7 @@ import numpy as np
 
 from bodyshape_app.mesh.geometry import vertex_face_incidence, vertex_normals
 from bodyshape_app.model.shape_model import ShapeModel
-from model_builder.fitting.correspond import ScanTarget, normals_agree
+from bodyshape_app.fitting.correspond import ScanTarget, normals_agree
 
 #: Correspondence / least-squares rounds of the shape-model fit.
 PRIOR_ITERATIONS = 8

@@ -17,14 +17,15 @@ from scipy.spatial import cKDTree
 from bodyshape_app.core.errors import BodyShapeError
 from bodyshape_app.mesh.template import Template, load_template
 from bodyshape_app.model.shape_model import ShapeModel
-from model_builder.fitting.align import Alignment, align, check_markers
-from model_builder.fitting.articulated import Articulated, fit_articulated, fitted_pose, unpose
-from model_builder.fitting.correspond import TANGENT_TOL, ScanTarget
-from model_builder.fitting.orient import orient
-from model_builder.fitting.prior import ShapePrior, load_prior, start_label, start_shape
-from model_builder.fitting.register import DEFAULT_SCHEDULE, register
-from model_builder.fitting.report import FitResult, fit_report
-from model_builder.fitting.scan import as_scan_points
+from bodyshape_app.fitting.align import Alignment, align, check_markers
+from bodyshape_app.fitting.articulated import fit_articulated, fitted_pose, unpose
+from bodyshape_app.fitting.posed_model import Articulated
+from bodyshape_app.fitting.correspond import TANGENT_TOL, ScanTarget
+from bodyshape_app.fitting.orient import orient
+from bodyshape_app.fitting.prior import ShapePrior, load_prior, start_label, start_shape
+from bodyshape_app.fitting.register import DEFAULT_SCHEDULE, register
+from bodyshape_app.fitting.report import FitResult, fit_report
+from bodyshape_app.fitting.scan import as_scan_points
 
 log = logging.getLogger(__name__)
 
@@ -44,7 +45,7 @@ def fit_scan(points: np.ndarray, markers: dict, normals: np.ndarray | None = Non
     markers : dict of str to (3,) float, or None
         Landmark name (the template's) to marker position, scan frame.
         Without markers (None or empty) the scan is oriented from its points
-        (:func:`~model_builder.fitting.orient.orient`: up, unit, floor,
+        (:func:`~bodyshape_app.fitting.orient.orient`: up, unit, floor,
         loose parts, heading) and the start is the shape model fitted to it.
     normals : (N, 3) float, optional
         Outward unit normals of the points; estimated (unoriented) if absent.
@@ -59,7 +60,7 @@ def fit_scan(points: np.ndarray, markers: dict, normals: np.ndarray | None = Non
     check_points : int
         Scan points sampled (with ``seed``) for the scan-to-surface distance.
     tangent_tol : float
-        See :func:`~model_builder.fitting.correspond.match_scan`.
+        See :func:`~bodyshape_app.fitting.correspond.match_scan`.
     warp : bool
         Without a prior, thin-plate warp the template to the markers.
     unit : {"m", "cm", "mm"}, optional
@@ -161,11 +162,11 @@ TRIAL_CUTOFF = 0.05
 def _markerless_start(pts, normals, prior: ShapePrior, template: Template, unit, notes):
     """Orient a scan without markers and fit the posed shape model to it.
 
-    Each heading :func:`~model_builder.fitting.orient.orient` allows is
+    Each heading :func:`~bodyshape_app.fitting.orient.orient` allows is
     tried on a subsample (the shape model and its placement fitted to it,
     the pose held, scored by the mean capped distance of the scan's points
     to the body); the best is kept and the articulated start
-    (:func:`~model_builder.fitting.articulated.fit_articulated`: shape, pose
+    (:func:`~bodyshape_app.fitting.articulated.fit_articulated`: shape, pose
     and placement) fitted in full.
 
     Returns

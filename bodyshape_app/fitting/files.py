@@ -11,11 +11,11 @@ from bodyshape_app.core.atomic import staged_files
 from bodyshape_app.core.errors import BodyShapeError
 from bodyshape_app.io.meshes import mesh_format, read_body, write_mesh
 from bodyshape_app.mesh.template import Template, load_template
-from model_builder.fitting.fit import fit_scan
-from model_builder.fitting.prior import load_prior
-from model_builder.fitting.register import DEFAULT_SCHEDULE
-from model_builder.fitting.report import FitResult, fit_report_text
-from model_builder.fitting.scan import read_markers, read_scan
+from bodyshape_app.fitting.fit import fit_scan
+from bodyshape_app.fitting.prior import load_prior
+from bodyshape_app.fitting.register import DEFAULT_SCHEDULE
+from bodyshape_app.fitting.report import FitResult, fit_report_text
+from bodyshape_app.fitting.scan import read_markers, read_scan
 
 FRAMES = ("body", "scan")
 #: What a simulated scan's ground truth is called beside it (``simulate-scan --truth``).
@@ -43,9 +43,9 @@ def fit_files(scan: str | Path, markers: str | Path | None, output: str | Path |
     Parameters
     ----------
     scan, markers : str or Path
-        The scan (:func:`~model_builder.fitting.scan.read_scan`) and its
+        The scan (:func:`~bodyshape_app.fitting.scan.read_scan`) and its
         markers CSV; None: no markers (the scan is oriented from its points:
-        :func:`~model_builder.fitting.orient.orient`).
+        :func:`~bodyshape_app.fitting.orient.orient`).
     output : str or Path, optional
         The fitted mesh (any format :mod:`bodyshape_app.io.meshes` writes).
     report : str or Path, optional
@@ -54,7 +54,7 @@ def fit_files(scan: str | Path, markers: str | Path | None, output: str | Path |
         The true body (simulated scans), scan frame.
     frame : {"body", "scan"}
         Write the body upright in metres, or in the scan's frame and units.
-    progress, schedule : see :func:`~model_builder.fitting.fit.fit_scan`
+    progress, schedule : see :func:`~bodyshape_app.fitting.fit.fit_scan`
     prior : "default", a model file path, a ShapePrior or None
     unit : {"m", "cm", "mm"}, optional
         Without markers, the scan's unit (else from the body's height).

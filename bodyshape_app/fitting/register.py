@@ -13,7 +13,7 @@ one sparse LU (``scipy.sparse.linalg.splu``) per iteration solves all three.
 
 Coarse to fine, as in the paper: markers and smoothness alone first, then
 the data term on while the smoothness and marker weights fall,
-correspondences recomputed each iteration (:func:`~model_builder.fitting.
+correspondences recomputed each iteration (:func:`~bodyshape_app.fitting.
 correspond.match_scan`: a point-to-plane target, matches over holes and
 behind the body rejected, so holes are filled by the smooth template).
 """
@@ -27,7 +27,7 @@ import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
 from bodyshape_app.mesh.geometry import unique_edges, vertex_face_incidence, vertex_normals
-from model_builder.fitting.correspond import TANGENT_TOL, ScanTarget, match_scan
+from bodyshape_app.fitting.correspond import TANGENT_TOL, ScanTarget, match_scan
 
 
 @dataclass(frozen=True)
@@ -182,7 +182,7 @@ def register(rest: np.ndarray, faces: np.ndarray, lm_idx: np.ndarray, markers: n
     scan : ScanTarget
     schedule : sequence of Stage
     tangent_tol : float
-        See :func:`~model_builder.fitting.correspond.match_scan`.
+        See :func:`~bodyshape_app.fitting.correspond.match_scan`.
     progress : callable(done, total), optional
 
     Returns
