@@ -298,31 +298,19 @@ def fit_scan(scan, markers=None, *, model=None, units: str | None = None,
         A scan that is no standing person, bad markers, or a fit that did
         not converge (why, in one line).
     """
-    from .fitting.fit import fit_scan as _fit
-    from .fitting.scan import read_markers, read_scan
+    from .fitting.files import fit_scan_file
 
     if units is not None:
         _check_choice("units", units, ("m", "cm", "mm"))
     model = load_model() if model is None else model
     _check_model(model)
-    notes, normals = [], None
-    if isinstance(scan, (str, os.PathLike)):
-        s = read_scan(scan)
-        points, normals, notes = s.points, s.normals, s.notes
-    elif isinstance(scan, np.ndarray):
-        points = scan
-    else:
-        raise BodyShapeError(f"scan must be a path or an (N, 3) array of points, "
-                             f"not {type(scan).__name__}")
-    if isinstance(markers, (str, os.PathLike)):
-        markers = read_markers(markers)
-    elif markers is not None and not isinstance(markers, Mapping):
-        raise BodyShapeError("markers must be a CSV path or a dict, name -> (x, y, z)")
-    res = _fit(points, dict(markers) if markers else None, normals, notes=notes,
-               progress=progress, unit=units)
-    if not res.converged:
-        raise BodyShapeError("the fit did not converge: "
-                             + "; ".join(res.report["not_converged_because"]))
+    if isinstance(scan, os.PathLike):
+        scan = Path(scan)
+    if isinstance(markers, os.PathLike):
+        markers = Path(markers)
+    elif isinstance(markers, Mapping):
+        markers = dict(markers)
+    res = fit_scan_file(scan, markers, unit=units, progress=progress)
     individual = Individual.from_vertices(model, res.vertices)
     return FittedBody(individual.weights, res.vertices, {}, dict(individual.measured),
                       faces=model.template.faces, report=res.report, pose=res.pose,

@@ -362,3 +362,65 @@ def test_a_drag_touches_only_the_rows_on_show_and_never_relayouts(qtbot, window)
     unit = "cm"
     assert hidden.measured_label.text() == \
         f"measured {100 * st.measured['chest_breadth']:.1f} {unit}"   # caught up
+
+
+def _posed_scan_file(tmp_path, n_points=120_000):
+    """A simulated scan of a man standing with his arms and head turned (no markers)."""
+    from bodyshape_app.fitting.scan import write_point_cloud
+    from bodyshape_app.mesh.template import load_template
+    from bodyshape_app.model.shape_model import ShapeModel
+    from bodyshape_app.model.synthesis import synthesize
+    from model_builder.fitting.simulate import simulate_scan
+    from model_builder.fitting.simulate_pose import pose_person
+
+    truth = synthesize(ShapeModel.load("male"), {"stature": 1.84, "weight": 80.0}).vertices
+    posed = pose_person(truth, {"shoulder_abduction.L": 18.0, "shoulder_abduction.R": -12.0,
+                                "elbow_flexion.R": 25.0, "head_turn": 9.0})
+    tpl = load_template()
+    sc = simulate_scan(posed, tpl.faces, tpl.landmarks, n_points=n_points, seed=5)
+    path = tmp_path / "scan.ply"
+    write_point_cloud(path, sc.points, sc.normals)
+    return path
+
+
+@pytest.mark.slow
+def test_open_scan_fits_in_the_background_and_opens_the_person(qtbot, window, tmp_path):
+    path = _posed_scan_file(tmp_path)
+    job = window.open_scan(path)
+    assert job.isRunning()                       # the window is not blocked ...
+    qtbot.waitUntil(lambda: window.scan_dialog.maximum() > 0, timeout=60_000)  # ... it counts
+    qtbot.waitUntil(lambda: job.isFinished(), timeout=180_000)
+    qtbot.waitUntil(lambda: window.state.source == "scan.ply (fitted)", timeout=10_000)
+    assert not window.errors
+    assert window.state.measured["stature"] == pytest.approx(1.84, abs=0.01)
+    assert window.state.measured["weight"] == pytest.approx(80.0, abs=1.5)
+    assert "fitted in" in window.statusBar().currentMessage()
+    drag(qtbot, window, "weight", 90.0)          # the person, edited
+    assert window.state.measured["weight"] == pytest.approx(90.0, abs=1.0)
+    window.undo()
+    assert window.state.measured["weight"] == pytest.approx(80.0, abs=1.5)
+
+
+@pytest.mark.slow
+def test_cancel_stops_the_fit_and_keeps_the_body(qtbot, window, tmp_path):
+    path = _posed_scan_file(tmp_path, n_points=60_000)
+    w = window.state.weights.copy()
+    job = window.open_scan(path)
+    qtbot.waitUntil(lambda: window.scan_dialog.value() > 0, timeout=60_000)
+    from PySide6 import QtWidgets
+
+    window.scan_dialog.findChild(QtWidgets.QPushButton).click()      # the dialog's Cancel
+    qtbot.waitUntil(lambda: job.isFinished(), timeout=60_000)
+    qtbot.wait(100)
+    assert not window.errors
+    assert "cancelled" in window.statusBar().currentMessage()
+    np.testing.assert_allclose(window.state.weights, w)
+
+
+def test_a_raw_scan_is_no_individual_but_the_error_says_open_scan(qtbot, window, tmp_path):
+    from bodyshape_app.fitting.scan import write_point_cloud
+
+    path = tmp_path / "cloud.ply"
+    write_point_cloud(path, np.random.default_rng(0).normal(size=(5000, 3)))
+    assert not window.open_individual(path)
+    assert "Open scan" in window.errors[-1][1]

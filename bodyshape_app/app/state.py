@@ -399,13 +399,20 @@ class AppState:
         exact solver's plausibility wall for every edit of it.
         """
         v = read_body(path, self.model.template)   # any format, base or fine
-        # Projected, its detail kept and measured as bs.edit starts from a file.
-        start = Individual.from_vertices(self.model, v)
+        self.load_individual_vertices(v, Path(path).name)
+
+    def load_individual_vertices(self, vertices: np.ndarray, source: str) -> None:
+        """Start from a body (V, 3) in template topology (a file read, a scan fitted).
+
+        Projected, its detail kept and measured as ``bs.edit`` starts from a
+        file; one undo point.
+        """
+        start = Individual.from_vertices(self.model, vertices)
         self.begin_edit()
         with self._changing():
             self.weights, self.reference, self.offset = start.weights, start.reference, start.offset
             self.requested = {}
-            self.source = Path(path).name
+            self.source = source
             self.measured, self.measured_stale = start.measured, False
             self._changes.update({"measured", "source"})
 

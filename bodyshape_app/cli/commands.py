@@ -385,7 +385,9 @@ def build_parser() -> argparse.ArgumentParser:
              "starting from an individual's mesh.")
     s.add_argument("--model", default=None,
                    help="model file or bundled name (male, female, all; default all)")
-    s.add_argument("individual", nargs="?", help="start from this mesh (template topology)")
+    s.add_argument("individual", nargs="?",
+                   help="start from this mesh (template topology; a raw scan, any pose, no "
+                        "markers, is fitted first)")
     s.set_defaults(func=cmd_gui)
 
     s = _sub(sub, "info", "describe a model file",

@@ -97,7 +97,7 @@ class ArticulatedFit:
 def fit_articulated(model: Articulated, scan: ScanTarget, w0: np.ndarray | None = None,
                     floor: float | None = None, iterations: int = ITERATIONS,
                     shape_only: int = SHAPE_ONLY, scan_samples: int = SCAN_SAMPLES,
-                    seed: int = 0) -> ArticulatedFit:
+                    seed: int = 0, progress=None) -> ArticulatedFit:
     """Fit shape weights, bone turns and the body's placement to a scan (work frame).
 
     Parameters
@@ -114,6 +114,8 @@ def fit_articulated(model: Articulated, scan: ScanTarget, w0: np.ndarray | None 
         Rounds in all, and the first of them with the pose held at rest.
     scan_samples : int
         Scan points matched to the body each round.
+    progress : callable(done, total), optional
+        Called after each round (it may raise to stop the fit).
 
     Returns
     -------
@@ -217,6 +219,8 @@ def fit_articulated(model: Articulated, scan: ScanTarget, w0: np.ndarray | None 
                         "scan_to_body": int(ok2.sum()),
                         "mean_mm": round(1000 * float(np.mean(np.abs(r_pl))), 2),
                         "scan_mean_mm": round(1000 * float(np.mean(np.abs(r2))), 2)})
+        if progress:
+            progress(it + 1, iterations)
     rest = m.rest(w)
     posed = m.pose(rest, G, shift)[0]
     return ArticulatedFit(w, rest, G, shift, posed, m.skin_matrices(rest, G, shift), history)

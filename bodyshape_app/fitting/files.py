@@ -30,6 +30,40 @@ def truth_beside(scan: str | Path) -> Path | None:
     return guess if guess.is_file() else None
 
 
+def fit_scan_file(scan, markers=None, unit: str | None = None, progress=None,
+                  prior="default") -> FitResult:
+    """Read a scan (a file, or its (N, 3) points) and its markers (a CSV, a dict or None), fit.
+
+    What the window's Open scan and ``bs.fit_scan`` do: nothing is written.
+
+    Raises
+    ------
+    BodyShapeError
+        What :func:`~bodyshape_app.fitting.fit.fit_scan` refuses, and a fit
+        that did not converge (why, in one line).
+    """
+    notes, normals = [], None
+    if isinstance(scan, (str, Path)):
+        s = read_scan(scan)
+        points, normals, notes = s.points, s.normals, s.notes
+    elif isinstance(scan, np.ndarray):
+        points = scan
+    else:
+        raise BodyShapeError(f"scan must be a path or an (N, 3) array of points, "
+                             f"not {type(scan).__name__}")
+    if isinstance(markers, (str, Path)):
+        markers = read_markers(markers)
+    elif markers is not None and not isinstance(markers, dict):
+        raise BodyShapeError("markers must be a CSV path or a dict, name -> (x, y, z)")
+    res = fit_scan(points, markers or None, normals, notes=notes, progress=progress,
+                   unit=unit, prior=prior)
+    if not res.converged:
+        raise BodyShapeError(f"{scan if isinstance(scan, (str, Path)) else 'the scan'}: the "
+                             "fit did not converge ("
+                             + "; ".join(res.report["not_converged_because"]) + ")")
+    return res
+
+
 def fit_files(scan: str | Path, markers: str | Path | None, output: str | Path | None = None,
               report: str | Path | None = None, truth: str | Path | None = None,
               frame: str = "body", progress=None, template: Template | None = None,

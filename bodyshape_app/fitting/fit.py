@@ -18,7 +18,7 @@ from bodyshape_app.core.errors import BodyShapeError
 from bodyshape_app.mesh.template import Template, load_template
 from bodyshape_app.model.shape_model import ShapeModel
 from bodyshape_app.fitting.align import Alignment, align, check_markers
-from bodyshape_app.fitting.articulated import fit_articulated, fitted_pose, unpose
+from bodyshape_app.fitting.articulated import ITERATIONS, fit_articulated, fitted_pose, unpose
 from bodyshape_app.fitting.posed_model import Articulated
 from bodyshape_app.fitting.correspond import TANGENT_TOL, ScanTarget
 from bodyshape_app.fitting.orient import orient
@@ -93,8 +93,15 @@ def fit_scan(points: np.ndarray, markers: dict, normals: np.ndarray | None = Non
         if isinstance(prior, str) and prior == "default":
             prior = load_prior()
         prior = ShapePrior(*prior)
+        start_progress = None
+        if progress is not None:
+            # One count over the start's rounds and the registration's.
+            report_to = progress
+            total = ITERATIONS + sum(stage.iterations for stage in schedule)
+            start_progress = lambda done, _: report_to(done, total)           # noqa: E731
+            progress = lambda done, _: report_to(ITERATIONS + done, total)    # noqa: E731
         al, keep, art, scan, model = _markerless_start(pts, normals, prior, template, unit,
-                                                        notes)
+                                                        notes, progress=start_progress)
         rest = art.posed
         pts = pts[keep]
         names, mk, lm_idx = [], np.zeros((0, 3)), np.zeros(0, np.int64)
@@ -159,7 +166,8 @@ CROWN_UNSEEN = 0.01
 TRIAL_CUTOFF = 0.05
 
 
-def _markerless_start(pts, normals, prior: ShapePrior, template: Template, unit, notes):
+def _markerless_start(pts, normals, prior: ShapePrior, template: Template, unit, notes,
+                      progress=None):
     """Orient a scan without markers and fit the posed shape model to it.
 
     Each heading :func:`~bodyshape_app.fitting.orient.orient` allows is
@@ -208,5 +216,5 @@ def _markerless_start(pts, normals, prior: ShapePrior, template: Template, unit,
             best = (score, al)
     al = best[1]
     scan = ScanTarget.build(al.to_work(body), None if nb is None else al.directions_to_work(nb))
-    fit = fit_articulated(model, scan, w0, floor=anchor[1])
+    fit = fit_articulated(model, scan, w0, floor=anchor[1], progress=progress)
     return al, o.keep, fit, scan, model

@@ -27,6 +27,11 @@ FORMATS = ("ply", "obj", "stl", "glb")
 _NORMALS_OPTION = {"ply": {"vertex_normal": True}, "stl": {}}
 
 
+class NotInTemplateTopology(BodyShapeError):
+    """A readable mesh or point cloud that is no body in template topology (a raw
+    scan, say): what the window fits before it can open it as an individual."""
+
+
 def mesh_format(path: str | Path, fmt: str | None = None) -> str:
     """The format of ``path`` from ``fmt`` or its suffix; raises if unsupported.
 
@@ -201,7 +206,8 @@ def read_mesh(path: str | Path, limit: int = MESH_LIMIT,
                              f"({short_repr(str(exc), 120)})") from None
     if v.size == 0:
         # force="mesh" keeps only triangles: a point cloud comes back empty.
-        raise BodyShapeError(f"{path}: no triangle mesh in the file (empty, or a point cloud)")
+        raise NotInTemplateTopology(f"{path}: no triangle mesh in the file (empty, or a point "
+                                    "cloud)")
     return v, f
 
 
@@ -306,11 +312,11 @@ def read_body_file(path: str | Path, template=None) -> BodyFile:
         _check_rest_pose(base, template, path)
         return BodyFile(base, "fine")
     if _is_stl(path):
-        raise BodyShapeError(
+        raise NotInTemplateTopology(
             f"{path} has {len(f)} triangles; bodies in template topology have {F} (base "
             f"resolution, {V} vertices) or {4 * F} (fine, {op.n_fine} vertices): a fitted "
             "scan or a body exported by BodyShape")
-    raise BodyShapeError(
+    raise NotInTemplateTopology(
         f"{path} has {len(v)} vertices; bodies in template topology have {V} (base "
         f"resolution) or {op.n_fine} (fine), or as STL {F} or {4 * F} triangles: a fitted "
         "scan or a body exported by BodyShape")
@@ -353,7 +359,7 @@ def _in_template_order(v: np.ndarray, f: np.ndarray, faces: np.ndarray,
             out = np.empty_like(v)
             out[to_template] = v
             return out
-    raise BodyShapeError(
+    raise NotInTemplateTopology(
         f"{path}: has a body's {n} vertices but not its triangles ({len(f)} triangles, "
         f"{len(faces)} expected, not the template's even renumbered): not a body in "
         "template topology")

@@ -99,6 +99,6 @@ def run(model: str | None = None, individual: str | None = None) -> int:
 
     win = MainWindow(loaded)
     if individual:
-        win.open_individual(individual)
+        win.open_individual(individual, fit_scans=True)
     win.show()
     return int(app.exec())

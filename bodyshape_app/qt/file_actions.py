@@ -1,4 +1,4 @@
-"""The window's File menu: open an individual, a model or a session; export; save; screenshot.
+"""The window's File menu: open an individual, a scan, a model or a session; export; save; screenshot.
 
 :class:`FileActions` is mixed into :class:`~bodyshape_app.qt.main_window.MainWindow`:
 each action is a dialog asking for a path and a method that does the work
@@ -16,12 +16,14 @@ from ..core.atomic import atomic_path
 from ..core.errors import BodyShapeError
 from ..model.shape_model import ShapeModel
 from ..app.session import read_session
+from ..io.meshes import NotInTemplateTopology
 from .pose_controls import ExportDialog
+from .scan_fit import ScanActions
 
 MESH_FILTER = "Meshes (*.ply *.obj *.glb *.stl);;All files (*)"
 
 
-class FileActions:
+class FileActions(ScanActions):
     """The File menu's actions, for a window with ``state`` (an
     :class:`~bodyshape_app.app.state.AppState`), ``poses`` (the pose controls) and
     ``resolution``."""
@@ -43,9 +45,18 @@ class FileActions:
         if path:
             self.open_individual(path)
 
-    def open_individual(self, path: str | Path) -> bool:
+    def open_individual(self, path: str | Path, fit_scans: bool = False) -> bool:
+        """Open a body in template topology; with ``fit_scans`` (``bodyshape gui SCAN``)
+        a raw scan is fitted first (:meth:`open_scan`, in a worker thread)."""
         try:
             self.state.load_individual(path)
+        except NotInTemplateTopology as exc:
+            if fit_scans:
+                self.open_scan(path)
+                return True
+            self.show_error("Cannot open the individual", str(exc) + (
+                "\n\nA raw scan (any pose, no markers)? File > Open scan… fits it."))
+            return False
         except BodyShapeError as exc:
             st = self.state
             # Reassure only where there is an edit to keep: not over the

@@ -119,6 +119,8 @@ class MainWindow(FileActions, QtWidgets.QMainWindow):
             "Open &individual…", self.open_individual_dialog, "Ctrl+O",
             tip="Start from a mesh in template topology (a fitted scan, an export)")
         f.addAction(self.act_open_individual)
+        f.addAction(self._action("Open s&can…", self.open_scan_dialog, "Ctrl+Shift+I",
+                                 tip="Fit a raw scan (any pose, no markers) and edit the person"))
         f.addAction(self._action("Open &model…", self.open_model_dialog, "Ctrl+M"))
         f.addSeparator()
         f.addAction(self._action("&Export mesh…", self.export_dialog, "Ctrl+E"))
