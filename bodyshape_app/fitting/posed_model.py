@@ -45,8 +45,8 @@ FIT_BONES = ("root", "spine04", "spine02", "neck01", "head",
 #: there trades off against the shape's height.
 STIFFNESS = {"lowerleg01": (1.0, 100.0, 1000.0), "lowerarm01": (1.0, 10.0, 1000.0),
              "upperleg01": (1.0, 10.0, 1.0),
-             "clavicle": (3.0, 10.0, 3.0), "spine04": (10.0, 10.0, 10.0),
-             "spine02": (10.0, 10.0, 10.0), "neck01": (3.0, 3.0, 3.0),
+             "clavicle": (3.0, 10.0, 3.0), "spine04": (100.0, 100.0, 100.0),
+             "spine02": (100.0, 100.0, 100.0), "neck01": (30.0, 30.0, 30.0),
              "wrist": (30.0, 30.0, 30.0), "foot": (100.0, 100.0, 100.0)}
 
 
