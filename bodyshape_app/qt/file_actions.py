@@ -50,19 +50,18 @@ class FileActions(ScanActions):
         a raw scan is fitted first (:meth:`open_scan`, in a worker thread)."""
         try:
             self.state.load_individual(path)
-        except NotInTemplateTopology as exc:
-            if fit_scans:
+        except BodyShapeError as exc:
+            raw = isinstance(exc, NotInTemplateTopology)
+            if raw and fit_scans:
                 self.open_scan(path)
                 return True
-            self.show_error("Cannot open the individual", str(exc) + (
-                "\n\nA raw scan (any pose, no markers)? File > Open scan… fits it."))
-            return False
-        except BodyShapeError as exc:
             st = self.state
             # Reassure only where there is an edit to keep: not over the
             # untouched average body the window starts with.
             edited = st.can_undo or st.requested or st.holds or st.source != "average"
             self.show_error("Cannot open the individual", str(exc) + (
+                "\n\nA raw scan (any pose, no markers)? File > Open scan… fits it."
+                if raw else "") + (
                 "\n\nThe body you were editing is unchanged." if edited else ""))
             return False
         self.statusBar().showMessage(f"Editing {Path(path).name}", 5000)
