@@ -49,11 +49,13 @@ MAX_DIST_START, MAX_DIST_END = 0.15, 0.04
 ROBUST_START, ROBUST_END = 0.05, 0.004
 #: Scan points matched to the body each round.
 SCAN_SAMPLES = 8000
-#: Prior weights, in squared metres of data residual per match: a shape
-#: weight of one population standard deviation costs as much as
-#: SHAPE_REG (m^2) on every match, shared by the k weights; a bone's turn
-#: of one radian costs POSE_REG on every match, shared by the bones; the
-#: soles' height (metres) off the floor is weighed as FLOOR_WEIGHT matches.
+#: Prior weights, in squared metres of data residual per match (so they
+#: weigh the same whatever the scan's density): each shape weight of one
+#: population standard deviation costs SHAPE_REG per match; each bone's
+#: turn of one radian about each of its axes POSE_REG per match times its
+#: stiffness (:data:`~.posed_model.STIFFNESS`), the whole body's lean
+#: LEAN_REG; the soles' mean height off the floor (metres) is weighed as
+#: FLOOR_WEIGHT matches.
 SHAPE_REG = 1e-7
 POSE_REG = 1e-6
 LEAN_REG = 1e-3
@@ -61,6 +63,7 @@ FLOOR_WEIGHT = 4000.0
 #: Levenberg-Marquardt damping of each step (a share of each unknown's own
 #: curvature: the shape weights' columns are far smaller than the turns').
 DAMPING = 1e-3
+
 
 @dataclass
 class ArticulatedFit:
