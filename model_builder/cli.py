@@ -190,6 +190,9 @@ def cmd_fit(args) -> int:
     for note in rep["notes"]:
         log.info("note: %s", note)
     log.info("%s", msg)
+    if rep.get("unseen_measurements"):
+        log.info("from the model more than the scan (the scan saw little of their surface): "
+                 "%s", ", ".join(rep["unseen_measurements"]))
     return 0
 
 

@@ -156,6 +156,10 @@ def test_a_posed_scan_without_markers_becomes_the_persons_rest_body(tmp_path):
     assert abs(got["weight"] - want["weight"]) < 1.0
     # The pose it found: the elbow bent, the arms raised and lowered as they were.
     rep = json.loads(report.read_text())
+    # The crown the scanner's horizontal heads did not see: stature is the
+    # model's more than the scan's; the waist and hips were seen.
+    assert "stature" in rep["unseen_measurements"]
+    assert not {"waist_circumference", "hip_circumference"} & set(rep["unseen_measurements"])
     bones = rep["pose"]["bones"]
     assert bones["lowerarm01.R"]["angle_deg"] == pytest.approx(28.0, abs=6.0)
     assert bones["upperarm01.L"]["rotation_vector_deg"][2] > 10          # raised (+Z turn)
@@ -168,6 +172,21 @@ def test_a_posed_scan_without_markers_becomes_the_persons_rest_body(tmp_path):
     r = u @ np.diag([1, 1, np.sign(np.linalg.det(u @ vt))]) @ vt
     assert np.linalg.norm(a @ r - b, axis=1).mean() < 0.008
     np.testing.assert_allclose(read_body(glb), fitted, atol=1e-5)   # bound to the rest body
+
+
+def test_measurements_on_unseen_surface_are_named():
+    from bodyshape_app.fitting.report import unseen_measurements
+
+    v = ShapeModel.load("all").vertices(np.zeros(40))
+    seen = np.ones(len(v), bool)
+    assert unseen_measurements(v, seen) == {}
+    crown, soles = v[:, 1] > v[:, 1].max() - 0.03, v[:, 1] < 0.02
+    seen[crown | soles] = False
+    flagged = unseen_measurements(v, seen)
+    assert flagged["stature"] == pytest.approx(1.0)           # crown and sole: all unseen
+    assert "foot_breadth_horizontal" in flagged
+    # A height is half its landmark and half the sole standing on the floor.
+    assert "acromial_height" not in flagged and "waist_circumference" not in flagged
 
 
 def test_fit_scan_refuses_what_is_no_scan_in_one_error():

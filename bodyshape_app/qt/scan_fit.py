@@ -112,9 +112,12 @@ class ScanActions:
         path = self.scan_job.path
         self.state.load_individual_vertices(res.vertices, f"{path.name} (fitted)")
         s2f = res.report["scan_to_surface"]["mean_mm"]
+        unseen = res.report.get("unseen_measurements", {})
         self.statusBar().showMessage(
             f"Editing {path.name}, fitted in {res.report['run_time_s']:.0f} s: "
-            f"{s2f:.1f} mm from the scan on average", 10000)
+            f"{s2f:.1f} mm from the scan on average"
+            + (f"; from the model more than the scan: {', '.join(unseen)}" if unseen else ""),
+            20000)
 
     def _scan_failed(self, message: str) -> None:
         if not message:
