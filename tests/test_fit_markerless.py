@@ -115,10 +115,7 @@ def test_a_scan_without_markers_becomes_the_persons_body(tmp_path, seed, z_up, u
         (err.mean(), np.percentile(err, 95))
     got, want = measure(fitted, names=["stature", "weight"]), measure(truth, names=["stature",
                                                                                   "weight"])
-    # The crown, which the scanner's horizontal heads do not see, comes from
-    # the model: off the model's span the stature misses by up to 8 mm
-    # (5.2 mm here, with the articulated start; the issue asks 5 mm).
-    assert abs(got["stature"] - want["stature"]) < (0.005 if not off_model else 0.0065)
+    assert abs(got["stature"] - want["stature"]) < 0.005
     assert abs(got["weight"] - want["weight"]) < kg
 
 

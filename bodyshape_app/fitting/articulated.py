@@ -203,7 +203,10 @@ def fit_articulated(model: Articulated, scan: ScanTarget, w0: np.ndarray | None 
             Jf = lin.rows(m.soles, np.tile([0.0, 1.0, 0.0], (len(m.soles), 1))).mean(0,
                                                                                   keepdims=True)
             rows.append(np.sqrt(FLOOR_WEIGHT) * Jf)
-            rhs.append(np.sqrt(FLOOR_WEIGHT) * np.array([floor - y[m.soles, 1].mean()]))
+            # The body's lowest point stands on the floor (the soles' mean is
+            # the handle that moves it: held on the floor itself, the soles'
+            # lowest vertices would sink into it).
+            rhs.append(np.sqrt(FLOOR_WEIGHT) * np.array([floor - y[:, 1].min()]))
         A = np.vstack(rows)
         b = np.concatenate(rhs)
         active = np.ones(n, bool)

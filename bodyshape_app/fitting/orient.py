@@ -202,11 +202,18 @@ def orient(points: np.ndarray, unit: str | None = None) -> Orientation:
             "across) is no standing person's")
     notes.append(f"oriented without markers: the file's {'xyz'[axis]} axis up, "
                  f"unit {unit}, {height:.3f} m tall")
+    # y = 0 is the floor the person stood on where there is one (its points'
+    # median height: removing it took the lowest centimetre of the feet
+    # too, and holding the soles at the lowest point left pushed the body
+    # up into itself by that much), else the lowest point of the body.
+    ground = float(np.median(p[floor] @ e_up)) if floor.any() else None
     candidates = []
     for flip in (1.0, -1.0):         # facing +front or -front: the fit tells
         R = _frame(e_up, flip * left)
         base = body @ R
         # Feet on the floor (y = 0), centred left-right and front-back.
-        t_work = np.array([np.median(base[:, 0]), base[:, 1].min(), np.median(base[:, 2])])
+        t_work = np.array([np.median(base[:, 0]),
+                           base[:, 1].min() if ground is None else ground,
+                           np.median(base[:, 2])])
         candidates.append(Alignment(1.0, R, R @ t_work, unit, factor))
     return Orientation(candidates, keep, unit, notes)
