@@ -15,7 +15,7 @@ from pathlib import Path
 
 from PySide6 import QtCore, QtWidgets
 
-from ..core.errors import BodyShapeError
+from ..core.errors import BodyShapeError, some_names
 from ..fitting.files import fit_scan_file
 
 SCAN_FILTER = "Scans (*.ply *.obj *.stl *.glb);;All files (*)"
@@ -116,7 +116,9 @@ class ScanActions:
         self.statusBar().showMessage(
             f"Editing {path.name}, fitted in {res.report['run_time_s']:.0f} s: "
             f"{s2f:.1f} mm from the scan on average"
-            + (f"; from the model more than the scan: {', '.join(unseen)}" if unseen else ""),
+            + (f"; {len(unseen)} measurements come from the model more than the scan "
+               f"({some_names(sorted(unseen, key=unseen.get, reverse=True), 4)})"
+               if unseen else ""),
             20000)
 
     def _scan_failed(self, message: str) -> None:
