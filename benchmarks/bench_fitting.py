@@ -112,7 +112,7 @@ def posed(seeds: list[int], n_points: int, skip_nricp: bool) -> None:
 
     from bodyshape_app.fitting import fit_scan
     from bodyshape_app.fitting.articulated import unpose
-    from bodyshape_app.fitting.fit import _markerless_start
+    from bodyshape_app.fitting.fit import START_MODELS, _markerless_start
     from bodyshape_app.fitting.prior import load_prior
     from bodyshape_app.measurement.measurer import measure
     from bodyshape_app.mesh.template import load_template
@@ -156,7 +156,8 @@ def posed(seeds: list[int], n_points: int, skip_nricp: bool) -> None:
             continue
         # The same articulated start, registered by nricp_amberg in the scan's
         # pose instead of ours, and unposed by the same pose.
-        al, keep, art, scan, m = _markerless_start(pts, nrm, load_prior(), t, None, [])
+        al, keep, art, scan, m, _ = _markerless_start(
+            pts, nrm, [load_prior(n) for n in START_MODELS], t, None, [])
         t0 = time.perf_counter()
         target = trimesh.Trimesh(scan.points, np.zeros((0, 3), int), process=False)
         x = nricp_amberg(trimesh.Trimesh(art.posed, t.faces, process=False), target)

@@ -178,13 +178,14 @@ def test_a_scan_is_fitted_on_a_real_one_worker_cluster(male_corpus, tmp_path, ca
 
     scans = scan_folder(tmp_path, male_corpus, ["S0", "S1", "S2"],
                         subjects="id,sex\nS0,male\nS1,male\nS2,male\nS3,male\nS4,male\n"
-                                 "S5,male\n")
+                                 "S5,male\nS6,male\n")
     bodies = sorted(male_corpus.glob("M*.ply"))
     simulate_scan_files(bodies[3], scans / "S3.ply", n_points=60_000, seed=5)
-    # S4 and S5 have no markers files: fitted without markers.  S4 is a body
-    # the shipped model makes; S5 a corpus twin whose arms stand further out
-    # than the model's start puts them: its fit misses them and is refused
-    # (an articulated start would reach them: issue 23, item 2).
+    # S4, S5 and S6 have no markers files: fitted without markers.  S4 is a
+    # body the shipped model makes; S5 a corpus twin whose arms stand further
+    # out than the model's rest pose puts them (refused before the articulated
+    # start of issue 23, item 2; fitted now); S6 a torso cut at the waist,
+    # no standing person: refused, and the model is built from the others.
     from bodyshape_app.io.meshes import write_mesh
     from bodyshape_app.model.synthesis import synthesize
 
@@ -193,13 +194,22 @@ def test_a_scan_is_fitted_on_a_real_one_worker_cluster(male_corpus, tmp_path, ca
                male.faces)
     simulate_scan_files(tmp_path / "s4_body.ply", scans / "S4.ply", n_points=60_000, seed=6)
     simulate_scan_files(bodies[4], scans / "S5.ply", n_points=60_000, seed=7)
-    for name in ("S4", "S5"):
+    cut = simulate_scan_files(bodies[5], scans / "S6.ply", n_points=60_000, seed=8)
+    from bodyshape_app.fitting.scan import write_point_cloud
+
+    top = cut.points[:, 1] > 0.9
+    write_point_cloud(scans / "S6.ply", cut.points[top], cut.normals[top])
+    for name in ("S4", "S5", "S6"):
         (scans / f"{name}_markers.csv").unlink()
     out = tmp_path / "scanned.npz"
     with caplog.at_level(logging.INFO):
         assert _build(scans, out, "--workers", "1") == 0
-    assert "5 scans fitted (3 resumed), 1 failed: S5" in caplog.text
-    assert "a part of the body" in (scans / "fits" / "S5.failed.txt").read_text()
+    assert "6 scans fitted (3 resumed), 1 failed: S6" in caplog.text
+    assert "no standing person" in (scans / "fits" / "S6.failed.txt").read_text()
+    twin = json.loads((scans / "fits" / "S5.json").read_text())
+    # Its surface meets the scan (its vertices slide: 19 mm from the twin's own,
+    # recorded in the closing note of issue 23's second stop).
+    assert twin["converged"] and twin["scan_to_surface"]["mean_mm"] < 3.0
     # The worker's fit, judged against the simulated truth beside the scan (the
     # README's 3.2 mm is at 250,000 points; this scan has 60,000).
     report = json.loads((scans / "fits" / "S3.json").read_text())
@@ -210,4 +220,4 @@ def test_a_scan_is_fitted_on_a_real_one_worker_cluster(male_corpus, tmp_path, ca
     assert markerless["markers"] is None and markerless["converged"]
     assert markerless["truth"]["correspondence"]["mean_mm"] < 8.0
     model = ShapeModel.load(out)
-    assert model.metadata["n_subjects"] == 5
+    assert model.metadata["n_subjects"] == 6

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import time
+from pathlib import Path
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -91,8 +92,11 @@ def fit_scan(points: np.ndarray, markers: dict, normals: np.ndarray | None = Non
             raise BodyShapeError("a scan without markers needs the shape-model start "
                                  "(drop --no-prior, or give --markers)")
         if isinstance(prior, str) and prior == "default":
-            prior = load_prior()
-        prior = ShapePrior(*prior)
+            # The bundled models all: the sexes' own make a person of one sex
+            # closer than the combined one (seed 501: 6.0 -> 5.0 mm).
+            priors = [load_prior(name) for name in START_MODELS]
+        else:
+            priors = [ShapePrior(*prior)]
         start_progress = None
         if progress is not None:
             # One count over the start's rounds and the registration's.
@@ -100,8 +104,8 @@ def fit_scan(points: np.ndarray, markers: dict, normals: np.ndarray | None = Non
             total = ITERATIONS + sum(stage.iterations for stage in schedule)
             start_progress = lambda done, _: report_to(done, total)           # noqa: E731
             progress = lambda done, _: report_to(ITERATIONS + done, total)    # noqa: E731
-        al, keep, art, scan, model = _markerless_start(pts, normals, prior, template, unit,
-                                                        notes, progress=start_progress)
+        al, keep, art, scan, model, prior = _markerless_start(
+            pts, normals, priors, template, unit, notes, progress=start_progress)
         rest = art.posed
         pts = pts[keep]
         names, mk, lm_idx = [], np.zeros((0, 3)), np.zeros(0, np.int64)
@@ -156,6 +160,9 @@ def fit_scan(points: np.ndarray, markers: dict, normals: np.ndarray | None = Non
                      pose=pose)
 
 
+#: Without markers and without a prior given, the bundled models tried as
+#: the start (the one that fits a subsample best is kept).
+START_MODELS = ("all", "male", "female")
 #: Scan points each heading candidate is tried on, the articulated fit's
 #: rounds (pose and placement only) and scan samples for the trial (the
 #: chosen one is fitted in full).
@@ -169,55 +176,62 @@ CROWN_UNSEEN = 0.01
 TRIAL_CUTOFF = 0.05
 
 
-def _markerless_start(pts, normals, prior: ShapePrior, template: Template, unit, notes,
+def _markerless_start(pts, normals, priors: list, template: Template, unit, notes,
                       progress=None):
     """Orient a scan without markers and fit the posed shape model to it.
 
-    Each heading :func:`~bodyshape_app.fitting.orient.orient` allows is
-    tried on a subsample (the shape model and its placement fitted to it,
-    the pose held, scored by the mean capped distance of the scan's points
-    to the body); the best is kept and the articulated start
+    Each heading :func:`~bodyshape_app.fitting.orient.orient` allows, with
+    each of ``priors`` (ShapePrior), is tried on a subsample (the shape
+    model and its placement fitted to it, the pose held, scored by the mean
+    capped distance of the scan's points to the body); the best is kept
+    and the articulated start
     (:func:`~bodyshape_app.fitting.articulated.fit_articulated`: shape, pose
     and placement) fitted in full.
 
     Returns
     -------
-    (Alignment, keep (N,) bool, ArticulatedFit, ScanTarget, Articulated)
+    (Alignment, keep (N,) bool, ArticulatedFit, ScanTarget, Articulated, ShapePrior)
     """
     o = orient(pts, unit)
     notes.extend(o.notes)
     body = pts[o.keep]
     nb = None if normals is None else np.asarray(normals, float)[o.keep]
-    # The start: the model's body of the scan's height (the regression on
-    # stature), not its average one.  Only the start: the prior stays the
-    # population's, since the scan's height misses the unseen crown by an
-    # amount no constant knows, and a prior centred on a guess keeps its bias.
     height = float(np.ptp(o.candidates[0].to_work(body)[:, 1])) + CROWN_UNSEEN
-    try:
-        w0 = ShapeModel.load(prior.path).predict_weights({"stature": height})
-    except (BodyShapeError, OSError):
-        w0 = np.zeros(len(prior.components))   # a bare PCA: its mean body
-    model = Articulated(prior.mean, prior.components, prior.stdev, template.faces)
-    mean = model.rest(w0)
-    # The mean body's own placement: feet on the floor, its middle.
-    anchor = np.array([np.median(mean[:, 0]), mean[:, 1].min(), np.median(mean[:, 2])])
     rng = np.random.default_rng(0)
     sub = rng.choice(len(body), size=min(TRIAL_POINTS, len(body)), replace=False)
     best = None
-    for cand in o.candidates:
-        al = Alignment(cand.scale, cand.rotation,
-                       cand.translation - cand.rotation @ (anchor / cand.factor),
-                       cand.unit, cand.factor)
-        trial = ScanTarget.build(al.to_work(body[sub]),
-                                 None if nb is None else al.directions_to_work(nb[sub]))
-        fit = fit_articulated(model, trial, w0, floor=anchor[1], iterations=TRIAL_ITERATIONS,
-                              shape_only=TRIAL_ITERATIONS, scan_samples=TRIAL_SCAN_SAMPLES)
-        d, _ = cKDTree(fit.posed).query(trial.points, k=1, workers=-1)
-        score = float(np.mean(np.minimum(d, TRIAL_CUTOFF)))
-        log.debug("heading candidate: mean capped distance %.1f mm", 1000 * score)
-        if best is None or score < best[0]:
-            best = (score, al)
-    al = best[1]
+    for prior in priors:
+        # The start: the model's body of the scan's height (the regression
+        # on stature), not its average one.  Only the start: the prior stays
+        # the population's, since the scan's height misses the unseen crown
+        # by an amount no constant knows, and a prior centred on a guess
+        # keeps its bias.
+        try:
+            w0 = ShapeModel.load(prior.path).predict_weights({"stature": height})
+        except (BodyShapeError, OSError):
+            w0 = np.zeros(len(prior.components))   # a bare PCA: its mean body
+        model = Articulated(prior.mean, prior.components, prior.stdev, template.faces)
+        mean = model.rest(w0)
+        # The mean body's own placement: feet on the floor, its middle.
+        anchor = np.array([np.median(mean[:, 0]), mean[:, 1].min(), np.median(mean[:, 2])])
+        for cand in o.candidates:
+            al = Alignment(cand.scale, cand.rotation,
+                           cand.translation - cand.rotation @ (anchor / cand.factor),
+                           cand.unit, cand.factor)
+            trial = ScanTarget.build(al.to_work(body[sub]),
+                                     None if nb is None else al.directions_to_work(nb[sub]))
+            fit = fit_articulated(model, trial, w0, floor=anchor[1],
+                                  iterations=TRIAL_ITERATIONS, shape_only=TRIAL_ITERATIONS,
+                                  scan_samples=TRIAL_SCAN_SAMPLES)
+            d, _ = cKDTree(fit.posed).query(trial.points, k=1, workers=-1)
+            score = float(np.mean(np.minimum(d, TRIAL_CUTOFF)))
+            log.debug("%s, heading candidate: mean capped distance %.2f mm", prior.path,
+                      1000 * score)
+            if best is None or score < best[0]:
+                best = (score, al, model, w0, anchor, prior)
+    _, al, model, w0, anchor, prior = best
+    if len(priors) > 1:
+        notes.append(f"the shape model that fits the scan best: {Path(prior.path).stem}")
     scan = ScanTarget.build(al.to_work(body), None if nb is None else al.directions_to_work(nb))
     fit = fit_articulated(model, scan, w0, floor=anchor[1], progress=progress)
-    return al, o.keep, fit, scan, model
+    return al, o.keep, fit, scan, model, prior
