@@ -281,11 +281,12 @@ def fit_scan(scan, markers=None, *, model=None, units: str | None = None,
     model : ShapeModel, optional
         The shape model whose individual the result is (its PCA weights and
         measurements); the bundled combined model by default.  The fit's
-        start is always the bundled combined model.
+        start is whichever bundled model (combined, male, female) fits the
+        scan best.
     units : {"m", "cm", "mm"}, optional
         Without markers, the scan's unit (else from the body's height).
     progress : callable(done, total), optional
-        Called as the registration proceeds.
+        Called after each round of the start and of the registration.
 
     Returns
     -------

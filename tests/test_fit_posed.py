@@ -111,6 +111,14 @@ def test_test_bodies_are_not_posed_by_the_fitters_skinning(model):
                                atol=1e-9)
 
 
+def _rigid_error(x: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """(V,) distance of x (V, 3) from truth after the best rigid alignment (Kabsch)."""
+    a, b = x - x.mean(0), truth - truth.mean(0)
+    u, _, vt = np.linalg.svd(a.T @ b)
+    r = u @ np.diag([1, 1, np.sign(np.linalg.det(u @ vt))]) @ vt
+    return np.linalg.norm(a @ r - b, axis=1)
+
+
 def _turn(axis: int, degrees: float) -> np.ndarray:
     return Rotation.from_rotvec(np.radians(degrees) * np.eye(3)[axis]).as_matrix()
 
@@ -145,10 +153,7 @@ def test_a_posed_scan_without_markers_becomes_the_persons_rest_body(tmp_path):
     assert proc.returncode == 0, proc.stderr
     fitted = read_body(out)
     # After a rigid alignment the unposed fit is the person's rest body.
-    a, b = fitted - fitted.mean(0), truth - truth.mean(0)
-    u, _, vt = np.linalg.svd(a.T @ b)
-    r = u @ np.diag([1, 1, np.sign(np.linalg.det(u @ vt))]) @ vt
-    err = np.linalg.norm(a @ r - b, axis=1)
+    err = _rigid_error(fitted, truth)
     assert err.mean() < 0.005 and np.percentile(err, 95) < 0.012, \
         (err.mean(), np.percentile(err, 95))
     got, want = (measure(v, names=["stature", "weight"]) for v in (fitted, truth))
@@ -166,11 +171,7 @@ def test_a_posed_scan_without_markers_becomes_the_persons_rest_body(tmp_path):
     assert bones["upperarm01.R"]["rotation_vector_deg"][2] > 8           # lowered (mirrored)
     # The pose file poses the fitted body as the scan stood; the GLB carries it.
     posed_again = pose_body(fitted, read_pose(pose_file), "default").vertices
-    a = posed_again - posed_again.mean(0)
-    b = posed - posed.mean(0)
-    u, _, vt = np.linalg.svd(a.T @ b)
-    r = u @ np.diag([1, 1, np.sign(np.linalg.det(u @ vt))]) @ vt
-    assert np.linalg.norm(a @ r - b, axis=1).mean() < 0.008
+    assert _rigid_error(posed_again, posed).mean() < 0.008
     np.testing.assert_allclose(read_body(glb), fitted, atol=1e-5)   # bound to the rest body
 
 

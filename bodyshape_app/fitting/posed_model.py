@@ -50,6 +50,39 @@ STIFFNESS = {"lowerleg01": (1.0, 100.0, 1000.0), "lowerarm01": (1.0, 10.0, 1000.
              "wrist": (30.0, 30.0, 30.0), "foot": (100.0, 100.0, 100.0)}
 
 
+def carried_bones(parents: np.ndarray, heads: np.ndarray, turns: np.ndarray,
+                  shift: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each bone turned by its turn and carried by its parent: posed rotations and heads.
+
+    Parameters
+    ----------
+    parents : (B,) int
+        Parents first, -1 for the root.
+    heads : (B, 3) float
+        Rest bone heads.
+    turns : (B, 3, 3) float
+        Each bone's turn G_b in the rest body's frame.
+    shift : (3,) float
+        The root head's move.
+
+    Returns
+    -------
+    D : (B, 3, 3) float
+        ``D_b = D_parent @ G_b``.
+    jp : (B, 3) float
+        Posed heads, ``jp_b = jp_p + D_p (j_b - j_p)``.
+    """
+    D = np.empty((len(parents), 3, 3))
+    jp = np.empty((len(parents), 3))
+    for b, p in enumerate(parents):
+        if p < 0:
+            D[b], jp[b] = turns[b], heads[b] + shift
+        else:
+            D[b] = D[p] @ turns[b]
+            jp[b] = jp[p] + D[p] @ (heads[b] - heads[p])
+    return D, jp
+
+
 class Articulated:
     """A shape model on a rig: rest bodies, their skeletons and skins, and their Jacobians.
 
@@ -117,15 +150,7 @@ class Articulated:
         (3,) the root head's move.
         """
         j = self.heads @ rest
-        D = np.empty((self.B, 3, 3))
-        jp = np.empty((self.B, 3))
-        for b, p in enumerate(self.rig.parents):
-            if p < 0:
-                D[b], jp[b] = G[b], j[b] + shift
-            else:
-                D[b] = D[p] @ G[b]
-                jp[b] = jp[p] + D[p] @ (j[b] - j[p])
-        return D, jp, j
+        return (*carried_bones(self.rig.parents, j, G, shift), j)
 
     def skin_matrices(self, rest, G, shift) -> np.ndarray:
         """(B, 3, 4) each bone's skin matrix ``[D_b | jp_b - D_b j_b]``."""

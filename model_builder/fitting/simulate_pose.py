@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from bodyshape_app.fitting.posed_model import carried_bones
 from bodyshape_app.rig.skeleton import Rig, load_rig
 
 #: Degrees: (low, high) of each turn a scanned person may stand with,
@@ -130,15 +131,8 @@ def pose_person(rest: np.ndarray, pose: dict, rig: Rig | None = None) -> np.ndar
     j = rig.regressor[:rig.n_bones] @ rest
     forearms = {s: j[rig.bone(f"wrist.{s}")] - j[rig.bone(f"lowerarm01.{s}")] for s in "LR"}
     turns = pose_turns(pose, forearms)
-    D = np.empty((rig.n_bones, 3, 3))
-    jp = np.empty((rig.n_bones, 3))
-    for b, p in enumerate(rig.parents):
-        G = turns.get(rig.bone_names[b], np.eye(3))
-        if p < 0:
-            D[b], jp[b] = G, j[b]
-        else:
-            D[b] = D[p] @ G
-            jp[b] = jp[p] + D[p] @ (j[b] - j[p])
+    G = np.stack([turns.get(name, np.eye(3)) for name in rig.bone_names])
+    D, jp = carried_bones(rig.parents, j, G, np.zeros(3))
     t = jp - np.einsum("bij,bj->bi", D, j)
     posed = dual_quaternion_skin(rest, rig.skin_joints, rig.skin_weights, D, t)
     posed[:, 1] -= posed[:, 1].min()
