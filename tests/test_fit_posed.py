@@ -22,6 +22,7 @@ from bodyshape_app.model.synthesis import synthesize
 from bodyshape_app.rig.poses import pose_body, read_pose
 from hostile import run_main
 from model_builder.cli import main as build_main
+from bodyshape_app.cli import main as bs_main
 from bodyshape_app.fitting.articulated import ArticulatedFit, fitted_pose, unpose
 from bodyshape_app.fitting.posed_model import Articulated, step_rotations
 from bodyshape_app.fitting.prior import load_prior
@@ -165,6 +166,14 @@ def test_a_posed_scan_without_markers_becomes_the_persons_rest_body(tmp_path):
     # model's more than the scan's; the waist and hips were seen.
     assert "stature" in rep["unseen_measurements"]
     assert not {"waist_circumference", "hip_circumference"} & set(rep["unseen_measurements"])
+    # The individual carries that: measure of the fitted file flags stature.
+    assert (tmp_path / "fit.ply.seen.json").is_file()
+    shown = run_main(bs_main, "measure", str(out))
+    assert shown.returncode == 0, shown.stderr
+    line = next(ln for ln in shown.stdout.splitlines() if ln.split()[:1] == ["stature"])
+    assert "° the model's" in line
+    waist = next(ln for ln in shown.stdout.splitlines() if ln.split()[:1] == ["waist_circumference"])
+    assert "°" not in waist
     bones = rep["pose"]["bones"]
     assert bones["lowerarm01.R"]["angle_deg"] == pytest.approx(28.0, abs=6.0)
     assert bones["upperarm01.L"]["rotation_vector_deg"][2] > 10          # raised (+Z turn)
@@ -176,7 +185,7 @@ def test_a_posed_scan_without_markers_becomes_the_persons_rest_body(tmp_path):
 
 
 def test_measurements_on_unseen_surface_are_named():
-    from bodyshape_app.fitting.report import unseen_measurements
+    from bodyshape_app.measurement.unseen import unseen_measurements
 
     v = ShapeModel.load("all").vertices(np.zeros(40))
     seen = np.ones(len(v), bool)

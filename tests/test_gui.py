@@ -395,10 +395,41 @@ def test_open_scan_fits_in_the_background_and_opens_the_person(qtbot, window, tm
     assert window.state.measured["stature"] == pytest.approx(1.84, abs=0.01)
     assert window.state.measured["weight"] == pytest.approx(80.0, abs=1.5)
     assert "fitted in" in window.statusBar().currentMessage()
+    # The crown the scan did not see: stature is marked the model's, the waist not.
+    assert "stature" in window.state.unseen
+    assert window.panel.rows["stature"].label.text().endswith("°")
+    assert "°" not in window.panel.rows["waist_circumference"].label.text()
     drag(qtbot, window, "weight", 90.0)          # the person, edited
     assert window.state.measured["weight"] == pytest.approx(90.0, abs=1.0)
     window.undo()
     assert window.state.measured["weight"] == pytest.approx(80.0, abs=1.5)
+
+
+def test_an_individual_with_its_seen_file_marks_what_its_scan_missed(qtbot, window, tmp_path):
+    from bodyshape_app.io.meshes import write_mesh
+    from bodyshape_app.io.seen_file import seen_document, seen_path
+    import json
+
+    model = window.state.model
+    person = model.vertices(np.zeros(model.n_components))
+    src = tmp_path / "fitted.ply"
+    write_mesh(src, person, model.faces)
+    seen = np.ones(len(person), bool)
+    seen[person[:, 1] > person[:, 1].max() - 0.03] = False          # the crown
+    seen[person[:, 1] < 0.02] = False                                # the soles
+    seen_path(src).write_text(json.dumps(seen_document(seen, src)))
+    assert window.open_individual(src)
+    row = window.panel.rows["stature"]
+    assert row.label.text().endswith("°") and "unseen by the scan" in row.range_label.text()
+    assert "did not see" in row.toolTip()
+    assert "come from the model" in window.statusBar().currentMessage()
+    assert "°" not in window.panel.rows["waist_circumference"].label.text()
+    window.undo()                                # back to the average: nothing marked
+    assert window.state.source == "average" and not window.state.unseen
+    assert not row.label.text().endswith("°")
+    window.redo()
+    assert window.state.source == "fitted.ply" and row.label.text().endswith("°")
+    assert not window.errors
 
 
 @pytest.mark.slow

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -24,6 +24,11 @@ class Snapshot:
     holds : frozenset of str
     offset : (V, 3) float64 or None
     reference : (k,) float64 or None
+    source : str
+        Where the body started (undoing an Open individual goes back to
+        the body before, and its name).
+    unseen : mapping of str to float
+        The measurements its scan did not see, if it is a fitted scan.
     """
 
     weights: np.ndarray
@@ -31,6 +36,8 @@ class Snapshot:
     holds: frozenset
     offset: np.ndarray | None
     reference: np.ndarray | None
+    source: str = "average"
+    unseen: Mapping[str, float] = field(default_factory=dict)
 
     def __post_init__(self):
         object.__setattr__(self, "weights", frozen_array(self.weights))
@@ -38,6 +45,7 @@ class Snapshot:
         object.__setattr__(self, "reference", frozen_array(self.reference))
         object.__setattr__(self, "requested", frozen_mapping(self.requested))
         object.__setattr__(self, "holds", frozenset(self.holds))
+        object.__setattr__(self, "unseen", frozen_mapping(self.unseen))
 
 
 class History:

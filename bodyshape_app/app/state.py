@@ -14,6 +14,7 @@ the paper's linear ``w + M (a' - a)``.
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -21,7 +22,9 @@ import numpy as np
 
 from ..core.errors import BodyShapeError
 from ..core.events import Events
-from ..io.meshes import read_body, write_mesh
+from ..io.meshes import read_body_file, write_mesh
+from ..io.seen_file import read_seen
+from ..measurement.unseen import unseen_measurements
 from ..model.edit import EditRequest, Individual, edit, wall_centre
 from ..model.shape_model import ShapeModel
 from ..core.readonly import frozen_array, frozen_mapping
@@ -36,19 +39,20 @@ from ..core.units import SYSTEMS
 #: ``holds`` (frozenset); ``model`` (ShapeModel) a new population: widgets
 #: rebuild; ``units`` (str) the unit system shown; ``exact`` (bool);
 #: ``message`` (str) a solver warning, after every edit that warns and when
-#: it clears; ``source`` (str) where the body started; ``history``
-#: ((can_undo, can_redo)).
+#: it clears; ``source`` (str) where the body started; ``unseen`` (dict)
+#: the measurements a fitted scan did not see; ``history`` ((can_undo,
+#: can_redo)).
 FIELDS = ("body", "measured", "holds", "model", "units", "exact", "message", "source",
-          "history")
+          "unseen", "history")
 
 #: The order signals go out in when one change sets several fields: the
 #: model first (widgets rebuild for its attributes), then what is held, the
 #: body and its readouts, and the rest.
-EMIT_ORDER = ("model", "holds", "body", "measured", "message", "source", "units", "exact",
-              "history")
+EMIT_ORDER = ("model", "holds", "body", "measured", "message", "source", "unseen", "units",
+              "exact", "history")
 #: Attributes whose assignment is a change of a field (attribute -> field).
 _EVENTED = {"model": "model", "holds": "holds", "weights": "body", "offset": "body",
-            "measured": "measured", "message": "message", "source": "source",
+            "measured": "measured", "message": "message", "source": "source", "unseen": "unseen",
             "_units": "units", "_exact": "exact"}
 
 
@@ -56,7 +60,7 @@ def _read_only(name: str, value):
     """What a field holds: read-only, so a change always goes through the state."""
     if name in ("weights", "offset", "reference"):
         return frozen_array(value)
-    if name in ("measured", "requested"):
+    if name in ("measured", "requested", "unseen"):
         return frozen_mapping(value)
     if name == "holds":
         return frozenset(value)
@@ -100,6 +104,10 @@ class AppState:
         The last solver warning ('' when every request was met).
     source : str
         Where the body started: "average", a file name, "session".
+    unseen : mapping of str to float
+        For a fitted scan's individual, the measurements resting mainly on
+        surface the scan did not see (name -> that share,
+        :mod:`bodyshape_app.measurement.unseen`); empty otherwise.
     timings : dict
         Seconds the last edit spent finding the body ("solve", regression
         and solver, synthesis included) and measuring it ("measure").
@@ -123,6 +131,7 @@ class AppState:
             self.measured_stale = False
             self.message = ""
             self.source = "average"
+            self.unseen = {}
             self.timings = {"solve": 0.0, "measure": 0.0}
             self.weights = self.model.predict_weights({})
             self._remeasure()
@@ -173,6 +182,7 @@ class AppState:
                   "holds": lambda: self.holds, "model": lambda: self.model,
                   "units": lambda: self._units, "exact": lambda: self._exact,
                   "message": lambda: self.message, "source": lambda: self.source,
+                  "unseen": lambda: self.unseen,
                   "history": lambda: (self.can_undo, self.can_redo)}
         for name in names:
             getattr(self.events, name).emit(values[name]())
@@ -264,12 +274,14 @@ class AppState:
     # ------------------------------------------------------------------
     # Undo (the stacks: bodyshape_app.app.history)
     def _snapshot(self) -> Snapshot:
-        return Snapshot(self.weights, self.requested, self.holds, self.offset, self.reference)
+        return Snapshot(self.weights, self.requested, self.holds, self.offset, self.reference,
+                        self.source, self.unseen)
 
     def _restore(self, s: Snapshot) -> None:
         with self._changing():
             self.weights, self.requested = s.weights, s.requested
             self.holds, self.offset, self.reference = s.holds, s.offset, s.reference
+            self.source, self.unseen = s.source, s.unseen
             self._remeasure()
 
     def begin_edit(self) -> None:
@@ -371,6 +383,7 @@ class AppState:
             self.requested = {}
             self.holds = frozenset()
             self.source = "average"
+            self.unseen = {}
             if self.message:
                 self.message = ""
             self._remeasure()
@@ -388,24 +401,39 @@ class AppState:
             self.weights = model.predict_weights(keep)
             self.requested = {h: keep[h] for h in old_holds if h in keep}
             self.holds = old_holds
+            self.unseen = {}
             self.history.clear()
             self._remeasure()
             self._changes.update({"holds", "measured", "source", "history"})
 
-    def load_individual(self, path: str | Path) -> None:
+    def load_individual(self, path: str | Path) -> str | None:
         """Start from a mesh in template topology: project it, keep its detail.
 
         Its projected weights become :attr:`reference`, the centre of the
-        exact solver's plausibility wall for every edit of it.
-        """
-        v = read_body(path, self.model.template)   # any format, base or fine
-        self.load_individual_vertices(v, Path(path).name)
+        exact solver's plausibility wall for every edit of it.  A fitted
+        scan's seen file beside it (:mod:`bodyshape_app.io.seen_file`) sets
+        :attr:`unseen`.
 
-    def load_individual_vertices(self, vertices: np.ndarray, source: str) -> None:
+        Returns
+        -------
+        str or None
+            Why a seen file beside the mesh was not used (stale, damaged).
+        """
+        found = read_body_file(path, self.model.template)   # any format, base or fine
+        seen, note = read_seen(path, self.model.template.n_vertices)
+        unseen = None
+        if seen is not None and found.resolution == "base":
+            unseen = unseen_measurements(found.vertices, seen, measurer=self.model.measurer)
+        self.load_individual_vertices(found.vertices, Path(path).name, unseen)
+        return note
+
+    def load_individual_vertices(self, vertices: np.ndarray, source: str,
+                                 unseen: Mapping[str, float] | None = None) -> None:
         """Start from a body (V, 3) in template topology (a file read, a scan fitted).
 
         Projected, its detail kept and measured as ``bs.edit`` starts from a
-        file; one undo point.
+        file; one undo point.  ``unseen``: a fitted scan's measurements it
+        did not see (:attr:`unseen`).
         """
         start = Individual.from_vertices(self.model, vertices)
         self.begin_edit()
@@ -413,6 +441,7 @@ class AppState:
             self.weights, self.reference, self.offset = start.weights, start.reference, start.offset
             self.requested = {}
             self.source = source
+            self.unseen = dict(unseen or {})
             self.measured, self.measured_stale = start.measured, False
             self._changes.update({"measured", "source"})
 
@@ -459,6 +488,7 @@ class AppState:
             self.requested, self.holds = s.requested, s.holds
             self._exact = s.exact
             self.source = s.source
+            self.unseen = {}
             self.history.clear()
             self.measured, self.measured_stale = measured, False
             self._changes.update({"model", "holds", "body", "measured", "source", "history"})

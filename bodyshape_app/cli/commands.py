@@ -21,6 +21,8 @@ from ..measurement.measurer import Measurer
 from ..core.atomic import check_writable
 from ..measurement.fine import fine_measurer
 from ..io.meshes import mesh_format, read_body, read_body_file, write_mesh
+from ..io.seen_file import read_seen, seen_path
+from ..measurement.unseen import unseen_measurements, unseen_phrase
 from ..mesh.subdivision import fine_operator
 from ..model.shape_model import ShapeModel
 from ..rig.poses import parse_pose, pose_body
@@ -42,8 +44,12 @@ def cmd_measure(args) -> int:
     # What the file shows is measured: a fine file's own (subdivided) surface.
     values = (fine_measurer(measurer) if found.resolution == "fine" else measurer)(
         found.vertices)
+    unseen = _unseen_of(args.mesh, found, measurer)
     if args.json:
         print(json.dumps({k: round(v, 6) for k, v in values.items()}, indent=1))
+        if unseen:
+            print(f"bodyshape: note: {len(unseen)} of these rest mainly on surface the scan "
+                  f"did not see (the model's): {', '.join(unseen)}", file=sys.stderr)
         return 0
     _fine_note(found.resolution)
     # Lengths in the unit asked (m, cm, mm or in), masses in kg or, with in, lb.
@@ -57,8 +63,24 @@ def cmd_measure(args) -> int:
         for name in names:
             unit = BY_NAME[name].unit
             text = shown[unit].format(values[name]) if unit in shown else fmt(values[name], unit)
-            print(f"  {name:<{width}}  {text:>10}")
+            flag = f"  (° {unseen_phrase(unseen[name])})" if name in unseen else ""
+            print(f"  {name:<{width}}  {text:>10}{flag}")
+    if unseen:
+        print(f"°: {len(unseen)} measurement(s) the scan saw little of; the fit took them "
+              f"from the shape model ({seen_path(args.mesh).name})")
     return 0
+
+
+def _unseen_of(mesh, found, measurer) -> dict[str, float]:
+    """A fitted individual's measurements that rest on surface its scan did not
+    see, from the seen file beside it ({} without one; a stale or damaged
+    one is a warning)."""
+    seen, note = read_seen(mesh, measurer.template.n_vertices)
+    if note:
+        print(f"bodyshape: warning: {note}", file=sys.stderr)
+    if seen is None or found.resolution != "base":
+        return {}
+    return unseen_measurements(found.vertices, seen, measurer=measurer)
 
 
 def _fmt_value(unit: str, value: float, units: str = "m") -> str:

@@ -9,7 +9,8 @@ import numpy as np
 
 from bodyshape_app.core.atomic import staged_files
 from bodyshape_app.core.errors import BodyShapeError
-from bodyshape_app.io.meshes import mesh_format, read_body, write_mesh
+from bodyshape_app.io.meshes import mesh_format, read_mesh, write_mesh
+from bodyshape_app.io.seen_file import seen_document, seen_path
 from bodyshape_app.mesh.template import Template, load_template
 from bodyshape_app.fitting.fit import fit_scan
 from bodyshape_app.fitting.prior import load_prior
@@ -81,7 +82,9 @@ def fit_files(scan: str | Path, markers: str | Path | None, output: str | Path |
         markers CSV; None: no markers (the scan is oriented from its points:
         :func:`~bodyshape_app.fitting.orient.orient`).
     output : str or Path, optional
-        The fitted mesh (any format :mod:`bodyshape_app.io.meshes` writes).
+        The fitted mesh (any format :mod:`bodyshape_app.io.meshes` writes),
+        and beside it what the scan saw (``OUTPUT.seen.json``,
+        :mod:`bodyshape_app.io.seen_file`).
     report : str or Path, optional
         The fit report (JSON).
     truth : str or Path, optional
@@ -120,13 +123,18 @@ def fit_files(scan: str | Path, markers: str | Path | None, output: str | Path |
     mk = read_markers(markers) if markers is not None else None
     tv = None
     if truth is not None:
-        tv = read_body(truth, template)
+        # In the scan's frame and units (a Z-up scan in millimetres has a
+        # truth so too): template topology, not a body standing in metres.
+        tv = template.check_vertices(read_mesh(truth, what="true body")[0], str(truth))
     if isinstance(prior, (str, Path)) and str(prior) != "default":
         prior = load_prior(prior)
     # Stage both outputs before the fit (minutes): an unwritable output or
     # report fails now, and the mesh and its report land together.
     with staged_files() as staged:
         tmp_out = staged.add(output) if output is not None else None
+        # What the scan saw travels with the mesh (bodyshape measure flags
+        # what the model filled in); a stale one from an earlier fit is replaced.
+        tmp_seen = staged.add(seen_path(output)) if output is not None else None
         tmp_report = staged.add(report) if report is not None else None
         tmp_posed = staged.add(posed) if posed is not None else None
         tmp_pose = staged.add(pose_out) if pose_out is not None else None
@@ -141,8 +149,12 @@ def fit_files(scan: str | Path, markers: str | Path | None, output: str | Path |
                 write_mesh(tmp_out, res.vertices if frame == "body" else res.scan_vertices,
                            template.faces, fmt=out_fmt, dtype=np.float64)
                 res.report["output"] = str(output)
+                doc = seen_document(res.accepted, tmp_out, scan=str(scan))
+                tmp_seen.write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8")
+                res.report["seen_output"] = str(seen_path(output))
             else:
                 staged.drop(tmp_out)
+                staged.drop(tmp_seen)
         for tmp in (tmp_posed, tmp_pose):
             if tmp is not None and not res.converged:
                 staged.drop(tmp)

@@ -25,7 +25,8 @@ from bodyshape_app.fitting.correspond import TANGENT_TOL, ScanTarget
 from bodyshape_app.fitting.orient import orient
 from bodyshape_app.fitting.prior import ShapePrior, load_prior, start_label, start_shape
 from bodyshape_app.fitting.register import DEFAULT_SCHEDULE, register
-from bodyshape_app.fitting.report import FitResult, fit_report, unseen_measurements
+from bodyshape_app.fitting.report import FitResult, fit_report
+from bodyshape_app.measurement.unseen import unseen_measurements
 from bodyshape_app.fitting.scan import as_scan_points
 
 log = logging.getLogger(__name__)
@@ -148,9 +149,8 @@ def fit_scan(points: np.ndarray, markers: dict, normals: np.ndarray | None = Non
         pose = fitted_pose(model, body, art)
         rep["pose"] = pose.report()
     body[:, 1] -= body[:, 1].min()
-    if art is not None:
-        # What the model, not the scan, gave the individual.
-        rep["unseen_measurements"] = unseen_measurements(body, reg.accepted)
+    # What the model, not the scan, gave the individual.
+    rep["unseen_measurements"] = unseen_measurements(body, reg.accepted)
     t_end = time.monotonic()
     rep["run_time_s"] = round(t_end - t0, 2)
     rep["timings_s"] = {"align_and_start": round(t_start - t0, 2),

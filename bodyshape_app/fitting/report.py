@@ -109,45 +109,6 @@ def region_stats(points: np.ndarray, s2f: np.ndarray, vertices: np.ndarray,
     return out
 
 
-#: A measurement whose sensitivity to the body's vertices lies mostly (more
-#: than this share of its gradient's magnitude) on vertices the scan did not
-#: see comes mainly from the model, not from the person.  A height is half
-#: its landmark and half the sole (unseen, but standing on the floor): not
-#: flagged unless its landmark is unseen too.
-UNSEEN_SHARE = 0.5
-
-
-def unseen_measurements(vertices: np.ndarray, seen: np.ndarray,
-                        share: float = UNSEEN_SHARE) -> dict[str, float]:
-    """The measurements of a fitted body that rest mainly on surface the scan did not see.
-
-    Each measurement's Jacobian (:meth:`~bodyshape_app.measurement.measurer.
-    Measurer.evaluate`) says which vertices it depends on and how much; the
-    share of its magnitude on unseen vertices (under the arms, between the
-    legs, the crown, the soles: those the registration matched to no scan
-    point) is what the model supplied.
-
-    Parameters
-    ----------
-    vertices : (V, 3) float
-        The fitted body (rest pose).
-    seen : (V,) bool
-        Vertices matched to the scan.
-
-    Returns
-    -------
-    dict of str to float
-        Measurement name -> its unseen share, for shares over ``share``.
-    """
-    from bodyshape_app.measurement.measurer import default_measurer
-
-    m = default_measurer()
-    _, jac = m.evaluate(vertices)
-    mag = np.linalg.norm(jac, axis=2)                      # (M, V)
-    total = mag.sum(axis=1)
-    unseen = mag[:, ~np.asarray(seen, bool)].sum(axis=1) / np.where(total > 0, total, 1.0)
-    return {n: round(float(u), 3) for n, u in zip(m.names, unseen) if u > share + 1e-9}
-
 
 def not_converged_because(last_step: float, accepted: np.ndarray, scan_to_surface: np.ndarray,
                           marker_miss: np.ndarray) -> list[str]:

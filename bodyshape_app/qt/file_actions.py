@@ -17,6 +17,7 @@ from ..core.errors import BodyShapeError
 from ..model.shape_model import ShapeModel
 from ..app.session import read_session
 from ..io.meshes import NotInTemplateTopology
+from ..measurement.unseen import unseen_summary
 from .pose_controls import ExportDialog
 from .scan_fit import ScanActions
 
@@ -49,7 +50,7 @@ class FileActions(ScanActions):
         """Open a body in template topology; with ``fit_scans`` (``bodyshape gui SCAN``)
         a raw scan is fitted first (:meth:`open_scan`, in a worker thread)."""
         try:
-            self.state.load_individual(path)
+            note = self.state.load_individual(path)
         except BodyShapeError as exc:
             raw = isinstance(exc, NotInTemplateTopology)
             if raw and fit_scans:
@@ -64,7 +65,10 @@ class FileActions(ScanActions):
                 if raw else "") + (
                 "\n\nThe body you were editing is unchanged." if edited else ""))
             return False
-        self.statusBar().showMessage(f"Editing {Path(path).name}", 5000)
+        unseen = self.state.unseen
+        self.statusBar().showMessage(
+            f"Editing {Path(path).name}" + (f" ({note})" if note else "")
+            + (f"; {unseen_summary(unseen)}" if unseen else ""), 20000 if unseen or note else 5000)
         return True
 
     def open_model_dialog(self) -> None:

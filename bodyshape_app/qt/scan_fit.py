@@ -15,7 +15,8 @@ from pathlib import Path
 
 from PySide6 import QtCore, QtWidgets
 
-from ..core.errors import BodyShapeError, some_names
+from ..core.errors import BodyShapeError
+from ..measurement.unseen import unseen_summary
 from ..fitting.files import fit_scan_file
 
 SCAN_FILTER = "Scans (*.ply *.obj *.stl *.glb);;All files (*)"
@@ -110,16 +111,13 @@ class ScanActions:
 
     def _scan_fitted(self, res) -> None:
         path = self.scan_job.path
-        self.state.load_individual_vertices(res.vertices, f"{path.name} (fitted)")
-        s2f = res.report["scan_to_surface"]["mean_mm"]
         unseen = res.report.get("unseen_measurements", {})
+        self.state.load_individual_vertices(res.vertices, f"{path.name} (fitted)", unseen)
+        s2f = res.report["scan_to_surface"]["mean_mm"]
         self.statusBar().showMessage(
             f"Editing {path.name}, fitted in {res.report['run_time_s']:.0f} s: "
             f"{s2f:.1f} mm from the scan on average"
-            + (f"; {len(unseen)} measurements come from the model more than the scan "
-               f"({some_names(sorted(unseen, key=unseen.get, reverse=True), 4)})"
-               if unseen else ""),
-            20000)
+            + (f"; {unseen_summary(unseen)}" if unseen else ""), 20000)
 
     def _scan_failed(self, message: str) -> None:
         if not message:

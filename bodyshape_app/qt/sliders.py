@@ -9,6 +9,7 @@ from ..app.state import AppState
 from ..core.units import demographic_range, display_unit, fmt_range
 from ..core.vocabulary import BY_NAME, GROUP_TITLES
 from ..core.vocabulary import GROUPS as VOCABULARY_GROUPS
+from ..measurement.unseen import unseen_phrase
 
 #: Slider positions over an attribute's range: about 0.5 mm of stature a step.
 STEPS = 1000
@@ -47,8 +48,11 @@ class AttributeRow(QtWidgets.QWidget):
 
         # "~": the model's corpus did not carry this measurement of its real
         # people (Attribute.approximate); the tooltip says by how much.
-        self.label = QtWidgets.QLabel(a.name.replace("_", " ") + (" ~" if a.approximate else ""))
+        self.label = QtWidgets.QLabel()
         self.label.setObjectName(f"label_{a.name}")
+        # A fitted scan's measurement its scan barely saw ("°": the model's).
+        self.unseen: float | None = None
+        self._show_label()
         self.slider = QtWidgets.QSlider(QtCore.Qt.Orientation.Horizontal)
         self.slider.setObjectName(f"slider_{a.name}")
         self.slider.setRange(0, STEPS)
@@ -115,6 +119,9 @@ class AttributeRow(QtWidgets.QWidget):
         a = self.attribute
         kind = "demographic, predicted from the shape" if not a.measured else a.kind
         note = f"<br><i>{a.miss_note(system)}</i>" if a.approximate else ""
+        if self.unseen is not None:
+            note += (f"<br><i>° This individual's scan saw little of it: "
+                     f"{unseen_phrase(self.unseen)}.</i>")
         self.setToolTip(f"<b>{a.name}</b> ({kind})<br>{a.definition}{note}")
         unit = display_unit(self.attribute.unit, system)
         label, factor, decimals = unit.label, unit.scale, unit.decimals
@@ -140,8 +147,24 @@ class AttributeRow(QtWidgets.QWidget):
             # The median miss (the tooltip names it, and gives the mean).
             rough = (f" · ~ approximate: corpus off by {a.miss_text('median', False, system)}"
                      if a.approximate else "")
+            seen = (f" · ° {self.unseen:.0%} unseen by the scan: the model's"
+                    if self.unseen is not None else "")
             self.range_label.setText("population 5th-95th: " + fmt_range(
-                a.percentile(5), a.percentile(95), a.unit, system) + rough)
+                a.percentile(5), a.percentile(95), a.unit, system) + rough + seen)
+
+    def set_unseen(self, share: float | None) -> None:
+        """Mark the row as a measurement the loaded scan did not see (its
+        unseen share, 0-1), or unmark it (None)."""
+        if share == self.unseen:
+            return
+        self.unseen = share
+        self._show_label()
+        self.set_units(self.system)          # the tooltip says so
+
+    def _show_label(self) -> None:
+        a = self.attribute
+        self.label.setText(a.name.replace("_", " ") + (" ~" if a.approximate else "")
+                           + (" °" if self.unseen is not None else ""))
 
     def show_value(self, requested: float | None, measured: float, held: bool) -> None:
         """Reflect the state without emitting anything (no feedback loop).
@@ -294,7 +317,8 @@ class SliderPanel(QtWidgets.QScrollArea):
         self.build()
         # unbind() (the window is closing) disconnects just these.
         self.unbind = state.events.connect(model=self._on_model, measured=self._on_values,
-                                           holds=self._on_values, units=self._on_units)
+                                           holds=self._on_values, units=self._on_units,
+                                           unseen=self._on_unseen)
 
     @property
     def dragging(self) -> bool:
@@ -343,6 +367,7 @@ class SliderPanel(QtWidgets.QScrollArea):
                 + self.verticalScrollBar().sizeHint().width() + 2 * self.frameWidth())
         self.setMinimumWidth(max(430, need))
         self.set_filter(self.filter_text)
+        self._on_unseen(self.state.unseen)
         self.show_values()
 
     def set_filter(self, text: str) -> None:
@@ -385,6 +410,10 @@ class SliderPanel(QtWidgets.QScrollArea):
 
     def _on_values(self, _value) -> None:
         self.show_values()
+
+    def _on_unseen(self, unseen) -> None:
+        for name, row in self.rows.items():
+            row.set_unseen(unseen.get(name))
 
     def _on_units(self, system: str) -> None:
         for row in self.rows.values():
