@@ -432,9 +432,9 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("fit", help="fit the template to a scan, with landmark markers or "
                                    "without (per-vertex affine, Allen et al. 2003)")
     s.add_argument("scan", metavar="SCAN", help="scan: PLY/OBJ/STL point cloud or mesh")
-    s.add_argument("--markers", metavar="MARKERS.csv",
-                   help="landmark markers, CSV name,x,y,z in the scan's frame and units "
-                        "(without: the scan's up axis, heading, unit, floor and loose parts "
+    s.add_argument("--markers", metavar="MARKERS.csv|.lnd",
+                   help="landmark markers, a CSV name,x,y,z or a CAESAR-style .lnd file "
+                        "(docs/FITTING.md), in the scan's frame and units (without: the scan's up axis, heading, unit, floor and loose parts "
                         "are found from its points; a person standing about as the "
                         "template does)")
     s.add_argument("--units", choices=("m", "cm", "mm"), default=None,

@@ -1,7 +1,8 @@
 """Raw scans -> a corpus of fitted bodies -> a shape model.
 
 ``bodyshape-build model --from-scans SCAN_DIR -o MODEL.npz`` fits every scan
-in ``SCAN_DIR`` (``<name>.ply``, with ``<name>_markers.csv`` beside it or,
+in ``SCAN_DIR`` (``<name>.ply``, with ``<name>_markers.csv`` or a CAESAR-style
+``<name>.lnd`` beside it or,
 without, oriented from its points: :mod:`bodyshape_app.fitting.orient`) on a
 dask.distributed cluster (a local cluster of worker processes, or an existing
 one given by its scheduler address), writes each fitted body into a work
@@ -87,9 +88,12 @@ def find_scans(folder: str | Path) -> list[tuple[str, Path, Path]]:
             continue
         if any(p.stem.endswith(s) for s in _NOT_SCANS):
             continue
-        out.append((p.stem, p, p.with_name(p.stem + "_markers.csv")))
+        # Its markers: our CSV, else a survey's CAESAR-style landmark file.
+        csv, lnd = p.with_name(p.stem + "_markers.csv"), p.with_suffix(".lnd")
+        out.append((p.stem, p, lnd if lnd.is_file() and not csv.is_file() else csv))
     if not out:
-        raise BodyShapeError(f"{folder}: no scans (.ply/.obj/.stl, with <name>_markers.csv "
+        raise BodyShapeError(f"{folder}: no scans (.ply/.obj/.stl, with <name>_markers.csv, "
+                             "<name>.lnd "
                              "or without)")
     return out
 

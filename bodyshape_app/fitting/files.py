@@ -53,7 +53,7 @@ def fit_scan_file(scan, markers=None, unit: str | None = None, progress=None,
         raise BodyShapeError(f"scan must be a path or an (N, 3) array of points, "
                              f"not {type(scan).__name__}")
     if isinstance(markers, (str, Path)):
-        markers = read_markers(markers)
+        markers = read_markers(markers, notes)
     elif markers is not None and not isinstance(markers, dict):
         raise BodyShapeError("markers must be a CSV path or a dict, name -> (x, y, z)")
     res = fit_scan(points, markers or None, normals, notes=notes, progress=progress,
@@ -120,7 +120,7 @@ def fit_files(scan: str | Path, markers: str | Path | None, output: str | Path |
     if pose_out is not None and Path(pose_out).suffix.lower() != ".json":
         raise BodyShapeError(f"{pose_out}: a pose file is JSON (.json)")
     s = read_scan(scan)
-    mk = read_markers(markers) if markers is not None else None
+    mk = read_markers(markers, s.notes) if markers is not None else None
     tv = None
     if truth is not None:
         # In the scan's frame and units (a Z-up scan in millimetres has a

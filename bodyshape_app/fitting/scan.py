@@ -25,6 +25,7 @@ from bodyshape_app.io.meshes import NoSideFiles
 from bodyshape_app.core.readers import (MiB, open_regular, out_of_memory, parse_number,
                                    read_csv_rows, short_repr)
 from bodyshape_app.fitting import scan_stream
+from bodyshape_app.fitting.caesar_lnd import read_lnd
 
 #: Fewer points than this cannot be a whole-body scan.
 MIN_POINTS = 1000
@@ -206,8 +207,18 @@ def write_markers(path: str | Path, markers: dict) -> Path:
     return Path(path)
 
 
-def read_markers(path: str | Path) -> dict[str, np.ndarray]:
-    """Read a marker CSV (``name,x,y,z``, header optional).
+def read_markers(path: str | Path, notes: list | None = None) -> dict[str, np.ndarray]:
+    """Read a marker CSV (``name,x,y,z``, header optional) or a CAESAR-style ``.lnd`` file.
+
+    A ``.lnd`` file's landmarks are renamed to the template's where they
+    are the same point (:mod:`bodyshape_app.fitting.caesar_lnd`); what it
+    leaves out goes into ``notes``.
+
+    Parameters
+    ----------
+    path : path-like
+    notes : list of str, optional
+        Appended with what was left out (a ``.lnd`` file's).
 
     Returns
     -------
@@ -219,6 +230,11 @@ def read_markers(path: str | Path) -> dict[str, np.ndarray]:
         Missing file, a malformed row, a repeated name or a non-finite value.
     """
     path = Path(path)
+    if path.suffix.lower() == ".lnd":
+        markers, left_out = read_lnd(path)
+        if notes is not None:
+            notes.extend(left_out)
+        return markers
     table = read_csv_rows(path, "marker file", limit=MARKER_FILE_LIMIT, header=False,
                           comments=True)
     out: dict[str, np.ndarray] = {}
