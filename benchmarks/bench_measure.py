@@ -6,7 +6,10 @@ Printed, median over ``n`` bodies drawn from the model: ``attributes_of``
 (what the app and synthesis measure after every edit: the model's twelve
 essentials), the twelve with their Jacobian (one exact-solver step), and
 every measurement of the vocabulary without and with its Jacobian (what
-``bodyshape measure`` and a corpus of the full set cost).
+``bodyshape measure`` and a corpus of the full set cost), and beside them
+the seated and reach measurements (the body posed in five postures,
+:mod:`bodyshape_app.posture`), without and with their Jacobian, and one
+posture's posing alone.
 """
 
 from __future__ import annotations
@@ -19,6 +22,8 @@ import numpy as np
 
 from bodyshape_app.model.shape_model import ShapeModel
 from bodyshape_app.core.vocabulary import ESSENTIAL_NAMES
+from bodyshape_app.posture.posed_measures import POSED_NAMES, PosedMeasurer
+from bodyshape_app.posture.posing import pose_in
 
 
 def timed(fn, bodies) -> float:
@@ -40,6 +45,8 @@ def main() -> None:
     ws = [rng.normal(size=model.n_components) * model.stdev for _ in range(args.n)]
     bodies = [(w, model.vertices(w)) for w in ws]
     m = model.measurer
+    posed = PosedMeasurer()
+    posed(bodies[0][1])               # warm the rig and the regions
     model.attributes_of(*bodies[0])   # warm caches outside the timings
     essentials = [n for n in ESSENTIAL_NAMES if n in model.attribute_names]
     rows = [
@@ -47,6 +54,11 @@ def main() -> None:
         (f"{len(essentials)} with Jacobian", lambda w, v: m.evaluate(v, names=essentials)),
         (f"all {len(m.names)}", lambda w, v: m(v)),
         (f"all {len(m.names)} with Jacobian", lambda w, v: m.evaluate(v)),
+        (f"{len(POSED_NAMES)} posed", lambda w, v: posed(v)),
+        (f"{len(POSED_NAMES)} posed with Jacobian", lambda w, v: posed.evaluate(v)),
+        ("seated posing alone", lambda w, v: pose_in("seated", v)),
+        ("popliteal_height with Jacobian",
+         lambda w, v: posed.evaluate(v, names=["popliteal_height"])),
     ]
     print(f"{platform.machine()}, Python {platform.python_version()}, numpy {np.__version__}; "
           f"model {model.name}, {model.n_vertices} vertices")

@@ -13,6 +13,7 @@ from bodyshape_app.measurement.measurer import measure
 from bodyshape_app.io.meshes import read_body, read_mesh, write_mesh
 from bodyshape_app.mesh.template import load_template
 from bodyshape_app.core.vocabulary import BY_NAME, GROUP_TITLES, GROUPS, MEASUREMENT_NAMES
+from bodyshape_app.posture.posed_measures import BY_NAME as POSED, POSED_GROUPS, POSED_NAMES, posed_measure
 from model_builder.cli import main as build_main
 from model_builder.makehuman import MakeHumanBody
 
@@ -27,9 +28,10 @@ def male_ply(tmp_path_factory):
 def test_measure_json_is_one_object_in_si_units(male_ply, capsys):
     assert app_main(["measure", str(male_ply), "--json"]) == 0
     values = json.loads(capsys.readouterr().out)
-    assert list(values) == list(MEASUREMENT_NAMES)
+    # The standing measurements, then the seated and reach ones (posed).
+    assert list(values) == list(MEASUREMENT_NAMES) + list(POSED_NAMES)
     v, _ = read_mesh(male_ply)
-    expect = measure(v)
+    expect = {**measure(v), **posed_measure(v)}
     for k in values:
         assert values[k] == pytest.approx(expect[k], abs=1e-6)
     assert 1.6 < values["stature"] < 1.9 and 40 < values["weight"] < 120
@@ -41,15 +43,19 @@ def test_measure_table_for_people(male_ply, capsys):
     assert "stature" in out and " cm" in out and " kg" in out
     # Every measurement, once, under its group's title, the groups in order.
     lines = out.splitlines()
-    titles = [GROUP_TITLES[g] + ":" for g in GROUPS]
+    posed_title = " (posed as the survey's measurers pose people; not yet in the models):"
+    titles = ([GROUP_TITLES[g] + ":" for g in GROUPS]
+              + [t + posed_title for t in POSED_GROUPS.values()])
     assert [ln for ln in lines if not ln.startswith(" ")] == titles
     rows = [ln.split()[0] for ln in lines if ln.startswith(" ")]
-    assert sorted(rows) == sorted(MEASUREMENT_NAMES)
+    assert sorted(rows) == sorted(MEASUREMENT_NAMES + POSED_NAMES)
     at = {t: lines.index(t) for t in titles}
-    for name in MEASUREMENT_NAMES:
+    for name in MEASUREMENT_NAMES + POSED_NAMES:
         row = next(i for i, ln in enumerate(lines) if ln.split()[0] == name)
         group = max((i, t) for t, i in at.items() if i < row)[1]
-        assert group == GROUP_TITLES[BY_NAME[name].group] + ":", name
+        want = (GROUP_TITLES[BY_NAME[name].group] + ":" if name in BY_NAME
+                else POSED_GROUPS[POSED[name].group] + posed_title)
+        assert group == want, name
     # Inches and pounds on request, the same values.
     assert app_main(["measure", str(male_ply), "--units", "in"]) == 0
     imperial = capsys.readouterr().out

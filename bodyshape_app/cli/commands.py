@@ -17,13 +17,9 @@ from ..core.runner import run_command
 from ..io.export import export_options
 from ..population.explore import conditional, held_at, survey_conditional, trend_bodies
 from .family import EXAMPLES as FAMILY_EXAMPLES, add_commands as add_family_commands
-from ..measurement.measurer import Measurer
+from .measure import cmd_measure, fine_note
 from ..core.atomic import check_writable
-from ..measurement.fine import fine_measurer
 from ..io.meshes import mesh_format, read_body, read_body_file, write_mesh
-from ..io.seen_file import read_seen, seen_path
-from ..measurement.unseen import unseen_measurements, unseen_phrase
-from ..mesh.subdivision import fine_operator
 from ..model.shape_model import ShapeModel
 from ..rig.poses import parse_pose, pose_body
 from ..render.scene import MAX_TREND_BODIES, parse_size, render_png, render_strip
@@ -32,55 +28,10 @@ from ..model.edit import edit_body
 from ..model.synthesis import body_warning, synthesize, to_si
 from .options import (add_exact, add_mesh_options, add_model, add_pose, add_units, add_view,
                       parse_assignments, parse_names)
-from ..core.units import UNITS, fmt, fmt_range, mass_unit_of, system_of
-from ..core.vocabulary import BY_NAME, FAITHFUL, GROUP_TITLES, GROUPS
+from ..core.units import fmt, fmt_range, system_of
+from ..core.vocabulary import FAITHFUL
 
 log = logging.getLogger(__name__)
-
-
-def cmd_measure(args) -> int:
-    measurer = Measurer()
-    found = read_body_file(args.mesh, measurer.template)
-    # What the file shows is measured: a fine file's own (subdivided) surface.
-    values = (fine_measurer(measurer) if found.resolution == "fine" else measurer)(
-        found.vertices)
-    unseen = _unseen_of(args.mesh, found, measurer)
-    if args.json:
-        print(json.dumps({k: round(v, 6) for k, v in values.items()}, indent=1))
-        if unseen:
-            print(f"bodyshape: note: {len(unseen)} of these rest mainly on surface the scan "
-                  f"did not see (the model's): {', '.join(unseen)}", file=sys.stderr)
-        return 0
-    _fine_note(found.resolution)
-    # Lengths in the unit asked (m, cm, mm or in), masses in kg or, with in, lb.
-    length = args.units or "cm"
-    shown = {"m": UNITS[length], "kg": UNITS[mass_unit_of(length)]}
-    width = max(map(len, values))
-    for group in GROUPS:
-        names = [n for n in values if BY_NAME[n].group == group]
-        if names:
-            print(f"{GROUP_TITLES[group]}:")
-        for name in names:
-            unit = BY_NAME[name].unit
-            text = shown[unit].format(values[name]) if unit in shown else fmt(values[name], unit)
-            flag = f"  (° {unseen_phrase(unseen[name])})" if name in unseen else ""
-            print(f"  {name:<{width}}  {text:>10}{flag}")
-    if unseen:
-        print(f"°: {len(unseen)} measurement(s) the scan saw little of; the fit took them "
-              f"from the shape model ({seen_path(args.mesh).name})")
-    return 0
-
-
-def _unseen_of(mesh, found, measurer) -> dict[str, float]:
-    """A fitted individual's measurements that rest on surface its scan did not
-    see, from the seen file beside it ({} without one; a stale or damaged
-    one is a warning)."""
-    seen, note = read_seen(mesh, measurer.template.n_vertices)
-    if note:
-        print(f"bodyshape: warning: {note}", file=sys.stderr)
-    if seen is None or found.resolution != "base":
-        return {}
-    return unseen_measurements(found.vertices, seen, measurer=measurer)
 
 
 def _fmt_value(unit: str, value: float, units: str = "m") -> str:
@@ -186,12 +137,6 @@ def _write_body(args, model, vertices) -> None:
     print(f"wrote {args.output}", file=sys.stderr)
 
 
-def _fine_note(resolution: str) -> None:
-    """Say which mesh the table measured, where it is not the base one."""
-    if resolution == "fine":
-        print(f"(measured on the fine mesh written, {fine_operator().n_fine} vertices)")
-
-
 def cmd_synth(args) -> int:
     if args.batch and args.set:
         raise BodyShapeError("--batch and --set do not mix: put the values in the CSV")
@@ -223,7 +168,7 @@ def cmd_synth(args) -> int:
     if note:
         print(f"bodyshape: warning: {note}", file=sys.stderr)
     _print_table(model, values, body.achieved, units=args.units)
-    _fine_note(args.resolution)
+    fine_note(args.resolution)
     return 0
 
 
@@ -247,7 +192,7 @@ def cmd_edit(args) -> int:
         print(f"bodyshape: warning: {body.message}", file=sys.stderr)
     _print_table(model, changes, body.achieved, hold=hold, units=args.units,
                  mark_approximate=False)
-    _fine_note(args.resolution)
+    fine_note(args.resolution)
     return 0
 
 

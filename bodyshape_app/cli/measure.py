@@ -1,0 +1,79 @@
+"""``bodyshape measure``: every measurement of a body file, standing, seated and reaching.
+
+The standing measurements as the measurer takes them (on the fine mesh of
+a fine file), then the seated and reach ones of the body posed as the
+survey's measurers pose people (:mod:`bodyshape_app.posture`); a fitted
+scan's seen file beside the mesh marks what the scan did not see.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+
+from ..core.units import UNITS, fmt, mass_unit_of
+from ..core.vocabulary import BY_NAME, GROUP_TITLES, GROUPS
+from ..io.meshes import read_body_file
+from ..io.seen_file import read_seen, seen_path
+from ..measurement.fine import fine_measurer
+from ..measurement.measurer import Measurer
+from ..measurement.unseen import unseen_measurements, unseen_phrase
+from ..mesh.subdivision import fine_operator
+from ..posture.posed_measures import POSED_GROUPS, POSED_MEASUREMENTS, posed_measure
+
+
+def cmd_measure(args) -> int:
+    measurer = Measurer()
+    found = read_body_file(args.mesh, measurer.template)
+    # What the file shows is measured: a fine file's own (subdivided) surface.
+    values = (fine_measurer(measurer) if found.resolution == "fine" else measurer)(
+        found.vertices)
+    unseen = _unseen_of(args.mesh, found, measurer)
+    # Seated and reach: the body posed as the survey's measurers pose people.
+    posed = posed_measure(found.vertices)
+    if args.json:
+        print(json.dumps({k: round(v, 6) for k, v in {**values, **posed}.items()}, indent=1))
+        if unseen:
+            print(f"bodyshape: note: {len(unseen)} of these rest mainly on surface the scan "
+                  f"did not see (the model's): {', '.join(unseen)}", file=sys.stderr)
+        return 0
+    fine_note(found.resolution)
+    # Lengths in the unit asked (m, cm, mm or in), masses in kg or, with in, lb.
+    length = args.units or "cm"
+    shown = {"m": UNITS[length], "kg": UNITS[mass_unit_of(length)]}
+    width = max(map(len, values))
+    for group in GROUPS:
+        names = [n for n in values if BY_NAME[n].group == group]
+        if names:
+            print(f"{GROUP_TITLES[group]}:")
+        for name in names:
+            unit = BY_NAME[name].unit
+            text = shown[unit].format(values[name]) if unit in shown else fmt(values[name], unit)
+            flag = f"  (° {unseen_phrase(unseen[name])})" if name in unseen else ""
+            print(f"  {name:<{width}}  {text:>10}{flag}")
+    for group, title in POSED_GROUPS.items():
+        print(f"{title} (posed as the survey's measurers pose people; not yet in the models):")
+        for name in (m.name for m in POSED_MEASUREMENTS if m.group == group):
+            print(f"  {name:<{width}}  {shown['m'].format(posed[name]):>10}")
+    if unseen:
+        print(f"°: {len(unseen)} measurement(s) the scan saw little of; the fit took them "
+              f"from the shape model ({seen_path(args.mesh).name})")
+    return 0
+
+
+def _unseen_of(mesh, found, measurer) -> dict[str, float]:
+    """A fitted individual's measurements that rest on surface its scan did not
+    see, from the seen file beside it ({} without one; a stale or damaged
+    one is a warning)."""
+    seen, note = read_seen(mesh, measurer.template.n_vertices)
+    if note:
+        print(f"bodyshape: warning: {note}", file=sys.stderr)
+    if seen is None or found.resolution != "base":
+        return {}
+    return unseen_measurements(found.vertices, seen, measurer=measurer)
+
+
+def fine_note(resolution: str) -> None:
+    """Say which mesh the table measured, where it is not the base one."""
+    if resolution == "fine":
+        print(f"(measured on the fine mesh written, {fine_operator().n_fine} vertices)")
