@@ -193,6 +193,38 @@ def read_ansur_table(path: str | Path) -> dict[str, np.ndarray]:
     return table
 
 
+
+def read_ansur_columns(path: str | Path, columns) -> dict[str, np.ndarray]:
+    """Columns of an ANSUR II table in metres (its millimetres / 1000), (n,) each, row order.
+
+    For the survey's measurements outside the vocabulary (its seated and
+    reach ones, :mod:`bodyshape_app.posture.posed_measures`).
+
+    Raises
+    ------
+    BodyShapeError
+        An unreadable table, a missing column, or a cell that is not a number.
+    """
+    path = Path(path)
+    text = _decode(read_bytes_capped(path, ANSUR_LIMIT, "ANSUR table"), path)
+    rows = [r for r in csv.reader(io.StringIO(text, newline="")) if any(f.strip() for f in r)]
+    if not rows:
+        raise BodyShapeError(f"ANSUR table {path} is empty: no header row")
+    header = [h.strip() for h in rows[0]]
+    out = {}
+    for col in columns:
+        i = _find_column(header, col)
+        if i is None:
+            raise BodyShapeError(f"ANSUR table {path} lacks the column {col!r}")
+        try:
+            out[col] = np.array([float(r[i]) for r in rows[1:]]) / 1000.0
+        except (ValueError, IndexError):
+            raise BodyShapeError(f"ANSUR table {path}: a value of {col!r} is missing or not "
+                                 "a number") from None
+        if not np.isfinite(out[col]).all():
+            raise BodyShapeError(f"ANSUR table {path}: {col!r} holds a value that is not finite")
+    return out
+
 #: Share of the ANSUR II training split kept back from every corpus, statistic
 #: and model, for ``bodyshape-build evaluate`` to test on people it has not seen.
 HOLDOUT_FRACTION = 0.2

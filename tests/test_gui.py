@@ -420,8 +420,8 @@ def test_an_individual_with_its_seen_file_marks_what_its_scan_missed(qtbot, wind
     seen_path(src).write_text(json.dumps(seen_document(seen, src)))
     assert window.open_individual(src)
     row = window.panel.rows["stature"]
-    assert row.label.text().endswith("°") and "unseen by the scan" in row.range_label.text()
-    assert "did not see" in row.toolTip()
+    assert row.label.text().endswith("°") and "did not see" in row.toolTip()
+    assert "did not see" not in window.panel.rows["waist_circumference"].toolTip()
     assert "come from the model" in window.statusBar().currentMessage()
     assert "°" not in window.panel.rows["waist_circumference"].label.text()
     window.undo()                                # back to the average: nothing marked

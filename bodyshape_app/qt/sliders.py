@@ -147,10 +147,10 @@ class AttributeRow(QtWidgets.QWidget):
             # The median miss (the tooltip names it, and gives the mean).
             rough = (f" · ~ approximate: corpus off by {a.miss_text('median', False, system)}"
                      if a.approximate else "")
-            seen = (f" · ° {self.unseen:.0%} unseen by the scan: the model's"
-                    if self.unseen is not None else "")
+            # (The ° mark's words are in the tooltip: beside the approximate
+            # note they would widen the panel past its scroll area.)
             self.range_label.setText("population 5th-95th: " + fmt_range(
-                a.percentile(5), a.percentile(95), a.unit, system) + rough + seen)
+                a.percentile(5), a.percentile(95), a.unit, system) + rough)
 
     def set_unseen(self, share: float | None) -> None:
         """Mark the row as a measurement the loaded scan did not see (its

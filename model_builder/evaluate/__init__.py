@@ -33,6 +33,7 @@ from model_builder.evaluate.metrics import (DEFAULT_KS, N_SAMPLES, Evaluation, c
                                             fit_line, loo_reconstruction, measurement_control,
                                             pc1_stature, specificity, synthesize_held_out)
 from model_builder.evaluate.plots import PLOTS, write_plots
+from model_builder.evaluate.posed import posed_dict, posed_fidelity
 from model_builder.evaluate.report import REPORT_JSON, REPORT_MD, json_text, markdown, report_dict
 
 __all__ = ["DEFAULT_KS", "MIN_SUBJECTS", "N_SAMPLES", "evaluate", "fidelity", "fit_line",
@@ -180,6 +181,15 @@ def evaluate(model_path, corpus_dir, out_dir, holdout: float = 0.2, seed: int = 
         compactness=compactness(ratio, model.n_components), pc1_stature=pc1_stature(model),
         **stats)
     report = report_dict(ev, fid)
+    report["posed"] = None
+    if surveyed is not None:
+        log.info("seated and reach: the held-out survey people posed")
+        try:
+            report["posed"] = posed_dict(posed_fidelity(model, survey, exact=exact,
+                                                        max_people=max_people))
+        except BodyShapeError as exc:
+            # A survey table without the seated and reach columns: the rest stands.
+            log.warning("seated and reach measurements not evaluated: %s", exc)
     report["command"] = _command(model_path, corpus_dir, out_dir, holdout, seed, survey,
                                  exact, max_people)
     # Write everything in a folder beside out_dir, then swap it in (an

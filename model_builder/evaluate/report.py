@@ -7,6 +7,7 @@ import json
 import numpy as np
 
 from bodyshape_app.core.units import UNITS
+from model_builder.evaluate.posed import posed_markdown
 from model_builder.evaluate.fidelity import (CASES, TARGET_GIRTH_BIAS, TARGET_RATIO,
                                              Fidelity)
 from model_builder.evaluate.metrics import Evaluation, MeasurementControl
@@ -139,6 +140,8 @@ def markdown(rep: dict) -> str:
     out += _pc1_markdown(rep["pc1_stature"])
     if rep.get("fidelity") is not None:
         out += fidelity_markdown(rep["fidelity"], PLOTS["fidelity"])
+    if rep.get("posed") is not None:
+        out += posed_markdown(rep["posed"])
     return "\n".join(out)
 
 
