@@ -60,7 +60,7 @@ ANSUR_LIMIT = 256 * MiB
 # Reading the survey
 # --------------------------------------------------------------------------
 
-def _decode(raw: bytes, path: Path) -> str:
+def decode_table(raw: bytes, path: Path) -> str:
     """Decode a CSV file's bytes: UTF-8 (BOM allowed), else Latin-1."""
     try:
         return raw.decode("utf-8-sig")
@@ -69,7 +69,7 @@ def _decode(raw: bytes, path: Path) -> str:
         return raw.decode("latin-1")
 
 
-def _find_column(header: list[str], column: str) -> int | None:
+def find_column(header: list[str], column: str) -> int | None:
     """Index of ``column`` in ``header``: exact match, else a unique
     case-insensitive match (ANSUR II spells ``subjectid`` both ways)."""
     if column in header:
@@ -111,7 +111,7 @@ def read_ansur_table(path: str | Path) -> dict[str, np.ndarray]:
         measurement (row, line and column named), or has no data rows.
     """
     path = Path(path)
-    text = _decode(read_bytes_capped(path, ANSUR_LIMIT, "ANSUR table"), path)
+    text = decode_table(read_bytes_capped(path, ANSUR_LIMIT, "ANSUR table"), path)
 
     reader = csv.reader(io.StringIO(text, newline=""))
     try:
@@ -134,7 +134,7 @@ def read_ansur_table(path: str | Path) -> dict[str, np.ndarray]:
     index: dict[str, int] = {}
     missing = []
     for col in needed:
-        i = _find_column(header, col)
+        i = find_column(header, col)
         if i is None:
             missing.append(col)
         else:
@@ -194,37 +194,6 @@ def read_ansur_table(path: str | Path) -> dict[str, np.ndarray]:
 
 
 
-def read_ansur_columns(path: str | Path, columns) -> dict[str, np.ndarray]:
-    """Columns of an ANSUR II table in metres (its millimetres / 1000), (n,) each, row order.
-
-    For the survey's measurements outside the vocabulary (its seated and
-    reach ones, :mod:`bodyshape_app.posture.posed_measures`).
-
-    Raises
-    ------
-    BodyShapeError
-        An unreadable table, a missing column, or a cell that is not a number.
-    """
-    path = Path(path)
-    text = _decode(read_bytes_capped(path, ANSUR_LIMIT, "ANSUR table"), path)
-    rows = [r for r in csv.reader(io.StringIO(text, newline="")) if any(f.strip() for f in r)]
-    if not rows:
-        raise BodyShapeError(f"ANSUR table {path} is empty: no header row")
-    header = [h.strip() for h in rows[0]]
-    out = {}
-    for col in columns:
-        i = _find_column(header, col)
-        if i is None:
-            raise BodyShapeError(f"ANSUR table {path} lacks the column {col!r}")
-        try:
-            out[col] = np.array([float(r[i]) for r in rows[1:]]) / 1000.0
-        except (ValueError, IndexError):
-            raise BodyShapeError(f"ANSUR table {path}: a value of {col!r} is missing or not "
-                                 "a number") from None
-        if not np.isfinite(out[col]).all():
-            raise BodyShapeError(f"ANSUR table {path}: {col!r} holds a value that is not finite")
-    return out
-
 #: Share of the ANSUR II training split kept back from every corpus, statistic
 #: and model, for ``bodyshape-build evaluate`` to test on people it has not seen.
 HOLDOUT_FRACTION = 0.2
@@ -233,11 +202,11 @@ HOLDOUT_FRACTION = 0.2
 def read_subject_ids(path: str | Path) -> np.ndarray:
     """The ``subjectid`` column of an ANSUR II table, (n,) int64, in row order."""
     path = Path(path)
-    text = _decode(read_bytes_capped(path, ANSUR_LIMIT, "ANSUR table"), path)
+    text = decode_table(read_bytes_capped(path, ANSUR_LIMIT, "ANSUR table"), path)
     rows = [r for r in csv.reader(io.StringIO(text, newline="")) if any(f.strip() for f in r)]
     if not rows:
         raise BodyShapeError(f"ANSUR table {path} is empty: no header row")
-    i = _find_column([h.strip() for h in rows[0]], "subjectid")
+    i = find_column([h.strip() for h in rows[0]], "subjectid")
     if i is None:
         raise BodyShapeError(f"ANSUR table {path} lacks the column 'subjectid'")
     try:

@@ -5,12 +5,12 @@ a limb lengthened by a known amount along its own segment moves what the
 posture aims that segment at by that amount (a shin 2 cm longer raises the
 knee 2 cm above the foot rest, and leaves the seat and sitting height where
 they were), and each Jacobian against central finite differences.  The
-thigh and the buttocks have no such test: the rig's regressor takes the
-knee and hip joints from skin far along the thigh and on the buttocks (with
-negative weights), so no edit there leaves the joints alone (a cut at
-mid-thigh moves the knee joint 1.4 times the lengthening); their
-measurements are checked by their Jacobians and against the rig's posing.  The posing map itself is checked against the rig's own
-posing code (:func:`bodyshape_app.rig.poses.pose_body`).
+postures turn the limbs about the measuring skeleton's knees, elbows and
+wrists (:mod:`bodyshape_app.posture.joints`), each an average of skin
+around its own joint, so a cut across a limb leaves the joints above it
+alone; the rig's own regressor (with which the posing is also checked
+against the rig's posing code) takes its knees from skin far along the
+thigh and from the other knee.
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ import pytest
 from bodyshape_app.mesh.template import load_template
 from bodyshape_app.model.shape_model import ShapeModel
 from bodyshape_app.model.synthesis import synthesize
+from bodyshape_app.posture.joints import measuring_heads
 from bodyshape_app.posture.posing import pose_in
 from bodyshape_app.posture.posed_measures import (POSED_MEASUREMENTS, POSED_NAMES,
                                                   PosedMeasurer, posed_measure)
@@ -29,6 +30,7 @@ from bodyshape_app.rig.poses import pose_body
 from bodyshape_app.rig.skeleton import load_rig
 
 RIG = load_rig("default")
+JOINTS = measuring_heads("default")
 DELTA = 0.02
 #: How closely a lengthened limb's posed measurements move by the lengthening:
 #: the rig's regressor takes each joint from a ring of skin, and a cut
@@ -50,7 +52,7 @@ def lengthen(v, segment: str, sides=("L", "R"), delta=DELTA):
     moved along it, the cut where no joint above it moves (the rig's
     regressor takes a joint from a ring of skin around it)."""
     out = v.copy()
-    heads = RIG.skeleton(v).heads
+    heads = JOINTS @ v                          # the joints the postures turn about
     lead = RIG.dominant_bone()
     for side in sides:
         limb = RIG.subtree(RIG.humanoid[f"{segment}.{side}"])
@@ -61,7 +63,7 @@ def lengthen(v, segment: str, sides=("L", "R"), delta=DELTA):
             beyond = limb[lead] & ((v - heads[b] - at * u) @ u > 0)
             trial = out.copy()
             trial[beyond] += delta * u / np.linalg.norm(u)
-            moved = np.linalg.norm(RIG.skeleton(trial).heads - RIG.skeleton(out).heads, axis=1)
+            moved = np.linalg.norm(JOINTS @ trial - JOINTS @ out, axis=1)
             above = np.zeros(len(moved), bool)
             a = b
             while a >= 0:                       # the segment's joint and those above it
@@ -100,11 +102,12 @@ def extremes():
 @pytest.mark.parametrize("name, rig_pose", [("span", "t-pose"), ("seated", "seated")])
 def test_the_posing_is_the_rigs_own_named_pose_on_any_body(name, rig_pose, extremes):
     # The rig's named poses aim the same segments alike on each body's own
-    # skeleton (the rig's seated arms hang a little forward: legs compared).
+    # skeleton (the rig's seated arms hang a little forward: legs compared);
+    # about the rig's joints, the measuring postures are those poses.
     legs = RIG.subtree(RIG.humanoid["thigh.L"]) | RIG.subtree(RIG.humanoid["thigh.R"])
     keep = slice(None) if name == "span" else legs[RIG.dominant_bone()]
     for v in [load_template().vertices, *extremes]:
-        ours = pose_in(name, v).vertices
+        ours = pose_in(name, v, joints="rig").vertices
         theirs = pose_body(v, rig_pose).vertices
         d = ours[keep] - theirs[keep]
         np.testing.assert_allclose(d - d.mean(0), 0, atol=1e-9)
@@ -129,6 +132,29 @@ def test_a_longer_shin_raises_the_knee_above_the_foot_rest_and_nothing_else(body
     for n in ("sitting_height", "thigh_clearance", "buttock_knee_length",
               "hip_breadth_sitting", "span", "overhead_fingertip_reach_sitting"):
         assert d[n] == pytest.approx(0, abs=1e-9), n
+
+
+def test_a_longer_thigh_moves_the_knee_forward_of_the_buttocks(body):
+    d = changes(body, lengthen(body, "thigh"))
+    for n in ("buttock_knee_length", "buttock_popliteal_length"):
+        assert d[n] == pytest.approx(DELTA, abs=1e-9), n
+    for n in ("knee_height_sitting", "popliteal_height", "sitting_height", "thigh_clearance",
+              "span"):
+        assert d[n] == pytest.approx(0, abs=1e-9), n
+
+
+def test_the_knees_turn_about_the_knees_not_the_rigs_joint(body):
+    # The rig's knee joint sits above the epicondyles and draws on the other
+    # knee's skin; the measuring knee is the middle of its own knee.
+    from bodyshape_app.mesh.template import load_template
+
+    t = load_template()
+    knee = RIG.bone(RIG.humanoid["shin.R"])
+    ours, rigs = (JOINTS @ t.vertices)[knee], RIG.skeleton(t.vertices).heads[knee]
+    epicondyle = t.vertices[t.landmarks["lateral_femoral_epicondyle_right"]]
+    assert abs(ours[1] - epicondyle[1]) < 0.01 < rigs[1] - epicondyle[1]
+    row = JOINTS[knee].toarray().ravel()
+    assert (t.vertices[row != 0, 0] < 0).all()            # the right knee's skin alone
 
 
 def test_longer_forearms_reach_further_in_every_reach_posture(body):

@@ -196,9 +196,19 @@ def regions() -> dict[str, np.ndarray]:
 
 
 class PosedMeasurer:
-    """The posed measurements of bodies in template topology, with their Jacobians."""
+    """The posed measurements of bodies in template topology, with their Jacobians.
+
+    Parameters
+    ----------
+    joints : {"anatomical", "rig"}
+        The joints the postures turn the limbs about
+        (:data:`~bodyshape_app.posture.posing.JOINTS`).
+    """
 
     names = POSED_NAMES
+
+    def __init__(self, joints: str = "anatomical"):
+        self.joints = joints
 
     def evaluate(self, vertices: np.ndarray, jacobian: bool = True,
                  names=None) -> tuple[np.ndarray, np.ndarray | None]:
@@ -220,7 +230,7 @@ class PosedMeasurer:
             by_posture.setdefault(m.posture, []).append(i)
         jac = np.zeros((len(wanted), len(v), 3)) if jacobian else None
         for name, rows in by_posture.items():
-            posing = pose_in(name, v)
+            posing = pose_in(name, v, self.joints)
             posed = posing.vertices
             grad = np.zeros((len(rows), len(v), 3)) if jacobian else None
             for r, i in enumerate(rows):
@@ -242,6 +252,7 @@ class PosedMeasurer:
         return dict(zip(names, map(float, values)))
 
 
-def posed_measure(vertices: np.ndarray, names=None) -> dict[str, float]:
-    """The posed measurements of a rest body, name -> metres."""
-    return PosedMeasurer()(vertices, names)
+def posed_measure(vertices: np.ndarray, names=None, joints: str = "anatomical"
+                  ) -> dict[str, float]:
+    """The posed measurements of a rest body, name -> metres (see :class:`PosedMeasurer`)."""
+    return PosedMeasurer(joints)(vertices, names)

@@ -27,13 +27,19 @@ from functools import lru_cache
 import numpy as np
 import scipy.sparse as sp
 
-from .postures import Posture, posture, turns
+from .joints import measuring_heads
+from .postures import RIG, Posture, posture, turns
+
+#: Which joints the postures turn the limbs about: ``"anatomical"`` (the
+#: measuring skeleton, :mod:`bodyshape_app.posture.joints`) or ``"rig"``
+#: (the default rig's regressor, as its animation poses do).
+JOINTS = ("anatomical", "rig")
 
 
 class _Skin:
     """What a posture's map needs of the rig, once: weights, bone leads, regressor."""
 
-    def __init__(self, p: Posture):
+    def __init__(self, p: Posture, joints: str = "anatomical"):
         rig = p.rig
         B, V = rig.n_bones, rig.regressor.shape[1]
         self.joints = np.asarray(rig.skin_joints)
@@ -56,14 +62,17 @@ class _Skin:
         self.S = (W @ lead).tocsr()
         self.St = self.S.T.tocsr()
         #: (B, V) sparse: the heads' regressor
-        self.H = sp.csr_matrix(rig.regressor)[:B]
+        self.H = (measuring_heads(RIG) if joints == "anatomical"
+                  else sp.csr_matrix(rig.regressor)[:B])
         self.Ht = self.H.T.tocsr()
         self.child = np.flatnonzero(self.parents >= 0)
 
 
 @lru_cache(maxsize=None)
-def _skin(name: str) -> _Skin:
-    return _Skin(posture(name))
+def _skin(name: str, joints: str) -> _Skin:
+    if joints not in JOINTS:
+        raise ValueError(f"joints must be one of {JOINTS}, not {joints!r}")
+    return _Skin(posture(name), joints)
 
 
 class Posing:
@@ -75,6 +84,8 @@ class Posing:
         The posture (:data:`~bodyshape_app.posture.postures.POSTURES`).
     vertices : (V, 3) float
         The body at rest (template topology, base resolution).
+    joints : {"anatomical", "rig"}
+        The joints the limbs turn about (:data:`JOINTS`).
 
     Attributes
     ----------
@@ -82,9 +93,9 @@ class Posing:
         The posed body.
     """
 
-    def __init__(self, name: str, vertices: np.ndarray):
+    def __init__(self, name: str, vertices: np.ndarray, joints: str = "anatomical"):
         self.posture = posture(name)
-        sk = self.skin = _skin(name)
+        sk = self.skin = _skin(name, joints)
         self.rest = np.asarray(vertices, np.float64)
         self.heads = sk.H @ self.rest
         self.Q, self.omega = turns(self.posture, self.heads)
@@ -130,6 +141,6 @@ class Posing:
         return out
 
 
-def pose_in(name: str, vertices: np.ndarray) -> Posing:
-    """The rest body ``vertices`` posed in the posture ``name``."""
-    return Posing(name, vertices)
+def pose_in(name: str, vertices: np.ndarray, joints: str = "anatomical") -> Posing:
+    """The rest body ``vertices`` posed in the posture ``name`` (about ``joints``)."""
+    return Posing(name, vertices, joints)

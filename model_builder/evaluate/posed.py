@@ -13,18 +13,22 @@ bones shows first (short and tall bodies).
 
 from __future__ import annotations
 
+import csv
+import io
 import logging
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from bodyshape_app.core.errors import BodyShapeError
+from bodyshape_app.core.readers import read_bytes_capped
 from bodyshape_app.model.shape_model import ShapeModel
 from bodyshape_app.model.synthesis import synthesize
 from bodyshape_app.posture.posed_measures import POSED_MEASUREMENTS, posed_measure
 from model_builder.evaluate.fidelity import SEVEN
-from model_builder.population import (holdout_mask, read_ansur_columns, read_ansur_table,
-                                      read_subject_ids)
+from model_builder.population import (ANSUR_LIMIT, decode_table, find_column, holdout_mask,
+                                      read_ansur_table, read_subject_ids)
 
 log = logging.getLogger(__name__)
 
@@ -35,6 +39,38 @@ TARGET_RATIO = 1.15
 TARGET_BIAS = 0.010
 POSED_CASES = {"a": ("stature and weight", ("stature", "weight")),
                "b": ("the seven inputs", SEVEN)}
+
+
+def read_ansur_columns(path: str | Path, columns) -> dict[str, np.ndarray]:
+    """Columns of an ANSUR II table in metres (its millimetres / 1000), (n,) each, row order.
+
+    For the survey's measurements outside the vocabulary (its seated and
+    reach ones, :mod:`bodyshape_app.posture.posed_measures`).
+
+    Raises
+    ------
+    BodyShapeError
+        An unreadable table, a missing column, or a cell that is not a number.
+    """
+    path = Path(path)
+    text = decode_table(read_bytes_capped(path, ANSUR_LIMIT, "ANSUR table"), path)
+    rows = [r for r in csv.reader(io.StringIO(text, newline="")) if any(f.strip() for f in r)]
+    if not rows:
+        raise BodyShapeError(f"ANSUR table {path} is empty: no header row")
+    header = [h.strip() for h in rows[0]]
+    out = {}
+    for col in columns:
+        i = find_column(header, col)
+        if i is None:
+            raise BodyShapeError(f"ANSUR table {path} lacks the column {col!r}")
+        try:
+            out[col] = np.array([float(r[i]) for r in rows[1:]]) / 1000.0
+        except (ValueError, IndexError):
+            raise BodyShapeError(f"ANSUR table {path}: a value of {col!r} is missing or not "
+                                 "a number") from None
+        if not np.isfinite(out[col]).all():
+            raise BodyShapeError(f"ANSUR table {path}: {col!r} holds a value that is not finite")
+    return out
 
 
 @dataclass(frozen=True)
@@ -76,7 +112,8 @@ class PosedFidelity:
 
 
 def posed_fidelity(model: ShapeModel, survey: dict, exact: bool = False,
-                   max_people: int | None = None, progress=None) -> PosedFidelity:
+                   max_people: int | None = None, progress=None,
+                   joints: str = "anatomical") -> PosedFidelity:
     """Synthesize the held-out survey people of the model's sex and measure them posed.
 
     Parameters
@@ -87,6 +124,8 @@ def posed_fidelity(model: ShapeModel, survey: dict, exact: bool = False,
         ``"male"`` / ``"female"`` -> an ANSUR II table with the posed
         measurements' columns.
     exact, max_people, progress : see :func:`model_builder.evaluate.fidelity.fidelity`
+    joints : {"anatomical", "rig"}
+        The joints the postures turn about (:data:`bodyshape_app.posture.posing.JOINTS`).
 
     Raises
     ------
@@ -134,7 +173,7 @@ def posed_fidelity(model: ShapeModel, survey: dict, exact: bool = False,
                 values["sex"] = float(M[i])
             try:
                 body = synthesize(model, values, exact=exact)
-                got = posed_measure(body.vertices)
+                got = posed_measure(body.vertices, joints=joints)
                 synth[r] = [got[n] for n in names]
             except BodyShapeError as exc:
                 log.warning("held-out person %d, case (%s): %s", i, key, exc)
