@@ -10,6 +10,7 @@ The public face of the runtime library (see :mod:`bodyshape_app.api`)::
     body.export("body.glb", resolution="fine")
     edited = bs.edit(model, "body.glb", {"weight": 66}, hold=["stature"], exact=True)
     bs.measure(edited)                                  # every measurement, SI units
+    bs.measure_posed(edited)                            # seated and reach (posed)
     me = bs.fit_scan("scan.ply")                        # a scan, any pose, no markers
 
 The package's core (everything outside :mod:`bodyshape_app.qt`) is Qt-free.
@@ -17,10 +18,11 @@ The package's core (everything outside :mod:`bodyshape_app.qt`) is Qt-free.
 
 __version__ = "0.1.0"
 
-from .api import FittedBody, edit, fit_scan, load_model, measure, synthesize  # noqa: E402
+from .api import (FittedBody, edit, fit_scan, load_model, measure, measure_posed,  # noqa: E402
+                  synthesize)
 from .core.errors import BodyShapeError  # noqa: E402
 from .model.shape_model import ShapeModel  # noqa: E402
 from .model.body import Body  # noqa: E402
 
 __all__ = ["Body", "BodyShapeError", "FittedBody", "ShapeModel", "__version__", "edit",
-           "fit_scan", "load_model", "measure", "synthesize"]
+           "fit_scan", "load_model", "measure", "measure_posed", "synthesize"]

@@ -12,6 +12,7 @@ Everything here is re-exported by :mod:`bodyshape_app`::
 
     person = bs.edit(model, "scan_fitted.ply", {"weight": 70}, hold=["stature"], exact=True)
     bs.measure("body.ply")                         # every measurement of a mesh file
+    bs.measure_posed("body.ply")                   # seated and reach, posed as the survey's
 
     me = bs.fit_scan("my_scan.ply")                # a scan, no markers, in its own pose
     me.report["scan_to_surface"], me.pose.report() # how well, and the pose it stood in
@@ -48,6 +49,7 @@ from .model.edit import Individual, edit_body
 from .model.synthesis import to_si
 from .model.synthesis import synthesize as _synthesize
 from .mesh.template import load_template
+from .posture.posed_measures import posed_measure
 from .mesh.subdivision import RESOLUTIONS
 from .core.units import LENGTH_UNITS
 
@@ -316,6 +318,18 @@ def fit_scan(scan, markers=None, *, model=None, units: str | None = None,
     return FittedBody(individual.weights, res.vertices, {}, dict(individual.measured),
                       faces=model.template.faces, report=res.report, pose=res.pose,
                       posed_vertices=res.scan_vertices)
+
+
+def measure_posed(body) -> dict[str, float]:
+    """The seated and reach measurements of a body, name -> metres.
+
+    The body is posed as ANSUR II's measurers pose people (seated erect,
+    an arm up, arms out or forward, arms hanging) and measured there
+    (:mod:`bodyshape_app.posture`): ``sitting_height``, ``popliteal_height``,
+    ``span``... Not yet true to the survey's people (README, "Seated and
+    reach measurements").  ``body`` as for :func:`measure`.
+    """
+    return posed_measure(load_template().check_body(_vertices_of(body), "body"))
 
 
 def measure(body) -> dict[str, float]:

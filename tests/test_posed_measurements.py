@@ -224,3 +224,17 @@ def test_each_jacobian_is_the_finite_difference_of_its_measurement(body):
     for n, a, f in zip(POSED_NAMES, analytic, fd):
         assert a == pytest.approx(f, rel=1e-5, abs=1e-7), n
     np.testing.assert_allclose(values, pm.evaluate(body, jacobian=False)[0])
+
+
+def test_the_api_measures_a_file_or_a_body_posed(body, tmp_path):
+    import bodyshape_app as bs
+    from bodyshape_app.io.meshes import write_mesh
+
+    path = tmp_path / "body.glb"
+    write_mesh(path, body, load_template().faces)
+    from_file, from_array = bs.measure_posed(path), bs.measure_posed(body)
+    assert list(from_file) == list(POSED_NAMES)
+    for n in POSED_NAMES:
+        assert from_file[n] == pytest.approx(from_array[n], abs=1e-5), n
+    with pytest.raises(bs.BodyShapeError, match="not a standing body in metres"):
+        bs.measure_posed(body * 1000)
