@@ -60,7 +60,7 @@ ANSUR_LIMIT = 256 * MiB
 # Reading the survey
 # --------------------------------------------------------------------------
 
-def decode_table(raw: bytes, path: Path) -> str:
+def _decode(raw: bytes, path: Path) -> str:
     """Decode a CSV file's bytes: UTF-8 (BOM allowed), else Latin-1."""
     try:
         return raw.decode("utf-8-sig")
@@ -111,7 +111,7 @@ def read_ansur_table(path: str | Path) -> dict[str, np.ndarray]:
         measurement (row, line and column named), or has no data rows.
     """
     path = Path(path)
-    text = decode_table(read_bytes_capped(path, ANSUR_LIMIT, "ANSUR table"), path)
+    text = _decode(read_bytes_capped(path, ANSUR_LIMIT, "ANSUR table"), path)
 
     reader = csv.reader(io.StringIO(text, newline=""))
     try:
@@ -193,24 +193,29 @@ def read_ansur_table(path: str | Path) -> dict[str, np.ndarray]:
     return table
 
 
-
 #: Share of the ANSUR II training split kept back from every corpus, statistic
 #: and model, for ``bodyshape-build evaluate`` to test on people it has not seen.
 HOLDOUT_FRACTION = 0.2
 
 
-def read_subject_ids(path: str | Path) -> np.ndarray:
-    """The ``subjectid`` column of an ANSUR II table, (n,) int64, in row order."""
+def table_rows(path: str | Path) -> tuple[list[str], list[list[str]]]:
+    """An ANSUR table's header (stripped) and its data rows, blank lines dropped."""
     path = Path(path)
-    text = decode_table(read_bytes_capped(path, ANSUR_LIMIT, "ANSUR table"), path)
+    text = _decode(read_bytes_capped(path, ANSUR_LIMIT, "ANSUR table"), path)
     rows = [r for r in csv.reader(io.StringIO(text, newline="")) if any(f.strip() for f in r)]
     if not rows:
         raise BodyShapeError(f"ANSUR table {path} is empty: no header row")
-    i = find_column([h.strip() for h in rows[0]], "subjectid")
+    return [h.strip() for h in rows[0]], rows[1:]
+
+
+def read_subject_ids(path: str | Path) -> np.ndarray:
+    """The ``subjectid`` column of an ANSUR II table, (n,) int64, in row order."""
+    header, rows = table_rows(path)
+    i = find_column(header, "subjectid")
     if i is None:
         raise BodyShapeError(f"ANSUR table {path} lacks the column 'subjectid'")
     try:
-        return np.array([int(r[i]) for r in rows[1:]], dtype=np.int64)
+        return np.array([int(r[i]) for r in rows], dtype=np.int64)
     except (ValueError, IndexError):
         raise BodyShapeError(f"ANSUR table {path}: a subjectid is missing or not an integer") \
             from None

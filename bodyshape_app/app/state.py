@@ -23,8 +23,7 @@ import numpy as np
 from ..core.errors import BodyShapeError
 from ..core.events import Events
 from ..io.meshes import read_body_file, write_mesh
-from ..io.seen_file import read_seen
-from ..measurement.unseen import unseen_measurements
+from ..io.seen_file import unseen_of_file
 from ..model.edit import EditRequest, Individual, edit, wall_centre
 from ..model.shape_model import ShapeModel
 from ..core.readonly import frozen_array, frozen_mapping
@@ -420,10 +419,7 @@ class AppState:
             Why a seen file beside the mesh was not used (stale, damaged).
         """
         found = read_body_file(path, self.model.template)   # any format, base or fine
-        seen, note = read_seen(path, self.model.template.n_vertices)
-        unseen = None
-        if seen is not None and found.resolution == "base":
-            unseen = unseen_measurements(found.vertices, seen, measurer=self.model.measurer)
+        unseen, note = unseen_of_file(path, found, self.model.measurer)
         self.load_individual_vertices(found.vertices, Path(path).name, unseen)
         return note
 

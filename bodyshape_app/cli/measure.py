@@ -14,10 +14,10 @@ import sys
 from ..core.units import UNITS, fmt, mass_unit_of
 from ..core.vocabulary import BY_NAME, GROUP_TITLES, GROUPS
 from ..io.meshes import read_body_file
-from ..io.seen_file import read_seen, seen_path
+from ..io.seen_file import seen_path, unseen_of_file
 from ..measurement.fine import fine_measurer
 from ..measurement.measurer import Measurer
-from ..measurement.unseen import unseen_measurements, unseen_phrase
+from ..measurement.unseen import unseen_phrase
 from ..mesh.subdivision import fine_operator
 from ..posture.posed_measures import POSED_GROUPS, POSED_MEASUREMENTS, posed_measure
 
@@ -28,7 +28,9 @@ def cmd_measure(args) -> int:
     # What the file shows is measured: a fine file's own (subdivided) surface.
     values = (fine_measurer(measurer) if found.resolution == "fine" else measurer)(
         found.vertices)
-    unseen = _unseen_of(args.mesh, found, measurer)
+    unseen, note = unseen_of_file(args.mesh, found, measurer)
+    if note:
+        print(f"bodyshape: warning: {note}", file=sys.stderr)
     # Seated and reach: the body posed as the survey's measurers pose people.
     posed = posed_measure(found.vertices)
     if args.json:
@@ -59,18 +61,6 @@ def cmd_measure(args) -> int:
         print(f"°: {len(unseen)} measurement(s) the scan saw little of; the fit took them "
               f"from the shape model ({seen_path(args.mesh).name})")
     return 0
-
-
-def _unseen_of(mesh, found, measurer) -> dict[str, float]:
-    """A fitted individual's measurements that rest on surface its scan did not
-    see, from the seen file beside it ({} without one; a stale or damaged
-    one is a warning)."""
-    seen, note = read_seen(mesh, measurer.template.n_vertices)
-    if note:
-        print(f"bodyshape: warning: {note}", file=sys.stderr)
-    if seen is None or found.resolution != "base":
-        return {}
-    return unseen_measurements(found.vertices, seen, measurer=measurer)
 
 
 def fine_note(resolution: str) -> None:

@@ -25,7 +25,8 @@ import numpy as np
 
 from ..core.errors import BodyShapeError
 from ..core.readers import KiB, load_json, read_bytes_capped
-from .meshes import MESH_LIMIT
+from ..measurement.unseen import unseen_measurements
+from .meshes import MESH_LIMIT, BodyFile
 
 FORMAT = "bodyshape seen vertices"
 VERSION = 1
@@ -113,3 +114,29 @@ def read_seen(mesh: str | Path, n_vertices: int) -> tuple[np.ndarray | None, str
         return None, f"{exc}; no unseen measurements flagged"
     seen = np.unpackbits(np.frombuffer(raw, np.uint8), count=n_vertices).astype(bool)
     return seen, None
+
+
+def unseen_of_file(mesh: str | Path, found: BodyFile, measurer) -> tuple[dict, str | None]:
+    """The measurements of a fitted individual's file its scan did not see.
+
+    Parameters
+    ----------
+    mesh : path
+        The file ``found`` was read from.
+    found : BodyFile
+        Its body (:func:`~bodyshape_app.io.meshes.read_body_file`); a fine
+        file has no flags (a fit is written at the base resolution).
+    measurer : Measurer
+        Its template's (:func:`~bodyshape_app.measurement.unseen.unseen_measurements`).
+
+    Returns
+    -------
+    unseen : dict of str to float
+        Name -> unseen share; empty without a seen file that belongs to it.
+    note : str or None
+        As :func:`read_seen`.
+    """
+    seen, note = read_seen(mesh, measurer.template.n_vertices)
+    if seen is None or found.resolution != "base":
+        return {}, note
+    return unseen_measurements(found.vertices, seen, measurer=measurer), note

@@ -13,8 +13,6 @@ bones shows first (short and tall bodies).
 
 from __future__ import annotations
 
-import csv
-import io
 import logging
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,13 +20,12 @@ from pathlib import Path
 import numpy as np
 
 from bodyshape_app.core.errors import BodyShapeError
-from bodyshape_app.core.readers import read_bytes_capped
 from bodyshape_app.model.shape_model import ShapeModel
 from bodyshape_app.model.synthesis import synthesize
 from bodyshape_app.posture.posed_measures import POSED_MEASUREMENTS, posed_measure
 from model_builder.evaluate.fidelity import SEVEN
-from model_builder.population import (ANSUR_LIMIT, decode_table, find_column, holdout_mask,
-                                      read_ansur_table, read_subject_ids)
+from model_builder.population import (find_column, holdout_mask, read_ansur_table,
+                                      read_subject_ids, table_rows)
 
 log = logging.getLogger(__name__)
 
@@ -52,19 +49,14 @@ def read_ansur_columns(path: str | Path, columns) -> dict[str, np.ndarray]:
     BodyShapeError
         An unreadable table, a missing column, or a cell that is not a number.
     """
-    path = Path(path)
-    text = decode_table(read_bytes_capped(path, ANSUR_LIMIT, "ANSUR table"), path)
-    rows = [r for r in csv.reader(io.StringIO(text, newline="")) if any(f.strip() for f in r)]
-    if not rows:
-        raise BodyShapeError(f"ANSUR table {path} is empty: no header row")
-    header = [h.strip() for h in rows[0]]
+    header, rows = table_rows(path)
     out = {}
     for col in columns:
         i = find_column(header, col)
         if i is None:
             raise BodyShapeError(f"ANSUR table {path} lacks the column {col!r}")
         try:
-            out[col] = np.array([float(r[i]) for r in rows[1:]]) / 1000.0
+            out[col] = np.array([float(r[i]) for r in rows]) / 1000.0
         except (ValueError, IndexError):
             raise BodyShapeError(f"ANSUR table {path}: a value of {col!r} is missing or not "
                                  "a number") from None
