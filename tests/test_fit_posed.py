@@ -81,7 +81,9 @@ def test_the_fitted_pose_file_poses_a_body_as_the_fit_did(model, tmp_path):
     path = tmp_path / "pose.json"
     path.write_text(json.dumps(fp.pose_document("test")))
     pose = read_pose(path)                  # the project's own pose-file reader
-    ours = pose_body(rest, pose, "default").vertices
+    # Skinning alone (before contacts are pressed), as the fit poses it.
+    ours = pose_body(rest, pose, "default").skinned
+    ours[:, 1] -= ours[:, 1].min()
     lbs = model.pose(rest, G, np.zeros(3))[0]
     lbs[:, 1] -= lbs[:, 1].min()
     assert np.abs(ours - lbs).max() < 1e-6

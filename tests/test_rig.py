@@ -190,7 +190,7 @@ def test_a_glb_we_write_poses_as_our_skinning_does(tmp_path, extremes, resolutio
     posed, g = skinned_positions(path)
     ours = pose_body(v, "seated", "game_engine")
     if resolution == "base":
-        expect = ours.vertices
+        expect = ours.skinned           # skinning alone: what a viewer skins
     else:
         from bodyshape_app.io.export import fine_skin
         joints, weights = fine_skin(ours.rig)

@@ -169,7 +169,10 @@ def prepare(vertices: np.ndarray, faces: np.ndarray, resolution: str = "base",
         return ExportMesh(v, v, f)
     posed = pose_body(v, pose, rig) if (skinned or not pose.is_rest) else None
     if resolution == "base":
-        rest, shown, out_faces = v, (posed.vertices if posed else v), f
+        # A rigged file's positions are what its skin makes of its rest
+        # body (a viewer skins it again); without a rig, the contacts pressed.
+        rest, out_faces = v, f
+        shown = v if posed is None else (posed.skinned if skinned else posed.vertices)
         joints = posed.rig.skin_joints if posed else None
         weights = posed.rig.skin_weights if posed else None
     else:

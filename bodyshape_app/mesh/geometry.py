@@ -89,6 +89,9 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray,
 def winding_number(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """Generalized winding number of each point: 1 inside a closed mesh, 0 outside.
 
+    It stays right where a surface passes through itself: 2 where two parts
+    of an outward-wound surface overlap (a skinned limb inside the trunk).
+
     Parameters
     ----------
     points : (P, 3) float
@@ -99,15 +102,17 @@ def winding_number(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray) 
     -------
     (P,) float64
         The solid angle the surface subtends at each point over 4 pi
-        (van Oosterom and Strackee's triangle formula), 16 points at a time.
+        (van Oosterom and Strackee's triangle formula), 48 points at a time
+        (memory: 48 x F x 9 floats).
     """
+    tri = np.asarray(vertices, np.float64)[np.asarray(faces)]          # (F, 3, 3)
     out = np.empty(len(points))
-    for i in range(0, len(points), 16):
-        p = points[i:i + 16, None, :]
-        a, b, c = (vertices[faces[:, k]][None] - p for k in range(3))
+    for s in range(0, len(points), 48):
+        p = np.asarray(points[s:s + 48], np.float64)
+        a, b, c = (tri[None, :, k, :] - p[:, None, :] for k in range(3))   # (n, F, 3)
         la, lb, lc = (np.linalg.norm(x, axis=2) for x in (a, b, c))
-        det = np.einsum("pfi,pfi->pf", a, np.cross(b, c))
-        den = (la * lb * lc + np.einsum("pfi,pfi->pf", a, b) * lc
-               + np.einsum("pfi,pfi->pf", b, c) * la + np.einsum("pfi,pfi->pf", c, a) * lb)
-        out[i:i + 16] = np.arctan2(det, den).sum(axis=1) / (2 * np.pi)
+        det = np.einsum("nfi,nfi->nf", a, np.cross(b, c))
+        den = (la * lb * lc + np.einsum("nfi,nfi->nf", a, b) * lc
+               + np.einsum("nfi,nfi->nf", b, c) * la + np.einsum("nfi,nfi->nf", c, a) * lb)
+        out[s:s + 48] = np.arctan2(det, den).sum(axis=1) / (2 * np.pi)
     return out

@@ -27,6 +27,8 @@ from functools import lru_cache
 import numpy as np
 import scipy.sparse as sp
 
+from ..mesh.template import load_template
+from ..rig.contact import press
 from .joints import measuring_heads
 from .postures import RIG, Posture, posture, turns
 
@@ -105,6 +107,14 @@ class Posing:
         self.A = np.einsum("vk,vkij->vij", sk.weights, self.Q[sk.joints])
         shift = np.einsum("aij,aj->ai", self.D, self.heads)
         self.vertices = np.einsum("vij,vj->vi", self.A, self.rest) + sk.S @ shift
+
+    @property
+    def pressed(self) -> np.ndarray:
+        """(V, 3) the posed body with its contacts pressed flat
+        (:func:`bodyshape_app.rig.contact.press`), as it is shown."""
+        if not hasattr(self, "_pressed"):
+            self._pressed = press(self.vertices, load_template().faces, self.posture.rig)
+        return self._pressed
 
     def pullback(self, grad: np.ndarray) -> np.ndarray:
         """A gradient with respect to the posed vertices, taken to the rest vertices.

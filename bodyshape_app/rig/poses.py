@@ -22,8 +22,12 @@ same posture on any body and any rig:
     forward, forearms and hands forward and level (elbows near 90°), trunk
     and head upright as standing.
 
-Every posed body is set on the floor (lowest vertex at y = 0); the rest
-pose stays where the model put it. A seated body rests on a horizontal
+Skinning passes a limb through the body where it meets it (a heavy body's
+upper arm beside its flank, its thighs side by side on a seat): every posed
+body's contacts are then flattened, each side's skin pressed in to a common
+surface (:func:`bodyshape_app.rig.contact.press`), so limbs rest against the
+body instead of inside it.  Every posed body is set on the floor (lowest
+vertex at y = 0); the rest pose stays where the model put it. A seated body rests on a horizontal
 seat at :func:`seat_height`: its lowest point outside the lower legs and
 arms (the buttocks).
 
@@ -55,6 +59,8 @@ import numpy as np
 
 from ..core.errors import BodyShapeError, short_repr, some_names
 from ..core.readers import is_number, load_json
+from ..mesh.template import load_template
+from .contact import press
 from .skeleton import RIG_NAMES, Rig, Skeleton, load_rig
 from .skinning import (
     axis_angle_matrix, euler_xyz_matrix, forward_kinematics, quaternion_matrix, rigid,
@@ -365,7 +371,11 @@ class PosedBody:
     world : (B, 4, 4) float64
         Posed world matrix of each bone (on the floor for posed bodies).
     rest_vertices, vertices : (V, 3) float64
-        The body at rest, and posed.
+        The body at rest, and posed (skinned, its contacts pressed flat).
+    skinned : (V, 3) float64
+        The body posed by skinning alone, before its contacts were pressed
+        (on the floor with ``vertices``): what a viewer that skins the
+        exported rig shows.
     """
 
     rig: Rig
@@ -375,6 +385,7 @@ class PosedBody:
     world: np.ndarray
     rest_vertices: np.ndarray
     vertices: np.ndarray
+    skinned: np.ndarray
 
     @property
     def skin_matrices(self) -> np.ndarray:
@@ -416,12 +427,14 @@ def pose_body(vertices: np.ndarray, pose: str | Pose | None = None,
     basis = pose_basis(pose, rig, skeleton)
     world = forward_kinematics(rig.parents, skeleton.rest, basis)
     if pose.is_rest:
-        return PosedBody(rig, pose, skeleton, basis, world, rest, rest)
-    posed = skin(rest, rig.skin_joints, rig.skin_weights, world @ rigid_inverse(skeleton.rest))
+        return PosedBody(rig, pose, skeleton, basis, world, rest, rest, rest)
+    skinned = skin(rest, rig.skin_joints, rig.skin_weights, world @ rigid_inverse(skeleton.rest))
+    posed = press(skinned, load_template().faces, rig)
     drop = posed[:, 1].min()             # onto the floor
     posed[:, 1] -= drop
+    skinned[:, 1] -= drop
     world[:, 1, 3] -= drop
-    return PosedBody(rig, pose, skeleton, basis, world, rest, posed)
+    return PosedBody(rig, pose, skeleton, basis, world, rest, posed, skinned)
 
 
 def seat_height(posed: PosedBody) -> float:
