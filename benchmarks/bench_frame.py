@@ -4,7 +4,9 @@
 
 Drags the stature slider through 40 positions (holding weight), then, where
 the model carries the seated measurements, the popliteal height slider
-(holding stature) in the same run, and prints the median frame and its parts: finding the body (regression, or the exact solver
+(holding stature) in the same run, with the body shown in each ``--pose``
+(the A-pose by default; ``--pose a-pose seated`` times the seated body too,
+posed and its contacts pressed every frame), and prints the median frame and its parts: finding the body (regression, or the exact solver
 with its synthesis), measuring it for the readouts (deferred while
 dragging: only what the solver measured), updating the VTK mesh
 (synthesis at the shown resolution and normals), and the GL render, for
@@ -66,6 +68,9 @@ def run(win, app, resolution: str, exact: bool, steps: int = 40,
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--model", default="male", help="bundled model name or model file")
+    ap.add_argument("--pose", nargs="+", default=["a-pose"],
+                    help="the poses shown while dragging, each timed (seated: posed and "
+                         "its contacts pressed every frame)")
     args = ap.parse_args()
     app = QtWidgets.QApplication.instance() or QtWidgets.QApplication([])
     from bodyshape_app.model.shape_model import ShapeModel
@@ -79,16 +84,18 @@ def main() -> None:
     print(f"{platform.machine()}, Python {platform.python_version()}; 3D view "
           f"{size.width()}x{size.height()} px; "
           f"renderer {win.plotter.ren_win.ReportCapabilities().splitlines()[1].strip()}")
-    print(f"{'slider':<18}{'mesh':<6}{'exact':<7}{'frame':>9}{'solve':>9}{'measure':>9}"
+    print(f"{'pose':<8}{'slider':<18}{'mesh':<6}{'exact':<7}{'frame':>9}{'solve':>9}{'measure':>9}"
           f"{'mesh':>9}{'render':>9}{'Qt+other':>10}   (median ms over 40 slider steps)")
     sliders = [s for s in DRAGS if s in win.panel.rows]
-    for resolution in ("base", "fine"):
-        for exact in (False, True):
-            for slider in sliders:
-                r = run(win, app, resolution, exact, slider=slider)
-                print(f"{slider:<18}{resolution:<6}{'on' if exact else 'off':<7}"
-                      f"{r['frame']:9.1f}{r['solve']:9.1f}{r['measure']:9.1f}{r['mesh']:9.1f}"
-                      f"{r['render']:9.1f}{r['other']:10.1f}")
+    for pose in args.pose:
+        win.poses.pose_box.setCurrentText(pose)
+        for resolution in ("base", "fine"):
+            for exact in (False, True):
+                for slider in sliders:
+                    r = run(win, app, resolution, exact, slider=slider)
+                    print(f"{pose:<8}{slider:<18}{resolution:<6}{'on' if exact else 'off':<7}"
+                          f"{r['frame']:9.1f}{r['solve']:9.1f}{r['measure']:9.1f}"
+                          f"{r['mesh']:9.1f}{r['render']:9.1f}{r['other']:10.1f}")
     win.close()
 
 

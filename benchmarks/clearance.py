@@ -5,8 +5,8 @@
 For three extreme bodies of each sex (1st percentile stature and 95th
 weight, 99th and 5th, 99th and 95th), posed by the rig's named poses
 (T-pose, seated) and in each measuring posture asked for, prints how many
-vertices of the right upper arm, forearm and hand, thigh, and shin and foot
-lie more than ``--depth`` mm inside another part
+vertices of each part of the right limbs (upper arm, forearm, hand, thigh,
+shin, foot: each vertex goes with its largest skin weight) lie more than ``--depth`` mm inside another part
 (:func:`bodyshape_app.posture.clearance.buried`): by skinning alone, and
 with the contacts pressed flat (:func:`bodyshape_app.rig.contact.press`),
 with the time the pressing took.  The A-pose is the baseline.  The bodies
@@ -23,23 +23,17 @@ from bodyshape_app.model.synthesis import synthesize
 from bodyshape_app.posture.clearance import buried
 from bodyshape_app.posture.postures import POSTURES
 from bodyshape_app.posture.posing import pose_in
-from bodyshape_app.rig.contact import press
+from bodyshape_app.rig.contact import press, skin_parts
 from bodyshape_app.rig.poses import pose_body
 from bodyshape_app.rig.skeleton import load_rig
 
 EXTREMES = ((1, 95), (99, 5), (99, 95))
 
 
-def limb_parts(rig):
-    """The right limbs' vertices (by the bone with the largest skin weight)."""
-    lead = rig.dominant_bone()
-
-    def led(seg, minus=None):
-        s = rig.subtree(rig.humanoid[seg])
-        return (s & ~rig.subtree(rig.humanoid[minus]) if minus else s)[lead]
-
-    return {"upper arm": led("upper_arm.R", "forearm.R"), "forearm+hand": led("forearm.R"),
-            "thigh": led("thigh.R", "shin.R"), "shin+foot": led("shin.R")}
+def limb_parts(rig, faces) -> dict:
+    """The right limbs' parts as the pressing divides the skin (upper arm, forearm ...)."""
+    p = skin_parts(rig, faces)
+    return {name[:-2]: p.labels == q for q, name in enumerate(p.names) if name.endswith(".R")}
 
 
 def main() -> None:
@@ -48,7 +42,7 @@ def main() -> None:
     ap.add_argument("--depth", type=float, default=5.0, help="mm")
     args = ap.parse_args()
     rig = load_rig("default")
-    parts = limb_parts(rig)
+    parts = limb_parts(rig, ShapeModel.load("female").faces)
     print("vertices of each right limb part more than %.0f mm inside another part "
           "(of %s): skinned -> pressed" % (args.depth, ", ".join(
               f"{k} {int(v.sum())}" for k, v in parts.items())))
@@ -72,11 +66,11 @@ def main() -> None:
             for name, skinned, after in rows:
                 got = buried(skinned, m.faces, parts, depth=args.depth / 1000)
                 if after is None:
-                    cells = [f"{k} {n:4d}" for k, n in got.items()]
+                    cells = [f"{k} {n:3d}" for k, n in got.items()]
                     tail = ""
                 else:
                     fixed = buried(after[0], m.faces, parts, depth=args.depth / 1000)
-                    cells = [f"{k} {got[k]:4d} -> {fixed[k]:3d}" for k in got]
+                    cells = [f"{k} {got[k]:3d}->{fixed[k]:d}" for k in got]
                     tail = f"  ({after[1] * 1000:.0f} ms posing and pressing)" \
                         if name.startswith("rig") else f"  ({after[1] * 1000:.0f} ms pressing)"
                 print(f"  {label:26s} {name:24s} " + "  ".join(cells) + tail, flush=True)

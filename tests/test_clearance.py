@@ -52,3 +52,70 @@ def test_skin_touching_or_overlapping_less_than_the_depth_is_not_buried():
         a = np.zeros(len(v), bool)
         a[: len(va)] = True
         assert buried(v, f, {"a": a})["a"] == 0
+
+
+#: The six extreme bodies: sex, stature and weight percentiles.
+EXTREMES = [("female", 1, 95), ("female", 99, 5), ("female", 99, 95),
+            ("male", 1, 95), ("male", 99, 5), ("male", 99, 95)]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sex, q_stature, q_weight", EXTREMES)
+def test_every_pose_rests_the_limbs_of_an_extreme_body_against_its_flesh(sex, q_stature,
+                                                                         q_weight):
+    # Issue 24: posed by skinning alone a heavy body's arms pass into its
+    # flanks and its thighs into each other; pressed, each limb part of the
+    # right side (the bodies are symmetric) lies against the body.  What is
+    # left, a few vertices 5 mm to 20 mm in, is a flexed knee's or elbow's
+    # crease, where one part's skin folds into itself.  The poses where
+    # limbs meet the body (benchmarks/clearance.py counts every posture).
+    from bodyshape_app.model.shape_model import ShapeModel
+    from bodyshape_app.model.synthesis import synthesize
+    from bodyshape_app.posture.clearance import buried_vertices
+    from bodyshape_app.posture.posing import pose_in
+    from bodyshape_app.rig.contact import skin_parts
+    from bodyshape_app.rig.poses import pose_body
+    from bodyshape_app.rig.skeleton import load_rig
+
+    m = ShapeModel.load(sex)
+    v = synthesize(m, {"stature": m.attribute("stature").percentile(q_stature),
+                       "weight": m.attribute("weight").percentile(q_weight)},
+                   exact=True).vertices
+    p = skin_parts(load_rig("default"), m.faces)
+    parts = {n: p.labels == q for q, n in enumerate(p.names) if n.endswith(".R")}
+    poses = {"t-pose": pose_body(v, "t-pose"), "seated": pose_body(v, "seated")}
+    shown = {f"rig {k}": (b.skinned, b.vertices) for k, b in poses.items()}
+    for name in ("seated", "arms_down"):
+        posing = pose_in(name, v)
+        shown[f"posture {name}"] = (posing.vertices, posing.pressed)
+    before = after = 0
+    for pose, (skinned, pressed) in shown.items():
+        for part, sel in parts.items():
+            left = buried_vertices(pressed, m.faces, sel)
+            assert len(left) <= 10, (pose, part, len(left))
+            assert not len(buried_vertices(pressed, m.faces, left, depth=0.02)), (pose, part)
+            after += len(left)
+        if pose in ("rig seated", "posture seated"):
+            before += sum(len(buried_vertices(skinned, m.faces, sel)) for sel in parts.values())
+    if q_weight > 50:
+        # The heavy bodies bury dozens of vertices seated by skinning alone.
+        assert before > 40 and after < before / 4
+
+
+def test_pressing_moves_only_the_skin_near_a_contact_and_no_deeper_than_its_limit():
+    from bodyshape_app.mesh.template import load_template
+    from bodyshape_app.rig.contact import DEEPEST, skin_parts
+    from bodyshape_app.rig.poses import pose_body
+    from bodyshape_app.rig.skeleton import load_rig
+
+    t = load_template()
+    rest = pose_body(t.vertices, "a-pose")
+    assert rest.vertices is rest.skinned            # the rest pose is the body as made
+    body = pose_body(t.vertices, "seated")
+    moved = np.linalg.norm(body.vertices - body.skinned, axis=1)
+    assert 0 < moved.max() <= DEEPEST + 1e-9
+    p = skin_parts(load_rig("default"), t.faces)
+    for far in ("foot.R", "foot.L"):                # nowhere near other flesh when seated
+        assert moved[p.labels == p.names.index(far)].max() == 0
+    head = t.vertices[:, 1] > np.percentile(t.vertices[:, 1], 92)
+    assert moved[head].max() == 0

@@ -142,7 +142,8 @@ def _is_template(vertices: np.ndarray, faces: np.ndarray) -> bool:
 
 
 def prepare(vertices: np.ndarray, faces: np.ndarray, resolution: str = "base",
-            rig: str | None = None, pose: str | Pose | None = None) -> ExportMesh:
+            rig: str | None = None, pose: str | Pose | None = None,
+            pressed: bool = True, skinned: bool | None = None) -> ExportMesh:
     """Gather what the writer needs for one body.
 
     Parameters
@@ -157,17 +158,26 @@ def prepare(vertices: np.ndarray, faces: np.ndarray, resolution: str = "base",
         with it); None or ``"none"``: no skeleton.
     pose : str or Pose, optional
         A pose name or file; the rest pose by default.
+    pressed : bool
+        A posed body's contacts pressed flat (:func:`~bodyshape_app.rig.poses.pose_body`);
+        False: as skinned, quicker (the window while a slider is dragged).
+    skinned : bool, optional
+        Whether the rig's skin goes with the mesh (a GLB's), so its positions
+        are skinning's alone; by default when a rig is given.  The window
+        poses by its rig but draws the pressed body: False.
     """
     v = np.asarray(vertices, np.float64)
     f = np.asarray(faces, np.int64)
     pose = parse_pose(pose)
-    skinned = rig_or_none(rig) is not None
+    if skinned is None:
+        skinned = rig_or_none(rig) is not None
     template = _is_template(v, f)
     if not template:
         if skinned or not pose.is_rest:
             raise BodyShapeError("only bodies in the template's topology can be rigged or posed")
         return ExportMesh(v, v, f)
-    posed = pose_body(v, pose, rig) if (skinned or not pose.is_rest) else None
+    wanted = skinned or rig_or_none(rig) is not None or not pose.is_rest
+    posed = pose_body(v, pose, rig, pressed) if wanted else None
     if resolution == "base":
         # A rigged file's positions are what its skin makes of its rest
         # body (a viewer skins it again); without a rig, the contacts pressed.

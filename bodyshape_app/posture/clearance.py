@@ -23,7 +23,42 @@ from ..mesh.geometry import vertex_normals, winding_number
 DEPTH = 0.005
 #: Only a vertex this near (metres) some vertex of another part is probed:
 #: one farther from all of them would lie deeper inside it than a limb is thick.
-REACH = 0.10
+REACH = 0.06
+
+
+def buried_vertices(vertices: np.ndarray, faces: np.ndarray, sel: np.ndarray,
+                    depth: float = DEPTH, normals: np.ndarray | None = None) -> np.ndarray:
+    """The vertices among ``sel`` that lie more than ``depth`` inside another part.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float
+        A posed body (closed, outward-wound).
+    faces : (F, 3) int
+    sel : (V,) bool or (k,) int
+        The vertices of one part (an arm, a thigh), or any of them.
+    depth : float
+        Metres.
+    normals : (V, 3) float, optional
+        The body's vertex normals, if already at hand.
+
+    Returns
+    -------
+    (m,) int64
+        Their indices.
+    """
+    v = np.asarray(vertices, np.float64)
+    if normals is None:
+        normals = vertex_normals(v, faces)
+    idx = np.flatnonzero(sel) if np.asarray(sel).dtype == bool else np.asarray(sel, np.int64)
+    rest = np.ones(len(v), bool)
+    rest[idx] = False
+    near = cKDTree(v[rest]).query(v[idx], distance_upper_bound=REACH)[0] < REACH
+    idx = idx[near]
+    probe = v[idx] - depth * normals[idx]
+    # Within its own part (1) and another (1 more): a limb part thinner
+    # than twice the depth (a finger) is not probed past its far side.
+    return idx[winding_number(probe, v, faces) > 1.5]
 
 
 def buried(vertices: np.ndarray, faces: np.ndarray, parts: dict[str, np.ndarray],
@@ -44,17 +79,6 @@ def buried(vertices: np.ndarray, faces: np.ndarray, parts: dict[str, np.ndarray]
     -------
     dict of str to int
     """
-    v = np.asarray(vertices, np.float64)
-    normals = vertex_normals(v, faces)
-    out = {}
-    for name, sel in parts.items():
-        idx = np.flatnonzero(sel) if np.asarray(sel).dtype == bool else np.asarray(sel)
-        rest = np.ones(len(v), bool)
-        rest[idx] = False
-        near = cKDTree(v[rest]).query(v[idx], distance_upper_bound=REACH)[0] < REACH
-        idx = idx[near]
-        probe = v[idx] - depth * normals[idx]
-        # Within its own part (1) and another (1 more): a limb part thinner
-        # than twice the depth (a finger) is not probed past its far side.
-        out[name] = int((winding_number(probe, v, faces) > 1.5).sum())
-    return out
+    normals = vertex_normals(np.asarray(vertices, np.float64), faces)
+    return {name: len(buried_vertices(vertices, faces, sel, depth, normals))
+            for name, sel in parts.items()}

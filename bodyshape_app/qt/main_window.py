@@ -315,7 +315,8 @@ class MainWindow(FileActions, QtWidgets.QMainWindow):
     def _redraw(self, timed: bool = False) -> None:
         """Show the state's body (the camera stays where the user left it)."""
         t0 = time.perf_counter()
-        v, faces = self.poses.shown(self.state.vertices(), self.state.faces(), self.resolution)
+        v, faces = self.poses.shown(self.state.vertices(), self.state.faces(), self.resolution,
+                                    quick=self.panel.dragging)
         if faces is None:               # the rest pose: the state's own mesh
             v, faces = self.state.vertices(self.resolution), self.state.faces(self.resolution)
         self.scene.update(v, faces)

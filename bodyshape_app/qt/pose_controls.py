@@ -57,18 +57,24 @@ class PoseControls(QtCore.QObject):
     def pose(self) -> str:
         return self.pose_box.currentText()
 
-    def shown(self, vertices: np.ndarray, faces: np.ndarray,
-              resolution: str) -> tuple[np.ndarray, np.ndarray | None]:
+    def shown(self, vertices: np.ndarray, faces: np.ndarray, resolution: str,
+              quick: bool = False) -> tuple[np.ndarray, np.ndarray | None]:
         """The mesh to draw for the rest-pose body ``vertices`` (base resolution).
 
         Returns ``(vertices, None)`` when the caller's own mesh at
         ``resolution`` is it (rest pose, no skeleton), else the posed mesh
-        and its faces; the skeleton overlay is updated either way.
+        and its faces; the skeleton overlay is updated either way.  ``quick``
+        (a slider being dragged) shows a posed body as skinned, its contacts
+        not pressed flat: pressing takes a few tenths of a second, and the
+        release draws it pressed.
         """
         if self.pose == "a-pose" and not self.skeleton_box.isChecked():
             self._draw_bones(None)
             return vertices, None
-        mesh = prepare(vertices, faces, resolution, self.rig, self.pose)
+        # Posed by the overlay's rig, drawn pressed (not as a rigged file's
+        # positions, which are skinning's alone).
+        mesh = prepare(vertices, faces, resolution, self.rig, self.pose, pressed=not quick,
+                       skinned=False)
         self._draw_bones(mesh.posed if self.skeleton_box.isChecked() else None)
         return mesh.vertices, mesh.faces
 

@@ -41,6 +41,8 @@ SOFTNESS = {"trunk": 1.0, "upper_arm": 0.7, "forearm": 0.4, "hand": 0.1,
 FACING = -0.3
 #: The nearest few vertices of each other part searched (metres away at most).
 NEIGHBOURS, REACH = 4, 0.08
+#: How far beyond a part's bounding box skin inside it is looked for (metres).
+MARGIN = 0.01
 #: Overlaps deeper than this are not a contact but a limb through the body
 #: (no flattening could be believable): left as skinned.
 DEEPEST = 0.06
@@ -171,12 +173,17 @@ def overlaps(vertices: np.ndarray, parts: SkinParts,
     deepest, o = np.zeros(len(at)), np.full(len(at), -1)
     for q in range(len(parts.names)):
         members = parts.members[q]
+        if not len(members):
+            continue
+        # Skin inside part q lies within q's bounding box (a little beyond,
+        # where q's skin is pressed in): only that skin is searched.
+        lo, hi = x[members].min(axis=0) - MARGIN, x[members].max(axis=0) + MARGIN
         limit = parts.touch[q, parts.labels[at]]
-        sel = np.flatnonzero(limit > 0)
-        if not len(sel) or not len(members):
+        sel = np.flatnonzero((limit > 0) & np.all((x[at] > lo) & (x[at] < hi), axis=1))
+        if not len(sel):
             continue
         dist, k = cKDTree(x[members]).query(x[at[sel]], k=NEIGHBOURS,
-                                            distance_upper_bound=REACH, workers=-1)
+                                            distance_upper_bound=REACH)
         found = k < len(members)
         jj = members[np.where(found, k, 0)]
         facing = found & (np.einsum("vki,vi->vk", n[jj], n[at[sel]]) < FACING)

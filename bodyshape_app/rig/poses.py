@@ -406,7 +406,7 @@ class PosedBody:
 
 
 def pose_body(vertices: np.ndarray, pose: str | Pose | None = None,
-              rig: str | Rig | None = None) -> PosedBody:
+              rig: str | Rig | None = None, pressed: bool = True) -> PosedBody:
     """Pose a body (rest-pose vertices, template topology) by linear blend skinning.
 
     Parameters
@@ -416,6 +416,10 @@ def pose_body(vertices: np.ndarray, pose: str | Pose | None = None,
         A name, a pose file, or a :class:`Pose`; the rest pose by default.
     rig : str or Rig, optional
         The rig to pose with (:func:`posing_rig` decides when None).
+    pressed : bool
+        Press the contacts flat (:func:`~bodyshape_app.rig.contact.press`,
+        a few tenths of a second); False leaves ``vertices`` as skinned (the
+        window while a slider is dragged).
     """
     pose = parse_pose(pose)
     if not isinstance(rig, Rig):
@@ -429,7 +433,7 @@ def pose_body(vertices: np.ndarray, pose: str | Pose | None = None,
     if pose.is_rest:
         return PosedBody(rig, pose, skeleton, basis, world, rest, rest, rest)
     skinned = skin(rest, rig.skin_joints, rig.skin_weights, world @ rigid_inverse(skeleton.rest))
-    posed = press(skinned, load_template().faces, rig)
+    posed = press(skinned, load_template().faces, rig) if pressed else skinned.copy()
     drop = posed[:, 1].min()             # onto the floor
     posed[:, 1] -= drop
     skinned[:, 1] -= drop
