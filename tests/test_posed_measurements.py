@@ -108,7 +108,7 @@ def test_the_posing_is_the_rigs_own_named_pose_on_any_body(name, rig_pose, extre
     keep = slice(None) if name == "span" else legs[RIG.dominant_bone()]
     for v in [load_template().vertices, *extremes]:
         ours = pose_in(name, v, joints="rig").vertices
-        theirs = pose_body(v, rig_pose).vertices
+        theirs = pose_body(v, rig_pose).skinned      # skinning alone, as the postures pose
         d = ours[keep] - theirs[keep]
         np.testing.assert_allclose(d - d.mean(0), 0, atol=1e-9)
 
