@@ -23,7 +23,7 @@ from bodyshape_app.model.synthesis import synthesize
 from bodyshape_app.posture.clearance import buried
 from bodyshape_app.posture.postures import POSTURES
 from bodyshape_app.posture.posing import pose_in
-from bodyshape_app.rig.contact import press, skin_parts
+from bodyshape_app.rig.contact import skin_parts
 from bodyshape_app.rig.poses import pose_body
 from bodyshape_app.rig.skeleton import load_rig
 
@@ -59,10 +59,11 @@ def main() -> None:
                 pb = pose_body(v, name)
                 rows.append((f"rig {name}", pb.skinned, (pb.vertices, time.perf_counter() - t)))
             for name in args.postures:
-                posed = pose_in(name, v).vertices
+                posing = pose_in(name, v)
                 t = time.perf_counter()
-                pressed = press(posed, m.faces, rig)
-                rows.append((f"posture {name}", posed, (pressed, time.perf_counter() - t)))
+                pressed = posing.pressed
+                rows.append((f"posture {name}", posing.vertices,
+                             (pressed, time.perf_counter() - t)))
             for name, skinned, after in rows:
                 got = buried(skinned, m.faces, parts, depth=args.depth / 1000)
                 if after is None:
