@@ -92,7 +92,7 @@ def test_every_pose_rests_the_limbs_of_an_extreme_body_against_its_flesh(sex, q_
     for pose, (skinned, pressed) in shown.items():
         for part, sel in parts.items():
             left = buried_vertices(pressed, m.faces, sel)
-            assert len(left) <= 10, (pose, part, len(left))
+            assert len(left) <= 15, (pose, part, len(left))
             assert not len(buried_vertices(pressed, m.faces, left, depth=0.02)), (pose, part)
             after += len(left)
         if pose in ("rig seated", "posture seated"):

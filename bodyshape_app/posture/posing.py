@@ -113,8 +113,7 @@ class Posing:
         """(V, 3) the posed body with its contacts pressed flat
         (:func:`bodyshape_app.rig.contact.press`), as it is shown."""
         if not hasattr(self, "_pressed"):
-            self._pressed = press(self.vertices, load_template().faces, self.posture.rig,
-                                  self.rest)
+            self._pressed = press(self.vertices, load_template().faces, self.posture.rig)
         return self._pressed
 
     def pullback(self, grad: np.ndarray) -> np.ndarray:

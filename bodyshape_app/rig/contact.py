@@ -51,9 +51,6 @@ DEEPEST = 0.06
 #: joint's crease (behind the knee, inside the elbow) is theirs to press,
 #: not the deep apparent overlap where the sheet turns at the joint's sides.
 DEEPEST_AT_JOINT = 0.02
-#: A part's skin folded into itself (a flexed knee's crease), between
-#: vertices this far apart at rest, searched among this many nearest.
-SELF_APART, SELF_NEIGHBOURS = 0.04, 16
 #: Passes of detect-and-move, and the overlap (metres) below which it stops.
 PASSES, TOLERANCE = 12, 0.0005
 #: Rounds of averaging that fade each move into the skin around it.
@@ -140,8 +137,8 @@ def _skin_parts(rig: Rig, f: np.ndarray) -> SkinParts:
                      f, vertex_face_incidence(f, V))
 
 
-def overlaps(vertices: np.ndarray, parts: SkinParts, among: np.ndarray | None = None,
-             rest: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def overlaps(vertices: np.ndarray, parts: SkinParts,
+             among: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """How deep each vertex lies inside another part, and the way out.
 
     Parameters
@@ -151,10 +148,6 @@ def overlaps(vertices: np.ndarray, parts: SkinParts, among: np.ndarray | None = 
     parts : SkinParts
     among : (V,) bool, optional
         Only these vertices are looked at (the others get 0); all by default.
-    rest : (V, 3) float, optional
-        The body at rest: with it, a part's skin folded into itself (a flexed
-        knee's crease) counts too, between vertices at least
-        :data:`SELF_APART` apart at rest.
 
     Returns
     -------
@@ -186,22 +179,14 @@ def overlaps(vertices: np.ndarray, parts: SkinParts, among: np.ndarray | None = 
         # where q's skin is pressed in): only that skin is searched.
         lo, hi = x[members].min(axis=0) - MARGIN, x[members].max(axis=0) + MARGIN
         limit = parts.touch[q, parts.labels[at]]
-        own = parts.labels[at] == q
-        if rest is not None:
-            limit = np.where(own, DEEPEST_AT_JOINT, limit)
         sel = np.flatnonzero((limit > 0) & np.all((x[at] > lo) & (x[at] < hi), axis=1))
         if not len(sel):
             continue
-        # A part's own skin crowds the nearest few: its fold is looked for further.
-        dist, k = cKDTree(x[members]).query(
-            x[at[sel]], k=SELF_NEIGHBOURS if rest is not None else NEIGHBOURS,
-            distance_upper_bound=REACH)
+        dist, k = cKDTree(x[members]).query(x[at[sel]], k=NEIGHBOURS,
+                                            distance_upper_bound=REACH)
         found = k < len(members)
         jj = members[np.where(found, k, 0)]
         facing = found & (np.einsum("vki,vi->vk", n[jj], n[at[sel]]) < FACING)
-        if rest is not None:
-            apart = np.linalg.norm(rest[jj] - rest[at[sel], None], axis=2) > SELF_APART
-            facing &= apart | ~own[sel, None]
         first = np.argmax(facing, axis=1)             # nearest first, as queried
         near = jj[np.arange(len(sel)), first]
         inside = -np.einsum("vi,vi->v", x[at[sel]] - x[near], n[near])
@@ -215,8 +200,7 @@ def overlaps(vertices: np.ndarray, parts: SkinParts, among: np.ndarray | None = 
     return depth, way_out, other
 
 
-def press(vertices: np.ndarray, faces: np.ndarray, rig: Rig,
-          rest: np.ndarray | None = None) -> np.ndarray:
+def press(vertices: np.ndarray, faces: np.ndarray, rig: Rig) -> np.ndarray:
     """A posed body with each part's skin moved out of the parts it passes into.
 
     The skin is pressed in along its own (skinned) normal, by a depth that
@@ -232,9 +216,6 @@ def press(vertices: np.ndarray, faces: np.ndarray, rig: Rig,
     faces : (F, 3) int
     rig : Rig
         The rig that posed it (its skin weights divide the skin into parts).
-    rest : (V, 3) float, optional
-        The body at rest, which lets a part's skin folded into itself at a
-        flexed joint be pressed too (:func:`overlaps`).
 
     Returns
     -------
@@ -252,7 +233,7 @@ def press(vertices: np.ndarray, faces: np.ndarray, rig: Rig,
     stuck = np.zeros(len(x0), bool)    # pressed, and its overlap did not close
     x, among = x0, None
     for _ in range(PASSES):
-        depth, way_out, other = overlaps(x, parts, among, rest)
+        depth, way_out, other = overlaps(x, parts, among)
         if np.where(stuck, 0.0, depth).max(initial=0.0) < TOLERANCE:
             break
         o = np.maximum(other, 0)

@@ -433,7 +433,7 @@ def pose_body(vertices: np.ndarray, pose: str | Pose | None = None,
     if pose.is_rest:
         return PosedBody(rig, pose, skeleton, basis, world, rest, rest, rest)
     skinned = skin(rest, rig.skin_joints, rig.skin_weights, world @ rigid_inverse(skeleton.rest))
-    posed = press(skinned, load_template().faces, rig, rest) if pressed else skinned.copy()
+    posed = press(skinned, load_template().faces, rig) if pressed else skinned.copy()
     drop = posed[:, 1].min()             # onto the floor
     posed[:, 1] -= drop
     skinned[:, 1] -= drop
