@@ -30,9 +30,9 @@ from bodyshape_app.rig.skeleton import load_rig
 EXTREMES = ((1, 95), (99, 5), (99, 95))
 
 
-def limb_parts(rig, faces) -> dict:
+def limb_parts(rig) -> dict:
     """The right limbs' parts as the pressing divides the skin (upper arm, forearm ...)."""
-    p = skin_parts(rig, faces)
+    p = skin_parts(rig)
     return {name[:-2]: p.labels == q for q, name in enumerate(p.names) if name.endswith(".R")}
 
 
@@ -42,7 +42,7 @@ def main() -> None:
     ap.add_argument("--depth", type=float, default=5.0, help="mm")
     args = ap.parse_args()
     rig = load_rig("default")
-    parts = limb_parts(rig, ShapeModel.load("female").faces)
+    parts = limb_parts(rig)
     print("vertices of each right limb part more than %.0f mm inside another part "
           "(of %s): skinned -> pressed" % (args.depth, ", ".join(
               f"{k} {int(v.sum())}" for k, v in parts.items())))

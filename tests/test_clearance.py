@@ -81,7 +81,7 @@ def test_every_pose_rests_the_limbs_of_an_extreme_body_against_its_flesh(sex, q_
     v = synthesize(m, {"stature": m.attribute("stature").percentile(q_stature),
                        "weight": m.attribute("weight").percentile(q_weight)},
                    exact=True).vertices
-    p = skin_parts(load_rig("default"), m.faces)
+    p = skin_parts(load_rig("default"))
     parts = {n: p.labels == q for q, n in enumerate(p.names) if n.endswith(".R")}
     poses = {"t-pose": pose_body(v, "t-pose"), "seated": pose_body(v, "seated")}
     shown = {f"rig {k}": (b.skinned, b.vertices) for k, b in poses.items()}
@@ -114,7 +114,7 @@ def test_pressing_moves_only_the_skin_near_a_contact_and_no_deeper_than_its_limi
     body = pose_body(t.vertices, "seated")
     moved = np.linalg.norm(body.vertices - body.skinned, axis=1)
     assert 0 < moved.max() <= DEEPEST + 1e-9
-    p = skin_parts(load_rig("default"), t.faces)
+    p = skin_parts(load_rig("default"))
     for far in ("foot.R", "foot.L"):                # nowhere near other flesh when seated
         assert moved[p.labels == p.names.index(far)].max() == 0
     head = t.vertices[:, 1] > np.percentile(t.vertices[:, 1], 92)

@@ -22,12 +22,11 @@ and extents, which a shift does not change.
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import numpy as np
 import scipy.sparse as sp
 
-from ..mesh.template import load_template
 from ..rig.contact import press
 from .joints import measuring_heads
 from .postures import RIG, Posture, posture, turns
@@ -108,13 +107,11 @@ class Posing:
         shift = np.einsum("aij,aj->ai", self.D, self.heads)
         self.vertices = np.einsum("vij,vj->vi", self.A, self.rest) + sk.S @ shift
 
-    @property
+    @cached_property
     def pressed(self) -> np.ndarray:
         """(V, 3) the posed body with its contacts pressed flat
         (:func:`bodyshape_app.rig.contact.press`), as it is shown."""
-        if not hasattr(self, "_pressed"):
-            self._pressed = press(self.vertices, load_template().faces, self.posture.rig)
-        return self._pressed
+        return press(self.vertices, self.posture.rig)
 
     def pullback(self, grad: np.ndarray) -> np.ndarray:
         """A gradient with respect to the posed vertices, taken to the rest vertices.

@@ -25,7 +25,8 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
-from ..mesh.geometry import unique_edges, vertex_face_incidence, vertex_normals
+from ..mesh.geometry import vertex_normals
+from ..mesh.template import Template, load_template
 from .skeleton import Rig
 
 #: The parts a body's skin is divided into (each side), by the limb segment
@@ -77,9 +78,8 @@ class SkinParts:
         Each vertex's share weight (:data:`SOFTNESS`).
     average : (V, V) sparse
         Row-normalized vertex adjacency, with each vertex itself.
-    faces : (F, 3) int64
-    incidence : (V, F) sparse
-        Vertex-face incidence, for the normals.
+    template : Template
+        The topology every rig skins (its faces and their incidence, cached).
     """
 
     names: tuple
@@ -88,24 +88,21 @@ class SkinParts:
     touch: np.ndarray
     softness: np.ndarray
     average: sp.csr_matrix
-    faces: np.ndarray
-    incidence: sp.csr_matrix
+    template: Template
 
 
-#: SkinParts by rig name and faces' bytes (the template's, the same every call).
-_PARTS: dict[tuple[str, bytes], SkinParts] = {}
+#: SkinParts by rig name (a rig skins the template's topology alone).
+_PARTS: dict[str, SkinParts] = {}
 
 
-def skin_parts(rig: Rig, faces: np.ndarray) -> SkinParts:
-    """The parts of ``rig``'s skin on a mesh of ``faces`` (the template's), cached."""
-    f = np.ascontiguousarray(faces, np.int64)
-    key = (rig.name, f.tobytes())
-    if key not in _PARTS:
-        _PARTS[key] = _skin_parts(rig, f)
-    return _PARTS[key]
+def skin_parts(rig: Rig) -> SkinParts:
+    """The parts of ``rig``'s skin on the template, cached."""
+    if rig.name not in _PARTS:
+        _PARTS[rig.name] = _skin_parts(rig)
+    return _PARTS[rig.name]
 
 
-def _skin_parts(rig: Rig, f: np.ndarray) -> SkinParts:
+def _skin_parts(rig: Rig) -> SkinParts:
     lead = rig.dominant_bone()
     labels = np.zeros(len(lead), np.int64)
     names, soft = ["trunk"], [SOFTNESS["trunk"]]
@@ -127,14 +124,15 @@ def _skin_parts(rig: Rig, f: np.ndarray) -> SkinParts:
             if below and f"{seg}.{side}" in names and f"{below}.{side}" in names:
                 a, b = names.index(f"{seg}.{side}"), names.index(f"{below}.{side}")
                 touch[a, b] = touch[b, a] = DEEPEST_AT_JOINT
+    t = load_template()
     V = len(lead)
-    edges, _ = unique_edges(f)
+    edges = t.edges
     adj = sp.coo_matrix((np.ones(2 * len(edges)), (edges.ravel(), edges[:, ::-1].ravel())),
                         shape=(V, V)).tocsr() + sp.identity(V, format="csr")
     average = sp.diags(1.0 / np.asarray(adj.sum(axis=1)).ravel()) @ adj
     members = tuple(np.flatnonzero(labels == q) for q in range(len(names)))
-    return SkinParts(tuple(names), labels, members, touch, np.asarray(soft)[labels], average.tocsr(),
-                     f, vertex_face_incidence(f, V))
+    return SkinParts(tuple(names), labels, members, touch, np.asarray(soft)[labels],
+                     average.tocsr(), t)
 
 
 def overlaps(vertices: np.ndarray, parts: SkinParts,
@@ -161,7 +159,7 @@ def overlaps(vertices: np.ndarray, parts: SkinParts,
     """
     x = np.asarray(vertices, np.float64)
     V = len(x)
-    n = vertex_normals(x, parts.faces, parts.incidence)
+    n = vertex_normals(x, parts.template.faces, parts.template.incidence)
     at = np.arange(V) if among is None else np.flatnonzero(among)
     depth, way_out, other = np.zeros(V), np.zeros((V, 3)), np.full(V, -1)
     if not len(at):
@@ -200,7 +198,7 @@ def overlaps(vertices: np.ndarray, parts: SkinParts,
     return depth, way_out, other
 
 
-def press(vertices: np.ndarray, faces: np.ndarray, rig: Rig) -> np.ndarray:
+def press(vertices: np.ndarray, rig: Rig) -> np.ndarray:
     """A posed body with each part's skin moved out of the parts it passes into.
 
     The skin is pressed in along its own (skinned) normal, by a depth that
@@ -213,7 +211,6 @@ def press(vertices: np.ndarray, faces: np.ndarray, rig: Rig) -> np.ndarray:
     ----------
     vertices : (V, 3) float
         The body posed by ``rig`` (linear blend skinning), template topology.
-    faces : (F, 3) int
     rig : Rig
         The rig that posed it (its skin weights divide the skin into parts).
 
@@ -221,13 +218,14 @@ def press(vertices: np.ndarray, faces: np.ndarray, rig: Rig) -> np.ndarray:
     -------
     (V, 3) float64
         The body with its contacts flattened: every overlap of two parts
-        shallower than :data:`DEEPEST` closed to within :data:`TOLERANCE`
-        (or :data:`PASSES` passes made).  A body with no overlap comes back
+        shallower than :data:`DEEPEST` closed to within :data:`TOLERANCE`,
+        but where pressing stopped closing one (a joint's fold) or
+        :data:`PASSES` passes were made.  A body with no overlap comes back
         unchanged.
     """
-    parts = skin_parts(rig, faces)
+    parts = skin_parts(rig)
     x0 = np.asarray(vertices, np.float64)
-    inward = -vertex_normals(x0, parts.faces, parts.incidence)
+    inward = -vertex_normals(x0, parts.template.faces, parts.template.incidence)
     need = np.zeros(len(x0))           # each vertex's own pressing, before the fade
     last = np.zeros(len(x0))           # each vertex's overlap at the pass before
     stuck = np.zeros(len(x0), bool)    # pressed, and its overlap did not close

@@ -59,7 +59,6 @@ import numpy as np
 
 from ..core.errors import BodyShapeError, short_repr, some_names
 from ..core.readers import is_number, load_json
-from ..mesh.template import load_template
 from .contact import press
 from .skeleton import RIG_NAMES, Rig, Skeleton, load_rig
 from .skinning import (
@@ -433,7 +432,7 @@ def pose_body(vertices: np.ndarray, pose: str | Pose | None = None,
     if pose.is_rest:
         return PosedBody(rig, pose, skeleton, basis, world, rest, rest, rest)
     skinned = skin(rest, rig.skin_joints, rig.skin_weights, world @ rigid_inverse(skeleton.rest))
-    posed = press(skinned, load_template().faces, rig) if pressed else skinned.copy()
+    posed = press(skinned, rig) if pressed else skinned.copy()
     drop = posed[:, 1].min()             # onto the floor
     posed[:, 1] -= drop
     skinned[:, 1] -= drop
