@@ -33,6 +33,7 @@ from ..mesh.template import load_template
 from ..rig.skeleton import load_rig
 from .posing import pose_in
 from .postures import RIG
+from .seat import RATES, SEATED_POSTURES, Rates, SeatCorrective
 
 #: The knee: skin within this distance (metres, at rest) of the knee joint.
 KNEE_RADIUS = 0.07
@@ -187,12 +188,17 @@ class PosedMeasurer:
     joints : {"anatomical", "rig"}
         The joints the postures turn the limbs about
         (:data:`~bodyshape_app.posture.posing.JOINTS`).
+    seat : Rates or None
+        The seated corrective's rates (:mod:`bodyshape_app.posture.seat`;
+        default its fitted :data:`~bodyshape_app.posture.seat.RATES`), or
+        None: seated bodies as skinned.
     """
 
     names = POSED_NAMES
 
-    def __init__(self, joints: str = "anatomical"):
+    def __init__(self, joints: str = "anatomical", seat: Rates | None = RATES):
         self.joints = joints
+        self.seat = seat
 
     def evaluate(self, vertices: np.ndarray, jacobian: bool = True,
                  names=None) -> tuple[np.ndarray, np.ndarray | None]:
@@ -216,6 +222,10 @@ class PosedMeasurer:
         for name, rows in by_posture.items():
             posing = pose_in(name, v, self.joints)
             posed = posing.vertices
+            corrective = None
+            if self.seat is not None and name in SEATED_POSTURES:
+                corrective = SeatCorrective(posed, self.seat)
+                posed = corrective.vertices
             grad = np.zeros((len(rows), len(v), 3)) if jacobian else None
             for r, i in enumerate(rows):
                 for t in wanted[i].terms:
@@ -226,6 +236,8 @@ class PosedMeasurer:
                     if jacobian:
                         grad[r, idx[k], ax] += t.coefficient
             if jacobian:
+                if corrective is not None:
+                    grad = corrective.pull(grad)
                 jac[rows] = posing.pullback(grad)
         return values, jac
 
