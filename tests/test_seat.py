@@ -1,7 +1,7 @@
 """The seated body's corrective (issue 24, item 3): thighs and buttocks flattened on the seat.
 
 Seated, a body's thighs and buttocks flatten on the seat and spread sideways
-and back (:mod:`bodyshape_app.posture.seat`).  What a user relies on: the
+and back (:mod:`bodyshape_app.rig.seat`).  What a user relies on: the
 thigh clearance, hip breadth and buttock lengths of a seated body change
 the way sitting changes them and nothing else does (the seat stays where it
 is, so sitting and elbow rest height are the skinned body's; the standing
@@ -21,7 +21,7 @@ from bodyshape_app.model.shape_model import ShapeModel
 from bodyshape_app.model.synthesis import synthesize
 from bodyshape_app.posture.posed_measures import POSED_NAMES, PosedMeasurer, regions
 from bodyshape_app.posture.posing import pose_in
-from bodyshape_app.posture.seat import RATES, SEATED_POSTURES, SeatCorrective, seat_weight
+from bodyshape_app.rig.seat import RATES, SEATED_POSTURES, SeatCorrective, seat_weight
 
 #: The seated measurements the corrective is fitted to change.
 CHANGED = ("thigh_clearance", "hip_breadth_sitting", "buttock_knee_length",

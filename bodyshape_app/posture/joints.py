@@ -10,8 +10,15 @@ points a body sits with its knees high and reaches too far.  The measuring
 postures turn the limbs about the centres biomechanics uses instead
 (the ISB's recommendations, from skin landmarks):
 
-- the knee: the middle of the knee at the height of the lateral femoral
-  epicondyle (the centroid of the leg's skin in a thin slice there);
+- the knee: at the height of the lateral femoral epicondyle, a little
+  forward of the middle of the knee's section (the centroid of the leg's
+  skin in a thin slice there, moved :data:`KNEE_FORWARD` of the way from
+  its back half's centroid to its front half's, about 1 cm): the bones'
+  flexion axis has the patella and thin skin in front of it, and the
+  hamstrings' tendons, the popliteal fat and the calf's heads behind.  The
+  share is fitted to the twins' knee height sitting and popliteal height
+  with the seat's corrective (``benchmarks/seat_fit.py``; the twins' mean
+  misses from +29/+24 mm to +10/+8 mm for women, +24/+10 to +3/-5 for men);
 - the elbow: the middle of the arm :data:`ELBOW_ABOVE_RADIALE` up the upper
   arm from the radiale, where the humeral epicondyles are;
 - the wrist: midway between the radial and ulnar styloids.
@@ -35,14 +42,19 @@ from ..rig.skeleton import load_rig
 #: Half the thickness (metres, at rest) of the slice of skin a joint centre
 #: is the centroid of.
 SLICE = 0.008
+#: The knee's flexion axis, forward of the middle of the knee's section: this
+#: share of the way from its back half's centroid to its front half's.
+KNEE_FORWARD = 0.18
 #: The humeral epicondyles lie about this far (metres) up the upper arm from
 #: the radiale (the top of the radial head).
 ELBOW_ABOVE_RADIALE = 0.015
 
 
 def _slice_row(v: np.ndarray, limb: np.ndarray, point: np.ndarray,
-               axis: np.ndarray) -> np.ndarray:
-    """Weights (V,) averaging the limb's skin in a thin slice across ``axis`` at ``point``."""
+               axis: np.ndarray, forward: float = 0.0) -> np.ndarray:
+    """Weights (V,) averaging the limb's skin in a thin slice across ``axis`` at ``point``;
+    with ``forward``, that share of the way from the slice's back half's
+    centroid to its front half's added (+Z the body's front)."""
     axis = axis / np.linalg.norm(axis)
     along = (v - point) @ axis
     near = limb & (np.abs(along) < SLICE)
@@ -52,6 +64,11 @@ def _slice_row(v: np.ndarray, limb: np.ndarray, point: np.ndarray,
     near &= off < 2.5 * np.median(off[near])
     row = np.zeros(len(v))
     row[near] = 1.0 / near.sum()
+    if forward:
+        front = near & (v[:, 2] > v[near, 2].mean())
+        back = near & ~front
+        row[front] += forward / front.sum()
+        row[back] -= forward / back.sum()
     return row
 
 
@@ -72,7 +89,7 @@ def _rows(rig) -> dict[int, np.ndarray]:
         epicondyle = v[L[f"lateral_femoral_epicondyle_{word}"]]
         on_axis = heads[thigh] + ((epicondyle - heads[thigh]) @ shin_axis
                                   / (shin_axis @ shin_axis)) * shin_axis
-        rows[shin] = _slice_row(v, leg, on_axis, shin_axis)
+        rows[shin] = _slice_row(v, leg, on_axis, shin_axis, KNEE_FORWARD)
         # The elbow: across the upper arm, a little above the radiale.
         arm_axis = heads[fore] - heads[upper]
         unit = arm_axis / np.linalg.norm(arm_axis)

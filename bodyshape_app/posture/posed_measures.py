@@ -30,10 +30,10 @@ import numpy as np
 from ..core.vocabulary import BY_NAME as VOCABULARY
 from ..core.vocabulary import GROUP_TITLES, POSED_NAMES
 from ..mesh.template import load_template
+from ..rig.seat import RATES, SEATED_POSTURES, Rates, SeatCorrective, seat_region
 from ..rig.skeleton import load_rig
 from .posing import pose_in
 from .postures import RIG
-from .seat import RATES, SEATED_POSTURES, Rates, SeatCorrective
 
 #: The knee: skin within this distance (metres, at rest) of the knee joint.
 KNEE_RADIUS = 0.07
@@ -150,7 +150,6 @@ def regions() -> dict[str, np.ndarray]:
     def height(landmark: str) -> float:
         return float(v[t.landmarks[landmark], 1])
 
-    limbs = led_by("shin.L", "shin.R", "upper_arm.L", "upper_arm.R")
     arms_legs = led_by("upper_arm.L", "upper_arm.R", "thigh.L", "thigh.R")
     trunk = ~arms_legs & ~led_by("head")
     iliac = max(height("iliocristale_left"), height("iliocristale_right"))
@@ -161,7 +160,7 @@ def regions() -> dict[str, np.ndarray]:
         "head": led_by("head"),
         "feet": led_by("foot.L", "foot.R"),
         # The hips, buttocks and thighs: what sits on the seat (below the iliac crest).
-        "seat": ~limbs & (v[:, 1] < iliac),
+        "seat": np.isin(np.arange(len(v)), seat_region(RIG)),
         "knee_R": near_knee < KNEE_RADIUS,
         "popliteal_R": thigh & (near_knee < POPLITEAL_RADIUS),
         "thigh_R": thigh & (near_knee >= KNEE_RADIUS),
@@ -189,7 +188,7 @@ class PosedMeasurer:
         The joints the postures turn the limbs about
         (:data:`~bodyshape_app.posture.posing.JOINTS`).
     seat : Rates or None
-        The seated corrective's rates (:mod:`bodyshape_app.posture.seat`;
+        The seated corrective's rates (:mod:`bodyshape_app.rig.seat`;
         default its fitted :data:`~bodyshape_app.posture.seat.RATES`), or
         None: seated bodies as skinned.
     """

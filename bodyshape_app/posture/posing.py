@@ -28,6 +28,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..rig.contact import press
+from ..rig.seat import SEATED_POSTURES, SeatCorrective
 from .joints import measuring_heads
 from .postures import RIG, Posture, posture, turns
 
@@ -109,9 +110,13 @@ class Posing:
 
     @cached_property
     def pressed(self) -> np.ndarray:
-        """(V, 3) the posed body with its contacts pressed flat
-        (:func:`bodyshape_app.rig.contact.press`), as it is shown."""
-        return press(self.vertices, self.posture.rig)
+        """(V, 3) the posed body as it is shown: seated, flattened on the seat
+        (:class:`~bodyshape_app.rig.seat.SeatCorrective`), and its contacts
+        pressed flat (:func:`bodyshape_app.rig.contact.press`)."""
+        v = self.vertices
+        if self.posture.name in SEATED_POSTURES:
+            v = SeatCorrective(v).vertices
+        return press(v, self.posture.rig)
 
     def pullback(self, grad: np.ndarray) -> np.ndarray:
         """A gradient with respect to the posed vertices, taken to the rest vertices.

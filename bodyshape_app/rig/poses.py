@@ -60,6 +60,7 @@ import numpy as np
 from ..core.errors import BodyShapeError, short_repr, some_names
 from ..core.readers import is_number, load_json
 from .contact import press
+from .seat import SEATED_POSES, SeatCorrective
 from .skeleton import RIG_NAMES, Rig, Skeleton, load_rig
 from .skinning import (
     axis_angle_matrix, euler_xyz_matrix, forward_kinematics, quaternion_matrix, rigid,
@@ -370,7 +371,8 @@ class PosedBody:
     world : (B, 4, 4) float64
         Posed world matrix of each bone (on the floor for posed bodies).
     rest_vertices, vertices : (V, 3) float64
-        The body at rest, and posed (skinned, its contacts pressed flat).
+        The body at rest, and posed (skinned; seated, flattened on the seat;
+        its contacts pressed flat).
     skinned : (V, 3) float64
         The body posed by skinning alone, before its contacts were pressed
         (on the floor with ``vertices``): what a viewer that skins the
@@ -418,7 +420,9 @@ def pose_body(vertices: np.ndarray, pose: str | Pose | None = None,
     pressed : bool
         Press the contacts flat (:func:`~bodyshape_app.rig.contact.press`,
         a few tenths of a second); False leaves ``vertices`` as skinned (the
-        window while a slider is dragged).
+        window while a slider is dragged).  Either way the named seated pose
+        flattens the thighs and buttocks on the seat
+        (:class:`~bodyshape_app.rig.seat.SeatCorrective`).
     """
     pose = parse_pose(pose)
     if not isinstance(rig, Rig):
@@ -432,7 +436,11 @@ def pose_body(vertices: np.ndarray, pose: str | Pose | None = None,
     if pose.is_rest:
         return PosedBody(rig, pose, skeleton, basis, world, rest, rest, rest)
     skinned = skin(rest, rig.skin_joints, rig.skin_weights, world @ rigid_inverse(skeleton.rest))
-    posed = press(skinned, rig) if pressed else skinned.copy()
+    # Seated, the thighs and buttocks flatten on the seat (rig.seat) before
+    # the contacts are pressed; ``skinned`` stays what a rigged file holds.
+    posed = SeatCorrective(skinned).vertices if pose.name in SEATED_POSES else skinned.copy()
+    if pressed:
+        posed = press(posed, rig)
     drop = posed[:, 1].min()             # onto the floor
     posed[:, 1] -= drop
     skinned[:, 1] -= drop

@@ -17,19 +17,26 @@ that skin)::
     z' = z + b phi min(z - z_s, 0)            spread back, behind the seat
 
 where ``phi`` (:func:`seat_weight`, in [0, 1]) is the skin that bears on the
-seat: 1 over the buttocks and the upper thighs, fading smoothly to 0
-before the knee and at the iliac crest, so the knee, the feet and the
-trunk above the hips are as skinned.  The seat itself does not move
+seat: 1 over the buttocks and the upper thighs, fading smoothly to 0 over
+the knee (the thigh's skin within 7 cm of the knee joint takes under half)
+and at the iliac crest, so the shins, the feet and the trunk above the
+hips are as skinned.  The measuring postures' seated measurements, the
+rig's named seated pose (:func:`~bodyshape_app.rig.poses.pose_body`) and
+the measuring postures as shown apply it; a rigged file, which a viewer
+skins again, holds the skinned body.  The seat itself does not move
 (``y' >= y_s`` everywhere), so a seated height taken from it (sitting
 height, elbow rest height) is unchanged.
 
 The three rates are one fit, :data:`RATES`, to the 1,000 twins of the
-bundled corpus (none of the people ``bodyshape-build evaluate`` holds out):
-the least-squares ``c`` that takes the twins' thigh clearance to their
-people's, then ``e`` for hip breadth sitting and ``b`` for the two buttock
-lengths, each with the others held (``benchmarks/seat_fit.py`` refits them
-and prints the misses before and after).  A body's rest shape and its
-standing measurements do not change: only its seated postures do.
+bundled corpus (none of the people ``bodyshape-build evaluate`` holds out),
+made with the measuring knee's axis
+(:data:`~bodyshape_app.posture.joints.KNEE_FORWARD`): the least-squares
+rates that take the twins' thigh clearance, hip breadth sitting, buttock-knee
+and buttock-popliteal length, knee height sitting and popliteal height to
+their people's (``benchmarks/seat_fit.py`` refits them and prints the
+misses before and after: the twins' thigh clearance from +50/+48 mm to
++2/-5 mm for women/men).  A body's rest shape and its standing
+measurements do not change: only its seated postures do.
 
 Each posed coordinate is a linear function of the skinned posed ones, so
 :meth:`SeatCorrective.pull` takes a gradient with respect to the corrected
@@ -48,10 +55,12 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..mesh.template import load_template
-from ..rig.skeleton import load_rig
+from .skeleton import load_rig
 
-#: The postures the corrective applies to: those that sit the body.
+#: The measuring postures the corrective applies to (those that sit the
+#: body, :mod:`bodyshape_app.posture.postures`) and the rig's named poses.
 SEATED_POSTURES = ("seated", "seated_overhead")
+SEATED_POSES = ("seated",)
 #: Along a thigh from its hip joint (0) to its knee joint (1): the seat's
 #: skin is whole up to the first, gone by the second.
 THIGH_FADE = (0.7, 0.95)
@@ -71,13 +80,30 @@ class Rates:
     back: float
 
 
-#: Fitted to the bundled corpus's 1,000 twins (``benchmarks/seat_fit.py``).
-RATES = Rates(flatten=0.249, spread=0.042, back=0.308)
+#: Fitted to the bundled corpus's 1,000 twins with the knee's axis
+#: (``benchmarks/seat_fit.py``).
+RATES = Rates(flatten=0.235, spread=0.039, back=0.386)
 
 
 def _smoothstep(a: float, b: float, x: np.ndarray) -> np.ndarray:
     t = np.clip((x - a) / (b - a), 0.0, 1.0)
     return t * t * (3.0 - 2.0 * t)
+
+
+@lru_cache(maxsize=None)
+def seat_region(rig_name: str = "default") -> np.ndarray:
+    """(n,) int: what sits on a seat, on the template: the hips, buttocks and
+    thighs below the iliac crest (the skin the shins and arms do not lead).
+    The posed measurements' seat is its lowest point."""
+    t = load_template()
+    rig = load_rig(rig_name)
+    lead = rig.dominant_bone()
+    limbs = np.zeros(rig.n_bones, bool)
+    for seg in ("shin", "upper_arm"):
+        for side in ("L", "R"):
+            limbs |= rig.subtree(rig.humanoid[f"{seg}.{side}"])
+    iliac = max(t.vertices[t.landmarks[f"iliocristale_{s}"], 1] for s in ("left", "right"))
+    return np.flatnonzero(~limbs[lead] & (t.vertices[:, 1] < iliac))
 
 
 @lru_cache(maxsize=None)
@@ -87,18 +113,15 @@ def seat_weight(rig_name: str = "default") -> tuple[np.ndarray, np.ndarray]:
     Returns
     -------
     region : (n,) int
-        The vertices the corrective moves (the hips, buttocks and thighs
-        below the iliac crest: the posed measurements' seat).
+        The vertices the corrective moves (:func:`seat_region`).
     phi : (n,) float64
         Each one's weight in [0, 1].
     """
-    from .posed_measures import regions       # the seat region is the measurements' seat
-
     t = load_template()
     rig = load_rig(rig_name)
     v = t.vertices
     heads = rig.skeleton(v).heads
-    region = regions()["seat"]
+    region = seat_region(rig_name)
     phi = np.zeros(len(v))
     # Along each side's thigh: whole near the hip, faded before the knee.
     along = np.zeros(len(v))
