@@ -8,8 +8,9 @@ weight, 99th and 5th, 99th and 95th), posed by the rig's named poses
 vertices of each part of the right limbs (upper arm, forearm, hand, thigh,
 shin, foot: each vertex goes with its largest skin weight) lie more than ``--depth`` mm inside another part
 (:func:`bodyshape_app.posture.clearance.buried`): by skinning alone, and
-with the contacts pressed flat (:func:`bodyshape_app.rig.contact.press`),
-with the time the pressing took.  The A-pose is the baseline.  The bodies
+with the contacts pressed flat (:func:`bodyshape_app.rig.contact.press`;
+seated, after the seat's corrective, :mod:`bodyshape_app.rig.seat`), with
+the time that took.  The A-pose is the baseline.  The bodies
 are mirror-symmetric: the left side counts about the same.
 """
 
