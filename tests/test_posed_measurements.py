@@ -155,6 +155,13 @@ def test_the_knees_turn_about_the_knees_not_the_rigs_joint(body):
     assert abs(ours[1] - epicondyle[1]) < 0.01 < rigs[1] - epicondyle[1]
     row = JOINTS[knee].toarray().ravel()
     assert (t.vertices[row != 0, 0] < 0).all()            # the right knee's skin alone
+    # Its flexion axis lies forward of the middle of the knee's section (the
+    # patella in front, the popliteal fossa and the calf's heads behind):
+    # about a centimetre forward of the slice's centroid.
+    assert abs(row.sum() - 1.0) < 1e-12
+    middle = t.vertices[row != 0].mean(0)
+    assert 0.005 < ours[2] - middle[2] < 0.015
+    assert abs(ours[1] - middle[1]) < 0.002
 
 
 def test_longer_forearms_reach_further_in_every_reach_posture(body):

@@ -13,7 +13,7 @@ postures turn the limbs about the centres biomechanics uses instead
 - the knee: at the height of the lateral femoral epicondyle, a little
   forward of the middle of the knee's section (the centroid of the leg's
   skin in a thin slice there, moved :data:`KNEE_FORWARD` of the way from
-  its back half's centroid to its front half's, about 1 cm): the bones'
+  its back half's centroid to its front half's, 1.3 cm on the template): the bones'
   flexion axis has the patella and thin skin in front of it, and the
   hamstrings' tendons, the popliteal fat and the calf's heads behind.  The
   share is fitted to the twins' knee height sitting and popliteal height
