@@ -157,7 +157,7 @@ def test_the_knees_turn_about_the_knees_not_the_rigs_joint(body):
     assert (t.vertices[row != 0, 0] < 0).all()            # the right knee's skin alone
     # Its flexion axis lies forward of the middle of the knee's section (the
     # patella in front, the popliteal fossa and the calf's heads behind):
-    # about a centimetre forward of the slice's centroid.
+    # 1.3 cm forward of the slice's centroid on the template.
     assert abs(row.sum() - 1.0) < 1e-12
     middle = t.vertices[row != 0].mean(0)
     assert 0.005 < ours[2] - middle[2] < 0.015
