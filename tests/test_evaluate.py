@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from bodyshape_app.core.errors import BodyShapeError
-from bodyshape_app.core.vocabulary import ESSENTIAL_NAMES, MEASUREMENT_NAMES
+from bodyshape_app.core.vocabulary import ESSENTIAL_NAMES
 from model_builder import evaluate as ev
 from model_builder.build import build_model, write_model
 from model_builder.cli import main as build_main

@@ -20,7 +20,6 @@ import trimesh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from bodyshape_app.population import family as family_mod
 from bodyshape_app.population import family_files
 from bodyshape_app.render import scene as render_mod
 from bodyshape_app.cli.commands import main

@@ -205,7 +205,6 @@ def test_mixamo_glb_has_mixamos_65_joints_with_end_bones_at_the_tips(tmp_path, c
     world = _node_world(g, sk.skeleton, np.eye(4), {})
     at = {g.nodes[j].name[len("mixamorig:"):]: world[j][:3, 3] for j in sk.joints}
     pos = _accessor(g, prim.attributes.POSITION).astype(float)[:load_template().n_vertices]
-    t = load_template()
     assert abs(at["HeadTop_End"][1] - pos[:, 1].max()) < 0.01
     assert abs(at["HeadTop_End"][0]) < 0.01
     for side in ("Left", "Right"):

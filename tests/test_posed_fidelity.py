@@ -2,7 +2,6 @@
 
 import csv
 
-import numpy as np
 import pytest
 
 from bodyshape_app.core.errors import BodyShapeError
