@@ -189,7 +189,7 @@ class PosedMeasurer:
         (:data:`~bodyshape_app.posture.posing.JOINTS`).
     seat : Rates or None
         The seated corrective's rates (:mod:`bodyshape_app.rig.seat`;
-        default its fitted :data:`~bodyshape_app.posture.seat.RATES`), or
+        default its fitted :data:`~bodyshape_app.rig.seat.RATES`), or
         None: seated bodies as skinned.
     """
 

@@ -66,9 +66,6 @@ SEATED_POSES = ("seated",)
 THIGH_FADE = (0.7, 0.95)
 #: Rounds of neighbour averaging that smooth the weight over the skin.
 SMOOTHING = 20
-#: Up the trunk, the seat's skin fades out from this far (metres, at rest)
-#: below the hip joints to the iliac crest.
-TRUNK_FADE_BELOW_HIP = 0.0
 
 
 @dataclass(frozen=True)
@@ -122,8 +119,7 @@ def seat_weight(rig_name: str = "default") -> tuple[np.ndarray, np.ndarray]:
     v = t.vertices
     heads = rig.skeleton(v).heads
     region = seat_region(rig_name)
-    phi = np.zeros(len(v))
-    # Along each side's thigh: whole near the hip, faded before the knee.
+    # Along each side's thigh: whole near the hip, faded out over the knee.
     along = np.zeros(len(v))
     for side, sign in (("L", 1.0), ("R", -1.0)):
         hip, knee = (heads[rig.bone(rig.humanoid[f"{s}.{side}"])] for s in ("thigh", "shin"))
@@ -134,7 +130,7 @@ def seat_weight(rig_name: str = "default") -> tuple[np.ndarray, np.ndarray]:
     # Up the trunk: whole below the hip joints, gone at the iliac crest.
     hip_y = np.mean([heads[rig.bone(rig.humanoid[f"thigh.{s}"])][1] for s in "LR"])
     iliac = max(v[t.landmarks[f"iliocristale_{s}"], 1] for s in ("left", "right"))
-    phi *= 1.0 - _smoothstep(hip_y - TRUNK_FADE_BELOW_HIP, iliac, v[:, 1])
+    phi *= 1.0 - _smoothstep(hip_y, iliac, v[:, 1])
     inside = np.zeros(len(v), bool)
     inside[region] = True
     phi[~inside] = 0.0
