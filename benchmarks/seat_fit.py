@@ -26,29 +26,21 @@ import time
 import numpy as np
 from scipy.optimize import least_squares, minimize_scalar
 
-from bodyshape_app.posture.posed_measures import BY_NAME, regions
 from bodyshape_app.posture import joints, posing
+from bodyshape_app.posture.posed_measures import BY_NAME, extreme
 from bodyshape_app.posture.posing import pose_in
 from bodyshape_app.rig.seat import RATES, Rates, SeatCorrective
 from model_builder.corpus import load_corpus
 
 FITTED = ("thigh_clearance", "hip_breadth_sitting", "buttock_knee_length",
           "buttock_popliteal_length", "knee_height_sitting", "popliteal_height")
-AXES = {"x": 0, "y": 1, "z": 2}
 
 
-def values(posed: np.ndarray, rates: Rates | None, names=FITTED) -> np.ndarray:
-    """The ``names`` measurements (m) of one skinned seated body, corrected by ``rates``."""
+def values(posed: np.ndarray, rates: Rates | None) -> np.ndarray:
+    """The :data:`FITTED` measurements (m) of one skinned seated body, corrected by ``rates``."""
     p = posed if rates is None else SeatCorrective(posed, rates).vertices
-    reg = regions()
-    out = []
-    for name in names:
-        total = 0.0
-        for t in BY_NAME[name].terms:
-            c = p[reg[t.region], AXES[t.axis]]
-            total += t.coefficient * (c.max() if t.which == "max" else c.min())
-        out.append(total)
-    return np.array(out)
+    return np.array([sum(t.coefficient * extreme(t, p)[0] for t in BY_NAME[name].terms)
+                     for name in FITTED])
 
 
 def pose_all(vertices, knee_forward: float) -> list[np.ndarray]:

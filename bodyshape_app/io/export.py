@@ -169,14 +169,15 @@ def prepare(vertices: np.ndarray, faces: np.ndarray, resolution: str = "base",
     v = np.asarray(vertices, np.float64)
     f = np.asarray(faces, np.int64)
     pose = parse_pose(pose)
+    has_rig = rig_or_none(rig) is not None
     if skinned is None:
-        skinned = rig_or_none(rig) is not None
+        skinned = has_rig
     template = _is_template(v, f)
     if not template:
         if skinned or not pose.is_rest:
             raise BodyShapeError("only bodies in the template's topology can be rigged or posed")
         return ExportMesh(v, v, f)
-    wanted = skinned or rig_or_none(rig) is not None or not pose.is_rest
+    wanted = skinned or has_rig or not pose.is_rest
     posed = pose_body(v, pose, rig, pressed) if wanted else None
     if resolution == "base":
         # A rigged file's positions are what its skin makes of its rest

@@ -179,6 +179,16 @@ def regions() -> dict[str, np.ndarray]:
     return {k: np.flatnonzero(m) for k, m in out.items()}
 
 
+def extreme(t: Extreme, posed: np.ndarray, reg: dict[str, np.ndarray] | None = None
+            ) -> tuple[float, int, int]:
+    """The extreme ``t`` of a posed body (V, 3): its coordinate, its vertex and
+    the axis (``reg``: :func:`regions`, by default)."""
+    idx, ax = (reg or regions())[t.region], _AXES[t.axis]
+    c = posed[idx, ax]
+    k = int(np.argmax(c) if t.which == "max" else np.argmin(c))
+    return float(c[k]), int(idx[k]), ax
+
+
 class PosedMeasurer:
     """The posed measurements of bodies in template topology, with their Jacobians.
 
@@ -228,12 +238,10 @@ class PosedMeasurer:
             grad = np.zeros((len(rows), len(v), 3)) if jacobian else None
             for r, i in enumerate(rows):
                 for t in wanted[i].terms:
-                    idx, ax = reg[t.region], _AXES[t.axis]
-                    c = posed[idx, ax]
-                    k = int(np.argmax(c) if t.which == "max" else np.argmin(c))
-                    values[i] += t.coefficient * c[k]
+                    value, vertex, ax = extreme(t, posed, reg)
+                    values[i] += t.coefficient * value
                     if jacobian:
-                        grad[r, idx[k], ax] += t.coefficient
+                        grad[r, vertex, ax] += t.coefficient
             if jacobian:
                 if corrective is not None:
                     grad = corrective.pull(grad)
