@@ -31,19 +31,13 @@ from bodyshape_app.rig.skeleton import load_rig
 EXTREMES = ((1, 95), (99, 5), (99, 95))
 
 
-def limb_parts(rig) -> dict:
-    """The right limbs' parts as the pressing divides the skin (upper arm, forearm ...)."""
-    p = skin_parts(rig)
-    return {name[:-2]: p.labels == q for q, name in enumerate(p.names) if name.endswith(".R")}
-
-
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--postures", nargs="+", default=list(POSTURES))
     ap.add_argument("--depth", type=float, default=5.0, help="mm")
     args = ap.parse_args()
     rig = load_rig("default")
-    parts = limb_parts(rig)
+    parts = skin_parts(rig).side("R")     # the right limbs' parts, as pressing divides them
     print("vertices of each right limb part more than %.0f mm inside another part "
           "(of %s): skinned -> pressed" % (args.depth, ", ".join(
               f"{k} {int(v.sum())}" for k, v in parts.items())))

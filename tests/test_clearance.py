@@ -81,8 +81,7 @@ def test_every_pose_rests_the_limbs_of_an_extreme_body_against_its_flesh(sex, q_
     v = synthesize(m, {"stature": m.attribute("stature").percentile(q_stature),
                        "weight": m.attribute("weight").percentile(q_weight)},
                    exact=True).vertices
-    p = skin_parts(load_rig("default"))
-    parts = {n: p.labels == q for q, n in enumerate(p.names) if n.endswith(".R")}
+    parts = skin_parts(load_rig("default")).side("R")
     poses = {"t-pose": pose_body(v, "t-pose"), "seated": pose_body(v, "seated")}
     shown = {f"rig {k}": (b.skinned, b.vertices) for k, b in poses.items()}
     for name in ("seated", "arms_down"):
@@ -106,13 +105,16 @@ def test_pressing_moves_only_the_skin_near_a_contact_and_no_deeper_than_its_limi
     from bodyshape_app.mesh.template import load_template
     from bodyshape_app.rig.contact import DEEPEST, skin_parts
     from bodyshape_app.rig.poses import pose_body
+    from bodyshape_app.rig.seat import SeatCorrective
     from bodyshape_app.rig.skeleton import load_rig
 
     t = load_template()
     rest = pose_body(t.vertices, "a-pose")
     assert rest.vertices is rest.skinned            # the rest pose is the body as made
     body = pose_body(t.vertices, "seated")
-    moved = np.linalg.norm(body.vertices - body.skinned, axis=1)
+    # Pressing alone: from the body as it is before pressing (seated, the
+    # seat's corrective first; it commutes with the drop onto the floor).
+    moved = np.linalg.norm(body.vertices - SeatCorrective(body.skinned).vertices, axis=1)
     assert 0 < moved.max() <= DEEPEST + 1e-9
     p = skin_parts(load_rig("default"))
     for far in ("foot.R", "foot.L"):                # nowhere near other flesh when seated

@@ -90,6 +90,12 @@ class SkinParts:
     average: sp.csr_matrix
     template: Template
 
+    def side(self, side: str) -> dict[str, np.ndarray]:
+        """One side's limb parts (``side`` ``"L"`` or ``"R"``): each one's name
+        without the side (``"thigh"``) -> (V,) bool, its vertices."""
+        return {n[:-2]: self.labels == q for q, n in enumerate(self.names)
+                if n.endswith(f".{side}")}
+
 
 #: SkinParts by rig name (a rig skins the template's topology alone).
 _PARTS: dict[str, SkinParts] = {}
